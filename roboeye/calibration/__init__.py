@@ -1,0 +1,1 @@
+"""Camera intrinsics and extrinsics, robot-camera calibration, joint offsets, their files."""
