@@ -1,0 +1,447 @@
+"""Robot and object profiles: TOML files in datasheet units, validated, converted to SI once.
+
+The file format is documented in docs/PROFILES.md. Every validation error is a ProfileError
+naming the file, the key and what was expected. Servo angles exist only at the firmware
+boundary: `joints_to_servo_deg` / `servo_deg_to_joints` convert with
+`servo_deg = servo_zero_deg + servo_sign * q_deg` per joint.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import re
+import tomllib
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from roboeye.errors import ProfileError
+from roboeye.fileio import atomic_write_text
+
+Array = NDArray[np.float64]
+
+#: Environment variable that overrides the directory holding robots/ and objects/.
+PROFILES_ENV = "ROBOEYE_PROFILES_DIR"
+
+
+def profiles_dir() -> Path:
+    """The profiles directory: $ROBOEYE_PROFILES_DIR, else the project's profiles/."""
+    override = os.environ.get(PROFILES_ENV)
+    if override:
+        return Path(override)
+    return Path(__file__).resolve().parent.parent / "profiles"
+
+
+@dataclass(frozen=True)
+class JointSpec:
+    """One revolute joint: its standard DH row, limits and servo mapping (SI inside)."""
+
+    name: str
+    a_m: float
+    d_m: float
+    alpha_rad: float
+    theta_offset_rad: float
+    #: The usable range of the DH joint variable: the profile's limits_deg intersected with
+    #: what the servo range allows through the servo mapping.
+    limits_rad: tuple[float, float]
+    servo_zero_deg: float
+    servo_sign: int
+    servo_limits_deg: tuple[float, float]
+    safety_radius_m: float
+
+
+@dataclass(frozen=True)
+class GripperSpec:
+    servo_open_deg: float
+    servo_closed_deg: float
+    servo_limits_deg: tuple[float, float]
+
+
+@dataclass(frozen=True)
+class RobotProfile:
+    name: str
+    description: str
+    path: Path
+    joints: tuple[JointSpec, ...]
+    gripper: GripperSpec
+    #: Home as the firmware sees it: one value per joint, then the gripper.
+    home_servo_deg: tuple[float, ...]
+    tool_length_m: float
+    z_min_m: float
+    step_delay_ms_min: float
+    step_delay_ms_max: float
+    step_delay_ms_default: float
+    max_keypoints: int
+    servo_step_deg: float
+    max_joint_velocity_rad_s: float
+    firmware_protocol: str
+    firmware_baud: int
+
+    @property
+    def n_joints(self) -> int:
+        return len(self.joints)
+
+    @property
+    def lower_limits_rad(self) -> Array:
+        return np.array([j.limits_rad[0] for j in self.joints])
+
+    @property
+    def upper_limits_rad(self) -> Array:
+        return np.array([j.limits_rad[1] for j in self.joints])
+
+    @property
+    def home_joints_rad(self) -> Array:
+        return servo_deg_to_joints(self, self.home_servo_deg[: self.n_joints])
+
+    @property
+    def home_gripper_servo_deg(self) -> float:
+        return float(self.home_servo_deg[self.n_joints])
+
+    def within_limits(self, q_rad: ArrayLike, tol_rad: float = 1e-9) -> bool:
+        q = np.asarray(q_rad, dtype=float)
+        return bool(
+            np.all(q >= self.lower_limits_rad - tol_rad)
+            and np.all(q <= self.upper_limits_rad + tol_rad)
+        )
+
+
+@dataclass(frozen=True)
+class ObjectProfile:
+    """How to grasp one kind of object (RoboEye IV-D offsets), SI inside."""
+
+    name: str
+    path: Path
+    marker_id: int | None
+    block_class: str | None
+    marker_length_m: float | None
+    offset_r_m: float
+    offset_z_m: float
+    offset_ef_m: float
+    grasp_width_m: float
+    yaw_symmetry_rad: float
+
+
+def servo_sign_array(profile: RobotProfile) -> Array:
+    return np.array([j.servo_sign for j in profile.joints], dtype=float)
+
+
+def servo_zero_array(profile: RobotProfile) -> Array:
+    return np.array([j.servo_zero_deg for j in profile.joints], dtype=float)
+
+
+def joints_to_servo_deg(profile: RobotProfile, q_rad: ArrayLike) -> Array:
+    """Servo degrees of DH joint variables; works on (n,) or (N, n) arrays."""
+    q = np.asarray(q_rad, dtype=float)
+    return servo_zero_array(profile) + servo_sign_array(profile) * np.degrees(q)
+
+
+def servo_deg_to_joints(profile: RobotProfile, servo_deg: ArrayLike) -> Array:
+    """DH joint variables in radians of servo degrees; works on (n,) or (N, n) arrays."""
+    s = np.asarray(servo_deg, dtype=float)
+    return np.radians((s - servo_zero_array(profile)) * servo_sign_array(profile))
+
+
+class _Table:
+    """A TOML table with typed, file- and key-naming accessors."""
+
+    def __init__(self, data: dict[str, Any], path: Path, prefix: str = "") -> None:
+        self.data = data
+        self.path = path
+        self.prefix = prefix
+
+    def key(self, name: str) -> str:
+        return f"{self.prefix}{name}"
+
+    def fail(self, name: str, expected: str, value: Any = None) -> ProfileError:
+        got = "" if value is None else f", got {value!r}"
+        return ProfileError(f"{self.path}: key '{self.key(name)}': expected {expected}{got}")
+
+    def _get(self, name: str, default: Any) -> Any:
+        if name in self.data:
+            return self.data[name]
+        if default is _REQUIRED:
+            raise self.fail(name, "a value (missing)")
+        return default
+
+    def number(self, name: str, default: Any = None, *, positive: bool = False) -> float:
+        value = self._get(name, _REQUIRED if default is None else default)
+        if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(
+            value
+        ):
+            raise self.fail(name, "a finite number", value)
+        if positive and value <= 0:
+            raise self.fail(name, "a number > 0", value)
+        return float(value)
+
+    def integer(self, name: str, default: Any = None, *, minimum: int | None = None) -> int:
+        value = self._get(name, _REQUIRED if default is None else default)
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise self.fail(name, "an integer", value)
+        if minimum is not None and value < minimum:
+            raise self.fail(name, f"an integer >= {minimum}", value)
+        return value
+
+    def string(self, name: str, default: Any = None) -> str:
+        value = self._get(name, _REQUIRED if default is None else default)
+        if not isinstance(value, str) or not value:
+            raise self.fail(name, "a non-empty string", value)
+        return value
+
+    def numbers(self, name: str, length: int) -> tuple[float, ...]:
+        value = self._get(name, _REQUIRED)
+        if (
+            not isinstance(value, list)
+            or len(value) != length
+            or not all(
+                isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+                for v in value
+            )
+        ):
+            raise self.fail(name, f"a list of {length} numbers", value)
+        return tuple(float(v) for v in value)
+
+    def interval(self, name: str) -> tuple[float, float]:
+        lo, hi = self.numbers(name, 2)
+        if lo > hi:
+            raise self.fail(name, "[min, max] with min <= max", [lo, hi])
+        return lo, hi
+
+    def table(self, name: str) -> _Table:
+        value = self._get(name, _REQUIRED)
+        if not isinstance(value, dict):
+            raise self.fail(name, "a table", value)
+        return _Table(value, self.path, f"{self.key(name)}.")
+
+    def tables(self, name: str) -> list[_Table]:
+        value = self._get(name, _REQUIRED)
+        if not isinstance(value, list) or not value or not all(isinstance(v, dict) for v in value):
+            raise self.fail(name, "a non-empty array of tables ([[...]])", value)
+        return [_Table(v, self.path, f"{self.key(name)}[{i}].") for i, v in enumerate(value)]
+
+
+_REQUIRED = object()
+
+
+def _read_toml(path: Path) -> dict[str, Any]:
+    try:
+        with path.open("rb") as handle:
+            return tomllib.load(handle)
+    except FileNotFoundError as error:
+        raise ProfileError(f"{path}: no such profile file") from error
+    except tomllib.TOMLDecodeError as error:
+        raise ProfileError(f"{path}: not valid TOML: {error}") from error
+
+
+def resolve_robot_profile_path(name_or_path: str | os.PathLike[str]) -> Path:
+    """A path as given if it names a file, else profiles/robots/NAME.toml."""
+    candidate = Path(name_or_path)
+    if candidate.suffix == ".toml" or candidate.exists():
+        return candidate
+    path = profiles_dir() / "robots" / f"{name_or_path}.toml"
+    if not path.exists():
+        known = sorted(p.stem for p in (profiles_dir() / "robots").glob("*.toml"))
+        raise ProfileError(f"robot profile '{name_or_path}': not found (known: {known})")
+    return path
+
+
+def _joint(table: _Table) -> JointSpec:
+    limits_deg = table.interval("limits_deg")
+    zero = table.number("servo_zero_deg")
+    sign = table.integer("servo_sign")
+    if sign not in (1, -1):
+        raise table.fail("servo_sign", "1 or -1", sign)
+    servo_limits = table.interval("servo_limits_deg")
+    # The joint range the servo can reach, intersected with the declared joint limits.
+    q_from_servo = sorted(((servo_limits[0] - zero) * sign, (servo_limits[1] - zero) * sign))
+    lo = max(limits_deg[0], q_from_servo[0])
+    hi = min(limits_deg[1], q_from_servo[1])
+    if lo > hi:
+        raise table.fail(
+            "limits_deg",
+            f"a range overlapping the servo range {list(servo_limits)} through "
+            f"servo_zero_deg {zero} and servo_sign {sign}",
+            list(limits_deg),
+        )
+    radius = table.number("safety_radius_mm", 0.0)
+    if radius < 0:
+        raise table.fail("safety_radius_mm", "a number >= 0", radius)
+    return JointSpec(
+        name=table.string("name"),
+        a_m=table.number("a_mm") / 1000.0,
+        d_m=table.number("d_mm") / 1000.0,
+        alpha_rad=math.radians(table.number("alpha_deg")),
+        theta_offset_rad=math.radians(table.number("theta_offset_deg")),
+        limits_rad=(math.radians(lo), math.radians(hi)),
+        servo_zero_deg=zero,
+        servo_sign=sign,
+        servo_limits_deg=servo_limits,
+        safety_radius_m=radius / 1000.0,
+    )
+
+
+def load_robot_profile(name_or_path: str | os.PathLike[str]) -> RobotProfile:
+    """Load and validate a robot profile by name (profiles/robots/NAME.toml) or path."""
+    path = resolve_robot_profile_path(name_or_path)
+    return _parse_robot_profile(_read_toml(path), path)
+
+
+def _parse_robot_profile(data: dict[str, Any], path: Path) -> RobotProfile:
+    root = _Table(data, path)
+    joints = tuple(_joint(t) for t in root.tables("joints"))
+    names = [j.name for j in joints]
+    if len(set(names)) != len(names):
+        raise root.fail("joints", "unique joint names", names)
+    motion = root.table("motion")
+    delay = motion.table("step_delay_ms")
+    delay_min = delay.number("min", positive=True)
+    delay_max = delay.number("max", positive=True)
+    delay_default = delay.number("default", positive=True)
+    if not delay_min <= delay_default <= delay_max:
+        raise delay.fail("default", f"min <= default <= max ({delay_min}..{delay_max})",
+                         delay_default)
+    gripper_table = root.table("gripper")
+    gripper = GripperSpec(
+        servo_open_deg=gripper_table.number("servo_open_deg"),
+        servo_closed_deg=gripper_table.number("servo_closed_deg"),
+        servo_limits_deg=gripper_table.interval("servo_limits_deg"),
+    )
+    for key in ("servo_open_deg", "servo_closed_deg"):
+        value = getattr(gripper, key)
+        if not gripper.servo_limits_deg[0] <= value <= gripper.servo_limits_deg[1]:
+            raise gripper_table.fail(key, f"a value within servo_limits_deg "
+                                     f"{list(gripper.servo_limits_deg)}", value)
+    home = root.numbers("home_servo_deg", len(joints) + 1)
+    servo_ranges = [j.servo_limits_deg for j in joints] + [gripper.servo_limits_deg]
+    for i, (value, (lo, hi)) in enumerate(zip(home, servo_ranges, strict=True)):
+        if not lo <= value <= hi:
+            raise root.fail("home_servo_deg", f"entry {i} within its servo limits [{lo}, {hi}]",
+                            value)
+    tool_length = root.number("tool_length_mm", positive=True)
+    if tool_length > joints[-1].d_m * 1000.0 + 1e-9:
+        raise root.fail("tool_length_mm", f"at most the last joint's d_mm "
+                        f"({joints[-1].d_m * 1000.0})", tool_length)
+    firmware = root.table("firmware")
+    profile = RobotProfile(
+        name=root.string("name"),
+        description=str(data.get("description", "")),
+        path=path,
+        joints=joints,
+        gripper=gripper,
+        home_servo_deg=home,
+        tool_length_m=tool_length / 1000.0,
+        z_min_m=root.number("z_min_mm") / 1000.0,
+        step_delay_ms_min=delay_min,
+        step_delay_ms_max=delay_max,
+        step_delay_ms_default=delay_default,
+        max_keypoints=motion.integer("max_keypoints", minimum=2),
+        servo_step_deg=motion.number("servo_step_deg", positive=True),
+        max_joint_velocity_rad_s=math.radians(
+            motion.number("max_joint_velocity_deg_s", positive=True)),
+        firmware_protocol=firmware.string("protocol"),
+        firmware_baud=firmware.integer("baud", minimum=1),
+    )
+    if not profile.within_limits(profile.home_joints_rad, tol_rad=1e-6):
+        raise root.fail("home_servo_deg", "a pose within every joint's limits_deg", list(home))
+    return profile
+
+
+def _object(table: _Table) -> ObjectProfile:
+    has_marker = "marker_id" in table.data
+    has_class = "block_class" in table.data
+    if has_marker == has_class:
+        raise table.fail("marker_id", "exactly one of marker_id or block_class")
+    marker_length = table.number("marker_length_mm", positive=True) / 1000.0 if has_marker else None
+    width = table.number("grasp_width_mm", positive=True)
+    symmetry = table.number("yaw_symmetry_deg", 360.0, positive=True)
+    if symmetry > 360.0:
+        raise table.fail("yaw_symmetry_deg", "a number in (0, 360]", symmetry)
+    offset_ef = table.number("offset_ef_mm")
+    if offset_ef < 0:
+        raise table.fail("offset_ef_mm", "a number >= 0", offset_ef)
+    return ObjectProfile(
+        name=table.string("name"),
+        path=table.path,
+        marker_id=table.integer("marker_id", minimum=0) if has_marker else None,
+        block_class=table.string("block_class") if has_class else None,
+        marker_length_m=marker_length,
+        offset_r_m=table.number("offset_r_mm") / 1000.0,
+        offset_z_m=table.number("offset_z_mm") / 1000.0,
+        offset_ef_m=offset_ef / 1000.0,
+        grasp_width_m=width / 1000.0,
+        yaw_symmetry_rad=math.radians(symmetry),
+    )
+
+
+def load_object_profiles(
+    dir_or_path: str | os.PathLike[str] | None = None,
+) -> dict[str, ObjectProfile]:
+    """Object profiles by name from one file or every *.toml in a directory (default
+    profiles/objects). Names and marker ids must be unique across the files."""
+    base = Path(dir_or_path) if dir_or_path is not None else profiles_dir() / "objects"
+    files = sorted(base.glob("*.toml")) if base.is_dir() else [base]
+    objects: dict[str, ObjectProfile] = {}
+    marker_owner: dict[int, str] = {}
+    for path in files:
+        for table in _Table(_read_toml(path), path).tables("objects"):
+            obj = _object(table)
+            if obj.name in objects:
+                raise table.fail("name", f"a name not already used in {objects[obj.name].path}",
+                                 obj.name)
+            if obj.marker_id is not None:
+                if obj.marker_id in marker_owner:
+                    raise table.fail("marker_id", f"an id not already used by "
+                                     f"'{marker_owner[obj.marker_id]}'", obj.marker_id)
+                marker_owner[obj.marker_id] = obj.name
+            objects[obj.name] = obj
+    return objects
+
+
+def find_object(objects: dict[str, ObjectProfile], name_or_marker_id: str | int) -> ObjectProfile:
+    """An object profile by name, or by marker id (an int or a decimal string)."""
+    if isinstance(name_or_marker_id, str) and name_or_marker_id in objects:
+        return objects[name_or_marker_id]
+    if str(name_or_marker_id).isdigit():
+        for obj in objects.values():
+            if obj.marker_id == int(name_or_marker_id):
+                return obj
+    raise ProfileError(
+        f"object '{name_or_marker_id}': no such object profile (known: {sorted(objects)})"
+    )
+
+
+_ZERO_LINE = re.compile(r"^(\s*servo_zero_deg\s*=\s*)([^#\n]*?)(\s*(#.*)?)$", re.MULTILINE)
+
+
+def write_joint_zero_offsets(path: str | os.PathLike[str], zero_deg: Sequence[float]) -> None:
+    """Set every joint's servo_zero_deg in a robot profile, keeping the rest of the file.
+
+    Written atomically (temp file, fsync, rename) and only if the result still validates.
+    """
+    target = Path(path)
+    text = target.read_text(encoding="utf-8")
+    profile = _parse_robot_profile(_read_toml(target), target)
+    if len(zero_deg) != profile.n_joints or not all(math.isfinite(z) for z in zero_deg):
+        raise ProfileError(
+            f"{target}: servo_zero_deg: expected {profile.n_joints} finite numbers, "
+            f"got {list(zero_deg)!r}"
+        )
+    matches = list(_ZERO_LINE.finditer(text))
+    if len(matches) != profile.n_joints:
+        raise ProfileError(
+            f"{target}: key 'joints[].servo_zero_deg': expected one line per joint "
+            f"({profile.n_joints}), found {len(matches)}"
+        )
+    pieces, last = [], 0
+    for match, value in zip(matches, zero_deg, strict=True):
+        pieces.append(text[last : match.start(2)])
+        pieces.append(f"{float(value):.6f}".rstrip("0").rstrip("."))
+        last = match.end(2)
+    pieces.append(text[last:])
+    new_text = "".join(pieces)
+    _parse_robot_profile(tomllib.loads(new_text), target)
+    atomic_write_text(target, new_text)
