@@ -1,0 +1,116 @@
+"""Joint zero offsets (and optional link-length and deflection corrections) by least squares.
+
+The robot-camera observations see the arm where it really is; the kinematic model says where
+the joint readings put it. The refinement of `robot_camera.refine` adds parameters to the
+model: per-joint zero offsets (q_true = q_read + offset), optionally corrections to each DH
+a and d, and per-joint deflection gains (joint j sags by gain_j times the gravity moment of a
+unit load at the tip about its axis: Visarm IV's hand-tuned, position-dependent offsets, made
+a fitted term). What the camera cannot tell apart from the camera or marker pose (the base
+offset against the camera's yaw, the last joint against the marker mount) is held at zero and
+named, unless those poses are given (`fix_A`/`fix_B`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+
+import numpy as np
+from numpy.typing import NDArray
+
+from roboeye.calibration.robot_camera import PoseObservation, refine
+from roboeye.camera_model import CameraModel
+from roboeye.kinematics.dh import DHChain, fk, joint_frames
+from roboeye.profiles import RobotProfile, servo_sign_array, servo_zero_array
+
+Array = NDArray[np.float64]
+DOWN = np.array([0.0, 0.0, -1.0])
+
+
+@dataclass(frozen=True)
+class CorrectionModel:
+    """Which corrections are estimated; k = [offsets (n), da (n), dd (n), gains (n)]."""
+
+    chain: DHChain
+    link_lengths: bool = False
+    deflection: bool = False
+
+    @property
+    def n(self) -> int:
+        return self.chain.n
+
+    def split(self, k: Array) -> tuple[Array, Array, Array, Array]:
+        n = self.n
+        k = np.asarray(k, dtype=float)
+        zero = np.zeros(n)
+        offsets = k[:n]
+        da = k[n:2 * n] if self.link_lengths else zero
+        dd = k[2 * n:3 * n] if self.link_lengths else zero
+        gains = k[-n:] if self.deflection else zero
+        return offsets, da, dd, gains
+
+    def size(self) -> int:
+        return self.n * (1 + 2 * self.link_lengths + self.deflection)
+
+    def __call__(self, k: Array, Q: Array) -> Array:
+        offsets, da, dd, gains = self.split(k)
+        chain = replace(self.chain, a_m=self.chain.a_m + da, d_m=self.chain.d_m + dd)
+        q = Q + offsets
+        if self.deflection:
+            q = q + gains * gravity_moment(self.chain, Q)
+        return fk(chain, q)
+
+
+def gravity_moment(chain: DHChain, Q: Array) -> Array:
+    """(N, n): moment about each joint axis of a unit downward force at the tip (metres)."""
+    frames = joint_frames(chain, Q)
+    axes = frames[..., :-1, :3, 2]
+    lever = frames[..., -1:, :3, 3] - frames[..., :-1, :3, 3]
+    return np.einsum("...jk,...jk->...j", axes, np.cross(lever, DOWN))
+
+
+@dataclass(frozen=True)
+class JointOffsetResult:
+    offsets_rad: Array  # (n,) q_true = q_read + offset
+    link_da_m: Array
+    link_dd_m: Array
+    deflection_gains_rad_per_m: Array
+    held_joints: tuple[int, ...]  # offsets that could not be observed (kept at 0)
+    rms_before_px: float  # hand-eye fit with the nominal kinematics
+    rms_after_px: float
+    per_pose_before_px: Array
+    per_pose_after_px: Array
+    A: Array
+    B: Array
+
+
+def estimate_joint_offsets(
+    camera: CameraModel,
+    observations: Sequence[PoseObservation],
+    chain: DHChain,
+    A: Array,
+    B: Array,
+    mount: str = "fixed",
+    *,
+    fix_A: bool = False,
+    fix_B: bool = False,
+    link_lengths: bool = False,
+    deflection: bool = False,
+) -> JointOffsetResult:
+    """Fit the corrections starting from a hand-eye solution (A, B) of the same data."""
+    nominal = CorrectionModel(chain)
+    before = refine(camera, observations, lambda _k, Q: fk(chain, Q), A, B, mount,
+                    refine_A=not fix_A, refine_B=not fix_B)
+    model = CorrectionModel(chain, link_lengths, deflection)
+    after = refine(camera, observations, model, before.A, before.B, mount,
+                   k0=np.zeros(model.size()), refine_A=not fix_A, refine_B=not fix_B)
+    offsets, da, dd, gains = model.split(after.k)
+    held = tuple(i for i in after.held if i < nominal.n)
+    return JointOffsetResult(offsets, da, dd, gains, held, before.rms_px, after.rms_px,
+                             before.per_pose_rms_px, after.per_pose_rms_px, after.A, after.B)
+
+
+def corrected_servo_zero_deg(profile: RobotProfile, offsets_rad: Array) -> Array:
+    """New servo_zero_deg per joint so that the profile's mapping absorbs the offsets
+    (servo = zero + sign * q, and q_true = q_read + offset)."""
+    return servo_zero_array(profile) - servo_sign_array(profile) * np.degrees(offsets_rad)

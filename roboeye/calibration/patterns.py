@@ -1,0 +1,119 @@
+"""Calibration patterns (checkerboard, ChArUco) and finding their corners in an image.
+
+Board frame, for both patterns: origin at the bottom-left corner as printed (checkerboard:
+the bottom-left inner corner; ChArUco: the bottom-left outer corner of the squares), x to
+the right along the rows, y up, z out of the printed face. So a board lying on the table
+gives a world frame with z up and the board in the first quadrant.
+
+A checkerboard has no marked corner: its corners are ordered so that the first row seen is
+the one OpenCV reports first, reversed if needed so that x runs left to right in the image.
+Use ChArUco (or markers) when the world origin must not depend on how the board is seen.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from roboeye.errors import UserError
+
+Array = NDArray[np.float64]
+
+#: Fewest ChArUco corners that make a view usable (calibrateCamera needs >= 4 non-collinear).
+MIN_CHARUCO_CORNERS = 6
+
+
+@dataclass(frozen=True)
+class PatternView:
+    """Corners of a pattern found in one image: board-frame points and their pixels."""
+
+    object_points_m: Array  # (N, 3), z = 0
+    image_points_px: Array  # (N, 2)
+
+
+@dataclass(frozen=True)
+class CheckerboardPattern:
+    inner_cols: int
+    inner_rows: int
+    square_m: float
+
+    def describe(self) -> str:
+        return f"{self.inner_cols}x{self.inner_rows} checkerboard of {self.square_m * 1e3:g} mm"
+
+    def board_points_m(self) -> Array:
+        """All inner corners in the board frame, row by row from the top row as printed."""
+        j, i = np.meshgrid(np.arange(self.inner_cols), np.arange(self.inner_rows))
+        x = j.reshape(-1) * self.square_m
+        y = (self.inner_rows - 1 - i.reshape(-1)) * self.square_m
+        return np.column_stack([x, y, np.zeros_like(x)])
+
+    def detect(self, gray: np.ndarray) -> PatternView | None:
+        size = (self.inner_cols, self.inner_rows)
+        found, corners = cv2.findChessboardCornersSB(
+            gray, size, flags=cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_ACCURACY
+        )
+        if not found:
+            found, corners = cv2.findChessboardCorners(
+                gray, size, flags=cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
+            )
+            if not found:
+                return None
+            criteria = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 50, 1e-4)
+            corners = cv2.cornerSubPix(gray, corners, (5, 5), (-1, -1), criteria)
+        pixels = corners.reshape(-1, 2).astype(float)
+        if pixels[-1, 0] < pixels[0, 0]:
+            pixels = pixels[::-1].copy()
+        return PatternView(self.board_points_m(), pixels)
+
+
+@dataclass(frozen=True)
+class CharucoPattern:
+    squares_x: int
+    squares_y: int
+    square_m: float
+    marker_m: float
+    dictionary: str  # OpenCV name, e.g. "DICT_4X4_50"
+
+    def describe(self) -> str:
+        return (
+            f"{self.squares_x}x{self.squares_y} ChArUco of {self.square_m * 1e3:g} mm squares, "
+            f"{self.marker_m * 1e3:g} mm {self.dictionary} markers"
+        )
+
+    def board(self) -> cv2.aruco.CharucoBoard:
+        return cv2.aruco.CharucoBoard(
+            (self.squares_x, self.squares_y), self.square_m, self.marker_m,
+            opencv_dictionary(self.dictionary),
+        )
+
+    def detect(self, gray: np.ndarray) -> PatternView | None:
+        board = self.board()
+        corners, ids, _, _ = cv2.aruco.CharucoDetector(board).detectBoard(gray)
+        if ids is None or len(ids) < MIN_CHARUCO_CORNERS:
+            return None
+        ids = np.asarray(ids).reshape(-1)
+        opencv_points = np.asarray(board.getChessboardCorners(), dtype=float)[ids]
+        # OpenCV's ChArUco frame has y down from the top edge and z into the board.
+        height_m = self.squares_y * self.square_m
+        points = np.column_stack([
+            opencv_points[:, 0], height_m - opencv_points[:, 1], np.zeros(len(ids))
+        ])
+        return PatternView(points, np.asarray(corners, dtype=float).reshape(-1, 2))
+
+
+Pattern = CheckerboardPattern | CharucoPattern
+
+
+def opencv_dictionary(name: str) -> cv2.aruco.Dictionary:
+    """An OpenCV predefined ArUco/AprilTag dictionary by its DICT_* name."""
+    key = name if name.startswith("DICT_") else f"DICT_{name.upper()}"
+    if not hasattr(cv2.aruco, key):
+        raise UserError(f"dictionary {name!r}: not an OpenCV dictionary (e.g. DICT_4X4_50)")
+    return cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, key))
+
+
+def to_gray(image: np.ndarray) -> np.ndarray:
+    return image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
