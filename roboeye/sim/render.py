@@ -1,0 +1,712 @@
+"""Scene renderer: exact ray casting of printed planes and prisms on a textured table.
+
+Every pixel is a bundle of rays through the camera's real distortion model (the camera's
+undistortion, cached per camera as a map of normalised coordinates at pixel centres and
+interpolated bilinearly, which is exact to ~1e-4 px for webcam lenses). Rays are intersected
+with the table plane, every textured plane and every prism; the nearest hit wins.
+
+Anti-aliasing without bias: the table, whose texture is smooth, is sampled on a regular
+`table_supersample` grid with bilinear texture lookups and box-averaged. Planes and prisms
+are first cast at pixel centres; pixels whose 3x3 neighbourhood is uniform (same object,
+same colour) take that colour, which is exact for straight edges; every other pixel is
+re-cast with `supersample`^2 stratified jittered rays covering the pixel's square (OpenCV
+convention: the centre of pixel (u, v) is (u, v), its area [u-0.5, u+0.5] x [v-0.5, v+0.5])
+and box-averaged, so an edge's rendered 50 % crossing is where the geometry puts it.
+
+Frames: `T_a_b` maps b to a. Plane frame: centre, x right, y up, z out of the printed face.
+Prism frame: on the bottom face, z up along the extrusion. World: the table is z = 0.
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from roboeye.camera_model import CameraModel
+from roboeye.errors import UserError
+from roboeye.geometry import invert_transform, make_transform, transform_points
+from roboeye.sim import textures
+
+Array = NDArray[np.float64]
+
+#: Planes lying on a surface (a marker on a block top, a sheet on the table) win depth ties
+#: within this relative depth, so coplanar prints never z-fight with what they lie on.
+COPLANAR_TOLERANCE = 1e-6
+#: A pixel whose centre colour differs from a neighbour's by more than this is re-sampled.
+UNIFORM_TOLERANCE = 0.5 / 255.0
+#: Rays per chunk in the supersampling pass (bounds memory on huge edge sets).
+CHUNK_RAYS = 400_000
+BACK_FACE_REFLECTANCE = 0.9
+
+
+# --- scene description -------------------------------------------------------------------
+
+
+@dataclass
+class TexturedPlane:
+    """A flat printed thing: marker, checkerboard, ChArUco board (texture row 0 = +y edge)."""
+
+    texture: np.ndarray
+    width_m: float
+    height_m: float
+    T_world_plane: np.ndarray
+
+
+@dataclass
+class Prism:
+    """A block: vertical extrusion of a simple polygon (counter-clockwise, may be concave).
+
+    `top_texture.T_world_plane` is read relative to the top face centre, the point
+    (0, 0, height_m) of the prism frame (the print lies on the top face, facing up).
+    """
+
+    polygon_m: np.ndarray
+    height_m: float
+    T_world_prism: np.ndarray
+    colour_bgr: tuple[int, int, int]
+    top_texture: TexturedPlane | None = None
+
+
+@dataclass
+class Lighting:
+    """Scene light: global gain, per-channel colour temperature, one directional light.
+
+    Lambertian: reflectance * (ambient + (1 - ambient) * max(0, n . l)), with l the unit
+    direction from the surface towards the light.
+    """
+
+    brightness: float = 1.0
+    colour_temperature_gain_bgr: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    light_dir_world: tuple[float, float, float] = (0.3, -0.4, 1.0)
+    ambient: float = 0.55
+
+    def shade(self, normals_world: ArrayLike) -> np.ndarray:
+        """Shading factors (N,) for unit normals (N, 3) in the world frame."""
+        light = np.asarray(self.light_dir_world, dtype=float)
+        light = light / np.linalg.norm(light)
+        cosine = np.clip(np.asarray(normals_world, dtype=float) @ light, 0.0, None)
+        return self.ambient + (1.0 - self.ambient) * cosine
+
+
+@dataclass
+class Effects:
+    """Camera effects, applied in this order: exposure, vignetting, blur, levels, noise, JPEG.
+
+    Levels map reflectance 0 -> black_level and 1 -> white_level (8-bit values); noise_std is
+    in 8-bit values; vignetting is the fractional darkening at the image corner (radial,
+    quadratic from the principal point).
+    """
+
+    blur_sigma_px: float = 0.0
+    noise_std: float = 0.0
+    exposure: float = 1.0
+    vignetting: float = 0.0
+    jpeg_quality: int | None = None
+    black_level: float = 0.0
+    white_level: float = 255.0
+
+
+@dataclass
+class Table:
+    """The ground plane z = 0: a texture (row 0 = +y) centred at `centre_xy_m`, mirrored
+    beyond its edges. `distractors_xy_m` are the centres of the marker-like prints on it."""
+
+    texture: np.ndarray
+    texel_m: float
+    centre_xy_m: tuple[float, float] = (0.0, 0.0)
+    distractors_xy_m: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    distractor_kinds: tuple[str, ...] = ()
+
+
+@functools.lru_cache(maxsize=16)
+def make_table(
+    seed: int = 0,
+    size_m: tuple[float, float] = (1.2, 0.9),
+    texel_m: float = 0.0005,
+    distractor_dictionary: str | None = None,
+    n_distractors: int = 0,
+    distractor_size_range_m: tuple[float, float] = (0.025, 0.05),
+) -> Table:
+    """A seeded wood table, optionally with marker-like prints that are not in the dictionary.
+
+    Cached: the same arguments return the same (read-only) Table.
+    """
+    rng = np.random.default_rng(seed)
+    width_px, height_px = round(size_m[0] / texel_m), round(size_m[1] / texel_m)
+    texture = textures.wood_texture(rng, height_px, width_px)
+    centres, kinds = [], []
+    if n_distractors:
+        dictionary = textures.aruco_dictionary(distractor_dictionary or "DICT_4X4_50")
+        for i in range(n_distractors):
+            kind = textures.DISTRACTOR_KINDS[i % len(textures.DISTRACTOR_KINDS)]
+            size_px = round(rng.uniform(*distractor_size_range_m) / texel_m * 1.5)
+            centre = rng.uniform([size_px, size_px], [width_px - size_px, height_px - size_px])
+            patch = textures.distractor_patch(rng, kind, dictionary, size_px)
+            angle = rng.uniform(0, 2 * np.pi)
+            textures.paste_rotated(texture, patch, (centre[0], centre[1]), angle)
+            x_m = (centre[0] + 0.5) * texel_m - size_m[0] / 2
+            y_m = size_m[1] / 2 - (centre[1] + 0.5) * texel_m
+            centres.append((x_m, y_m))
+            kinds.append(kind)
+    texture.setflags(write=False)
+    return Table(texture, texel_m, (0.0, 0.0), np.array(centres).reshape(-1, 2), tuple(kinds))
+
+
+@dataclass
+class Scene:
+    planes: list[TexturedPlane] = field(default_factory=list)
+    prisms: list[Prism] = field(default_factory=list)
+    table: Table | None = field(default_factory=make_table)
+    lighting: Lighting = field(default_factory=Lighting)
+    background_bgr: tuple[int, int, int] = (96, 96, 96)
+
+
+@dataclass
+class RenderedImage:
+    """`image` HxWx3 BGR uint8; `depth_m` HxW camera-frame z at pixel centres (inf where no
+    surface); `labels` HxW int32 at pixel centres: -1 nothing, 0 table, 1 + i scene.prisms[i],
+    1 + len(prisms) + j scene.planes[j], then the prisms' top textures in prism order."""
+
+    image: np.ndarray
+    depth_m: np.ndarray
+    labels: np.ndarray
+
+
+# --- planes for printed targets ----------------------------------------------------------
+
+
+def marker_plane(
+    dictionary_name: str, marker_id: int, length_m: float, T_world_marker: ArrayLike,
+    white_margin_m: float | None = None,
+) -> TexturedPlane:
+    """An ArUco/AprilTag print: `length_m` is the black square's outer edge (as OpenCV);
+    the white margin defaults to one cell."""
+    dictionary = textures.aruco_dictionary(dictionary_name)
+    cells = textures.marker_bits(dictionary, marker_id)
+    cell_m = length_m / cells.shape[0]
+    margin_cells = 1.0 if white_margin_m is None else white_margin_m / cell_m
+    texture, used = textures.add_margin(cells, margin_cells)
+    side_m = (cells.shape[0] + 2.0 * used) * cell_m
+    return TexturedPlane(texture, side_m, side_m, np.asarray(T_world_marker, dtype=float))
+
+
+def marker_corners_world(length_m: float, T_world_marker: ArrayLike) -> Array:
+    """The black square's corners (4, 3) in the world: TL, TR, BR, BL (marker x right, y up)."""
+    h = length_m / 2.0
+    corners = np.array([[-h, h, 0.0], [h, h, 0.0], [h, -h, 0.0], [-h, -h, 0.0]])
+    return transform_points(T_world_marker, corners)
+
+
+def checkerboard_plane(
+    inner_cols: int, inner_rows: int, square_m: float, T_world_board: ArrayLike
+) -> TexturedPlane:
+    """A checkerboard with inner_cols x inner_rows inner corners and a one-square margin."""
+    texture = textures.checkerboard_texture(inner_cols, inner_rows)
+    return TexturedPlane(
+        texture, texture.shape[1] * square_m, texture.shape[0] * square_m,
+        np.asarray(T_world_board, dtype=float),
+    )
+
+
+def checkerboard_corners_world(
+    inner_cols: int, inner_rows: int, square_m: float, T_world_board: ArrayLike
+) -> Array:
+    """Inner corners (N, 3), row by row from the top-left (-x, +y) one, left to right."""
+    j, i = np.meshgrid(np.arange(inner_cols), np.arange(inner_rows))
+    x = (j.ravel() - (inner_cols - 1) / 2.0) * square_m
+    y = ((inner_rows - 1) / 2.0 - i.ravel()) * square_m
+    return transform_points(T_world_board, np.column_stack([x, y, np.zeros_like(x)]))
+
+
+def charuco_plane(
+    squares_x: int, squares_y: int, square_m: float, marker_m: float, dictionary_name: str,
+    T_world_board: ArrayLike, margin_m: float | None = None,
+) -> TexturedPlane:
+    """A ChArUco board laid out exactly as cv2.aruco.CharucoBoard, with a white margin
+    (default half a square). The plane frame is the board centre, x right, y up."""
+    layout = textures.charuco_texture(
+        squares_x, squares_y, square_m, marker_m, dictionary_name,
+        square_m / 2.0 if margin_m is None else margin_m,
+    )
+    return TexturedPlane(
+        layout.texture, layout.width_m, layout.height_m, np.asarray(T_world_board, dtype=float)
+    )
+
+
+def charuco_board_to_plane(squares_x: int, squares_y: int, square_m: float) -> Array:
+    """T_plane_board: OpenCV's ChArUco board frame (top-left corner, y down, z into the
+    board) in the plane frame of `charuco_plane`."""
+    R = np.diag([1.0, -1.0, -1.0])
+    return make_transform(R, [-squares_x * square_m / 2.0, squares_y * square_m / 2.0, 0.0])
+
+
+def charuco_corners_world(
+    squares_x: int, squares_y: int, square_m: float, T_world_board: ArrayLike
+) -> Array:
+    """Chessboard corners (N, 3) in the world, indexed by OpenCV's ChArUco corner id."""
+    j, i = np.meshgrid(np.arange(1, squares_x), np.arange(1, squares_y))
+    board = np.column_stack([j.ravel() * square_m, i.ravel() * square_m, np.zeros(j.size)])
+    T = np.asarray(T_world_board, dtype=float) @ charuco_board_to_plane(
+        squares_x, squares_y, square_m
+    )
+    return transform_points(T, board)
+
+
+def project_world_points(
+    camera: CameraModel, T_cam_world: ArrayLike, points_world: ArrayLike
+) -> Array:
+    """Pixels (N, 2) of world points (N, 3), with the camera's distortion."""
+    points = np.asarray(points_world, dtype=float).reshape(-1, 3)
+    return camera.project_points(transform_points(T_cam_world, points))
+
+
+# --- camera rays ---------------------------------------------------------------------------
+
+
+@functools.lru_cache(maxsize=4)
+def _centre_map(camera_key: tuple) -> np.ndarray:
+    """Normalised coordinates (H+2, W+2, 2) at pixel centres -1..W, -1..H (one-pixel border)."""
+    camera = _camera_from_key(camera_key)
+    u, v = np.meshgrid(
+        np.arange(-1, camera.width + 1, dtype=float), np.arange(-1, camera.height + 1, dtype=float)
+    )
+    xy = camera.undistort_to_normalized(np.column_stack([u.ravel(), v.ravel()]))
+    return xy.reshape(camera.height + 2, camera.width + 2, 2)
+
+
+def _camera_key(camera: CameraModel) -> tuple:
+    return (
+        camera.width, camera.height, tuple(camera.K.ravel()), tuple(camera.dist.ravel()),
+        camera.distortion_model,
+    )
+
+
+def _camera_from_key(key: tuple) -> CameraModel:
+    width, height, K, dist, model = key
+    return CameraModel(width, height, np.reshape(K, (3, 3)), np.asarray(dist), model)
+
+
+def _interpolate_rays(centre_map: np.ndarray, u: np.ndarray, v: np.ndarray) -> tuple:
+    """Bilinear normalised coordinates at sub-pixel positions u, v in [-0.5, W-0.5]."""
+    gu, gv = u + 1.0, v + 1.0
+    iu = np.clip(np.floor(gu).astype(np.intp), 0, centre_map.shape[1] - 2)
+    iv = np.clip(np.floor(gv).astype(np.intp), 0, centre_map.shape[0] - 2)
+    fu, fv = (gu - iu)[..., None], (gv - iv)[..., None]
+    top = centre_map[iv, iu] * (1.0 - fu) + centre_map[iv, iu + 1] * fu
+    bottom = centre_map[iv + 1, iu] * (1.0 - fu) + centre_map[iv + 1, iu + 1] * fu
+    xy = top * (1.0 - fv) + bottom * fv
+    return xy[..., 0], xy[..., 1]
+
+
+@functools.lru_cache(maxsize=4)
+def _grid_map(camera_key: tuple, s: int) -> tuple[np.ndarray, np.ndarray]:
+    """float32 normalised coordinates on the regular s x s sample grid of every pixel."""
+    width, height = camera_key[0], camera_key[1]
+    centre = _centre_map(camera_key)
+    offsets = (np.arange(s) + 0.5) / s - 0.5
+    u = (np.arange(width)[:, None] + offsets).ravel()
+    v = (np.arange(height)[:, None] + offsets).ravel()
+    x, y = _interpolate_rays(centre, u[None, :], v[:, None])
+    return x.astype(np.float32), y.astype(np.float32)
+
+
+# --- casters: one per surface --------------------------------------------------------------
+
+
+class _Caster:
+    """A surface in camera-relative form: `cast` gives depth (inf on a miss) and colour."""
+
+    label: int
+    coplanar_wins: bool = False
+    bbox: tuple[int, int, int, int]  # u0, v0, u1, v1 (inclusive-exclusive) in pixels
+
+    def cast(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        raise NotImplementedError
+
+
+def _ray_in_frame(T_obj_cam: np.ndarray, x: np.ndarray, y: np.ndarray) -> tuple:
+    """Origin (3,) and direction components of the rays (x, y, 1) in an object frame."""
+    R, o = T_obj_cam[:3, :3], T_obj_cam[:3, 3]
+    dx = R[0, 0] * x + R[0, 1] * y + R[0, 2]
+    dy = R[1, 0] * x + R[1, 1] * y + R[1, 2]
+    dz = R[2, 0] * x + R[2, 1] * y + R[2, 2]
+    return o, dx, dy, dz
+
+
+def _bbox(camera: CameraModel, T_cam_obj: np.ndarray, outline_obj: np.ndarray, radius_max2: float
+          ) -> tuple[int, int, int, int]:
+    """Pixel box covering a convex outline (densely sampled), or the whole image when the
+    outline leaves the field of view (where the distortion polynomial is meaningless)."""
+    full = (0, 0, camera.width, camera.height)
+    p = transform_points(T_cam_obj, outline_obj)
+    if np.any(p[:, 2] <= 1e-6):
+        return full
+    xy = p[:, :2] / p[:, 2:]
+    if np.any((xy**2).sum(axis=1) > radius_max2):
+        return full
+    uv = camera.project_points(p)
+    margin = 2
+    u0, v0 = np.floor(uv.min(axis=0)).astype(int) - margin
+    u1, v1 = np.ceil(uv.max(axis=0)).astype(int) + margin + 1
+    return (
+        int(np.clip(u0, 0, camera.width)), int(np.clip(v0, 0, camera.height)),
+        int(np.clip(u1, 0, camera.width)), int(np.clip(v1, 0, camera.height)),
+    )
+
+
+def _densify(polyline: np.ndarray, per_edge: int = 12) -> np.ndarray:
+    """Points along the closed polyline's edges (so curved projected edges stay inside)."""
+    a, b = polyline, np.roll(polyline, -1, axis=0)
+    f = np.linspace(0.0, 1.0, per_edge, endpoint=False)[None, :, None]
+    return (a[:, None] + (b - a)[:, None] * f).reshape(-1, polyline.shape[1])
+
+
+class _PlaneCaster(_Caster):
+    coplanar_wins = True
+
+    def __init__(self, plane: TexturedPlane, T_world_plane: np.ndarray, label: int,
+                 T_cam_world: np.ndarray, lighting: Lighting) -> None:
+        T_cam_plane = T_cam_world @ T_world_plane
+        self.T_plane_cam = invert_transform(T_cam_plane)
+        self.T_cam_plane = T_cam_plane
+        self.label = label
+        self.half = (plane.width_m / 2.0, plane.height_m / 2.0)
+        tex = plane.texture
+        tex = np.repeat(tex[..., None], 3, axis=2) if tex.ndim == 2 else tex
+        self.texture = tex.astype(np.float32) / 255.0
+        normal = T_world_plane[:3, 2]
+        front = self.T_plane_cam[2, 3] > 0.0
+        self.front = front
+        self.shade = float(lighting.shade((normal if front else -normal)[None])[0])
+
+    def outline(self) -> np.ndarray:
+        w, h = self.half
+        return _densify(np.array([[-w, -h, 0.0], [w, -h, 0.0], [w, h, 0.0], [-w, h, 0.0]]))
+
+    def cast(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        o, dx, dy, dz = _ray_in_frame(self.T_plane_cam, x, y)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = -o[2] / dz
+        px, py = o[0] + t * dx, o[1] + t * dy
+        w, h = self.half
+        hit = (t > 0.0) & (np.abs(px) <= w) & (np.abs(py) <= h)
+        depth = np.where(hit, t, np.inf)
+        rows, cols = self.texture.shape[:2]
+        c = np.clip(np.floor((px[hit] + w) / (2.0 * w) * cols).astype(np.intp), 0, cols - 1)
+        r = np.clip(np.floor((h - py[hit]) / (2.0 * h) * rows).astype(np.intp), 0, rows - 1)
+        colour = np.zeros((*x.shape, 3), np.float32)
+        if self.front:
+            colour[hit] = self.texture[r, c] * self.shade
+        else:
+            colour[hit] = BACK_FACE_REFLECTANCE * self.shade
+        return depth, colour
+
+
+class _PrismCaster(_Caster):
+    def __init__(self, prism: Prism, label: int, T_cam_world: np.ndarray, lighting: Lighting
+                 ) -> None:
+        poly = np.asarray(prism.polygon_m, dtype=float).reshape(-1, 2)
+        if len(poly) < 3 or prism.height_m <= 0:
+            raise UserError("prism: expected a polygon of >= 3 vertices and height_m > 0")
+        area2 = np.sum(poly[:, 0] * np.roll(poly[:, 1], -1) - np.roll(poly[:, 0], -1) * poly[:, 1])
+        if area2 < 0:  # clockwise: reverse, so outward side normals are (ey, -ex)
+            poly = poly[::-1]
+        self.poly, self.h = poly, float(prism.height_m)
+        T_cam_prism = T_cam_world @ prism.T_world_prism
+        self.T_cam_prism = T_cam_prism
+        self.T_prism_cam = invert_transform(T_cam_prism)
+        self.label = label
+        edges = np.roll(poly, -1, axis=0) - poly
+        self.edges = edges
+        side_normals = np.column_stack([edges[:, 1], -edges[:, 0], np.zeros(len(poly))])
+        side_normals /= np.linalg.norm(side_normals, axis=1, keepdims=True)
+        normals_local = np.vstack([[0.0, 0.0, 1.0], [0.0, 0.0, -1.0], side_normals])
+        normals_world = normals_local @ prism.T_world_prism[:3, :3].T
+        base = np.asarray(prism.colour_bgr, dtype=np.float32)[::1] / 255.0
+        self.face_colours = (lighting.shade(normals_world)[:, None] * base).astype(np.float32)
+
+    def outline(self) -> np.ndarray:
+        ring = _densify(self.poly)
+        return np.vstack([np.column_stack([ring, np.zeros(len(ring))]),
+                          np.column_stack([ring, np.full(len(ring), self.h)])])
+
+    def _inside(self, px: np.ndarray, py: np.ndarray) -> np.ndarray:
+        """Even-odd point-in-polygon test, vectorised over points."""
+        inside = np.zeros(px.shape, dtype=bool)
+        a, b = self.poly, np.roll(self.poly, -1, axis=0)
+        for (ax, ay), (bx, by) in zip(a, b, strict=True):
+            crosses = (ay > py) != (by > py)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                x_cross = ax + (py - ay) * (bx - ax) / (by - ay)
+            inside ^= crosses & (px < x_cross)
+        return inside
+
+    def cast(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        o, dx, dy, dz = _ray_in_frame(self.T_prism_cam, x, y)
+        best = np.full(x.shape, np.inf)
+        face = np.zeros(x.shape, dtype=np.intp)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            for index, z_face in ((0, self.h), (1, 0.0)):
+                t = (z_face - o[2]) / dz
+                ok = (t > 0.0) & (t < best)
+                ok &= self._inside(o[0] + t * dx, o[1] + t * dy)
+                best = np.where(ok, t, best)
+                face = np.where(ok, index, face)
+            for k, ((px0, py0), (ex, ey)) in enumerate(zip(self.poly, self.edges, strict=True)):
+                nx, ny = ey, -ex
+                t = (nx * (px0 - o[0]) + ny * (py0 - o[1])) / (nx * dx + ny * dy)
+                hx, hy, hz = o[0] + t * dx, o[1] + t * dy, o[2] + t * dz
+                s = ((hx - px0) * ex + (hy - py0) * ey) / (ex * ex + ey * ey)
+                ok = (t > 0.0) & (t < best) & (s >= 0.0) & (s <= 1.0) & (hz >= 0) & (hz <= self.h)
+                best = np.where(ok, t, best)
+                face = np.where(ok, 2 + k, face)
+        colour = self.face_colours[face]
+        colour[~np.isfinite(best)] = 0.0
+        return best, colour
+
+
+class _TableSampler:
+    """The table plane z = 0 through a homography from normalised coordinates to texels."""
+
+    def __init__(self, table: Table, T_cam_world: np.ndarray, lighting: Lighting) -> None:
+        G = T_cam_world[:3][:, [0, 1, 3]]  # (X, Y, 1) on z = 0 -> camera point
+        G_inv = np.linalg.inv(G)
+        rows, cols = table.texture.shape[:2]
+        cx, cy = table.centre_xy_m
+        to_texel = np.array([
+            [1.0 / table.texel_m, 0.0, cols / 2.0 - 0.5 - cx / table.texel_m],
+            [0.0, -1.0 / table.texel_m, rows / 2.0 - 0.5 + cy / table.texel_m],
+            [0.0, 0.0, 1.0],
+        ])
+        self.M = to_texel @ G_inv  # normalised (x, y, 1) -> texel (c, r, 1) * (1 / depth)
+        shade = float(lighting.shade(np.array([[0.0, 0.0, 1.0]]))[0])
+        tex = table.texture
+        tex = np.repeat(tex[..., None], 3, axis=2) if tex.ndim == 2 else tex
+        self.texture = (tex.astype(np.float32) * (shade / 255.0)).astype(np.float32)
+
+    def inverse_depth(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        M = self.M
+        return M[2, 0] * x + M[2, 1] * y + M[2, 2]
+
+    def sample(self, x: np.ndarray, y: np.ndarray, background: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray]:
+        """Depth (inf on a miss) and bilinear colour at rays (x, y, 1), any 2D shape."""
+        M = self.M.astype(x.dtype)
+        w = M[2, 0] * x + M[2, 1] * y + M[2, 2]
+        hit = w > 1e-9
+        with np.errstate(divide="ignore", invalid="ignore"):
+            inv = np.where(hit, 1.0 / w, 0.0).astype(x.dtype)
+        map_c = ((M[0, 0] * x + M[0, 1] * y + M[0, 2]) * inv).astype(np.float32)
+        map_r = ((M[1, 0] * x + M[1, 1] * y + M[1, 2]) * inv).astype(np.float32)
+        flat = map_c.ndim == 1
+        if flat:  # remap needs 2D maps shorter than 32767 in each direction
+            n = map_c.size
+            width = 4096
+            pad = (-n) % width
+            map_c = np.pad(map_c, (0, pad)).reshape(-1, width)
+            map_r = np.pad(map_r, (0, pad)).reshape(-1, width)
+        colour = cv2.remap(self.texture, map_c, map_r, cv2.INTER_LINEAR,
+                           borderMode=cv2.BORDER_REFLECT_101)
+        if flat:
+            colour = colour.reshape(-1, 3)[: x.size]
+        colour = colour.reshape((*x.shape, 3))
+        colour[~hit] = background
+        depth = np.where(hit, inv, np.inf)
+        return depth, colour
+
+
+# --- rendering ------------------------------------------------------------------------------
+
+
+def _casters(scene: Scene, camera: CameraModel, T_cam_world: np.ndarray, radius_max2: float
+             ) -> list[_Caster]:
+    casters: list[_Caster] = []
+    label = 1
+    for prism in scene.prisms:
+        casters.append(_PrismCaster(prism, label, T_cam_world, scene.lighting))
+        label += 1
+    tops = []
+    for plane in scene.planes:
+        casters.append(_PlaneCaster(plane, plane.T_world_plane, label, T_cam_world,
+                                    scene.lighting))
+        label += 1
+    for prism in scene.prisms:
+        if prism.top_texture is not None:
+            T_world_top = (
+                prism.T_world_prism @ make_transform(np.eye(3), [0.0, 0.0, prism.height_m])
+                @ prism.top_texture.T_world_plane
+            )
+            tops.append(_PlaneCaster(prism.top_texture, T_world_top, label, T_cam_world,
+                                     scene.lighting))
+            label += 1
+    casters.extend(tops)
+    for caster in casters:
+        T_cam_obj = caster.T_cam_plane if isinstance(caster, _PlaneCaster) else caster.T_cam_prism
+        caster.bbox = _bbox(camera, T_cam_obj, caster.outline(), radius_max2)
+    return casters
+
+
+def _closer(t_new: np.ndarray, t_best: np.ndarray, coplanar_wins: bool) -> np.ndarray:
+    if coplanar_wins:
+        return np.isfinite(t_new) & (t_new <= t_best * (1.0 + COPLANAR_TOLERANCE))
+    return t_new < t_best
+
+
+def _stratified_offsets(s: int, count: int) -> tuple[np.ndarray, np.ndarray]:
+    """(count, s*s) sub-pixel offsets in [-0.5, 0.5): one jittered sample per s x s stratum,
+    jitter fixed (seeded) so renders are deterministic."""
+    rng = np.random.default_rng(12345)
+    base = np.arange(s) / s - 0.5
+    gu, gv = np.meshgrid(base, base)
+    ju = rng.random((count, s * s)) / s
+    jv = rng.random((count, s * s)) / s
+    return gu.ravel()[None] + ju, gv.ravel()[None] + jv
+
+
+def _centre_pass(casters, centre_xy, depth, labels, colour) -> None:
+    """Nearest hit at pixel centres, object by object inside each one's pixel box."""
+    for caster in casters:
+        u0, v0, u1, v1 = caster.bbox
+        if u1 <= u0 or v1 <= v0:
+            continue
+        x = centre_xy[v0 + 1 : v1 + 1, u0 + 1 : u1 + 1, 0]
+        y = centre_xy[v0 + 1 : v1 + 1, u0 + 1 : u1 + 1, 1]
+        t, c = caster.cast(x, y)
+        win = _closer(t, depth[v0:v1, u0:u1], caster.coplanar_wins)
+        depth[v0:v1, u0:u1][win] = t[win]
+        labels[v0:v1, u0:u1][win] = caster.label
+        colour[v0:v1, u0:u1][win] = c[win]
+
+
+def _edge_pixels(labels: np.ndarray, colour: np.ndarray) -> np.ndarray:
+    """Pixels whose 3x3 neighbourhood holds another surface, or another colour of an object."""
+    flagged = np.zeros(labels.shape, dtype=bool)
+    is_object = labels >= 1
+    H, W = labels.shape
+    for dv, du in ((0, 1), (1, 0), (1, 1), (1, -1)):
+        a = (slice(0, H - dv), slice(max(0, -du), W - max(0, du)))
+        b = (slice(dv, H), slice(max(0, du), W - max(0, -du)))
+        diff = labels[a] != labels[b]
+        obj = is_object[a] | is_object[b]
+        diff |= obj & (np.abs(colour[a] - colour[b]).max(axis=-1) > UNIFORM_TOLERANCE)
+        flagged[a] |= diff
+        flagged[b] |= diff
+    return flagged
+
+
+def _supersample_pass(casters, table, centre_map, pixels_vu, s, background) -> np.ndarray:
+    """Box-filtered colour (K, 3) of the given pixels from s*s stratified rays each."""
+    out = np.empty((len(pixels_vu), 3), np.float32)
+    per_chunk = max(1, CHUNK_RAYS // (s * s))
+    for start in range(0, len(pixels_vu), per_chunk):
+        vu = pixels_vu[start : start + per_chunk]
+        du, dv = _stratified_offsets(s, len(vu))
+        u = vu[:, 1:2] + du
+        v = vu[:, 0:1] + dv
+        x, y = _interpolate_rays(centre_map, u, v)
+        if table is not None:
+            best, colour = table.sample(x, y, background)
+        else:
+            best = np.full(x.shape, np.inf)
+            colour = np.broadcast_to(background, (*x.shape, 3)).astype(np.float32)
+        for caster in casters:
+            u0, v0, u1, v1 = caster.bbox
+            rows = (vu[:, 1] >= u0) & (vu[:, 1] < u1) & (vu[:, 0] >= v0) & (vu[:, 0] < v1)
+            if not rows.any():
+                continue
+            t, c = caster.cast(x[rows], y[rows])
+            win = _closer(t, best[rows], caster.coplanar_wins)
+            sub_best, sub_colour = best[rows], colour[rows]
+            sub_best[win] = t[win]
+            sub_colour[win] = c[win]
+            best[rows], colour[rows] = sub_best, sub_colour
+        out[start : start + len(vu)] = colour.mean(axis=1)
+    return out
+
+
+def render(
+    scene: Scene, camera: CameraModel, T_cam_world: ArrayLike, effects: Effects | None = None,
+    rng: np.random.Generator | None = None, supersample: int = 6, table_supersample: int = 2,
+) -> RenderedImage:
+    """Ray-cast the scene through the camera (with its distortion), then apply the effects.
+
+    `rng` drives the noise (default: a generator seeded with 0, so renders are repeatable).
+    """
+    if supersample < 1 or table_supersample < 1:
+        raise UserError("supersample and table_supersample must be >= 1")
+    effects = effects or Effects()
+    T_cam_world = np.asarray(T_cam_world, dtype=float)
+    key = _camera_key(camera)
+    centre_map = _centre_map(key)
+    border = np.concatenate([centre_map[0], centre_map[-1], centre_map[:, 0], centre_map[:, -1]])
+    radius_max2 = float((border**2).sum(axis=1).max())
+    H, W = camera.height, camera.width
+    background = np.asarray(scene.background_bgr, np.float32) / 255.0
+    table = None if scene.table is None else _TableSampler(scene.table, T_cam_world,
+                                                           scene.lighting)
+
+    # Table and background: regular supersampling grid, bilinear texture.
+    if table is not None:
+        gx, gy = _grid_map(key, table_supersample)
+        _, grid_colour = table.sample(gx, gy, background)
+        base = cv2.resize(grid_colour, (W, H), interpolation=cv2.INTER_AREA)
+        inverse = table.inverse_depth(centre_map[1:-1, 1:-1, 0], centre_map[1:-1, 1:-1, 1])
+        hit = inverse > 1e-9
+        depth = np.where(hit, 1.0 / np.where(hit, inverse, 1.0), np.inf)
+        labels = np.where(hit, 0, -1).astype(np.int32)
+    else:
+        base = np.broadcast_to(background, (H, W, 3)).astype(np.float32)
+        depth = np.full((H, W), np.inf)
+        labels = np.full((H, W), -1, np.int32)
+
+    casters = _casters(scene, camera, T_cam_world, radius_max2)
+    colour = base.copy()
+    _centre_pass(casters, centre_map, depth, labels, colour)
+    if casters:
+        pixels_vu = np.argwhere(_edge_pixels(labels, colour))
+        if len(pixels_vu):
+            colour[pixels_vu[:, 0], pixels_vu[:, 1]] = _supersample_pass(
+                casters, table, centre_map, pixels_vu, supersample, background
+            )
+    image = apply_effects(colour, camera, scene.lighting, effects, rng)
+    return RenderedImage(image, depth, labels)
+
+
+def apply_effects(
+    radiance_bgr: np.ndarray, camera: CameraModel, lighting: Lighting, effects: Effects,
+    rng: np.random.Generator | None = None,
+) -> np.ndarray:
+    """Lighting gains and camera effects on a float reflectance image -> uint8 BGR."""
+    gain = np.asarray(lighting.colour_temperature_gain_bgr, np.float32) * np.float32(
+        lighting.brightness * effects.exposure
+    )
+    image = radiance_bgr * gain
+    if effects.vignetting:
+        H, W = image.shape[:2]
+        cx, cy = camera.K[0, 2], camera.K[1, 2]
+        r2_max = max(cx**2, (W - 1 - cx) ** 2) + max(cy**2, (H - 1 - cy) ** 2)
+        u = ((np.arange(W, dtype=np.float32) - cx) ** 2)[None, :]
+        v = ((np.arange(H, dtype=np.float32) - cy) ** 2)[:, None]
+        image = image * (1.0 - np.float32(effects.vignetting) * (u + v) / np.float32(r2_max))[
+            ..., None
+        ]
+    if effects.blur_sigma_px > 0:
+        image = cv2.GaussianBlur(image, (0, 0), effects.blur_sigma_px)
+    span = np.float32(effects.white_level - effects.black_level)
+    image = np.float32(effects.black_level) + span * image
+    if effects.noise_std > 0:
+        rng = rng if rng is not None else np.random.default_rng(0)
+        image = image + rng.standard_normal(image.shape, dtype=np.float32) * np.float32(
+            effects.noise_std
+        )
+    out = np.clip(np.rint(image), 0, 255).astype(np.uint8)
+    if effects.jpeg_quality is not None:
+        ok, data = cv2.imencode(".jpg", out, [cv2.IMWRITE_JPEG_QUALITY, int(effects.jpeg_quality)])
+        if not ok:
+            raise UserError(f"jpeg_quality {effects.jpeg_quality}: OpenCV could not encode")
+        out = cv2.imdecode(data, cv2.IMREAD_COLOR)
+    return out
