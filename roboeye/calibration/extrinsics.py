@@ -17,6 +17,7 @@ import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from roboeye.calibration.patterns import square_corners
 from roboeye.camera_model import CameraModel
 from roboeye.errors import CalibrationFileError, UserError
 from roboeye.geometry import (
@@ -67,9 +68,7 @@ class LayoutMarker:
 
     def corners_world(self) -> Array:
         """(4, 3) corners TL, TR, BR, BL (marker frame: x right, y up, z out of the face)."""
-        h = self.length_m / 2.0
-        corners_marker = np.array([[-h, h, 0.0], [h, h, 0.0], [h, -h, 0.0], [-h, -h, 0.0]])
-        return transform_points(self.T_world_marker, corners_marker)
+        return transform_points(self.T_world_marker, square_corners(self.length_m))
 
 
 @dataclass(frozen=True)

@@ -115,5 +115,25 @@ def opencv_dictionary(name: str) -> cv2.aruco.Dictionary:
     return cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, key))
 
 
+def square_corners(length_m: float) -> Array:
+    """Marker corners TL, TR, BR, BL in the marker frame (x right, y up, z out)."""
+    h = length_m / 2.0
+    return np.array([[-h, h, 0.0], [h, h, 0.0], [h, -h, 0.0], [-h, -h, 0.0]])
+
+
 def to_gray(image: np.ndarray) -> np.ndarray:
     return image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+
+
+def detect_markers(
+    image: np.ndarray, dictionary: str, method: str = "opencv"
+) -> dict[int, Array]:
+    """Corners (4, 2) TL, TR, BR, BL of every marker found, by id."""
+    detector = cv2.aruco.ArucoDetector(opencv_dictionary(dictionary))
+    corners, ids, _ = detector.detectMarkers(to_gray(image))
+    if ids is None:
+        return {}
+    return {
+        int(marker_id): np.asarray(c, dtype=float).reshape(4, 2)
+        for marker_id, c in zip(np.asarray(ids).reshape(-1), corners, strict=True)
+    }

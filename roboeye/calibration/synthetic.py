@@ -10,6 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from roboeye.calibration.patterns import square_corners
 from roboeye.calibration.robot_camera import PoseObservation
 from roboeye.camera_model import CameraModel
 from roboeye.geometry import invert_transform, make_transform, transform_points
@@ -29,12 +30,6 @@ def look_at(eye_world: ArrayLike, target_world: ArrayLike, up_world: ArrayLike =
     x /= np.linalg.norm(x)
     y = np.cross(z, x)
     return invert_transform(make_transform(np.column_stack([x, y, z]), eye))
-
-
-def square_corners(length_m: float) -> Array:
-    """Marker corners TL, TR, BR, BL in the marker frame (x right, y up, z out)."""
-    h = length_m / 2.0
-    return np.array([[-h, h, 0.0], [h, h, 0.0], [h, -h, 0.0], [-h, -h, 0.0]])
 
 
 @dataclass(frozen=True)

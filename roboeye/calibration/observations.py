@@ -1,0 +1,134 @@
+"""The observations file of `roboeye calibrate robot` / `joint-offsets` (JSON).
+
+    {
+      "mount": "fixed",                 # "fixed" camera + marker on the gripper (default),
+                                        # or "wrist" camera + marker fixed in the world
+      "marker": {"dictionary": "DICT_4X4_50", "id": 7, "length_mm": 40},
+      "poses": [
+        {"servo_deg": [90, 80, 100, 95, 90], "image": "pose_00.png"},
+        {"joints_deg": [0, -10, 10, 5, 0],
+         "corners_px": [[812.4, 400.1], [860.2, 398.7], [861.0, 446.3], [811.9, 447.5]]}
+      ]
+    }
+
+Per pose: the joint readings as servo degrees (what the firmware reports; converted with the
+robot profile) or as DH joint angles in degrees, and either an image (path relative to the
+file) in which the marker is detected, or the marker's four corners TL, TR, BR, BL in pixels.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from roboeye.calibration.patterns import detect_markers, square_corners
+from roboeye.calibration.robot_camera import PoseObservation
+from roboeye.errors import CalibrationFileError
+from roboeye.profiles import RobotProfile, servo_deg_to_joints
+
+
+@dataclass(frozen=True)
+class ObservationSet:
+    mount: str
+    dictionary: str
+    marker_id: int
+    marker_length_m: float
+    observations: list[PoseObservation]
+    skipped: list[str]  # poses whose marker was not found, with the reason
+
+
+def load_observations(
+    path: str | os.PathLike[str],
+    profile: RobotProfile,
+    image_size: tuple[int, int],
+    detect: Callable[[np.ndarray, str], dict[int, np.ndarray]] = detect_markers,
+) -> ObservationSet:
+    """Parse the file, detect the marker in its images and convert the joint readings."""
+    file = Path(path)
+    try:
+        doc = json.loads(file.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise CalibrationFileError(f"{file}: observations file not found") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
+        raise CalibrationFileError(f"{file}: not valid JSON ({error})") from None
+    if not isinstance(doc, dict):
+        raise CalibrationFileError(f"{file}: expected a JSON object")
+    mount = doc.get("mount", "fixed")
+    if mount not in ("fixed", "wrist"):
+        raise CalibrationFileError(f"{file}: mount {mount!r}, expected 'fixed' or 'wrist'")
+    marker = doc.get("marker")
+    try:
+        dictionary = str(marker["dictionary"])
+        marker_id = int(marker["id"])
+        length_m = float(marker["length_mm"]) / 1e3
+    except (TypeError, KeyError, ValueError):
+        raise CalibrationFileError(
+            f"{file}: field 'marker' needs dictionary, id and length_mm"
+        ) from None
+    poses = doc.get("poses")
+    if not isinstance(poses, list) or not poses:
+        raise CalibrationFileError(f"{file}: field 'poses' must be a non-empty list")
+    corners_marker = square_corners(length_m)
+    observations, skipped = [], []
+    for index, pose in enumerate(poses):
+        where = f"{file}: poses[{index}]"
+        joints = _joints(where, pose, profile)
+        pixels = _corners(where, file.parent, pose, dictionary, marker_id, image_size, detect)
+        if isinstance(pixels, str):
+            skipped.append(f"poses[{index}]: {pixels}")
+            continue
+        observations.append(PoseObservation(joints, corners_marker, pixels))
+    return ObservationSet(mount, dictionary, marker_id, length_m, observations, skipped)
+
+
+def _joints(where: str, pose: object, profile: RobotProfile) -> np.ndarray:
+    if not isinstance(pose, dict):
+        raise CalibrationFileError(f"{where}: expected an object")
+    key = "servo_deg" if "servo_deg" in pose else "joints_deg"
+    try:
+        values = np.asarray(pose[key], dtype=float)
+    except KeyError:
+        raise CalibrationFileError(f"{where}: needs 'servo_deg' or 'joints_deg'") from None
+    except (TypeError, ValueError):
+        raise CalibrationFileError(f"{where}: '{key}' must be a list of numbers") from None
+    if values.shape != (profile.n_joints,) or not np.all(np.isfinite(values)):
+        raise CalibrationFileError(
+            f"{where}: '{key}' has {values.size} values, robot {profile.name} has "
+            f"{profile.n_joints} joints"
+        )
+    return servo_deg_to_joints(profile, values) if key == "servo_deg" else np.radians(values)
+
+
+def _corners(
+    where: str, base: Path, pose: dict, dictionary: str, marker_id: int,
+    image_size: tuple[int, int], detect: Callable[[np.ndarray, str], dict[int, np.ndarray]],
+) -> np.ndarray | str:
+    if "corners_px" in pose:
+        try:
+            corners = np.asarray(pose["corners_px"], dtype=float)
+        except (TypeError, ValueError):
+            raise CalibrationFileError(f"{where}: corners_px must be numbers") from None
+        if corners.shape != (4, 2) or not np.all(np.isfinite(corners)):
+            raise CalibrationFileError(f"{where}: corners_px must be 4 [x, y] pairs")
+        return corners
+    if "image" not in pose:
+        raise CalibrationFileError(f"{where}: needs 'image' or 'corners_px'")
+    image_path = base / str(pose["image"])
+    image = cv2.imread(str(image_path), cv2.IMREAD_COLOR)
+    if image is None:
+        raise CalibrationFileError(f"{image_path}: cannot read the image (missing or corrupt)")
+    if (image.shape[1], image.shape[0]) != image_size:
+        raise CalibrationFileError(
+            f"{image_path}: image is {image.shape[1]}x{image.shape[0]}, the camera file says "
+            f"{image_size[0]}x{image_size[1]}"
+        )
+    found = detect(image, dictionary)
+    if marker_id not in found:
+        return f"marker {marker_id} not found in {image_path.name}"
+    return found[marker_id]
