@@ -9,7 +9,7 @@ Anti-aliasing without bias: the table, whose texture is smooth, is sampled on a 
 `table_supersample` grid with bilinear texture lookups and box-averaged. Planes and prisms
 are first cast at pixel centres; pixels whose 3x3 neighbourhood is uniform (same object,
 same colour) take that colour, which is exact for straight edges; every other pixel is
-re-cast with `supersample`^2 stratified jittered rays covering the pixel's square (OpenCV
+re-cast with `supersample`^2 multi-jittered rays covering the pixel's square (OpenCV
 convention: the centre of pixel (u, v) is (u, v), its area [u-0.5, u+0.5] x [v-0.5, v+0.5])
 and box-averaged, so an edge's rendered 50 % crossing is where the geometry puts it.
 
@@ -557,14 +557,19 @@ def _closer(t_new: np.ndarray, t_best: np.ndarray, coplanar_wins: bool) -> np.nd
 
 
 def _stratified_offsets(s: int, count: int) -> tuple[np.ndarray, np.ndarray]:
-    """(count, s*s) sub-pixel offsets in [-0.5, 0.5): one jittered sample per s x s stratum,
-    jitter fixed (seeded) so renders are deterministic."""
+    """(count, s*s) sub-pixel offsets in [-0.5, 0.5): correlated multi-jittered samples
+    (Kensler 2013), one per cell of an s x s grid and one per column and per row of the
+    s^2 x s^2 fine grid, so an axis-aligned edge's coverage is exact to 1/s^2. The
+    permutations and jitter are seeded, so renders are deterministic."""
     rng = np.random.default_rng(12345)
-    base = np.arange(s) / s - 0.5
-    gu, gv = np.meshgrid(base, base)
-    ju = rng.random((count, s * s)) / s
-    jv = rng.random((count, s * s)) / s
-    return gu.ravel()[None] + ju, gv.ravel()[None] + jv
+    perm_u = np.argsort(rng.random((count, s)), axis=1)  # fine column for each cell row j
+    perm_v = np.argsort(rng.random((count, s)), axis=1)  # fine row for each cell column i
+    j, i = np.meshgrid(np.arange(s), np.arange(s), indexing="ij")
+    i, j = i.ravel(), j.ravel()
+    ju, jv = rng.random((count, s * s)), rng.random((count, s * s))
+    u = (i[None] + (perm_u[:, j] + ju) / s) / s - 0.5
+    v = (j[None] + (perm_v[:, i] + jv) / s) / s - 0.5
+    return u, v
 
 
 def _centre_pass(casters, centre_xy, depth, labels, colour) -> None:

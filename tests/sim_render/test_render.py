@@ -39,8 +39,8 @@ def test_black_square_area_and_centroid_match_projection(offset):
     width_px = corners[:, 0].max() - corners[:, 0].min()
     height_px = corners[:, 1].max() - corners[:, 1].min()
     rows = np.arange(int(corners[:, 1].min()) + 2, int(corners[:, 1].max()) - 1)
-    # Per row: uint8 rounding and 64 jittered rays per pixel; averaged: no bias.
-    assert darkness[rows].sum(axis=1) == pytest.approx(width_px, abs=0.06)
+    # Per row: uint8 rounding and 64 multi-jittered rays per pixel; averaged: no bias.
+    assert darkness[rows].sum(axis=1) == pytest.approx(width_px, abs=0.025)
     assert darkness[rows].sum(axis=1).mean() == pytest.approx(width_px, abs=0.01)
     cols = np.arange(int(corners[:, 0].min()) + 2, int(corners[:, 0].max()) - 1)
     assert darkness[:, cols].sum(axis=0).mean() == pytest.approx(height_px, abs=0.01)
