@@ -1,0 +1,207 @@
+"""MarkerDetector: the one entry point for marker detection, whichever method runs it.
+
+method="roboeye": the RoboEye pipeline (extraction, refinement, matching), then sub-pixel
+corners and the pose (linear PnP + LM, both planar solutions). method="opencv":
+cv2.aruco.ArucoDetector + solvePnPGeneric(IPPE_SQUARE). Both return the same types, so the
+benchmark and the daemon can swap them. In a stream (successive detect() calls) the planar
+solution closest to a marker's previous pose is kept when it fits almost as well, so a
+face-on marker does not flip between the two; `reset_stream()` forgets the history.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from roboeye.camera_model import CameraModel
+from roboeye.errors import UserError
+from roboeye.vision.dictionary import Dictionary, load_dictionary
+from roboeye.vision.opencv_backend import OpenCVBackend, ippe_square_pose
+from roboeye.vision.params import RoboEyeParams
+from roboeye.vision.pose import MarkerPose, choose_with_previous, estimate_poses
+from roboeye.vision.roi_extraction import extract_rois
+from roboeye.vision.roi_matching import match_rois
+from roboeye.vision.roi_refinement import refine_rois
+from roboeye.vision.subpixel import Undistorter, refine_corners
+
+METHODS = ("roboeye", "opencv")
+
+
+@dataclass(frozen=True)
+class MarkerDetection:
+    marker_id: int
+    corners_px: NDArray[np.float64]  # (4, 2) TL, TR, BR, BL, OpenCV pixel convention
+    rvec: NDArray[np.float64] | None  # marker -> camera (None without camera/length)
+    tvec: NDArray[np.float64] | None  # metres
+    reprojection_error_px: float | None
+    alternative: tuple[NDArray[np.float64], NDArray[np.float64], float] | None
+    linear_reprojection_error_px: float | None = None  # the homography pose, before LM
+    hamming: int | None = None  # bits corrected when matching (roboeye method)
+
+
+@dataclass
+class DetectionResult:
+    markers: list[MarkerDetection]
+    timing_ms: dict[str, float]
+    roi_counts: dict[str, int] = field(default_factory=dict)
+
+
+def marker_lengths_from_profiles(
+    dir_or_path: str | os.PathLike[str] | None = None,
+) -> dict[int, float]:
+    """{marker id: outer border length in metres} from the object profiles."""
+    from roboeye.profiles import load_object_profiles
+
+    return {
+        obj.marker_id: obj.marker_length_m
+        for obj in load_object_profiles(dir_or_path).values()
+        if obj.marker_id is not None and obj.marker_length_m is not None
+    }
+
+
+def to_gray(image: NDArray) -> NDArray[np.uint8]:
+    image = np.asarray(image)
+    if image.ndim == 3 and image.shape[2] == 1:
+        image = image[:, :, 0]
+    if image.ndim == 3:
+        code = cv2.COLOR_BGRA2GRAY if image.shape[2] == 4 else cv2.COLOR_BGR2GRAY
+        image = cv2.cvtColor(image, code)
+    if image.ndim != 2:
+        raise UserError(f"image of shape {image.shape}: expected a grey or BGR image")
+    if image.dtype != np.uint8:
+        raise UserError(f"image of dtype {image.dtype}: expected 8-bit pixels")
+    return image
+
+
+class MarkerDetector:
+    """Detect markers of one dictionary; poses when a camera and lengths are given."""
+
+    def __init__(
+        self,
+        dictionary: str | os.PathLike[str] | Dictionary,
+        *,
+        method: str = "roboeye",
+        camera: CameraModel | None = None,
+        marker_length_m: float | Mapping[int, float] | None = None,
+        refinement: str = "subpix",
+        **params: object,
+    ) -> None:
+        """`refinement` is the OpenCV corner refinement (method="opencv" only); `params`
+        override RoboEyeParams fields (method="roboeye")."""
+        if method not in METHODS:
+            raise UserError(f"method {method!r}: expected one of {', '.join(METHODS)}")
+        self.dictionary = load_dictionary(dictionary)
+        self.method = method
+        self.camera = camera
+        self.params = RoboEyeParams.from_kwargs(**params)
+        self._backend = OpenCVBackend(self.dictionary, refinement) if method == "opencv" else None
+        if isinstance(marker_length_m, Mapping):
+            self._lengths: dict[int, float] = {int(k): float(v) for k, v in marker_length_m.items()}
+            self._default_length: float | None = None
+        else:
+            self._lengths = {}
+            self._default_length = None if marker_length_m is None else float(marker_length_m)
+        self._previous_R: dict[int, NDArray[np.float64]] = {}
+
+    def length_of(self, marker_id: int) -> float | None:
+        return self._lengths.get(marker_id, self._default_length)
+
+    def reset_stream(self) -> None:
+        self._previous_R.clear()
+
+    def detect(self, image: NDArray) -> DetectionResult:
+        start = time.perf_counter()
+        timing: dict[str, float] = {}
+        gray = to_gray(image)
+        if self._backend is not None:
+            corners, ids, ideal, counts = self._detect_opencv(gray, timing)
+        else:
+            corners, ids, ideal, counts = self._detect_roboeye(gray, timing)
+        t0 = time.perf_counter()
+        markers = self._poses(corners, ideal, ids)
+        timing["pose_estimation"] = (time.perf_counter() - t0) * 1e3
+        timing["total"] = (time.perf_counter() - start) * 1e3
+        counts["detected"] = len(markers)
+        return DetectionResult(markers, timing, counts)
+
+    def _detect_opencv(self, gray, timing):
+        t0 = time.perf_counter()
+        corners, ids = self._backend.detect(gray)
+        timing["detection"] = (time.perf_counter() - t0) * 1e3
+        return corners, [(int(i), None) for i in ids], None, {}
+
+    def _detect_roboeye(self, gray, timing):
+        p = self.params
+        t0 = time.perf_counter()
+        rois = extract_rois(gray, p)
+        t1 = time.perf_counter()
+        ordered = p.roi_extraction_method == "adaptth-moore"
+        quads = refine_rois(rois, p, gray.shape, ordered=ordered)
+        t2 = time.perf_counter()
+        matches = match_rois(gray, quads, self.dictionary, p)
+        t3 = time.perf_counter()
+        corners = np.stack([m.corners_px for m in matches]) if matches else np.zeros((0, 4, 2))
+        if p.subpixel and len(corners):
+            corners, ideal, _ = refine_corners(
+                gray, corners, self.dictionary.marker_size + 2, self.camera
+            )
+        else:
+            ideal = Undistorter(self.camera).undistort(corners)
+        t4 = time.perf_counter()
+        timing.update(
+            roi_extraction=(t1 - t0) * 1e3,
+            roi_refinement=(t2 - t1) * 1e3,
+            roi_matching=(t3 - t2) * 1e3,
+            subpixel=(t4 - t3) * 1e3,
+        )
+        counts = {"extracted": len(rois), "refined": len(quads), "matched": len(matches)}
+        return corners, [(m.marker_id, m.hamming) for m in matches], ideal, counts
+
+    def _poses(self, corners, ideal, ids) -> list[MarkerDetection]:
+        lengths = [self.length_of(marker_id) for marker_id, _ in ids]
+        with_pose = [i for i, length in enumerate(lengths) if length and self.camera is not None]
+        poses: dict[int, MarkerPose] = {}
+        if with_pose and self._backend is not None:
+            poses = {i: ippe_square_pose(self.camera, corners[i], lengths[i]) for i in with_pose}
+        elif with_pose:
+            solved = estimate_poses(
+                self.camera,
+                corners[with_pose],
+                ideal[with_pose],
+                np.array([lengths[i] for i in with_pose]),
+                self.params.lm_iterations,
+            )
+            poses = dict(zip(with_pose, solved, strict=True))
+        out = []
+        for i, (marker_id, hamming) in enumerate(ids):
+            pose = poses.get(i)
+            if pose is None:
+                out.append(
+                    MarkerDetection(
+                        marker_id, corners[i].copy(), None, None, None, None, hamming=hamming
+                    )
+                )
+                continue
+            chosen, other = choose_with_previous(
+                pose, self._previous_R.get(marker_id), self.params.ambiguity_ratio
+            )
+            self._previous_R[marker_id] = chosen.R
+            out.append(
+                MarkerDetection(
+                    marker_id,
+                    corners[i].copy(),
+                    chosen.rvec,
+                    chosen.t.copy(),
+                    chosen.rms_px,
+                    None if other is None else (other.rvec, other.t.copy(), other.rms_px),
+                    linear_reprojection_error_px=pose.linear_rms_px,
+                    hamming=hamming,
+                )
+            )
+        return out

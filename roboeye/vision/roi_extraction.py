@@ -1,0 +1,127 @@
+"""ROI extraction (RoboEye III-A): point sets of candidate regions in a grey image.
+
+"adaptth-moore": Matlab-style adaptive threshold (pixel is white when above
+(1.6 - sensitivity) x the local statistic), then boundary tracing of the dark regions
+(cv2.findContours, Suzuki's border following, which visits the same pixels as Moore-neighbour
+tracing with Jacob's stopping criterion). "canny-dfs": Canny edges, then 8-connected
+components (cv2.connectedComponentsWithStats labels exactly the components a DFS finds).
+
+Both run on the search image (optionally downscaled) and return ROIs in full-resolution pixel
+coordinates (float, OpenCV convention).
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from roboeye.vision.params import RoboEyeParams
+
+#: The local statistic is smooth at the neighbourhood's scale: compute it on an image reduced
+#: to about this many pixels across the neighbourhood, then resize it back.
+_STAT_SAMPLES_PER_WINDOW = 24
+
+
+def search_downscale(params: RoboEyeParams, width: int) -> int:
+    if params.search_downscale is not None:
+        return max(1, int(params.search_downscale))
+    return 2 if width >= 1280 else 1
+
+
+def default_neighborhood(shape: tuple[int, int]) -> tuple[int, int]:
+    """Matlab's adaptthresh default: 2 * floor(size / 16) + 1 per dimension."""
+    return 2 * (shape[0] // 16) + 1, 2 * (shape[1] // 16) + 1
+
+
+def local_statistic(gray: NDArray[np.uint8], statistic: str, neighborhood: tuple[int, int]):
+    """Local mean / Gaussian-weighted mean / median of `gray` over `neighborhood` (rows, cols)."""
+    h, w = gray.shape
+    reduce = max(1, min(neighborhood) // _STAT_SAMPLES_PER_WINDOW)
+    size = (max(1, w // reduce), max(1, h // reduce))
+    small = cv2.resize(gray, size, interpolation=cv2.INTER_AREA)
+    rows = max(1, neighborhood[0] // reduce) | 1
+    cols = max(1, neighborhood[1] // reduce) | 1
+    if statistic == "mean":
+        stat = cv2.blur(small, (cols, rows), borderType=cv2.BORDER_REPLICATE)
+    elif statistic == "gaussian":
+        stat = cv2.GaussianBlur(
+            small,
+            (cols, rows),
+            sigmaX=(cols - 1) / 6,
+            sigmaY=(rows - 1) / 6,
+            borderType=cv2.BORDER_REPLICATE,
+        )
+    else:
+        stat = cv2.medianBlur(small, max(3, min(rows, cols, 255) | 1))
+    if reduce == 1:
+        return stat
+    return cv2.resize(stat, (w, h), interpolation=cv2.INTER_LINEAR)
+
+
+def adaptive_threshold(gray: NDArray[np.uint8], params: RoboEyeParams) -> NDArray[np.uint8]:
+    """255 where the pixel is dark (not above (1.6 - sensitivity) x local statistic), else 0."""
+    neighborhood = params.adaptth_neighborhood or default_neighborhood(gray.shape)
+    stat = local_statistic(gray, params.adaptth_statistic, neighborhood)
+    factor = 1.6 - params.adaptth_sensitivity
+    threshold = cv2.convertScaleAbs(stat, alpha=factor)  # saturates at 255
+    return cv2.compare(gray, threshold, cv2.CMP_LE)
+
+
+def _to_full(points_search: NDArray, scale: int) -> NDArray[np.float64]:
+    points = points_search.astype(np.float64)
+    return points if scale == 1 else (points + 0.5) * scale - 0.5
+
+
+def extract_adaptth_moore(
+    gray_search: NDArray[np.uint8], params: RoboEyeParams, scale: int
+) -> list[NDArray[np.float64]]:
+    """Ordered boundaries (N, 2) of the dark regions with at least roi_size_th points."""
+    binary = adaptive_threshold(gray_search, params)
+    contours, _ = cv2.findContours(binary, cv2.RETR_LIST, cv2.CHAIN_APPROX_NONE)
+    min_points = max(8, params.roi_size_th // scale)
+    return [_to_full(c.reshape(-1, 2), scale) for c in contours if len(c) >= min_points]
+
+
+def canny_edges(gray_search: NDArray[np.uint8], params: RoboEyeParams) -> NDArray[np.uint8]:
+    """Canny with thresholds relative to the largest gradient magnitude (Matlab's `edge`),
+    after a Gaussian of sigma sqrt(2) (Matlab's default)."""
+    smooth = cv2.GaussianBlur(gray_search, (0, 0), np.sqrt(2.0))
+    dx = cv2.Sobel(smooth, cv2.CV_16S, 1, 0)
+    dy = cv2.Sobel(smooth, cv2.CV_16S, 0, 1)
+    magnitude = cv2.magnitude(dx.astype(np.float32), dy.astype(np.float32))
+    top = float(magnitude.max()) or 1.0
+    return cv2.Canny(dx, dy, params.canny_th_low * top, params.canny_th_high * top, L2gradient=True)
+
+
+def extract_canny_dfs(
+    gray_search: NDArray[np.uint8], params: RoboEyeParams, scale: int
+) -> list[NDArray[np.float64]]:
+    """Pixel sets (N, 2), unordered, of the 8-connected edge components that are big enough
+    and whose bounding box could hold a marker."""
+    edges = canny_edges(gray_search, params)
+    count, labels, stats, _ = cv2.connectedComponentsWithStats(edges, connectivity=8)
+    min_points = max(8, params.roi_size_th // scale)
+    diag = float(np.hypot(*gray_search.shape))
+    max_box = params.roi_side_th_high * diag * 1.5
+    min_box = max(params.roi_side_th_low * diag, 3.0)
+    rois = []
+    for label in range(1, count):
+        x, y, w, h, area = stats[label]
+        if area < min_points or max(w, h) > max_box or min(w, h) < min_box:
+            continue
+        ys, xs = np.nonzero(labels[y : y + h, x : x + w] == label)
+        rois.append(_to_full(np.column_stack([xs + x, ys + y]), scale))
+    return rois
+
+
+def extract_rois(gray: NDArray[np.uint8], params: RoboEyeParams) -> list[NDArray[np.float64]]:
+    """ROIs of a full-resolution grey image with the configured method."""
+    scale = search_downscale(params, gray.shape[1])
+    small = gray
+    if scale > 1:
+        h, w = gray.shape
+        small = cv2.resize(gray, (w // scale, h // scale), interpolation=cv2.INTER_AREA)
+    if params.roi_extraction_method == "canny-dfs":
+        return extract_canny_dfs(small, params, scale)
+    return extract_adaptth_moore(small, params, scale)

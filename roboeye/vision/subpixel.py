@@ -1,0 +1,146 @@
+"""Sub-pixel marker corners: lines fitted to the outer border edges, intersected.
+
+Along each side, profiles are sampled across the edge (bilinear, one cv2.remap call for every
+marker at once) at points laid out in undistorted coordinates and mapped through the lens
+distortion, so the fitted edges are straight lines. On each profile the edge is the 50 %
+crossing between the black border and the white margin, found scanning from the outside in
+(the data cells inside may be white too). A robust total-least-squares line per side, the
+intersections of adjacent lines are the corners. A few passes re-centre the profiles.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from roboeye.camera_model import CameraModel
+from roboeye.vision.distortion import ideal_pixels_to_distorted
+
+Array = NDArray[np.float64]
+
+_T = np.linspace(0.15, 0.85, 16)  # positions along a side, away from the blurred corners
+_D = np.linspace(-1.0, 1.0, 21)  # profile offsets, in units of the half window
+_WINDOWS = (1.0, 0.5, 0.5)  # half window per pass, in cells
+_MIN_CONTRAST = 8.0
+_MIN_POINTS = 5
+
+
+@dataclass(frozen=True)
+class Undistorter:
+    """Maps distorted pixels to ideal (undistorted, same K) pixels and back."""
+
+    camera: CameraModel | None
+
+    @property
+    def is_identity(self) -> bool:
+        return self.camera is None or not np.any(self.camera.dist)
+
+    def undistort(self, pixels: Array) -> Array:
+        if self.is_identity:
+            return pixels
+        shape = pixels.shape
+        return self.camera.undistort_pixels(pixels.reshape(-1, 2)).reshape(shape)
+
+    def distort(self, ideal_px: Array) -> Array:
+        if self.is_identity:
+            return ideal_px
+        return ideal_pixels_to_distorted(self.camera, ideal_px)
+
+
+def _fit_lines(points: Array, valid: NDArray[np.bool_]) -> tuple[Array, Array, NDArray[np.bool_]]:
+    """Weighted TLS lines n . x = c through (..., S, 2) points; returns n, c and enough-points."""
+    w = valid.astype(np.float64)
+    for _ in range(2):
+        count = w.sum(axis=-1)
+        safe = np.maximum(count, 1.0)[..., None]
+        centre = (points * w[..., None]).sum(axis=-2) / safe
+        diff = points - centre[..., None, :]
+        cov = np.einsum("...s,...si,...sj->...ij", w, diff, diff)
+        _, vecs = np.linalg.eigh(cov)
+        normal = vecs[..., :, 0]  # smallest eigenvalue: across the line
+        c = np.einsum("...i,...i->...", normal, centre)
+        residual = np.abs(np.einsum("...si,...i->...s", points, normal) - c[..., None])
+        spread = np.sqrt((residual**2 * w).sum(axis=-1) / safe[..., 0])
+        w = w * (residual <= np.maximum(2.5 * spread, 0.3)[..., None])
+    return normal, c, w.sum(axis=-1) >= _MIN_POINTS
+
+
+def _intersect(n_a: Array, c_a: Array, n_b: Array, c_b: Array) -> Array:
+    det = n_a[..., 0] * n_b[..., 1] - n_a[..., 1] * n_b[..., 0]
+    det = np.where(np.abs(det) < 1e-9, 1e-9, det)
+    x = (c_a * n_b[..., 1] - c_b * n_a[..., 1]) / det
+    y = (n_a[..., 0] * c_b - n_b[..., 0] * c_a) / det
+    return np.stack([x, y], axis=-1)
+
+
+def _edge_points(
+    gray: NDArray[np.uint8], ideal: Array, cells: int, window_cells: float, lens: Undistorter
+) -> tuple[Array, NDArray[np.bool_]]:
+    """Edge points (M, 4, S, 2) in ideal pixels, and which were found."""
+    a = ideal
+    b = np.roll(ideal, -1, axis=1)
+    edge = b - a
+    length = np.linalg.norm(edge, axis=-1, keepdims=True)
+    direction = edge / np.maximum(length, 1e-9)
+    outward = np.stack([direction[..., 1], -direction[..., 0]], axis=-1)
+    centre = ideal.mean(axis=1, keepdims=True)
+    flip = np.sign(np.einsum("mki,mki->mk", (a + b) / 2 - centre, outward))[..., None]
+    outward = outward * np.where(flip == 0, 1.0, flip)
+    half = np.clip(window_cells * length / cells, 1.2, 10.0)  # (M, 4, 1)
+    base = a[:, :, None, :] + _T[None, None, :, None] * edge[:, :, None, :]  # (M, 4, S, 2)
+    offsets = half[..., None] * _D  # (M, 4, 1, D)
+    samples = base[:, :, :, None, :] + offsets[..., None] * outward[:, :, None, None, :]
+    pixels = lens.distort(samples).astype(np.float32)
+    flat = pixels.reshape(1, -1, 2)
+    values = cv2.remap(
+        gray, flat[..., 0], flat[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
+    ).astype(np.float64)
+    profile = values.reshape(samples.shape[:-1])  # (M, 4, S, D), inside -> outside
+    mid = len(_D) // 2
+    dark = profile[..., : mid + 1].min(axis=-1, keepdims=True)
+    light = profile[..., mid:].max(axis=-1, keepdims=True)
+    level = (dark + light) / 2
+    below = profile <= level
+    # Scan from the outside in: the first sample at or below the level, and its outer neighbour.
+    reversed_below = below[..., ::-1]
+    first = np.argmax(reversed_below, axis=-1)
+    found = reversed_below.any(axis=-1) & (first > 0) & ((light - dark)[..., 0] >= _MIN_CONTRAST)
+    j_below = len(_D) - 1 - first
+    j_above = np.minimum(j_below + 1, len(_D) - 1)
+    take = lambda j: np.take_along_axis(profile, j[..., None], axis=-1)[..., 0]  # noqa: E731
+    i_below, i_above = take(j_below), take(j_above)
+    fraction = (level[..., 0] - i_below) / np.where(i_above > i_below, i_above - i_below, 1.0)
+    d = _D[j_below] + np.clip(fraction, 0.0, 1.0) * (_D[1] - _D[0])
+    points = base + (d * half)[..., None] * outward[:, :, None, :]
+    return points, found
+
+
+def refine_corners(
+    gray: NDArray[np.uint8], corners_px: Array, cells: int, camera: CameraModel | None = None
+) -> tuple[Array, Array, NDArray[np.bool_]]:
+    """Refined corners of (M, 4, 2) quads whose sides span `cells` cells (border included).
+
+    Returns the corners in distorted pixels, in ideal (undistorted) pixels, and which markers
+    were refined (the others keep their input corners).
+    """
+    lens = Undistorter(camera)
+    corners_px = np.asarray(corners_px, dtype=np.float64).reshape(-1, 4, 2)
+    ideal = lens.undistort(corners_px)
+    ok = np.ones(len(ideal), dtype=bool)
+    if len(ideal) == 0:
+        return corners_px, ideal, ok
+    for window in _WINDOWS:
+        points, found = _edge_points(gray, ideal, cells, window, lens)
+        normal, c, enough = _fit_lines(points, found)
+        new = _intersect(np.roll(normal, 1, axis=1), np.roll(c, 1, axis=1), normal, c)
+        side = np.linalg.norm(ideal - np.roll(ideal, -1, axis=1), axis=-1).mean(axis=1)
+        moved = np.linalg.norm(new - ideal, axis=-1).max(axis=1)
+        good = enough.all(axis=1) & np.isfinite(new).all(axis=(1, 2))
+        good &= moved < window * side / cells + 1.0
+        ideal = np.where(good[:, None, None], new, ideal)
+        ok &= good
+    refined = np.where(ok[:, None, None], lens.distort(ideal), corners_px)
+    return refined, ideal, ok
