@@ -587,20 +587,38 @@ def _centre_pass(casters, centre_xy, depth, labels, colour) -> None:
         colour[v0:v1, u0:u1][win] = c[win]
 
 
-def _edge_pixels(labels: np.ndarray, colour: np.ndarray) -> np.ndarray:
-    """Pixels whose 3x3 neighbourhood holds another surface, or another colour of an object."""
+def _edge_pixels(labels: np.ndarray, colour: np.ndarray, casters: list[_Caster]) -> np.ndarray:
+    """Pixels whose 3x3 neighbourhood holds another surface, or another colour of an object
+    (colours are compared only inside the objects' pixel boxes: the table is smooth)."""
     flagged = np.zeros(labels.shape, dtype=bool)
-    is_object = labels >= 1
+    _flag_differences(labels != 0, labels, None, flagged)
+    H, W = labels.shape
+    for caster in casters:
+        u0, v0, u1, v1 = caster.bbox
+        u0, v0, u1, v1 = max(u0 - 1, 0), max(v0 - 1, 0), min(u1 + 1, W), min(v1 + 1, H)
+        if u1 - u0 < 2 or v1 - v0 < 2:
+            continue
+        window = (slice(v0, v1), slice(u0, u1))
+        _flag_differences(
+            labels[window] >= 1, labels[window], colour[window], flagged[window]
+        )
+    return flagged
+
+
+def _flag_differences(relevant: np.ndarray, labels: np.ndarray, colour: np.ndarray | None,
+                      flagged: np.ndarray) -> None:
+    """Flag (in place) both pixels of every 8-neighbour pair that differs in label (or in
+    colour, when given) and where at least one of the pair is `relevant`."""
     H, W = labels.shape
     for dv, du in ((0, 1), (1, 0), (1, 1), (1, -1)):
         a = (slice(0, H - dv), slice(max(0, -du), W - max(0, du)))
         b = (slice(dv, H), slice(max(0, du), W - max(0, -du)))
         diff = labels[a] != labels[b]
-        obj = is_object[a] | is_object[b]
-        diff |= obj & (np.abs(colour[a] - colour[b]).max(axis=-1) > UNIFORM_TOLERANCE)
+        if colour is not None:
+            diff |= np.abs(colour[a] - colour[b]).max(axis=-1) > UNIFORM_TOLERANCE
+        diff &= relevant[a] | relevant[b]
         flagged[a] |= diff
         flagged[b] |= diff
-    return flagged
 
 
 def _supersample_pass(casters, table, centre_map, pixels_vu, s, background) -> np.ndarray:
@@ -672,13 +690,27 @@ def render(
     colour = base.copy()
     _centre_pass(casters, centre_map, depth, labels, colour)
     if casters:
-        pixels_vu = np.argwhere(_edge_pixels(labels, colour))
+        pixels_vu = np.argwhere(_edge_pixels(labels, colour, casters))
         if len(pixels_vu):
             colour[pixels_vu[:, 0], pixels_vu[:, 1]] = _supersample_pass(
                 casters, table, centre_map, pixels_vu, supersample, background
             )
     image = apply_effects(colour, camera, scene.lighting, effects, rng)
     return RenderedImage(image, depth, labels)
+
+
+@functools.lru_cache(maxsize=1)
+def _normal_quantiles() -> np.ndarray:
+    """The standard normal's quantiles at (k + 0.5) / 65536: 16 random bits -> a Gaussian."""
+    from scipy.special import ndtri
+
+    return ndtri((np.arange(65536) + 0.5) / 65536.0).astype(np.float32)
+
+
+def gaussian_noise(rng: np.random.Generator, shape: tuple[int, ...]) -> np.ndarray:
+    """Standard normal float32 noise by inverse-CDF lookup of 16-bit uniforms (5x faster
+    than rng.standard_normal on a 1080p frame; tails cut at 4.4 sigma)."""
+    return _normal_quantiles()[rng.integers(0, 65536, size=shape, dtype=np.uint16)]
 
 
 def apply_effects(
@@ -705,9 +737,7 @@ def apply_effects(
     image = np.float32(effects.black_level) + span * image
     if effects.noise_std > 0:
         rng = rng if rng is not None else np.random.default_rng(0)
-        image = image + rng.standard_normal(image.shape, dtype=np.float32) * np.float32(
-            effects.noise_std
-        )
+        image = image + gaussian_noise(rng, image.shape) * np.float32(effects.noise_std)
     out = np.clip(np.rint(image), 0, 255).astype(np.uint8)
     if effects.jpeg_quality is not None:
         ok, data = cv2.imencode(".jpg", out, [cv2.IMWRITE_JPEG_QUALITY, int(effects.jpeg_quality)])
