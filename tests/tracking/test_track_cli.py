@@ -1,0 +1,82 @@
+from __future__ import annotations
+
+import io
+import json
+
+import numpy as np
+import pytest
+
+from roboeye.camera_model import CameraModel
+from roboeye.cli import main
+from roboeye.geometry import make_transform, rot_x
+from roboeye.sim.marker_detections import simulate_marker_detection
+
+CAMERA = CameraModel(1280, 720, [[1000, 0, 640], [0, 1000, 360], [0, 0, 1]])
+
+
+def _line(t: float, rng, marker_id: int = 5) -> str:
+    T = make_transform(rot_x(np.pi + 0.4), [0.02, 0.01, 0.6])
+    d = simulate_marker_detection(CAMERA, T, 0.04, 0.3, rng, marker_id)
+    marker = {
+        "id": marker_id,
+        "corners": d.corners_px.tolist(),
+        "rvec": d.rvec.tolist(),
+        "tvec": d.tvec.tolist(),
+        "reprojection_error_px": d.reprojection_error_px,
+    }
+    return json.dumps({"image": f"f{t}.png", "markers": [marker], "timing_ms": {"total": 1},
+                       "t": t})
+
+
+def _run(monkeypatch, capsys, text: str, *args: str) -> tuple[int, list[dict], str]:
+    monkeypatch.setattr("sys.stdin", io.TextIOWrapper(io.BytesIO(text.encode())))
+    status = main(["track", *args])
+    out, err = capsys.readouterr()
+    return status, [json.loads(line) for line in out.splitlines()], err
+
+
+def test_track_stdin_one_line_per_input(monkeypatch, capsys) -> None:
+    rng = np.random.default_rng(0)
+    lines = [_line(i / 30, rng) for i in range(5)]
+    status, records, err = _run(monkeypatch, capsys, "\n".join(lines) + "\n",
+                                "--focal-px", "1000")
+    assert status == 0 and err == ""
+    assert [r["t"] for r in records] == pytest.approx([i / 30 for i in range(5)])
+    assert [r["tracks"][0]["state"] for r in records] == ["tentative"] * 2 + ["confirmed"] * 3
+    last = records[-1]["tracks"][0]
+    assert last["id"] == 5 and set(last) == {"id", "state", "tvec", "rvec"}
+    assert np.allclose(last["tvec"], [0.02, 0.01, 0.6], atol=0.01)  # the input's camera frame
+
+
+def test_track_bad_lines_are_reported_and_skipped(monkeypatch, capsys, tmp_path) -> None:
+    rng = np.random.default_rng(1)
+    good = [_line(i / 30, rng) for i in range(4)]
+    bad_id = json.dumps({"t": 0.2, "markers": [{"id": -3, "rvec": [0, 0, 0],
+                                                 "tvec": [0, 0, 1]}]})
+    nan_pose = json.dumps({"t": 0.3, "markers": [{"id": 1, "rvec": [0, 0, 0],
+                                                   "tvec": [0, float("nan"), 1]}]})
+    lines = [good[0], "{not json", good[1], '{"markers": []}', bad_id, "", good[2], nan_pose,
+             json.dumps({"t": 0.0, "markers": []}), good[3]]
+    path = tmp_path / "detections.jsonl"
+    path.write_text("\n".join(lines) + "\n")
+    status = main(["track", str(path)])
+    out, err = capsys.readouterr()
+    records = [json.loads(line) for line in out.splitlines()]
+    assert status == 2
+    assert len(records) == len(lines) - 1  # the blank line has no answer
+    messages = err.splitlines()
+    assert messages[0].startswith("roboeye track: line 2: not JSON")
+    assert 'line 4: missing "t"' in messages[1]
+    assert "line 5: markers[0]" in messages[2] and "non-negative integer" in messages[2]
+    assert "line 8: markers[0] (id 1) tvec: expected finite numbers" in messages[3]
+    assert "line 9:" in messages[4] and "before the previous line" in messages[4]
+    assert len(messages) == 5
+    assert records[-1]["tracks"][0]["state"] == "confirmed"  # the good lines kept tracking
+    assert "error" in records[1] and "error" not in records[2]
+
+
+def test_track_missing_file_and_bad_options(capsys) -> None:
+    assert main(["track", "/nonexistent/detections.jsonl"]) == 2
+    assert "cannot read" in capsys.readouterr().err
+    assert main(["track", "--marker-length", "-1"]) == 2
+    assert "--marker-length" in capsys.readouterr().err
