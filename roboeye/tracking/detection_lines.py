@@ -10,28 +10,18 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from roboeye.errors import UserError
-
-
-@dataclass(frozen=True)
-class LineMarker:
-    """One marker of a detection line, with the fields the tracker reads."""
-
-    marker_id: int
-    corners_px: NDArray[np.float64] | None
-    rvec: NDArray[np.float64] | None
-    tvec: NDArray[np.float64] | None
-    reprojection_error_px: float | None
-    alternative: tuple[NDArray[np.float64], NDArray[np.float64], float] | None
+from roboeye.vision.detector import MarkerDetection
 
 
 def _vector(value: Any, where: str, length: int) -> NDArray[np.float64]:
+    if value is None:
+        raise UserError(f"{where}: missing (expected {length} numbers)")
     try:
         array = np.asarray(value, dtype=float).reshape(-1)
     except (TypeError, ValueError):
@@ -51,15 +41,14 @@ def _optional_number(value: Any, where: str) -> float | None:
     return float(value)
 
 
-def _marker(item: Any, where: str) -> LineMarker:
+def _marker(item: Any, where: str) -> MarkerDetection:
     if not isinstance(item, dict):
         raise UserError(f"{where}: expected an object, got {type(item).__name__}")
     marker_id = item.get("id")
     if isinstance(marker_id, bool) or not isinstance(marker_id, int) or marker_id < 0:
         raise UserError(f'{where}: "id" must be a non-negative integer, got {marker_id!r}')
     where = f"{where} (id {marker_id})"
-    corners = item.get("corners")
-    corners_px = None if corners is None else _vector(corners, f"{where} corners", 8).reshape(4, 2)
+    corners_px = _vector(item.get("corners"), f"{where} corners", 8).reshape(4, 2)
     has_pose = "rvec" in item or "tvec" in item
     rvec = _vector(item.get("rvec"), f"{where} rvec", 3) if has_pose else None
     tvec = _vector(item.get("tvec"), f"{where} tvec", 3) if has_pose else None
@@ -77,10 +66,10 @@ def _marker(item: Any, where: str) -> LineMarker:
             _vector(alt.get("tvec"), f"{where} alternative tvec", 3),
             float("nan") if alt_error is None else alt_error,
         )
-    return LineMarker(marker_id, corners_px, rvec, tvec, error, alternative)
+    return MarkerDetection(marker_id, corners_px, rvec, tvec, error, alternative)
 
 
-def parse_detection_line(text: str) -> tuple[float, list[LineMarker]]:
+def parse_detection_line(text: str) -> tuple[float, list[MarkerDetection]]:
     """(capture time, markers) of one line; UserError naming the field when it is malformed."""
     try:
         record = json.loads(text)

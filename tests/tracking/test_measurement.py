@@ -41,8 +41,14 @@ def test_covariance_rotates_into_the_robot_frame() -> None:
 
 def _detection(rvec, tvec, error=0.1, alternative=None):
     corners = np.array([[900, 500], [980, 500], [980, 580], [900, 580]], dtype=float)
-    return SimpleNamespace(marker_id=3, corners_px=corners, rvec=rvec, tvec=tvec,
-                           reprojection_error_px=error, alternative=alternative)
+    return SimpleNamespace(
+        marker_id=3,
+        corners_px=corners,
+        rvec=rvec,
+        tvec=tvec,
+        reprojection_error_px=error,
+        alternative=alternative,
+    )
 
 
 @pytest.mark.parametrize(
@@ -65,7 +71,8 @@ def test_measurement_in_robot_frame_with_length_from_corners() -> None:
     noise = MarkerNoiseModel(focal_px=1000.0)
     m = marker_measurement(
         _detection(FACE_ON, [0.0, 0.0, 0.5], alternative=(FACE_ON, [np.nan] * 3, 0.2)),
-        noise, T_robot_cam,
+        noise,
+        T_robot_cam,
     )
     assert m is not None
     assert np.allclose(m.T_frame_object[:3, 3], T_robot_cam[:3, 3] + T_robot_cam[:3, 2] * 0.5)

@@ -24,8 +24,9 @@ def _line(t: float, rng, marker_id: int = 5) -> str:
         "tvec": d.tvec.tolist(),
         "reprojection_error_px": d.reprojection_error_px,
     }
-    return json.dumps({"image": f"f{t}.png", "markers": [marker], "timing_ms": {"total": 1},
-                       "t": t})
+    return json.dumps(
+        {"image": f"f{t}.png", "markers": [marker], "timing_ms": {"total": 1}, "t": t}
+    )
 
 
 def _run(monkeypatch, capsys, text: str, *args: str) -> tuple[int, list[dict], str]:
@@ -38,8 +39,7 @@ def _run(monkeypatch, capsys, text: str, *args: str) -> tuple[int, list[dict], s
 def test_track_stdin_one_line_per_input(monkeypatch, capsys) -> None:
     rng = np.random.default_rng(0)
     lines = [_line(i / 30, rng) for i in range(5)]
-    status, records, err = _run(monkeypatch, capsys, "\n".join(lines) + "\n",
-                                "--focal-px", "1000")
+    status, records, err = _run(monkeypatch, capsys, "\n".join(lines) + "\n", "--focal-px", "1000")
     assert status == 0 and err == ""
     assert [r["t"] for r in records] == pytest.approx([i / 30 for i in range(5)])
     assert [r["tracks"][0]["state"] for r in records] == ["tentative"] * 2 + ["confirmed"] * 3
@@ -51,12 +51,32 @@ def test_track_stdin_one_line_per_input(monkeypatch, capsys) -> None:
 def test_track_bad_lines_are_reported_and_skipped(monkeypatch, capsys, tmp_path) -> None:
     rng = np.random.default_rng(1)
     good = [_line(i / 30, rng) for i in range(4)]
-    bad_id = json.dumps({"t": 0.2, "markers": [{"id": -3, "rvec": [0, 0, 0],
-                                                 "tvec": [0, 0, 1]}]})
-    nan_pose = json.dumps({"t": 0.3, "markers": [{"id": 1, "rvec": [0, 0, 0],
-                                                   "tvec": [0, float("nan"), 1]}]})
-    lines = [good[0], "{not json", good[1], '{"markers": []}', bad_id, "", good[2], nan_pose,
-             json.dumps({"t": 0.0, "markers": []}), good[3]]
+    bad_id = json.dumps({"t": 0.2, "markers": [{"id": -3, "rvec": [0, 0, 0], "tvec": [0, 0, 1]}]})
+    corners = [[0, 0], [10, 0], [10, 10], [0, 10]]
+    nan_pose = json.dumps(
+        {
+            "t": 0.3,
+            "markers": [
+                {"id": 1, "rvec": [0, 0, 0], "corners": corners, "tvec": [0, float("nan"), 1]}
+            ],
+        }
+    )
+    no_corners = json.dumps(
+        {"t": 0.3, "markers": [{"id": 1, "rvec": [0, 0, 0], "tvec": [0, 0, 1]}]}
+    )
+    lines = [
+        good[0],
+        "{not json",
+        good[1],
+        '{"markers": []}',
+        bad_id,
+        "",
+        good[2],
+        nan_pose,
+        json.dumps({"t": 0.0, "markers": []}),
+        no_corners,
+        good[3],
+    ]
     path = tmp_path / "detections.jsonl"
     path.write_text("\n".join(lines) + "\n")
     status = main(["track", str(path)])
@@ -70,7 +90,8 @@ def test_track_bad_lines_are_reported_and_skipped(monkeypatch, capsys, tmp_path)
     assert "line 5: markers[0]" in messages[2] and "non-negative integer" in messages[2]
     assert "line 8: markers[0] (id 1) tvec: expected finite numbers" in messages[3]
     assert "line 9:" in messages[4] and "before the previous line" in messages[4]
-    assert len(messages) == 5
+    assert "line 10: markers[0] (id 1) corners: missing" in messages[5]
+    assert len(messages) == 6
     assert records[-1]["tracks"][0]["state"] == "confirmed"  # the good lines kept tracking
     assert "error" in records[1] and "error" not in records[2]
 

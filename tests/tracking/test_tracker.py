@@ -1,6 +1,6 @@
 from __future__ import annotations
 
-from types import SimpleNamespace
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -96,16 +96,14 @@ def test_outliers_and_flips_are_gated(camera) -> None:
         tracker.update_detections(i / 30, [simulate_marker_detection(camera, T, LENGTH, 0.3, rng)])
     before = tracker.tracks[0].filter.position_m
     # A 5 cm jump without an alternative: rejected, and the estimate does not move.
-    jump = simulate_marker_detection(camera, T, LENGTH, 0.3, rng)
-    jump.tvec = jump.tvec + np.array([0.0, 0.0, 0.05])
-    jump.alternative = None
+    noisy = simulate_marker_detection(camera, T, LENGTH, 0.3, rng)
+    jump = replace(noisy, tvec=noisy.tvec + np.array([0.0, 0.0, 0.05]), alternative=None)
     assert tracker.update_detections(40 / 30, [jump])[0].outcome is Outcome.REJECTED
     assert np.linalg.norm(tracker.tracks[0].filter.position_m - before) < 1e-3
     # A flip: the detector's primary is the wrong planar solution; the alternative is used.
     good = simulate_marker_detection(camera, T, LENGTH, 0.3, rng)
     wrong_r, wrong_t, _ = good.alternative
-    flipped = SimpleNamespace(**{**vars(good), "rvec": wrong_r, "tvec": wrong_t,
-                                 "alternative": (good.rvec, good.tvec, 0.1)})
+    flipped = replace(good, rvec=wrong_r, tvec=wrong_t, alternative=(good.rvec, good.tvec, 0.1))
     assert rotation_angle_between(rvec_to_matrix(wrong_r), T[:3, :3]) > 0.3
     snapshot = tracker.update_detections(41 / 30, [flipped])[0]
     assert snapshot.outcome is Outcome.ALTERNATIVE
@@ -136,8 +134,9 @@ def test_moving_marker_without_lag_at_variable_frame_rate(camera) -> None:
     errors = []
     for t in times:
         T = tilted_pose((-0.15 + 0.2 * (t - times[0]) / 2, 0.0, 0.7))
-        snapshot = tracker.update_detections(t, [simulate_marker_detection(
-            camera, T, LENGTH, 0.3, rng)])[0]
+        snapshot = tracker.update_detections(
+            t, [simulate_marker_detection(camera, T, LENGTH, 0.3, rng)]
+        )[0]
         errors.append(snapshot.T_frame_object[0, 3] - T[0, 3])
     assert abs(np.mean(errors[50:])) < 1e-3  # well below one frame of motion (3-10 mm)
 
@@ -151,15 +150,17 @@ def test_robot_frame_output(camera) -> None:
     expected = T_robot_cam @ T_cam_marker
     assert np.allclose(snapshot.T_frame_object[:3, 3], expected[:3, 3], atol=1e-6)
     assert rotation_angle_between(snapshot.T_frame_object[:3, :3], expected[:3, :3]) < 1e-6
-    assert np.allclose(invert_transform(T_robot_cam) @ snapshot.T_frame_object, T_cam_marker,
-                       atol=1e-6)
+    assert np.allclose(
+        invert_transform(T_robot_cam) @ snapshot.T_frame_object, T_cam_marker, atol=1e-6
+    )
 
 
 @pytest.mark.parametrize("t", [float("nan"), float("inf"), -1.0])
 def test_bad_timestamps_are_ignored(camera, t: float) -> None:
     tracker = _tracker()
-    d = simulate_marker_detection(camera, tilted_pose((0, 0, 0.7)), LENGTH, 0.3,
-                                  np.random.default_rng(7))
+    d = simulate_marker_detection(
+        camera, tilted_pose((0, 0, 0.7)), LENGTH, 0.3, np.random.default_rng(7)
+    )
     tracker.update_detections(0.0, [d])
     before = tracker.snapshots()
     after = tracker.update_detections(t, [d])
@@ -169,15 +170,15 @@ def test_bad_timestamps_are_ignored(camera, t: float) -> None:
 
 def test_bad_detections_never_crash_a_track(camera) -> None:
     tracker = _tracker()
-    good = simulate_marker_detection(camera, tilted_pose((0, 0, 0.7)), LENGTH, 0.3,
-                                     np.random.default_rng(8), 1)
+    good = simulate_marker_detection(
+        camera, tilted_pose((0, 0, 0.7)), LENGTH, 0.3, np.random.default_rng(8), 1
+    )
     bad = [
-        SimpleNamespace(**{**vars(good), "rvec": np.array([np.nan, 0, 0])}),
-        SimpleNamespace(**{**vars(good), "tvec": None}),
-        SimpleNamespace(**{**vars(good), "tvec": np.zeros(2)}),
-        SimpleNamespace(**{**vars(good), "marker_id": "seven"}),
-        SimpleNamespace(**{**vars(good), "corners_px": np.zeros((0, 2)),
-                           "reprojection_error_px": float("nan")}),
+        replace(good, rvec=np.array([np.nan, 0, 0])),
+        replace(good, tvec=None),
+        replace(good, tvec=np.zeros(2)),
+        replace(good, marker_id="seven"),
+        replace(good, corners_px=np.zeros((0, 2)), reprojection_error_px=float("nan")),
     ]
     for i in range(5):
         snapshots = tracker.update_detections(i * 0.1, [*bad, good])
@@ -211,11 +212,14 @@ def _block(label: str, x: float, yaw: float = 0.0) -> PoseMeasurement:
 def test_block_tracker_associates_by_class_and_distance() -> None:
     tracker = BlockTracker()
     for i in range(4):
-        snapshots = tracker.update(i * 0.1, [
-            _block("red/small/cube", 0.10 + 0.001 * i, yaw=np.pi / 2 * i),  # turns by symmetry
-            _block("blue/small/cube", 0.10),
-            _block("red/small/cube", 0.20),
-        ])
+        snapshots = tracker.update(
+            i * 0.1,
+            [
+                _block("red/small/cube", 0.10 + 0.001 * i, yaw=np.pi / 2 * i),  # turns by symmetry
+                _block("blue/small/cube", 0.10),
+                _block("red/small/cube", 0.20),
+            ],
+        )
     assert len(snapshots) == 3
     assert all(s.state is TrackState.CONFIRMED for s in snapshots)
     by_x = sorted(snapshots, key=lambda s: (s.label, s.T_frame_object[0, 3]))
