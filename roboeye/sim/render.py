@@ -141,10 +141,18 @@ def make_table(
     centres, kinds = [], []
     if n_distractors:
         dictionary = textures.aruco_dictionary(distractor_dictionary or "DICT_4X4_50")
+        placed: list[tuple[float, float, int]] = []
         for i in range(n_distractors):
             kind = textures.DISTRACTOR_KINDS[i % len(textures.DISTRACTOR_KINDS)]
             size_px = round(rng.uniform(*distractor_size_range_m) / texel_m * 1.5)
-            centre = rng.uniform([size_px, size_px], [width_px - size_px, height_px - size_px])
+            for _ in range(50):  # rejection sampling: prints do not overlap
+                centre = rng.uniform([size_px, size_px], [width_px - size_px, height_px - size_px])
+                if all(np.hypot(centre[0] - x, centre[1] - y) > 0.75 * (size_px + s) for x, y, s
+                       in placed):
+                    break
+            else:
+                continue
+            placed.append((centre[0], centre[1], size_px))
             patch = textures.distractor_patch(rng, kind, dictionary, size_px)
             angle = rng.uniform(0, 2 * np.pi)
             textures.paste_rotated(texture, patch, (centre[0], centre[1]), angle)
@@ -262,6 +270,52 @@ def project_world_points(
     """Pixels (N, 2) of world points (N, 3), with the camera's distortion."""
     points = np.asarray(points_world, dtype=float).reshape(-1, 3)
     return camera.project_points(transform_points(T_cam_world, points))
+
+
+# --- blocks --------------------------------------------------------------------------------
+
+
+def box_prism(size_xyz_m: ArrayLike, T_world_box: ArrayLike, colour_bgr: tuple[int, int, int],
+              top_texture: TexturedPlane | None = None) -> Prism:
+    """A cuboid (sx, sy, sz); its frame is the bottom face centre, z up."""
+    sx, sy, sz = (float(v) for v in np.asarray(size_xyz_m, dtype=float).reshape(3))
+    polygon = np.array([[-sx, -sy], [sx, -sy], [sx, sy], [-sx, sy]]) / 2.0
+    return Prism(polygon, sz, np.asarray(T_world_box, dtype=float), colour_bgr, top_texture)
+
+
+def cylinder_prism(radius_m: float, height_m: float, T_world_prism: ArrayLike,
+                   colour_bgr: tuple[int, int, int], segments: int = 48,
+                   top_texture: TexturedPlane | None = None) -> Prism:
+    """An upright cylinder as a regular polygon of `segments` sides (flat-shaded facets)."""
+    a = np.arange(segments) * (2.0 * np.pi / segments)
+    polygon = radius_m * np.column_stack([np.cos(a), np.sin(a)])
+    return Prism(polygon, height_m, np.asarray(T_world_prism, dtype=float), colour_bgr,
+                 top_texture)
+
+
+def triangle_prism(side_m: float, height_m: float, T_world_prism: ArrayLike,
+                   colour_bgr: tuple[int, int, int],
+                   top_texture: TexturedPlane | None = None) -> Prism:
+    """An equilateral triangular prism, centroid at the frame origin, one vertex on +y."""
+    a = np.pi / 2.0 + np.arange(3) * (2.0 * np.pi / 3.0)
+    polygon = side_m / np.sqrt(3.0) * np.column_stack([np.cos(a), np.sin(a)])
+    return Prism(polygon, height_m, np.asarray(T_world_prism, dtype=float), colour_bgr,
+                 top_texture)
+
+
+def arch_prism(width_m: float, depth_m: float, height_m: float, T_world_prism: ArrayLike,
+               colour_bgr: tuple[int, int, int], notch_radius_m: float | None = None,
+               segments: int = 24) -> Prism:
+    """A width x depth block with a half-disc notch cut into its -y side (a concave top
+    view, like Armlab's arch blocks seen from above). The frame is the box centre."""
+    r = width_m / 4.0 if notch_radius_m is None else notch_radius_m
+    if not 0 < r < min(width_m / 2.0, depth_m):
+        raise UserError(f"arch_prism: notch_radius_m {r} must be in (0, min(width/2, depth))")
+    w, d = width_m / 2.0, depth_m / 2.0
+    a = np.linspace(np.pi, 0.0, segments + 1)  # notch from (-r, -d) over the top to (r, -d)
+    notch = np.column_stack([r * np.cos(a), -d + r * np.sin(a)])
+    polygon = np.vstack([[[w, -d], [w, d], [-w, d], [-w, -d]], notch])  # counter-clockwise
+    return Prism(polygon, height_m, np.asarray(T_world_prism, dtype=float), colour_bgr)
 
 
 # --- camera rays ---------------------------------------------------------------------------

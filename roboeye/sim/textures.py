@@ -134,13 +134,14 @@ def wood_texture(rng: np.random.Generator, height_px: int, width_px: int) -> np.
     angle = rng.uniform(0.0, np.pi)
     along = np.cos(angle) * x + np.sin(angle) * y
     across = -np.sin(angle) * x + np.cos(angle) * y
-    period = rng.uniform(18.0, 40.0)
-    warp = 25.0 * smooth_noise(width_px / 6.0) + 6.0 * smooth_noise(width_px / 25.0)
-    grain = 0.5 + 0.5 * np.sin(2.0 * np.pi * (across + warp + 0.02 * along) / period)
-    shade = 0.75 + 0.12 * grain + 0.05 * smooth_noise(width_px / 10.0)
-    fine = rng.standard_normal(shade.shape).astype(np.float32)
-    shade += 0.02 * cv2.GaussianBlur(fine, (0, 0), 1.5)
-    tint = np.array(rng.uniform([0.55, 0.68, 0.80], [0.70, 0.78, 0.88]), dtype=np.float32)
+    period = rng.uniform(60.0, 120.0)
+    warp = 40.0 * smooth_noise(width_px / 4.0) + 10.0 * smooth_noise(width_px / 20.0)
+    rings = across + warp + 0.01 * along
+    grain = np.abs(np.sin(np.pi * rings / period)) ** 3
+    streaks = cv2.GaussianBlur(rng.standard_normal((height_px, width_px)).astype(np.float32),
+                               (0, 0), sigmaX=1.0, sigmaY=1.0)
+    shade = 0.80 - 0.10 * grain + 0.04 * smooth_noise(width_px / 8.0) + 0.015 * streaks
+    tint = np.array(rng.uniform([0.56, 0.68, 0.80], [0.66, 0.76, 0.88]), dtype=np.float32)
     texture = np.clip(shade[..., None] * tint * 255.0, 0, 255)
     return texture.astype(np.uint8)
 
