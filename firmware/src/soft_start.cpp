@@ -10,7 +10,11 @@ uint8_t mask;
 volatile uint8_t highTicks, lowTicks;
 volatile bool high;
 
-void stopTimer() { TIMSK2 = 0; }
+void stopTimer() {
+  TIMSK2 = 0;
+  TCCR2B = 0;  // stopped: no wakeups from Arduino's PWM set-up of Timer2
+  TCCR2A = 0;
+}
 }  // namespace
 
 void begin(uint8_t pin) {
