@@ -15,7 +15,11 @@ from collections.abc import Sequence
 from roboeye.errors import UserError
 
 #: Modules with a `register(subparsers)` function, in the order their commands are listed.
-COMMAND_MODULES: tuple[str, ...] = ("roboeye.calibration.cli", "roboeye.tracking.cli")
+COMMAND_MODULES: tuple[str, ...] = (
+    "roboeye.calibration.cli",
+    "roboeye.tracking.cli",
+    "roboeye.vision.cli",
+)
 
 EXIT_USAGE = 2
 

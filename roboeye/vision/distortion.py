@@ -75,7 +75,8 @@ def distort_normalized(
 
 def normalized_to_pixels(camera: CameraModel, xy_distorted: Array) -> Array:
     K = camera.K
-    return xy_distorted @ K[:2, :2].T + K[:2, 2]
+    x, y = xy_distorted[..., 0], xy_distorted[..., 1]
+    return np.stack([K[0, 0] * x + K[0, 1] * y + K[0, 2], K[1, 1] * y + K[1, 2]], axis=-1)
 
 
 def ideal_pixels_to_distorted(camera: CameraModel, ideal_px: Array) -> Array:

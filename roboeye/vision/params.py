@@ -28,6 +28,10 @@ class RoboEyeParams:
     #: (rows, cols) of the neighbourhood; None = Matlab's default 2 * floor(size / 16) + 1,
     #: which is Table III's [135 241] on a 1080p image.
     adaptth_neighborhood: tuple[int, int] | None = None
+    #: Also threshold with a neighbourhood this many times smaller and trace both (0 = off):
+    #: markers whose white margin is thin (a tag on a cube's face, seen at a grazing angle)
+    #: merge with their surroundings under the large window alone.
+    adaptth_small_window_ratio: float = 0.5
     canny_th_low: float = 0.01  # fraction of the largest gradient magnitude, as Matlab
     canny_th_high: float = 0.10
     #: Candidate search on an image downscaled by this factor (None = 2 for images of
@@ -43,8 +47,9 @@ class RoboEyeParams:
     #: must find (30 mm at 0.95 m, tilted 60 degrees: about 16 px); 1/250 is 8.8 px there.
     roi_side_th_low: float = 1 / 250  # x diag(image)
     roi_side_th_high: float = 1 / 5  # x diag(image)
-    roi_angle_th_low: float = 20.0  # deg
-    roi_angle_th_high: float = 160.0  # deg
+    #: Table III: 20 / 160; 15 / 165 keeps tags seen at grazing angles (real photos).
+    roi_angle_th_low: float = 15.0  # deg
+    roi_angle_th_high: float = 165.0  # deg
     # ROI matching (III-C)
     roi_bb_padding: int = 2
     roi_h_side: int = 80

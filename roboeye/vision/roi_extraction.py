@@ -20,7 +20,7 @@ from roboeye.vision.params import RoboEyeParams
 
 #: The local statistic is smooth at the neighbourhood's scale: compute it on an image reduced
 #: to about this many pixels across the neighbourhood, then resize it back.
-_STAT_SAMPLES_PER_WINDOW = 24
+_STAT_SAMPLES_PER_WINDOW = 8
 
 
 def search_downscale(params: RoboEyeParams, width: int) -> int:
@@ -59,9 +59,13 @@ def local_statistic(gray: NDArray[np.uint8], statistic: str, neighborhood: tuple
     return cv2.resize(stat, (w, h), interpolation=cv2.INTER_LINEAR)
 
 
-def adaptive_threshold(gray: NDArray[np.uint8], params: RoboEyeParams) -> NDArray[np.uint8]:
-    """255 where the pixel is dark (not above (1.6 - sensitivity) x local statistic), else 0."""
-    neighborhood = params.adaptth_neighborhood or default_neighborhood(gray.shape)
+def adaptive_threshold(
+    gray: NDArray[np.uint8], params: RoboEyeParams, window_ratio: float = 1.0
+) -> NDArray[np.uint8]:
+    """255 where the pixel is dark (not above (1.6 - sensitivity) x local statistic), else 0;
+    `window_ratio` scales the neighbourhood."""
+    rows, cols = params.adaptth_neighborhood or default_neighborhood(gray.shape)
+    neighborhood = (max(3, int(rows * window_ratio)) | 1, max(3, int(cols * window_ratio)) | 1)
     stat = local_statistic(gray, params.adaptth_statistic, neighborhood)
     factor = 1.6 - params.adaptth_sensitivity
     threshold = cv2.convertScaleAbs(stat, alpha=factor)  # saturates at 255
@@ -77,10 +81,16 @@ def extract_adaptth_moore(
     gray_search: NDArray[np.uint8], params: RoboEyeParams, scale: int
 ) -> list[NDArray[np.float64]]:
     """Ordered boundaries (N, 2) of the dark regions with at least roi_size_th points."""
-    binary = adaptive_threshold(gray_search, params)
-    contours, _ = cv2.findContours(binary, cv2.RETR_LIST, cv2.CHAIN_APPROX_NONE)
+    ratios = [1.0]
+    if params.adaptth_small_window_ratio > 0:
+        ratios.append(params.adaptth_small_window_ratio)
     min_points = max(8, params.roi_size_th // scale)
-    return [_to_full(c.reshape(-1, 2), scale) for c in contours if len(c) >= min_points]
+    rois = []
+    for ratio in ratios:
+        binary = adaptive_threshold(gray_search, params, ratio)
+        contours, _ = cv2.findContours(binary, cv2.RETR_LIST, cv2.CHAIN_APPROX_NONE)
+        rois += [_to_full(c.reshape(-1, 2), scale) for c in contours if len(c) >= min_points]
+    return rois
 
 
 def canny_edges(gray_search: NDArray[np.uint8], params: RoboEyeParams) -> NDArray[np.uint8]:

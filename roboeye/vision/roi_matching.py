@@ -1,9 +1,11 @@
 """ROI matching (RoboEye III-C): read each quad's cells and look them up in the dictionary.
 
 Per quad: Otsu's threshold over its padded bounding box, the homography from the quad to a
-roi_h_side x roi_h_side square (warpPerspective), the square binarised and downsampled to the
-(n + 2) x (n + 2) cell grid (mean of each cell's central half), the black border checked, and
-the n x n data cells matched over four rotations by Hamming distance.
+roi_h_side x roi_h_side square (warpPerspective), the square downsampled to the (n + 2) x
+(n + 2) cell grid (mean grey of each cell's central half) and binarised with the Otsu
+threshold, the black border checked, and the n x n data cells matched over four rotations by
+Hamming distance. (Averaging grey before thresholding, rather than after, keeps cells of
+2 px or less readable when blur mixes neighbours.)
 """
 
 from __future__ import annotations
@@ -23,6 +25,8 @@ class Match:
     corners_px: NDArray[np.float64]  # (4, 2) TL, TR, BR, BL of the marker
     marker_id: int
     hamming: int
+    quad_index: int  # which input quad
+    order: NDArray[np.intp]  # corners_px = quads[quad_index][order]
 
 
 def read_cells(
@@ -48,8 +52,7 @@ def read_cells(
     # Quad corners are pixel centres: the square's edges are at -0.5 and side - 0.5.
     H = cv2.getPerspectiveTransform((quad - (x0, y0)).astype(np.float32), square - 0.5)
     warped = cv2.warpPerspective(crop, H, (side, side), flags=cv2.INTER_LINEAR)
-    binary = (warped > threshold).astype(np.uint8)
-    integral = cv2.integral(binary)
+    integral = cv2.integral(warped)
     cell = side / cells
     starts = np.arange(cells) * cell
     lo = np.round(starts + cell / 4).astype(int)
@@ -61,7 +64,7 @@ def read_cells(
         + integral[lo[:, None], lo[None, :]]
     )
     area = (hi - lo)[:, None] * (hi - lo)[None, :]
-    return (sums * 2 > area).astype(np.uint8)
+    return (sums > area * threshold).astype(np.uint8)
 
 
 def border_errors(grid: NDArray[np.uint8]) -> int:
@@ -93,7 +96,7 @@ def match_rois(
         if distance <= max_distance:
             # Observed grid = rot90(code, k): the marker's corner i sits at quad corner i - k.
             order = (np.arange(4) - k) % 4
-            matches.append(Match(quads[q][order], int(marker_id), int(distance)))
+            matches.append(Match(quads[q][order], int(marker_id), int(distance), q, order))
     return deduplicate(matches)
 
 

@@ -17,37 +17,47 @@ from numpy.typing import NDArray
 from roboeye.vision.params import RoboEyeParams
 
 
-def _extremes(u: NDArray, v: NDArray) -> NDArray[np.intp]:
-    """Indices of min u, min v, max u, max v with the paper's tie-breaking on the other axis."""
-    key_big = (np.abs(u).max() + np.abs(v).max() + 1.0) * 4.0
-    return np.array(
-        [
-            np.argmin(u * key_big + v),  # leftmost, topmost among ties
-            np.argmin(v * key_big - u),  # topmost, rightmost among ties
-            np.argmax(u * key_big + v),  # rightmost, bottommost among ties
-            np.argmax(v * key_big - u),  # bottommost, leftmost among ties
-        ]
-    )
+def _segment_argmin(key: NDArray, starts: NDArray[np.intp], segment: NDArray[np.intp]):
+    """Index of the first minimum of `key` within each segment of a concatenation."""
+    mins = np.minimum.reduceat(key, starts)
+    hits = np.flatnonzero(key == mins[segment])
+    _, first = np.unique(segment[hits], return_index=True)
+    return hits[first]
 
 
-def order_clockwise(quad: NDArray[np.float64]) -> NDArray[np.float64]:
-    """The same corners ordered clockwise on screen (positive signed area with y down)."""
-    centre = quad.mean(axis=0)
-    angles = np.arctan2(quad[:, 1] - centre[1], quad[:, 0] - centre[0])
-    return quad[np.argsort(angles)]
+def order_clockwise(quads: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The same corners, per (..., 4, 2) quad, ordered clockwise on screen (y down)."""
+    centre = quads.mean(axis=-2, keepdims=True)
+    angles = np.arctan2(quads[..., 1] - centre[..., 1], quads[..., 0] - centre[..., 0])
+    return np.take_along_axis(quads, np.argsort(angles, axis=-1)[..., None], axis=-2)
 
 
-def geometric_candidates(points: NDArray[np.float64]) -> list[NDArray[np.float64]]:
-    """Corner candidates from the axis-aligned and the 45-degree rotated replica."""
+def geometric_candidates(
+    rois: list[NDArray[np.float64]],
+) -> tuple[NDArray[np.float64], NDArray[np.intp]]:
+    """Corner candidates (Q, 4, 2) of every ROI and the ROI each came from: the extreme
+    points along the image axes and along the axes of the 45-degree rotated replica."""
+    lengths = np.array([len(r) for r in rois])
+    points = np.concatenate(rois)
+    segment = np.repeat(np.arange(len(rois)), lengths)
+    starts = np.concatenate([[0], np.cumsum(lengths)[:-1]])
     u, v = points[:, 0], points[:, 1]
-    out = []
-    # Rotating the replica by 45 degrees maps u' = (u + v)/sqrt2, v' = (v - u)/sqrt2; its
+    quads, owners = [], []
+    # The rotated replica u' = (u + v)/sqrt2, v' = (v - u)/sqrt2 (scale is irrelevant); its
     # extreme points are brought back by taking the same indices in the original ROI.
     for uu, vv in ((u, v), (u + v, v - u)):
-        idx = np.unique(_extremes(uu, vv))
-        if len(idx) == 4:
-            out.append(order_clockwise(points[idx]))
-    return out
+        big = (np.abs(uu).max() + np.abs(vv).max() + 1.0) * 4.0
+        keys = (  # min u (then min v), min v (then max u), max u (then max v), max v (min u)
+            uu * big + vv,
+            vv * big - uu,
+            -(uu * big + vv),
+            -(vv * big - uu),
+        )
+        idx = np.stack([_segment_argmin(k, starts, segment) for k in keys], axis=1)
+        distinct = np.all(np.diff(np.sort(idx, axis=1), axis=1) > 0, axis=1)
+        quads.append(order_clockwise(points[idx[distinct]]))
+        owners.append(np.flatnonzero(distinct))
+    return np.concatenate(quads), np.concatenate(owners)
 
 
 def rdp_corners(points: NDArray[np.float64], ordered: bool, rdp_th: float) -> NDArray[np.float64]:
@@ -95,21 +105,17 @@ def refine_rois(
 ) -> NDArray[np.float64]:
     """(Q, 4, 2) valid quads from the ROIs (at most one per ROI)."""
     image_diag = float(np.hypot(*image_shape[:2]))
-    quads: list[NDArray[np.float64]] = []
-    owners: list[int] = []
-    for i, points in enumerate(rois):
-        if params.roi_refinement_method == "rdp":
-            corners = rdp_corners(points, ordered, params.rdp_th)
-            if len(corners) == 4:
-                quads.append(corners)
-                owners.append(i)
-        else:
-            for corners in geometric_candidates(points):
-                quads.append(corners)
-                owners.append(i)
-    if not quads:
+    if not rois:
         return np.zeros((0, 4, 2))
-    stacked = np.stack(quads)
+    if params.roi_refinement_method == "rdp":
+        found = [(i, rdp_corners(points, ordered, params.rdp_th)) for i, points in enumerate(rois)]
+        found = [(i, c) for i, c in found if len(c) == 4]
+        if not found:
+            return np.zeros((0, 4, 2))
+        owners = np.array([i for i, _ in found])
+        stacked = np.stack([c for _, c in found])
+    else:
+        stacked, owners = geometric_candidates(rois)
     valid = validate_quads(stacked, params, image_diag)
     area = 0.5 * np.abs(
         np.sum(
@@ -118,9 +124,23 @@ def refine_rois(
             axis=1,
         )
     )
-    best: dict[int, int] = {}
-    for q in np.flatnonzero(valid):
-        owner = owners[q]
-        if owner not in best or area[q] > area[best[owner]]:
-            best[owner] = q
-    return stacked[sorted(best.values())] if best else np.zeros((0, 4, 2))
+    candidates = np.flatnonzero(valid)
+    if len(candidates) == 0:
+        return np.zeros((0, 4, 2))
+    # The largest valid candidate of each ROI.
+    ranked = candidates[np.lexsort((-area[candidates], owners[candidates]))]
+    _, first = np.unique(owners[ranked], return_index=True)
+    return unique_quads(stacked[np.sort(ranked[first])])
+
+
+def unique_quads(quads: NDArray[np.float64], tolerance_px: float = 2.0) -> NDArray[np.float64]:
+    """Drop quads whose every corner is within tolerance of an earlier quad's (the same
+    region traced under two thresholds)."""
+    if len(quads) < 2:
+        return quads
+    # Corners of two traces of one region match up to a cyclic shift of the start corner.
+    shifted = np.stack([np.roll(quads, s, axis=1) for s in range(4)], axis=1)  # (Q, 4, 4, 2)
+    dist = np.linalg.norm(quads[:, None, None] - shifted[None], axis=-1).max(axis=-1)
+    same = dist.min(axis=-1) <= tolerance_px  # (Q, Q)
+    keep = ~np.any(np.tril(same, k=-1), axis=1)
+    return quads[keep]

@@ -94,7 +94,7 @@ def _edge_points(
     offsets = half[..., None] * _D  # (M, 4, 1, D)
     samples = base[:, :, :, None, :] + offsets[..., None] * outward[:, :, None, None, :]
     pixels = lens.distort(samples).astype(np.float32)
-    flat = pixels.reshape(1, -1, 2)
+    flat = pixels.reshape(len(ideal), -1, 2)  # remap wants both sides < 32767
     values = cv2.remap(
         gray, flat[..., 0], flat[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
     ).astype(np.float64)
