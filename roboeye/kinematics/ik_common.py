@@ -1,0 +1,93 @@
+"""What every IK method takes and returns, and the one way they report failure."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from roboeye.errors import UnreachableError
+from roboeye.kinematics.dh import DHChain, fk
+from roboeye.kinematics.planar import REASONS
+from roboeye.profiles import RobotProfile
+
+Array = NDArray[np.float64]
+
+#: Position tolerance a returned solution must meet (FK of the result vs the target).
+POSITION_TOL_M = 1e-6
+
+_EXPLAIN = {
+    "out_of_reach": "no configuration of the arm's links reaches it",
+    "joint_limits": "the arm reaches it only outside its joint limits",
+    "below_z_min": "the tip would go below z_min",
+}
+
+
+@dataclass(frozen=True)
+class IKTarget:
+    """A tip target in the robot frame (metres, radians).
+
+    pitch/roll follow roboeye.kinematics.planar's convention; `rotation` (R_base_tip) is a full
+    orientation for the general methods; `tool_offset_m` moves the point that must reach the
+    target back along the approach axis (RoboEye's offset_ef); `block_yaw_rad` asks for the
+    roll that aligns the jaws with an object's yaw (Armlab)."""
+
+    position_m: Array
+    pitch_rad: float | None = None
+    roll_rad: float | None = None
+    rotation: Array | None = None
+    tool_offset_m: float = 0.0
+    block_yaw_rad: float | None = None
+
+    @classmethod
+    def of(cls, target: IKTarget | ArrayLike) -> IKTarget:
+        if isinstance(target, IKTarget):
+            return target
+        return cls(position_m=np.asarray(target, dtype=float).reshape(3))
+
+
+@dataclass(frozen=True)
+class IKResult:
+    joints_rad: Array
+    method: str
+    position_error_m: float
+    notes: tuple[str, ...] = field(default_factory=tuple)
+
+
+def describe(position_m: ArrayLike) -> str:
+    x, y, z = (1000.0 * float(v) for v in np.asarray(position_m).reshape(3))
+    return f"({x:.1f}, {y:.1f}, {z:.1f}) mm"
+
+
+def unreachable(profile: RobotProfile, target: IKTarget, method: str, reason: str,
+                detail: str = "") -> UnreachableError:
+    extra = f"; {detail}" if detail else ""
+    return UnreachableError(
+        f"target {describe(target.position_m)} is unreachable for {profile.name} "
+        f"(method {method}): {reason.replace('_', ' ')}, {_EXPLAIN[reason]}{extra}",
+        reason,
+    )
+
+
+def reason_name(code: int) -> str:
+    return REASONS[int(code)]
+
+
+def check_z_min(profile: RobotProfile, target: IKTarget, method: str) -> None:
+    if target.position_m[2] < profile.z_min_m - 1e-12:
+        raise unreachable(profile, target, method, "below_z_min",
+                          f"z_min is {profile.z_min_m * 1000:.1f} mm")
+
+
+def finish(profile: RobotProfile, target: IKTarget, q_rad: Array, method: str,
+           notes: tuple[str, ...] = ()) -> IKResult:
+    """The result after the checks every method shares: limits and FK position error."""
+    q = np.clip(q_rad, profile.lower_limits_rad, profile.upper_limits_rad)
+    chain = DHChain.from_profile(profile, target.tool_offset_m)
+    error = float(np.linalg.norm(fk(chain, q)[:3, 3] - target.position_m))
+    if not math.isfinite(error) or error > POSITION_TOL_M:
+        raise unreachable(profile, target, method, "out_of_reach",
+                          f"best solution misses by {error * 1000:.3f} mm")
+    return IKResult(joints_rad=q, method=method, position_error_m=error, notes=notes)

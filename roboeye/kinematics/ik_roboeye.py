@@ -1,0 +1,195 @@
+"""RoboEye's three IK methods (seed 000, section IV-B).
+
+1. General numeric on the full pose (position + rotation): roboeye.kinematics.ik_numeric.
+2. Position + pitch + roll: base and roll follow directly, the planar arm in closed form;
+   of the up to four solutions (base facing/reversed x elbow) the one with the elbow highest
+   above the floor.
+3. Position + roll: the wrist-pitch joint q4 is scanned from 0 (wrist in line with the
+   forearm) towards the ground, then the other way; at each q4 the rest is closed form; the
+   first q4 with a solution wins (elbow highest). Given a previous configuration, the whole
+   scan is searched for the configuration closest to it in joint space.
+The batch functions take (N, 3) positions and return (q (N, 5), found (N,), reason (N,)).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from roboeye.kinematics import planar as pl
+from roboeye.kinematics.ik_common import (
+    IKResult,
+    IKTarget,
+    check_z_min,
+    finish,
+    reason_name,
+    unreachable,
+)
+from roboeye.kinematics.ik_numeric import solve_numeric
+from roboeye.profiles import RobotProfile
+
+Array = NDArray[np.float64]
+
+SCAN_STEP_RAD = math.radians(1.0)
+COARSE_STRIDES = (24, 5)  # coarse-to-fine scan strides, in steps, before single steps
+_CHUNK_ELEMENTS = 400_000  # bounds the memory of a full scan
+
+
+def method1(profile: RobotProfile, target: IKTarget, q_prev_rad: Array | None = None
+            ) -> IKResult:
+    """Full pose by numeric least squares (needs target.rotation for the full pose)."""
+    return solve_numeric(profile, target, q_prev_rad=q_prev_rad, method="1")
+
+
+def method2_batch(arm: pl.PlanarArm, positions_m: ArrayLike, pitch_rad: ArrayLike,
+                  roll_rad: ArrayLike) -> tuple[Array, Array, Array]:
+    cand = pl.candidates_pitch_roll(arm, positions_m, pitch_rad, roll_rad)
+    q, found = pl.select(cand, "elbow_up")
+    return np.clip(q, arm.lower, arm.upper), found, pl.failure_reason(cand.reason)
+
+
+def method2(profile: RobotProfile, target: IKTarget) -> IKResult:
+    check_z_min(profile, target, "2")
+    pitch = -math.pi / 2 if target.pitch_rad is None else target.pitch_rad
+    roll = 0.0 if target.roll_rad is None else target.roll_rad
+    arm = pl.planar_arm(profile, target.tool_offset_m)
+    q, found, reason = method2_batch(arm, target.position_m[None], [pitch], [roll])
+    if not found[0]:
+        raise unreachable(profile, target, "2", reason_name(reason[0]),
+                          f"at pitch {math.degrees(pitch):.1f} deg")
+    return finish(profile, target, q[0], "2")
+
+
+def _scan_deltas(arm: pl.PlanarArm, step_rad: float) -> Array:
+    """How far the wrist bends towards the ground, in scan order: 0, +1, ..., +k, -1, ..., -k
+    steps, covering the wrist joint's range."""
+    k = math.ceil(max(abs(arm.lower[3]), abs(arm.upper[3])) / step_rad)
+    steps = np.concatenate([np.arange(0, k + 1), -np.arange(1, k + 1)])
+    return steps * step_rad
+
+
+def _at_deltas(arm: pl.PlanarArm, P: Array, roll: Array, deltas: Array) -> pl.Candidates:
+    """Candidates for targets (n,) at per-target deltas (n, M): q (n, M, 4, 5)."""
+    q4 = deltas[..., None] * pl.wrist_down_sign(arm)
+    return pl.candidates_wrist_roll(arm, P[:, None, :], q4, roll[:, None])
+
+
+def _pick(cand: pl.Candidates, rows: Array, cols: Array) -> pl.Candidates:
+    return pl.Candidates(q=cand.q[rows, cols], valid=cand.valid[rows, cols],
+                         reason=cand.reason[rows, cols], elbow_z=cand.elbow_z[rows, cols])
+
+
+def _first_in_order(arm: pl.PlanarArm, P: Array, roll: Array, deltas: Array
+                    ) -> tuple[Array, Array, Array]:
+    """Full fine scan (chunked): first delta with a solution, elbow highest."""
+    n = len(P)
+    q_out, found, reason = np.zeros((n, 5)), np.zeros(n, bool), np.zeros(n, int)
+    chunk = max(1, _CHUNK_ELEMENTS // (len(deltas) * 4))
+    for start in range(0, n, chunk):
+        sl = slice(start, min(n, start + chunk))
+        m = sl.stop - sl.start
+        cand = _at_deltas(arm, P[sl], roll[sl], np.broadcast_to(deltas, (m, len(deltas))))
+        any_valid = cand.valid.any(axis=-1)
+        first = np.argmax(any_valid, axis=1)
+        q, ok = pl.select(_pick(cand, np.arange(m), first), "elbow_up")
+        q_out[sl], found[sl] = q, ok & any_valid.any(axis=1)
+        reason[sl] = pl.failure_reason(cand.reason.reshape(m, -1))
+    return q_out, found, reason
+
+
+def _closest(arm: pl.PlanarArm, P: Array, roll: Array, deltas: Array, q_prev: Array
+             ) -> tuple[Array, Array, Array]:
+    n = len(P)
+    q_out, found, reason = np.zeros((n, 5)), np.zeros(n, bool), np.zeros(n, int)
+    chunk = max(1, _CHUNK_ELEMENTS // (len(deltas) * 4))
+    for start in range(0, n, chunk):
+        sl = slice(start, min(n, start + chunk))
+        m = sl.stop - sl.start
+        cand = _at_deltas(arm, P[sl], roll[sl], np.broadcast_to(deltas, (m, len(deltas))))
+        flat = pl.Candidates(q=cand.q.reshape(m, -1, 5), valid=cand.valid.reshape(m, -1),
+                             reason=cand.reason.reshape(m, -1),
+                             elbow_z=cand.elbow_z.reshape(m, -1))
+        q_out[sl], found[sl] = pl.select(flat, "closest", q_prev[sl, None, :])
+        reason[sl] = pl.failure_reason(flat.reason)
+    return q_out, found, reason
+
+
+def _refine(arm: pl.PlanarArm, P: Array, roll: Array, deltas: Array, lo: Array, hi: Array,
+            stride: int) -> tuple[Array, Array, pl.Candidates, Array]:
+    """Scan-order indices lo..hi (hi known to have a solution) every `stride` steps, ending on
+    hi: the first with a solution narrows the interval to at most `stride` indices."""
+    width = int(np.max((hi - lo) // stride + 1))
+    idx = np.minimum(lo[:, None] + stride * (np.arange(width) + 1) - 1, hi[:, None])
+    cand = _at_deltas(arm, P, roll, deltas[idx])
+    first = np.argmax(cand.valid.any(axis=-1), axis=1)
+    rows = np.arange(len(P))
+    new_hi = idx[rows, first]
+    new_lo = np.where(first > 0, idx[rows, np.maximum(first - 1, 0)] + 1, lo)
+    return new_lo, new_hi, cand, first
+
+
+def _coarse_to_fine(arm: pl.PlanarArm, P: Array, roll: Array, deltas: Array
+                    ) -> tuple[Array, Array]:
+    """First delta in scan order with a solution, found by strides of COARSE_STRIDES then
+    single steps (exact unless a solution band is narrower than a coarse stride, in which case
+    a later one may be taken; targets the coarse scan misses entirely are not found)."""
+    n = len(P)
+    k = (len(deltas) - 1) // 2
+    s0 = COARSE_STRIDES[0]
+    coarse_idx = np.unique(np.concatenate([
+        np.arange(0, k + 1, s0), [k], np.arange(k + s0, 2 * k + 1, s0), [2 * k]]))
+    cand = _at_deltas(arm, P, roll, np.broadcast_to(deltas[coarse_idx], (n, len(coarse_idx))))
+    any_valid = cand.valid.any(axis=-1)
+    hit = any_valid.any(axis=1)
+    j = np.argmax(any_valid, axis=1)
+    hi = coarse_idx[j]
+    lo = np.where(j > 0, coarse_idx[np.maximum(j - 1, 0)] + 1, hi)
+    for stride in (*COARSE_STRIDES[1:], 1):
+        lo, hi, cand, first = _refine(arm, P, roll, deltas, lo, hi, stride)
+    q, found = pl.select(_pick(cand, np.arange(n), first), "elbow_up")
+    return q, found & hit
+
+
+def method3_batch(
+    arm: pl.PlanarArm,
+    positions_m: ArrayLike,
+    roll_rad: ArrayLike,
+    q_prev_rad: ArrayLike | None = None,
+    step_rad: float = SCAN_STEP_RAD,
+) -> tuple[Array, Array, Array]:
+    """Method 3 for N targets. Without q_prev: q4 = 0 first, then a coarse-to-fine search for
+    the first wrist angle in scan order; targets it misses get the full single-step scan.
+    With q_prev: the full scan, closest configuration."""
+    P = np.atleast_2d(np.asarray(positions_m, dtype=float))
+    n = len(P)
+    roll = np.broadcast_to(np.asarray(roll_rad, dtype=float), (n,)).copy()
+    deltas = _scan_deltas(arm, step_rad)
+    if q_prev_rad is not None:
+        q_prev = np.broadcast_to(np.asarray(q_prev_rad, dtype=float), (n, 5))
+        q, found, reason = _closest(arm, P, roll, deltas, q_prev)
+        return np.clip(q, arm.lower, arm.upper), found, reason
+    at_zero = _at_deltas(arm, P, roll, np.zeros((n, 1)))
+    q, found = pl.select(_pick(at_zero, np.arange(n), np.zeros(n, int)), "elbow_up")
+    rest = np.flatnonzero(~found)
+    if len(rest):
+        q[rest], found[rest] = _coarse_to_fine(arm, P[rest], roll[rest], deltas)
+    reason = np.zeros(n, int)
+    miss = np.flatnonzero(~found)
+    if len(miss):
+        q[miss], found[miss], reason[miss] = _first_in_order(arm, P[miss], roll[miss], deltas)
+    return np.clip(q, arm.lower, arm.upper), found, reason
+
+
+def method3(profile: RobotProfile, target: IKTarget, q_prev_rad: Array | None = None
+            ) -> IKResult:
+    check_z_min(profile, target, "3")
+    roll = 0.0 if target.roll_rad is None else target.roll_rad
+    arm = pl.planar_arm(profile, target.tool_offset_m)
+    q, found, reason = method3_batch(arm, target.position_m[None], [roll], q_prev_rad)
+    if not found[0]:
+        raise unreachable(profile, target, "3", reason_name(reason[0]),
+                          "at every wrist angle")
+    pitch, _ = pl.tool_pitch_roll(arm, q[0])
+    return finish(profile, target, q[0], "3", (f"pitch {math.degrees(float(pitch)):.1f} deg",))

@@ -1,0 +1,65 @@
+"""Visarm's closed-form IK (seed 003, III-C): position + pitch, joint 5 fixed.
+
+Base from atan2 (facing the target, or reversed), the planar 2R sub-problem for both elbows,
+the wrist from the pitch. Every candidate is checked by forward kinematics and the joint
+limits, as Visarm does; the first valid one in candidate order is used, or the one closest to
+a previous configuration.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from roboeye.kinematics import planar as pl
+from roboeye.kinematics.dh import fk
+from roboeye.kinematics.ik_common import (
+    POSITION_TOL_M,
+    IKResult,
+    IKTarget,
+    check_z_min,
+    finish,
+    reason_name,
+    unreachable,
+)
+from roboeye.profiles import RobotProfile
+
+Array = NDArray[np.float64]
+
+
+def visarm_candidates(arm: pl.PlanarArm, positions_m: ArrayLike, pitch_rad: ArrayLike,
+                      roll_rad: ArrayLike = 0.0) -> pl.Candidates:
+    """All four candidates per target, `valid` only where FK confirms the position too."""
+    P = np.asarray(positions_m, dtype=float)
+    cand = pl.candidates_pitch_roll(arm, P, pitch_rad, np.broadcast_to(roll_rad, P.shape[:-1]))
+    tips = fk(arm.chain, cand.q)[..., :3, 3]
+    confirmed = np.linalg.norm(tips - P[..., None, :], axis=-1) <= POSITION_TOL_M
+    cand.reason = np.where(cand.valid & ~confirmed, pl.OUT_OF_REACH, cand.reason)
+    cand.valid = cand.valid & confirmed
+    return cand
+
+
+def visarm_batch(arm: pl.PlanarArm, positions_m: ArrayLike, pitch_rad: ArrayLike,
+                 roll_rad: ArrayLike = 0.0, q_prev_rad: ArrayLike | None = None
+                 ) -> tuple[Array, Array, Array]:
+    cand = visarm_candidates(arm, positions_m, pitch_rad, roll_rad)
+    policy = "first" if q_prev_rad is None else "closest"
+    prev = None if q_prev_rad is None else np.asarray(q_prev_rad, dtype=float)[..., None, :]
+    q, found = pl.select(cand, policy, prev)
+    return np.clip(q, arm.lower, arm.upper), found, pl.failure_reason(cand.reason)
+
+
+def solve_visarm(profile: RobotProfile, target: IKTarget, q_prev_rad: Array | None = None
+                 ) -> IKResult:
+    check_z_min(profile, target, "visarm")
+    pitch = -math.pi / 2 if target.pitch_rad is None else target.pitch_rad
+    roll = 0.0 if target.roll_rad is None else target.roll_rad
+    arm = pl.planar_arm(profile, target.tool_offset_m)
+    q, found, reason = visarm_batch(arm, target.position_m[None], [pitch], [roll],
+                                    None if q_prev_rad is None else q_prev_rad[None])
+    if not found[0]:
+        raise unreachable(profile, target, "visarm", reason_name(reason[0]),
+                          f"at pitch {math.degrees(pitch):.1f} deg")
+    return finish(profile, target, q[0], "visarm")
