@@ -1,0 +1,182 @@
+"""Pick-and-place plans: keypoints from object and target positions, the interpolated path and
+its safety report.
+
+Keypoints: current -> above object (open) -> object (open) -> object (closed) -> lift (closed)
+-> above target (closed) -> target (closed) -> target (open) -> retreat (open); without a
+target, the plan lifts the object and returns to the current pose. Object positions are the
+detected reference point (the marker, the top-face centre of a block) in the robot frame; the
+grasp point adds the object's offset_r (radially, away from the base) and offset_z, and the
+gripper closes offset_ef behind its tip (RoboEye IV-D). The wrist roll turns the jaws (tip
+frame x) to the object's yaw, modulo its symmetry.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from roboeye.errors import UnreachableError
+from roboeye.kinematics import planar as pl
+from roboeye.kinematics.dh import DHChain, fk
+from roboeye.kinematics.ik import solve_ik
+from roboeye.kinematics.ik_common import IKResult, IKTarget
+from roboeye.kinematics.safety import SafetyReport, check_path
+from roboeye.kinematics.trajectory import Keypoint, Path, keypoint_servo_deg, roboeye_path
+from roboeye.profiles import ObjectProfile, RobotProfile, servo_deg_to_joints
+
+Array = NDArray[np.float64]
+
+APPROACH_HEIGHT_M = 0.05
+
+
+@dataclass(frozen=True)
+class PlannedKeypoint:
+    keypoint: Keypoint
+    servo_deg: Array  # quantised, what the firmware receives
+    target_m: Array | None  # the point IK aimed at (grasp point), None for the start
+    ik: IKResult | None
+    quantisation_error_m: float  # tip moved by rounding to whole servo steps
+
+
+@dataclass(frozen=True)
+class Plan:
+    profile: RobotProfile
+    object_name: str | None
+    keypoints: list[PlannedKeypoint]
+    path: Path
+    safety: SafetyReport
+
+    @property
+    def labels(self) -> list[str]:
+        return [k.keypoint.label for k in self.keypoints]
+
+    @property
+    def servo_keypoints(self) -> Array:
+        return np.array([k.servo_deg for k in self.keypoints])
+
+    def tip_path_m(self) -> Array:
+        q = servo_deg_to_joints(self.profile, self.path.servo_deg[:, : self.profile.n_joints])
+        return fk(DHChain.from_profile(self.profile), q)[:, :3, 3]
+
+    def path_length_m(self) -> float:
+        return float(np.linalg.norm(np.diff(self.tip_path_m(), axis=0), axis=1).sum())
+
+
+def grasp_point(position_m: ArrayLike, obj: ObjectProfile | None) -> Array:
+    """The reference point moved by the object's offset_r (radially) and offset_z."""
+    p = np.asarray(position_m, dtype=float).reshape(3).copy()
+    if obj is None:
+        return p
+    rho = math.hypot(p[0], p[1])
+    if rho > 1e-9:
+        p[:2] += obj.offset_r_m * p[:2] / rho
+    p[2] += obj.offset_z_m
+    return p
+
+
+def _align_roll(profile: RobotProfile, q: Array, tool_offset_m: float, yaw_rad: float,
+                symmetry_rad: float) -> tuple[Array, str | None]:
+    """q with the wrist roll turning the jaws to yaw (modulo symmetry), if within limits."""
+    arm = pl.planar_arm(profile, tool_offset_m)
+    tip = fk(arm.chain, q)[:3, 3]
+    pitch, _ = pl.tool_pitch_roll(arm, q)
+    roll = float(pl.roll_for_jaw_yaw(arm, tip, pitch, yaw_rad, symmetry_rad))
+    psi = math.atan2(tip[1], tip[0])
+    facing = math.cos(q[0] + arm.offsets[0] - psi) >= 0
+    q5 = roll if facing else roll + math.pi
+    # Any turn by the symmetry is equivalent: take the smallest one within the limits.
+    k = np.arange(-8, 9)
+    options = q5 + k * symmetry_rad
+    lo, hi = profile.joints[4].limits_rad
+    options = options[(options >= lo - 1e-9) & (options <= hi + 1e-9)]
+    if not len(options):
+        return q, f"roll for yaw {math.degrees(yaw_rad):.0f} deg outside the wrist's limits"
+    out = q.copy()
+    out[4] = float(np.clip(options[np.argmin(np.abs(options))], lo, hi))
+    return out, None
+
+
+def _solve(profile: RobotProfile, target_m: Array, obj: ObjectProfile | None, yaw_rad: float,
+           q_prev: Array | None, method: str) -> IKResult:
+    offset = obj.offset_ef_m if obj is not None else 0.0
+    result = solve_ik(profile, IKTarget(target_m, tool_offset_m=offset), method, q_prev)
+    if not pl.is_planar(profile):
+        return result
+    symmetry = obj.yaw_symmetry_rad if obj is not None else 2 * math.pi
+    q, note = _align_roll(profile, result.joints_rad, offset, yaw_rad, symmetry)
+    notes = result.notes + ((note,) if note else ())
+    return IKResult(q, result.method, result.position_error_m, notes)
+
+
+def plan_pick_place(
+    profile: RobotProfile,
+    pick_m: ArrayLike,
+    place_m: ArrayLike | None = None,
+    obj: ObjectProfile | None = None,
+    *,
+    object_yaw_rad: float = 0.0,
+    place_yaw_rad: float | None = None,
+    current_servo_deg: ArrayLike | None = None,
+    approach_height_m: float = APPROACH_HEIGHT_M,
+    delta_t_ms: float | None = None,
+    base_first: bool = True,
+    method: str = "auto",
+) -> Plan:
+    """The keypoints, RoboEye-interpolated path and safety report of a pick (and place).
+
+    IK: the first keypoint by the method's own preference, every later one closest to the one
+    before (RoboEye's method 3 with a previous configuration). UnreachableError if a keypoint
+    cannot be reached; the safety report flags the path (call `plan.safety.require_ok()`)."""
+    current = np.asarray(profile.home_servo_deg if current_servo_deg is None
+                         else current_servo_deg, dtype=float)
+    start = Keypoint("current", servo_deg_to_joints(profile, current[: profile.n_joints]),
+                     float(current[profile.n_joints]))
+    g_open, g_closed = profile.gripper.servo_open_deg, profile.gripper.servo_closed_deg
+    up = np.array([0.0, 0.0, approach_height_m])
+    pick = grasp_point(pick_m, obj)
+    wanted: list[tuple[str, Array, float, float]] = [
+        ("above object", pick + up, g_open, object_yaw_rad),
+        ("object (open)", pick, g_open, object_yaw_rad),
+        ("object (closed)", pick, g_closed, object_yaw_rad),
+        ("lift", pick + up, g_closed, object_yaw_rad),
+    ]
+    if place_m is not None:
+        place = grasp_point(place_m, obj)
+        yaw = object_yaw_rad if place_yaw_rad is None else place_yaw_rad
+        wanted += [
+            ("above target", place + up, g_closed, yaw),
+            ("target (closed)", place, g_closed, yaw),
+            ("target (open)", place, g_open, yaw),
+            ("retreat", place + up, g_open, yaw),
+        ]
+    planned = [PlannedKeypoint(start, keypoint_servo_deg(profile, start), None, None, 0.0)]
+    q_prev: Array | None = None
+    chain = DHChain.from_profile(profile)
+    for label, target, gripper, yaw in wanted:
+        same = planned[-1].target_m is not None and np.allclose(planned[-1].target_m, target)
+        if same:  # only the gripper changes
+            ik = planned[-1].ik
+            assert ik is not None
+        else:
+            try:
+                ik = _solve(profile, target, obj, yaw, q_prev, method)
+            except UnreachableError as error:
+                raise UnreachableError(f"keypoint '{label}': {error}", error.reason) from error
+        kp = Keypoint(label, ik.joints_rad, gripper)
+        servo = keypoint_servo_deg(profile, kp)
+        q_sent = servo_deg_to_joints(profile, servo[: profile.n_joints])
+        err = float(np.linalg.norm(fk(chain, q_sent)[:3, 3] - fk(chain, ik.joints_rad)[:3, 3]))
+        planned.append(PlannedKeypoint(kp, servo, target, ik, err))
+        q_prev = ik.joints_rad
+    if place_m is None:
+        planned.append(PlannedKeypoint(Keypoint("return", start.joints_rad, g_closed),
+                                       np.append(planned[0].servo_deg[:-1], g_closed),
+                                       None, None, 0.0))
+    servo_keypoints = np.array([k.servo_deg for k in planned])
+    path = roboeye_path(profile, servo_keypoints, delta_t_ms, base_first=base_first)
+    labels = [k.keypoint.label for k in planned]
+    return Plan(profile, obj.name if obj else None, planned, path,
+                check_path(profile, path, labels))
