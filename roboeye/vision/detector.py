@@ -124,7 +124,7 @@ class MarkerDetector:
         else:
             corners, ids, ideal, counts = self._detect_roboeye(gray, timing)
         t0 = time.perf_counter()
-        markers = self._poses(corners, ideal, ids)
+        markers = self.poses_from_corners(corners, [i for i, _ in ids], ideal, [h for _, h in ids])
         timing["pose_estimation"] = (time.perf_counter() - t0) * 1e3
         timing["total"] = (time.perf_counter() - start) * 1e3
         counts["detected"] = len(markers)
@@ -169,8 +169,21 @@ class MarkerDetector:
         counts = {"extracted": len(rois), "refined": len(quads), "matched": len(matches)}
         return corners, [(m.marker_id, m.hamming) for m in matches], ideal, counts
 
-    def _poses(self, corners, ideal, ids) -> list[MarkerDetection]:
-        lengths = [self.length_of(marker_id) for marker_id, _ in ids]
+    def poses_from_corners(
+        self,
+        corners: NDArray[np.float64],
+        marker_ids: list[int],
+        ideal: NDArray[np.float64] | None = None,
+        hamming: list[int | None] | None = None,
+    ) -> list[MarkerDetection]:
+        """Detections with poses for measured corners (M, 4, 2) of the given ids, with this
+        detector's camera, lengths, method and stream history (`ideal`: the same corners
+        undistorted, computed when not given)."""
+        corners = np.asarray(corners, dtype=np.float64).reshape(-1, 4, 2)
+        if ideal is None:
+            ideal = Undistorter(self.camera).undistort(corners)
+        hamming = hamming or [None] * len(marker_ids)
+        lengths = [self.length_of(marker_id) for marker_id in marker_ids]
         with_pose = [i for i, length in enumerate(lengths) if length and self.camera is not None]
         poses: dict[int, MarkerPose] = {}
         if with_pose and self._backend is not None:
@@ -185,12 +198,12 @@ class MarkerDetector:
             )
             poses = dict(zip(with_pose, solved, strict=True))
         out = []
-        for i, (marker_id, hamming) in enumerate(ids):
+        for i, (marker_id, bits) in enumerate(zip(marker_ids, hamming, strict=True)):
             pose = poses.get(i)
             if pose is None:
                 out.append(
                     MarkerDetection(
-                        marker_id, corners[i].copy(), None, None, None, None, hamming=hamming
+                        marker_id, corners[i].copy(), None, None, None, None, hamming=bits
                     )
                 )
                 continue
@@ -207,7 +220,7 @@ class MarkerDetector:
                     chosen.rms_px,
                     None if other is None else (other.rvec, other.t.copy(), other.rms_px),
                     linear_reprojection_error_px=pose.linear_rms_px,
-                    hamming=hamming,
+                    hamming=bits,
                 )
             )
         return out

@@ -74,13 +74,19 @@ def distort_normalized(
 
 
 def normalized_to_pixels(camera: CameraModel, xy_distorted: Array) -> Array:
+    """fx, fy, cx, cy only: like OpenCV's projectPoints (and so CameraModel), no skew."""
     K = camera.K
     x, y = xy_distorted[..., 0], xy_distorted[..., 1]
-    return np.stack([K[0, 0] * x + K[0, 1] * y + K[0, 2], K[1, 1] * y + K[1, 2]], axis=-1)
+    return np.stack([K[0, 0] * x + K[0, 2], K[1, 1] * y + K[1, 2]], axis=-1)
+
+
+def pixels_to_normalized(camera: CameraModel, pixels: Array) -> Array:
+    """Inverse of `normalized_to_pixels` (no distortion involved)."""
+    K = camera.K
+    return (np.asarray(pixels, dtype=np.float64) - K[:2, 2]) / (K[0, 0], K[1, 1])
 
 
 def ideal_pixels_to_distorted(camera: CameraModel, ideal_px: Array) -> Array:
     """Pixels of the real camera for pixels of the ideal (distortion-free, same K) camera."""
-    K = camera.K
-    xy = (np.asarray(ideal_px, dtype=np.float64) - K[:2, 2]) @ np.linalg.inv(K[:2, :2]).T
+    xy = pixels_to_normalized(camera, ideal_px)
     return normalized_to_pixels(camera, distort_normalized(camera, xy)[0])

@@ -23,12 +23,18 @@ from roboeye.geometry import (
     rotation_angle_between,
     transform_from_rvec_tvec,
 )
-from roboeye.vision.distortion import distort_normalized, normalized_to_pixels
+from roboeye.vision.distortion import (
+    distort_normalized,
+    normalized_to_pixels,
+    pixels_to_normalized,
+)
 
 Array = NDArray[np.float64]
 
 #: Below this angle the two planar solutions are one and the same.
 SAME_SOLUTION_RAD = np.radians(0.05)
+#: The two planar solutions differ in position by well under this fraction of the distance.
+TWIN_DISTANCE_RATIO = 0.05
 
 
 @dataclass(frozen=True)
@@ -110,7 +116,8 @@ def project(
     J_pose[..., 1, 0], J_pose[..., 1, 2] = -rz, rx
     J_pose[..., 2, 0], J_pose[..., 2, 1] = ry, -rx
     J_pose[..., 0, 3] = J_pose[..., 1, 4] = J_pose[..., 2, 5] = 1.0
-    J = camera.K[:2, :2] @ J_dist @ J_norm @ J_pose
+    focal = np.diag([camera.K[0, 0], camera.K[1, 1]])  # no skew, as OpenCV
+    J = focal @ J_dist @ J_norm @ J_pose
     return uv, J
 
 
@@ -202,8 +209,7 @@ def estimate_poses(
     if B == 0:
         return []
     points = np.stack([object_points(length) for length in lengths_m])
-    K = camera.K
-    normalized = (corners_ideal_px - K[:2, 2]) @ np.linalg.inv(K[:2, :2]).T
+    normalized = pixels_to_normalized(camera, corners_ideal_px)
     R0, t0 = linear_pose(normalized, points[:, :, :2])
     linear_rms = rms_error(camera, R0, t0, points, corners_px)
     R_both = np.concatenate([R0, mirror_about_line_of_sight(R0, t0)])
@@ -223,7 +229,9 @@ def estimate_poses(
         if b.rms_px < a.rms_px:
             a, b = b, a
         same = rotation_angle_between(a.R, b.R) < SAME_SOLUTION_RAD
-        poses.append(MarkerPose(a, None if same else b, float(linear_rms[i])))
+        # A planar twin sits where the first solution is; anything else is a spurious minimum.
+        twin = np.linalg.norm(a.t - b.t) < TWIN_DISTANCE_RATIO * np.linalg.norm(a.t)
+        poses.append(MarkerPose(a, b if twin and not same else None, float(linear_rms[i])))
     return poses
 
 

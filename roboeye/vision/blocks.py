@@ -1,0 +1,381 @@
+"""Colour-block detection (Armlab II-A-3, Visarm III-E) with the top face found geometrically.
+
+Pipeline per frame: white balance from the table, HSV with CLAHE on V, the workspace mask,
+one inRange mask per colour (red wraps through hue 0), median filter and morphological
+opening, external contours filtered by area, then per blob:
+
+- without depth: the blob is the block's silhouette, i.e. its top face swept down its side
+  faces. In the image that sweep is (locally) a translation along `d`, the image of the
+  block's vertical edge, so eroding the blob by the segment [0, d] gives the bottom face and
+  shifting it by d the top face (exact for convex prisms under an affine camera). Both are
+  mapped to the world (z = 0 and z = height) and averaged, which cancels their opposite
+  perspective errors. The height is the size class's; both classes are tried and the one
+  whose measured area agrees with it wins.
+- with a depth image: heights come from the depth; blocks are peeled off from the highest
+  down by height thresholds (Armlab's stacking), and the top face is the blob's pixels at
+  the top height.
+
+Shape, size class (by area in world units) and yaw (minimum-area rectangle) come from the
+top face polygon in the world (blocks_shape). Visarm's eq. 16 image-space offset correction
+is `visarm_offset_correction`, kept as the baseline the benchmark compares against.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field, replace
+
+import cv2
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from roboeye.calibration.pixel_to_world import pixel_depth_to_world, pixel_to_world_plane
+from roboeye.camera_model import CameraModel
+from roboeye.geometry import transform_points
+from roboeye.vision.blocks_profile import ColourProfile, ColourRange
+from roboeye.vision.blocks_shape import TopFace, classify_top_face, size_class
+
+Array = NDArray[np.float64]
+
+#: Pixels within this height of a blob's top belong to its top face (depth mode).
+TOP_FACE_TOLERANCE_M = 0.006
+#: Step of the descending height threshold when peeling stacks (depth mode).
+STACK_STEP_M = 0.005
+#: Below this height above the table a pixel is table, not block (depth mode).
+TABLE_CLEARANCE_M = 0.004
+#: Smallest blob (pixels) worth judging in depth mode.
+MIN_DEPTH_BLOB_PX = 20
+
+
+@dataclass(frozen=True)
+class Block:
+    colour: str
+    shape: str
+    size: str
+    centroid_world: Array  # (3,) centre of the top face, metres
+    yaw_rad: float  # about world z, within the shape's symmetry
+    area_m2: float  # of the top face
+    edge_m: float  # the cube edge the area implies
+    height_m: float  # of the top face above the table
+    centroid_px: Array  # (2,) blob centroid by image moments
+    contour_px: NDArray[np.int32]  # (N, 2) the blob's outline
+    stack_level: int = 0  # 0 on the table, 1 on another block, ...
+
+
+@dataclass
+class BlockDetectionResult:
+    blocks: list[Block]
+    problem: str | None = None  # why a frame was skipped (empty, wrong size...)
+    rejected: int = 0  # blobs of a block colour that were not a block shape
+    timing_ms: dict[str, float] = field(default_factory=dict)
+    white_balance_gains_bgr: Array | None = None
+
+
+def visarm_offset_correction(
+    cy_px: float, y_top_px: float, workspace_height_px: float, max_err_px: float
+) -> float:
+    """Visarm eq. 16: c_y - max_err * (c_y - y_top) / H, a linear image-space correction of
+    the blob centre towards the top face (their max_err was 1 cm, expressed in pixels)."""
+    return cy_px - max_err_px * (cy_px - y_top_px) / workspace_height_px
+
+
+def hue_mask(hsv: NDArray[np.uint8], colour: ColourRange) -> NDArray[np.uint8]:
+    """inRange for one colour; a wrapping hue range (red) is the OR of two ranges."""
+    (h0, h1), (s0, s1), (v0, v1) = colour.h, colour.s, colour.v
+    if not colour.wraps:
+        return cv2.inRange(hsv, (h0, s0, v0), (h1, s1, v1))
+    low = cv2.inRange(hsv, (0, s0, v0), (h1, s1, v1))
+    high = cv2.inRange(hsv, (h0, s0, v0), (179, s1, v1))
+    return cv2.bitwise_or(low, high)
+
+
+def white_balance_gains(
+    image: NDArray[np.uint8], mask: NDArray[np.uint8], table_bgr: ArrayLike
+) -> Array:
+    """Per-channel gains that bring the median workspace colour back to the table reference.
+
+    The median ignores the blocks as long as they cover less than half of the workspace.
+    """
+    pixels = image[mask > 0]
+    if len(pixels) == 0:
+        return np.ones(3)
+    measured = np.maximum(np.median(pixels, axis=0), 1.0)
+    return np.asarray(table_bgr, dtype=float) / measured
+
+
+def _segment_kernel(d_px: Array) -> tuple[NDArray[np.uint8], tuple[int, int]]:
+    """Erosion kernel of the offsets t * d (t in [0, 1]) and its anchor (offset 0): eroding S
+    with it keeps the x whose whole segment x + [0, d] lies in S."""
+    dx, dy = round(d_px[0]), round(d_px[1])
+    kernel = np.zeros((abs(dy) + 1, abs(dx) + 1), np.uint8)
+    anchor = (0 if dx > 0 else -dx, 0 if dy > 0 else -dy)
+    cv2.line(kernel, anchor, (anchor[0] + dx, anchor[1] + dy), 1, 1)
+    return kernel, anchor
+
+
+def _largest_contour(mask: NDArray[np.uint8]) -> NDArray[np.int32] | None:
+    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    if not contours:
+        return None
+    return max(contours, key=cv2.contourArea).reshape(-1, 2)
+
+
+class BlockDetector:
+    """Finds the profile's colour blocks in frames of one camera at a known pose."""
+
+    def __init__(
+        self,
+        profile: ColourProfile,
+        camera: CameraModel,
+        T_cam_world: ArrayLike,
+        workspace_world: ArrayLike | None = None,
+    ) -> None:
+        self.profile = profile
+        self.camera = camera
+        self.T_cam_world = np.asarray(T_cam_world, dtype=float)
+        self.workspace = self._workspace_mask(workspace_world)
+        s = profile.detection
+        self._clahe = cv2.createCLAHE(clipLimit=s.clahe_clip, tileGridSize=(s.clahe_tile,) * 2)
+        self._opening = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (s.opening_px,) * 2)
+
+    def _workspace_mask(self, workspace_world: ArrayLike | None) -> NDArray[np.uint8]:
+        """The table region as an image mask (the whole frame without a polygon)."""
+        shape = (self.camera.height, self.camera.width)
+        if workspace_world is None:
+            return np.full(shape, 255, np.uint8)
+        xy = np.asarray(workspace_world, dtype=float).reshape(-1, 2)
+        points = np.column_stack([xy, np.zeros(len(xy))])
+        pixels = self.camera.project_points(transform_points(self.T_cam_world, points))
+        mask = np.zeros(shape, np.uint8)
+        cv2.fillPoly(mask, [np.round(pixels).astype(np.int32)], 255)
+        return mask
+
+    # -- frame checks and colour ----------------------------------------------------------
+    def _problem(self, image: object) -> str | None:
+        if not isinstance(image, np.ndarray) or image.size == 0:
+            return "empty frame"
+        if image.ndim != 3 or image.shape[2] != 3 or image.dtype != np.uint8:
+            return f"expected an HxWx3 uint8 BGR frame, got {image.shape} {image.dtype}"
+        h, w = image.shape[:2]
+        if (w, h) != (self.camera.width, self.camera.height):
+            return f"frame is {w}x{h}, the camera is {self.camera.width}x{self.camera.height}"
+        return None
+
+    def colour_masks(self, image: NDArray[np.uint8]) -> tuple[dict[str, NDArray], Array]:
+        """Cleaned binary mask per colour (and the white-balance gains used)."""
+        gains = np.ones(3)
+        if self.profile.table_bgr is not None:
+            gains = white_balance_gains(image, self.workspace, self.profile.table_bgr)
+            image = np.clip(image * gains, 0, 255).astype(np.uint8)
+        hsv = cv2.cvtColor(image, cv2.COLOR_BGR2HSV)
+        hsv[..., 2] = self._clahe.apply(hsv[..., 2])
+        masks = {}
+        for colour in self.profile.colours:
+            mask = cv2.bitwise_and(hue_mask(hsv, colour), self.workspace)
+            mask = cv2.medianBlur(mask, self.profile.detection.median_px)
+            masks[colour.name] = cv2.morphologyEx(mask, cv2.MORPH_OPEN, self._opening)
+        return masks, gains
+
+    # -- geometry -------------------------------------------------------------------------
+    def _vertical_px(self, centroid_px: Array, height_m: float) -> Array:
+        """Image vector of the block's vertical edge (bottom -> top) near a blob centroid."""
+        middle = pixel_to_world_plane(self.camera, self.T_cam_world, centroid_px, height_m / 2)
+        ends = np.vstack([middle, middle]) + np.array([[0, 0, -height_m / 2], [0, 0, height_m / 2]])
+        pixels = self.camera.project_points(transform_points(self.T_cam_world, ends))
+        return pixels[1] - pixels[0]
+
+    def _contour_world(self, contour_px: Array, plane_z_m: float) -> Array:
+        return pixel_to_world_plane(self.camera, self.T_cam_world, contour_px, plane_z_m)[:, :2]
+
+    def _top_face_from_silhouette(
+        self, blob: NDArray[np.uint8], offset: Array, centroid_px: Array, height_m: float
+    ) -> TopFace | None:
+        d = self._vertical_px(centroid_px, height_m)
+        kernel, anchor = _segment_kernel(d)
+        bottom = cv2.erode(blob, kernel, anchor=anchor, borderValue=0)
+        contour = _largest_contour(bottom)
+        if contour is None or len(contour) < 3:
+            return None
+        contour_px = contour.astype(float) + offset
+        bottom_world = self._contour_world(contour_px, 0.0)
+        top_world = self._contour_world(contour_px + d, height_m)
+        if not (np.all(np.isfinite(bottom_world)) and np.all(np.isfinite(top_world))):
+            return None
+        return classify_top_face((bottom_world + top_world) / 2.0)
+
+    def _block_without_depth(self, colour: str, contour: NDArray[np.int32]) -> Block | None:
+        """The block whose silhouette this is, trying each size class's height."""
+        x, y, w, h = cv2.boundingRect(contour)
+        pad = 2
+        offset = np.array([x - pad, y - pad], dtype=float)
+        blob = np.zeros((h + 2 * pad, w + 2 * pad), np.uint8)
+        cv2.drawContours(blob, [contour - offset.astype(np.int32)], -1, 255, cv2.FILLED)
+        moments = cv2.moments(contour)
+        centroid_px = np.array([moments["m10"], moments["m01"]]) / moments["m00"]
+        best: tuple[float, Block] | None = None
+        for size, edge_m in self.profile.sizes_m.items():
+            face = self._top_face_from_silhouette(blob, offset, centroid_px, edge_m)
+            if face is None or face.shape is None:
+                continue
+            measured_size, measured_edge = size_class(
+                face.shape, face.area_m2, self.profile.sizes_m
+            )
+            mismatch = abs(np.log(measured_edge / edge_m))
+            if measured_size == size and (best is None or mismatch < best[0]):
+                centroid = np.array([*face.centroid_xy_m, edge_m])
+                block = Block(
+                    colour,
+                    face.shape,
+                    size,
+                    centroid,
+                    face.yaw_rad,
+                    face.area_m2,
+                    measured_edge,
+                    edge_m,
+                    centroid_px,
+                    contour.reshape(-1, 2),
+                )
+                best = (mismatch, block)
+        return None if best is None else best[1]
+
+    def _area_ok(self, contour: NDArray[np.int32], plane_z_m: float) -> bool:
+        world = self._contour_world(contour.reshape(-1, 2).astype(float), plane_z_m)
+        if not np.all(np.isfinite(world)):
+            return False
+        area_mm2 = cv2.contourArea((world * 1000.0).astype(np.float32))
+        s = self.profile.detection
+        return s.min_area_mm2 <= area_mm2 <= s.max_area_mm2
+
+    # -- detection ------------------------------------------------------------------------
+    def detect(self, image: NDArray, depth_m: NDArray | None = None) -> BlockDetectionResult:
+        """Blocks in one BGR frame; with `depth_m` (HxW camera z, metres) stacks too.
+
+        Bad frames (empty, wrong size or type) give an empty result with `problem` set.
+        """
+        start = time.perf_counter()
+        problem = self._problem(image)
+        if problem is None and depth_m is not None and np.shape(depth_m) != image.shape[:2]:
+            problem = f"depth image is {np.shape(depth_m)}, the frame is {image.shape[:2]}"
+        if problem is not None:
+            return BlockDetectionResult([], problem)
+        masks, gains = self.colour_masks(image)
+        timing = {"masks": (time.perf_counter() - start) * 1000.0}
+        if depth_m is None:
+            blocks, rejected = self._detect_flat(masks)
+        else:
+            blocks, rejected = self._detect_with_depth(masks, np.asarray(depth_m, float))
+        timing["total"] = (time.perf_counter() - start) * 1000.0
+        return BlockDetectionResult(blocks, None, rejected, timing, gains)
+
+    def _detect_flat(self, masks: dict[str, NDArray]) -> tuple[list[Block], int]:
+        blocks, rejected = [], 0
+        for colour, mask in masks.items():
+            contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+            for contour in contours:
+                if len(contour) < 5 or not self._area_ok(contour, 0.0):
+                    continue
+                block = self._block_without_depth(colour, contour)
+                if block is None:
+                    rejected += 1
+                else:
+                    blocks.append(block)
+        return blocks, rejected
+
+    def height_map(self, depth_m: NDArray) -> Array:
+        """World z of every pixel (NaN where the depth is not finite)."""
+        h, w = depth_m.shape
+        v, u = np.mgrid[0:h, 0:w]
+        pixels = np.column_stack([u.ravel(), v.ravel()]).astype(float)
+        depth = depth_m.ravel()
+        finite = np.isfinite(depth) & (depth > 0)
+        z = np.full(depth.shape, np.nan)
+        if finite.any():
+            world = pixel_depth_to_world(
+                self.camera, self.T_cam_world, pixels[finite], depth[finite]
+            )
+            z[finite] = world[:, 2]
+        return z.reshape(h, w)
+
+    def _detect_with_depth(
+        self, masks: dict[str, NDArray], depth_m: NDArray
+    ) -> tuple[list[Block], int]:
+        """Armlab's stacking: lower a height threshold step by step from the highest point;
+        blobs that rise above it and are not yet claimed are the next-highest blocks."""
+        heights = self.height_map(depth_m)
+        solid = np.nan_to_num(heights, nan=0.0) > TABLE_CLEARANCE_M
+        claimed = np.zeros(depth_m.shape, bool)
+        top = float(np.nanmax(np.where(solid, heights, np.nan))) if solid.any() else 0.0
+        blocks: list[Block] = []
+        rejected = 0
+        for threshold in np.arange(top - STACK_STEP_M, 0.0, -STACK_STEP_M):
+            above = solid & (heights > threshold) & ~claimed
+            for colour, mask in masks.items():
+                region = ((mask > 0) & above).astype(np.uint8)
+                contours, _ = cv2.findContours(region, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+                for contour in contours:
+                    block, footprint = self._block_from_depth(
+                        colour, contour, heights, region > 0, claimed
+                    )
+                    if footprint is None:
+                        continue
+                    claimed |= footprint
+                    if block is None:
+                        rejected += 1
+                    else:
+                        blocks.append(block)
+        return [replace(b, stack_level=_blocks_below(b, blocks)) for b in blocks], rejected
+
+    def _block_from_depth(
+        self,
+        colour: str,
+        contour: NDArray[np.int32],
+        heights: Array,
+        region: NDArray,
+        claimed: NDArray,
+    ) -> tuple[Block | None, NDArray | None]:
+        """(block or None if not a block shape, the pixels it claims) or (None, None) when
+        the blob is too small or too thin to judge yet."""
+        blob = np.zeros(heights.shape, np.uint8)
+        cv2.drawContours(blob, [contour], -1, 1, cv2.FILLED)
+        inside = (blob > 0) & region
+        if inside.sum() < MIN_DEPTH_BLOB_PX:
+            return None, None
+        top_z = float(np.percentile(heights[inside], 90))
+        face_mask = (inside & (heights > top_z - TOP_FACE_TOLERANCE_M)).astype(np.uint8)
+        face_contour = _largest_contour(face_mask)
+        if face_contour is None or len(face_contour) < 5 or not self._area_ok(face_contour, top_z):
+            return None, None
+        near = cv2.dilate(face_mask, np.ones((5, 5), np.uint8)) > 0
+        if (near & claimed).any():  # a block standing on it hides part of its top
+            face_contour = cv2.convexHull(face_contour).reshape(-1, 2)
+        face = classify_top_face(self._contour_world(face_contour.astype(float), top_z))
+        # What this block covers: its pixels from its top down to one block height below.
+        footprint = inside & (heights > top_z - max(self.profile.sizes_m.values()))
+        if face.shape is None:
+            return None, footprint
+        size, edge = size_class(face.shape, face.area_m2, self.profile.sizes_m)
+        moments = cv2.moments(contour)
+        centroid_px = np.array([moments["m10"], moments["m01"]]) / max(moments["m00"], 1e-9)
+        block = Block(
+            colour,
+            face.shape,
+            size,
+            np.array([*face.centroid_xy_m, top_z]),
+            face.yaw_rad,
+            face.area_m2,
+            edge,
+            top_z,
+            centroid_px,
+            contour.reshape(-1, 2),
+        )
+        return block, footprint
+
+
+def _blocks_below(block: Block, blocks: list[Block]) -> int:
+    """Stack level: how many detected blocks lie lower, under this one's centroid."""
+    return sum(
+        1
+        for b in blocks
+        if b.height_m < block.height_m - TOP_FACE_TOLERANCE_M
+        and np.linalg.norm(b.centroid_world[:2] - block.centroid_world[:2]) < b.edge_m
+    )

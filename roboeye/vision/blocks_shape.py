@@ -1,0 +1,89 @@
+"""Shape, size and orientation of a block from its top face, as a polygon in the world.
+
+Working in the world (metres on the plane of the top face) instead of pixels removes the
+perspective: a square top stays square wherever it is in the image, and areas are real.
+Shape by polygon approximation (Armlab): 3 vertices triangle, 4 cube or cuboid by the aspect
+of the minimum-area rectangle, a concave outline an arch, a round one a cylinder.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+Array = NDArray[np.float64]
+
+#: Top-face area / edge^2 of each shape of the block set (edge = the cube edge of the size
+#: class): cube e x e, cuboid 2e x e, triangle equilateral of side 1.3 e, cylinder of
+#: diameter e, arch a 2e x e bar with a semicircular notch of radius 0.4 e.
+SHAPE_AREA_FACTORS: dict[str, float] = {
+    "cube": 1.0,
+    "cuboid": 2.0,
+    "triangle": np.sqrt(3.0) / 4.0 * 1.3**2,
+    "cylinder": np.pi / 4.0,
+    "arch": 2.0 - np.pi * 0.4**2 / 2.0,
+}
+#: Rotations about the vertical that leave each top view unchanged (0: any angle).
+SHAPE_SYMMETRY: dict[str, int] = {"cube": 4, "cuboid": 2, "triangle": 3, "cylinder": 0, "arch": 1}
+
+_MM = 1000.0  # OpenCV's geometry runs on float32 millimetres
+ARCH_MAX_SOLIDITY = 0.9  # area / convex-hull area: the U of an arch is ~0.83, a cube ~1
+CYLINDER_MIN_CIRCULARITY = 0.86  # 4 pi A / P^2: a circle 1, a square 0.785
+CUBE_MAX_ASPECT = 1.4  # the cuboid is 2:1
+
+
+@dataclass(frozen=True)
+class TopFace:
+    shape: str | None  # None: not a block shape
+    centroid_xy_m: Array  # area centroid (moments)
+    area_m2: float
+    yaw_rad: float  # of the minimum-area rectangle's long side, within the shape's symmetry
+    vertices: int
+
+
+def _yaw_within_symmetry(yaw: float, symmetry: int) -> float:
+    if symmetry == 0:
+        return 0.0
+    period = 2.0 * np.pi / symmetry
+    return float((yaw + period / 2.0) % period - period / 2.0)
+
+
+def classify_top_face(polygon_xy_m: Array) -> TopFace:
+    """Shape and pose of a top face outline (N, 2) in metres, from moments and approxPolyDP."""
+    points = (np.asarray(polygon_xy_m, dtype=np.float64) * _MM).astype(np.float32)
+    points = points.reshape(-1, 1, 2)
+    moments = cv2.moments(points)
+    area_mm2 = abs(moments["m00"])
+    if area_mm2 <= 0.0:
+        return TopFace(None, np.full(2, np.nan), 0.0, 0.0, 0)
+    centroid = np.array([moments["m10"], moments["m01"]]) / moments["m00"] / _MM
+    perimeter = cv2.arcLength(points, True)
+    hull_area = cv2.contourArea(cv2.convexHull(points))
+    solidity = area_mm2 / hull_area if hull_area > 0 else 0.0
+    circularity = 4.0 * np.pi * area_mm2 / perimeter**2
+    vertices = len(cv2.approxPolyDP(points, 0.04 * perimeter, True))
+    (_, _), (w, h), angle_deg = cv2.minAreaRect(points)
+    long_side_yaw = np.radians(angle_deg if w >= h else angle_deg + 90.0)
+    aspect = max(w, h) / max(min(w, h), 1e-9)
+    if solidity < ARCH_MAX_SOLIDITY:
+        shape: str | None = "arch"
+    elif circularity > CYLINDER_MIN_CIRCULARITY:
+        shape = "cylinder"
+    elif vertices == 3:
+        shape = "triangle"
+    elif vertices == 4:
+        shape = "cube" if aspect < CUBE_MAX_ASPECT else "cuboid"
+    else:
+        shape = None
+    yaw = 0.0 if shape is None else _yaw_within_symmetry(long_side_yaw, SHAPE_SYMMETRY[shape])
+    return TopFace(shape, centroid, area_mm2 / _MM**2, yaw, vertices)
+
+
+def size_class(shape: str, area_m2: float, sizes_m: dict[str, float]) -> tuple[str, float]:
+    """The size class whose edge is nearest (in ratio) to the edge this area implies."""
+    edge = float(np.sqrt(area_m2 / SHAPE_AREA_FACTORS[shape]))
+    name = min(sizes_m, key=lambda k: abs(np.log(edge / sizes_m[k])))
+    return name, edge

@@ -1,0 +1,110 @@
+"""Each RoboEye stage on the rendered sample, whose exact corners are known."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from roboeye.vision.dictionary import load_dictionary
+from roboeye.vision.params import RoboEyeParams
+from roboeye.vision.roi_extraction import adaptive_threshold, extract_rois
+from roboeye.vision.roi_matching import match_rois, read_cells
+from roboeye.vision.roi_refinement import refine_rois, validate_quads
+from roboeye.vision.subpixel import refine_corners
+
+METHODS = [(e, r) for e in ("adaptth-moore", "canny-dfs") for r in ("geometric", "rdp")]
+
+
+def _nearest(quads: np.ndarray, corners: np.ndarray) -> float:
+    """Largest corner distance of the quad best matching `corners` (any start corner)."""
+    best = np.inf
+    for quad in quads:
+        for shift in range(4):
+            best = min(best, np.linalg.norm(np.roll(quad, shift, 0) - corners, axis=1).max())
+    return best
+
+
+@pytest.mark.parametrize("extraction, refinement", METHODS)
+def test_extraction_refinement_matching(sample, extraction, refinement) -> None:
+    params = RoboEyeParams(roi_extraction_method=extraction, roi_refinement_method=refinement)
+    dictionary = load_dictionary(sample.dictionary)
+    for image in sample.images:
+        rois = extract_rois(image.gray, params)
+        quads = refine_rois(rois, params, image.gray.shape, ordered=extraction == "adaptth-moore")
+        assert len(rois) > len(quads) >= len(image.markers)
+        for marker in image.markers.values():
+            corners = np.array(marker["corners"])
+            # Integer boundary pixels found at half resolution: within a few pixels.
+            assert _nearest(quads, corners) < 6.0
+        matches = match_rois(image.gray, quads, dictionary, params)
+        assert sorted(m.marker_id for m in matches) == sorted(image.markers)
+        for m in matches:  # TL, TR, BR, BL in the marker's own order
+            err = np.linalg.norm(m.corners_px - image.markers[m.marker_id]["corners"], axis=1)
+            assert err.max() < 6.0
+
+
+def test_adaptive_threshold_marks_the_black_border(sample) -> None:
+    image = sample.images[0]
+    dark = adaptive_threshold(image.gray, RoboEyeParams())
+    for marker in image.markers.values():
+        corners = np.array(marker["corners"])
+        # A point one twelfth of the way from a corner to the centre lies on the border.
+        u, v = np.round(corners[0] + (corners.mean(axis=0) - corners[0]) / 6).astype(int)
+        assert dark[v, u] == 255
+
+
+def test_validation_rejects_bad_quads() -> None:
+    params = RoboEyeParams()
+    square = np.array([[100.0, 100.0], [150.0, 100.0], [150.0, 150.0], [100.0, 150.0]])
+    bad = {
+        "square": square,
+        "tiny": square / 20,
+        "huge": square * 10,
+        "concave": np.array([[100.0, 100], [150, 100], [110, 110], [100, 150]]),
+        "trapezoid": np.array([[100.0, 100], [150, 100], [170, 150], [80, 150]]),
+        "sliver": np.array([[100.0, 100], [150, 100], [190, 108], [140, 108]]),
+        "self-crossing": square[[0, 2, 1, 3]],
+    }
+    ok = validate_quads(np.stack(list(bad.values())), params, image_diag=2203.0)
+    assert dict(zip(bad, ok, strict=True)) == {
+        "square": True,
+        "tiny": False,
+        "huge": False,
+        "concave": False,
+        "trapezoid": False,
+        "sliver": False,
+        "self-crossing": False,
+    }
+
+
+@pytest.mark.parametrize("k", range(4))
+def test_matching_orders_corners_from_the_marker_tl(k: int) -> None:
+    d = load_dictionary("DICT_4X4_50")
+    image = np.full((1200, 1200), 255, np.uint8)
+    image[100:220, 100:220] = np.rot90(d.marker_image(7, 20), k)
+    quad = np.array([[99.5, 99.5], [219.5, 99.5], [219.5, 219.5], [99.5, 219.5]])
+    grid = read_cells(image, quad, 6, RoboEyeParams())
+    assert grid is not None and grid[0].sum() == 0  # black border
+    (match,) = match_rois(image, quad[None], d, RoboEyeParams())
+    assert match.marker_id == 7 and match.hamming == 0
+    # np.rot90 turns the print counter-clockwise: its TL moves to image corner 3, 2, 1 ...
+    assert np.allclose(match.corners_px[0], quad[(-k) % 4])
+
+
+def test_subpixel_corners_on_rendered_sample(sample) -> None:
+    params = RoboEyeParams()
+    errors = []
+    for image in sample.images:
+        quads = refine_rois(extract_rois(image.gray, params), params, image.gray.shape)
+        matches = match_rois(image.gray, quads, load_dictionary(sample.dictionary), params)
+        corners = np.stack([m.corners_px for m in matches])
+        refined, ideal, ok = refine_corners(image.gray, corners, 6, sample.camera)
+        assert ok.all()
+        assert np.allclose(
+            sample.camera.undistort_pixels(refined.reshape(-1, 2)), ideal.reshape(-1, 2), atol=1e-6
+        )
+        for m, c in zip(matches, refined, strict=True):
+            errors += list(np.linalg.norm(c - image.markers[m.marker_id]["corners"], axis=1))
+    # FACTS: OpenCV SUBPIX is about 0.5 px on such renders; the line fits reach < 0.1 px.
+    assert np.median(errors) < 0.1
+    assert np.percentile(errors, 95) < 0.25
