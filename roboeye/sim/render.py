@@ -112,20 +112,26 @@ class Effects:
 
 @dataclass
 class Table:
-    """The ground plane z = 0: a texture (row 0 = +y) centred at `centre_xy_m`, mirrored
-    beyond its edges. `distractors_xy_m` are the centres of the marker-like prints on it."""
+    """The ground plane z = 0: a texture (row 0 = +y) centred at `centre_xy_m`; beyond its
+    edges the plane is the floor colour. `distractors_xy_m`: centres of the marker-like prints.
+    """
+
+    @property
+    def size_m(self) -> tuple[float, float]:
+        return (self.texture.shape[1] * self.texel_m, self.texture.shape[0] * self.texel_m)
 
     texture: np.ndarray
     texel_m: float
     centre_xy_m: tuple[float, float] = (0.0, 0.0)
     distractors_xy_m: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
     distractor_kinds: tuple[str, ...] = ()
+    floor_bgr: tuple[int, int, int] = (62, 66, 70)
 
 
-@functools.lru_cache(maxsize=16)
+@functools.lru_cache(maxsize=8)
 def make_table(
     seed: int = 0,
-    size_m: tuple[float, float] = (1.2, 0.9),
+    size_m: tuple[float, float] = (1.6, 1.2),
     texel_m: float = 0.0005,
     distractor_dictionary: str | None = None,
     n_distractors: int = 0,
@@ -357,15 +363,15 @@ def _interpolate_rays(centre_map: np.ndarray, u: np.ndarray, v: np.ndarray) -> t
 
 
 @functools.lru_cache(maxsize=4)
-def _grid_map(camera_key: tuple, s: int) -> tuple[np.ndarray, np.ndarray]:
-    """float32 normalised coordinates on the regular s x s sample grid of every pixel."""
+def _grid_map(camera_key: tuple, s: int) -> np.ndarray:
+    """float32 normalised coordinates (H*s, W*s, 2) on the regular s x s grid of each pixel."""
     width, height = camera_key[0], camera_key[1]
     centre = _centre_map(camera_key)
     offsets = (np.arange(s) + 0.5) / s - 0.5
     u = (np.arange(width)[:, None] + offsets).ravel()
     v = (np.arange(height)[:, None] + offsets).ravel()
     x, y = _interpolate_rays(centre, u[None, :], v[:, None])
-    return x.astype(np.float32), y.astype(np.float32)
+    return np.stack([x, y], axis=-1).astype(np.float32)
 
 
 # --- casters: one per surface --------------------------------------------------------------
@@ -476,11 +482,13 @@ class _PrismCaster(_Caster):
         self.label = label
         edges = np.roll(poly, -1, axis=0) - poly
         self.edges = edges
+        turns = edges[:, 0] * np.roll(edges[:, 1], -1) - edges[:, 1] * np.roll(edges[:, 0], -1)
+        self.convex = bool(np.all(turns >= -1e-15))
         side_normals = np.column_stack([edges[:, 1], -edges[:, 0], np.zeros(len(poly))])
         side_normals /= np.linalg.norm(side_normals, axis=1, keepdims=True)
         normals_local = np.vstack([[0.0, 0.0, 1.0], [0.0, 0.0, -1.0], side_normals])
         normals_world = normals_local @ prism.T_world_prism[:3, :3].T
-        base = np.asarray(prism.colour_bgr, dtype=np.float32)[::1] / 255.0
+        base = np.asarray(prism.colour_bgr, dtype=np.float32) / 255.0
         self.face_colours = (lighting.shade(normals_world)[:, None] * base).astype(np.float32)
 
     def outline(self) -> np.ndarray:
@@ -489,9 +497,14 @@ class _PrismCaster(_Caster):
                           np.column_stack([ring, np.full(len(ring), self.h)])])
 
     def _inside(self, px: np.ndarray, py: np.ndarray) -> np.ndarray:
-        """Even-odd point-in-polygon test, vectorised over points."""
-        inside = np.zeros(px.shape, dtype=bool)
+        """Point-in-polygon, vectorised: half-planes when convex, else even-odd crossings."""
         a, b = self.poly, np.roll(self.poly, -1, axis=0)
+        if self.convex:
+            inside = np.ones(px.shape, dtype=bool)
+            for (ax, ay), (ex, ey) in zip(a, self.edges, strict=True):
+                inside &= ex * (py - ay) - ey * (px - ax) >= 0.0
+            return inside
+        inside = np.zeros(px.shape, dtype=bool)
         for (ax, ay), (bx, by) in zip(a, b, strict=True):
             crosses = (ay > py) != (by > py)
             with np.errstate(divide="ignore", invalid="ignore"):
@@ -500,31 +513,38 @@ class _PrismCaster(_Caster):
         return inside
 
     def cast(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Nearest hit over the faces that face the camera (the others cannot be a closed
+        solid's first hit)."""
         o, dx, dy, dz = _ray_in_frame(self.T_prism_cam, x, y)
         best = np.full(x.shape, np.inf)
         face = np.zeros(x.shape, dtype=np.intp)
         with np.errstate(divide="ignore", invalid="ignore"):
             for index, z_face in ((0, self.h), (1, 0.0)):
+                if (o[2] - z_face) * (1.0 if index == 0 else -1.0) <= 0.0:
+                    continue
                 t = (z_face - o[2]) / dz
                 ok = (t > 0.0) & (t < best)
                 ok &= self._inside(o[0] + t * dx, o[1] + t * dy)
-                best = np.where(ok, t, best)
-                face = np.where(ok, index, face)
+                best[ok] = t[ok]
+                face[ok] = index
             for k, ((px0, py0), (ex, ey)) in enumerate(zip(self.poly, self.edges, strict=True)):
                 nx, ny = ey, -ex
+                if nx * (o[0] - px0) + ny * (o[1] - py0) <= 0.0:
+                    continue
                 t = (nx * (px0 - o[0]) + ny * (py0 - o[1])) / (nx * dx + ny * dy)
-                hx, hy, hz = o[0] + t * dx, o[1] + t * dy, o[2] + t * dz
-                s = ((hx - px0) * ex + (hy - py0) * ey) / (ex * ex + ey * ey)
+                s = ((o[0] - px0 + t * dx) * ex + (o[1] - py0 + t * dy) * ey) / (ex * ex + ey * ey)
+                hz = o[2] + t * dz
                 ok = (t > 0.0) & (t < best) & (s >= 0.0) & (s <= 1.0) & (hz >= 0) & (hz <= self.h)
-                best = np.where(ok, t, best)
-                face = np.where(ok, 2 + k, face)
+                best[ok] = t[ok]
+                face[ok] = 2 + k
         colour = self.face_colours[face]
         colour[~np.isfinite(best)] = 0.0
         return best, colour
 
 
 class _TableSampler:
-    """The table plane z = 0 through a homography from normalised coordinates to texels."""
+    """The table plane z = 0 through a homography from normalised coordinates to texels;
+    beyond the table's edge the plane has the floor colour."""
 
     def __init__(self, table: Table, T_cam_world: np.ndarray, lighting: Lighting) -> None:
         G = T_cam_world[:3][:, [0, 1, 3]]  # (X, Y, 1) on z = 0 -> camera point
@@ -537,40 +557,54 @@ class _TableSampler:
             [0.0, 0.0, 1.0],
         ])
         self.M = to_texel @ G_inv  # normalised (x, y, 1) -> texel (c, r, 1) * (1 / depth)
-        shade = float(lighting.shade(np.array([[0.0, 0.0, 1.0]]))[0])
+        self.scale = np.float32(lighting.shade(np.array([[0.0, 0.0, 1.0]]))[0] / 255.0)
         tex = table.texture
-        tex = np.repeat(tex[..., None], 3, axis=2) if tex.ndim == 2 else tex
-        self.texture = (tex.astype(np.float32) * (shade / 255.0)).astype(np.float32)
+        self.texture = np.repeat(tex[..., None], 3, axis=2) if tex.ndim == 2 else tex
+        self.floor = tuple(float(c) for c in table.floor_bgr)
 
     def inverse_depth(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """1 / depth of the table along rays (x, y, 1); <= 0 where a ray misses it."""
         M = self.M
         return M[2, 0] * x + M[2, 1] * y + M[2, 2]
 
+    def texels(self, xy: np.ndarray) -> np.ndarray:
+        """Bilinear uint8 texture values (..., 3) at rays xy (..., 2), ignoring misses."""
+        shape = xy.shape[:-1]
+        points = np.ascontiguousarray(xy, dtype=np.float32).reshape(-1, 1, 2)
+        texel = cv2.perspectiveTransform(points, self.M)
+        n = len(texel)
+        if xy.ndim == 3 and shape[0] < 32767 and shape[1] < 32767:
+            maps = texel.reshape(*shape, 2)
+        else:  # remap wants a 2D map shorter than 32767 each way
+            width = 4096
+            maps = np.pad(texel.reshape(-1, 2), ((0, (-n) % width), (0, 0))).reshape(-1, width, 2)
+        out = cv2.remap(self.texture, maps, None, cv2.INTER_LINEAR,
+                        borderMode=cv2.BORDER_CONSTANT, borderValue=self.floor)
+        return out.reshape(-1, 3)[:n].reshape(*shape, 3)
+
     def sample(self, x: np.ndarray, y: np.ndarray, background: np.ndarray
                ) -> tuple[np.ndarray, np.ndarray]:
-        """Depth (inf on a miss) and bilinear colour at rays (x, y, 1), any 2D shape."""
-        M = self.M.astype(x.dtype)
-        w = M[2, 0] * x + M[2, 1] * y + M[2, 2]
+        """Depth (inf on a miss) and colour at rays (x, y, 1) of any shape."""
+        w = self.inverse_depth(x, y)
         hit = w > 1e-9
-        with np.errstate(divide="ignore", invalid="ignore"):
-            inv = np.where(hit, 1.0 / w, 0.0).astype(x.dtype)
-        map_c = ((M[0, 0] * x + M[0, 1] * y + M[0, 2]) * inv).astype(np.float32)
-        map_r = ((M[1, 0] * x + M[1, 1] * y + M[1, 2]) * inv).astype(np.float32)
-        flat = map_c.ndim == 1
-        if flat:  # remap needs 2D maps shorter than 32767 in each direction
-            n = map_c.size
-            width = 4096
-            pad = (-n) % width
-            map_c = np.pad(map_c, (0, pad)).reshape(-1, width)
-            map_r = np.pad(map_r, (0, pad)).reshape(-1, width)
-        colour = cv2.remap(self.texture, map_c, map_r, cv2.INTER_LINEAR,
-                           borderMode=cv2.BORDER_REFLECT_101)
-        if flat:
-            colour = colour.reshape(-1, 3)[: x.size]
-        colour = colour.reshape((*x.shape, 3))
+        colour = self.texels(np.stack([x, y], axis=-1)).astype(np.float32) * self.scale
         colour[~hit] = background
-        depth = np.where(hit, inv, np.inf)
+        with np.errstate(divide="ignore"):
+            depth = np.where(hit, 1.0 / np.where(hit, w, 1.0), np.inf)
         return depth, colour
+
+
+def prism_depths(prisms: list[Prism], T_cam_world: ArrayLike, normalized_xy: ArrayLike
+                 ) -> np.ndarray:
+    """Nearest prism depth (camera z, inf on a miss) along rays (x, y, 1) of (N, 2)
+    normalised coordinates: for occlusion checks of ground-truth points."""
+    xy = np.asarray(normalized_xy, dtype=float).reshape(-1, 2)
+    depth = np.full(len(xy), np.inf)
+    T = np.asarray(T_cam_world, dtype=float)
+    for prism in prisms:
+        t, _ = _PrismCaster(prism, 0, T, Lighting()).cast(xy[:, 0], xy[:, 1])
+        depth = np.minimum(depth, t)
+    return depth
 
 
 # --- rendering ------------------------------------------------------------------------------
@@ -675,33 +709,59 @@ def _flag_differences(relevant: np.ndarray, labels: np.ndarray, colour: np.ndarr
         flagged[b] |= diff
 
 
+def _local_rays(centre_map: np.ndarray, pixels_vu: np.ndarray, du: np.ndarray, dv: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """Rays at sub-pixel offsets (du, dv) (K, n) of pixels (K, 2), from the pixel's centre
+    ray and the map's central differences (first order: the map is smooth at pixel scale,
+    the error is ~1e-5 px for webcam lenses)."""
+    v, u = pixels_vu[:, 0] + 1, pixels_vu[:, 1] + 1
+    centre = centre_map[v, u]
+    d_du = (centre_map[v, u + 1] - centre_map[v, u - 1]) * 0.5
+    d_dv = (centre_map[v + 1, u] - centre_map[v - 1, u]) * 0.5
+    x = centre[:, 0:1] + d_du[:, 0:1] * du + d_dv[:, 0:1] * dv
+    y = centre[:, 1:2] + d_du[:, 1:2] * du + d_dv[:, 1:2] * dv
+    return x, y
+
+
+def _groups(casters: list[_Caster], pixels_vu: np.ndarray) -> list[tuple[np.ndarray, list]]:
+    """Edge pixels grouped by the first object box holding them, each group with the objects
+    whose boxes meet the group's box (the only ones its rays can hit)."""
+    owner = np.full(len(pixels_vu), len(casters))
+    for k in range(len(casters) - 1, -1, -1):
+        u0, v0, u1, v1 = casters[k].bbox
+        inside = ((pixels_vu[:, 1] >= u0) & (pixels_vu[:, 1] < u1) & (pixels_vu[:, 0] >= v0)
+                  & (pixels_vu[:, 0] < v1))
+        owner[inside] = k
+    groups = []
+    for k in np.unique(owner):
+        members = pixels_vu[owner == k]
+        (v0, u0), (v1, u1) = members.min(axis=0), members.max(axis=0) + 1
+        near = [c for c in casters
+                if c.bbox[0] < u1 and c.bbox[2] > u0 and c.bbox[1] < v1 and c.bbox[3] > v0]
+        groups.append((np.nonzero(owner == k)[0], near))
+    return groups
+
+
 def _supersample_pass(casters, table, centre_map, pixels_vu, s, background) -> np.ndarray:
-    """Box-filtered colour (K, 3) of the given pixels from s*s stratified rays each."""
+    """Box-filtered colour (K, 3) of the given pixels from s*s multi-jittered rays each."""
     out = np.empty((len(pixels_vu), 3), np.float32)
     per_chunk = max(1, CHUNK_RAYS // (s * s))
-    for start in range(0, len(pixels_vu), per_chunk):
-        vu = pixels_vu[start : start + per_chunk]
-        du, dv = _stratified_offsets(s, len(vu))
-        u = vu[:, 1:2] + du
-        v = vu[:, 0:1] + dv
-        x, y = _interpolate_rays(centre_map, u, v)
-        if table is not None:
-            best, colour = table.sample(x, y, background)
-        else:
-            best = np.full(x.shape, np.inf)
-            colour = np.broadcast_to(background, (*x.shape, 3)).astype(np.float32)
-        for caster in casters:
-            u0, v0, u1, v1 = caster.bbox
-            rows = (vu[:, 1] >= u0) & (vu[:, 1] < u1) & (vu[:, 0] >= v0) & (vu[:, 0] < v1)
-            if not rows.any():
-                continue
-            t, c = caster.cast(x[rows], y[rows])
-            win = _closer(t, best[rows], caster.coplanar_wins)
-            sub_best, sub_colour = best[rows], colour[rows]
-            sub_best[win] = t[win]
-            sub_colour[win] = c[win]
-            best[rows], colour[rows] = sub_best, sub_colour
-        out[start : start + len(vu)] = colour.mean(axis=1)
+    for members, near in _groups(casters, pixels_vu):
+        for start in range(0, len(members), per_chunk):
+            index = members[start : start + per_chunk]
+            du, dv = _stratified_offsets(s, len(index))
+            x, y = _local_rays(centre_map, pixels_vu[index], du, dv)
+            if table is not None:
+                best, colour = table.sample(x, y, background)
+            else:
+                best = np.full(x.shape, np.inf)
+                colour = np.broadcast_to(background, (*x.shape, 3)).astype(np.float32)
+            for caster in near:
+                t, c = caster.cast(x, y)
+                win = _closer(t, best, caster.coplanar_wins)
+                best[win] = t[win]
+                colour[win] = c[win]
+            out[index] = colour.mean(axis=1)
     return out
 
 
@@ -728,10 +788,15 @@ def render(
 
     # Table and background: regular supersampling grid, bilinear texture.
     if table is not None:
-        gx, gy = _grid_map(key, table_supersample)
-        _, grid_colour = table.sample(gx, gy, background)
-        base = cv2.resize(grid_colour, (W, H), interpolation=cv2.INTER_AREA)
-        inverse = table.inverse_depth(centre_map[1:-1, 1:-1, 0], centre_map[1:-1, 1:-1, 1])
+        inverse = table.inverse_depth(centre_map[..., 0], centre_map[..., 1])
+        grid = _grid_map(key, table_supersample)
+        grid_texels = table.texels(grid)
+        if np.any(inverse <= 1e-9):  # the horizon is in view: sky where rays miss the table
+            miss = table.inverse_depth(grid[..., 0], grid[..., 1]) <= 1e-9
+            grid_texels[miss] = np.rint(background / table.scale).clip(0, 255)
+        base = cv2.resize(grid_texels, (W, H), interpolation=cv2.INTER_AREA)
+        base = base.astype(np.float32) * table.scale
+        inverse = inverse[1:-1, 1:-1]
         hit = inverse > 1e-9
         depth = np.where(hit, 1.0 / np.where(hit, inverse, 1.0), np.inf)
         labels = np.where(hit, 0, -1).astype(np.int32)
@@ -739,7 +804,6 @@ def render(
         base = np.broadcast_to(background, (H, W, 3)).astype(np.float32)
         depth = np.full((H, W), np.inf)
         labels = np.full((H, W), -1, np.int32)
-
     casters = _casters(scene, camera, T_cam_world, radius_max2)
     colour = base.copy()
     _centre_pass(casters, centre_map, depth, labels, colour)
@@ -751,6 +815,17 @@ def render(
             )
     image = apply_effects(colour, camera, scene.lighting, effects, rng)
     return RenderedImage(image, depth, labels)
+
+
+@functools.lru_cache(maxsize=4)
+def _vignette(camera_key: tuple, strength: float) -> np.ndarray:
+    """Radial falloff 1 - strength * (r / r_corner)^2 about the principal point (H, W)."""
+    W, H, K = camera_key[0], camera_key[1], camera_key[2]
+    cx, cy = K[2], K[5]
+    r2_max = max(cx**2, (W - 1 - cx) ** 2) + max(cy**2, (H - 1 - cy) ** 2)
+    u = ((np.arange(W) - cx) ** 2)[None, :]
+    v = ((np.arange(H) - cy) ** 2)[:, None]
+    return (1.0 - strength * (u + v) / r2_max).astype(np.float32)
 
 
 @functools.lru_cache(maxsize=1)
@@ -777,22 +852,18 @@ def apply_effects(
     )
     image = radiance_bgr * gain
     if effects.vignetting:
-        H, W = image.shape[:2]
-        cx, cy = camera.K[0, 2], camera.K[1, 2]
-        r2_max = max(cx**2, (W - 1 - cx) ** 2) + max(cy**2, (H - 1 - cy) ** 2)
-        u = ((np.arange(W, dtype=np.float32) - cx) ** 2)[None, :]
-        v = ((np.arange(H, dtype=np.float32) - cy) ** 2)[:, None]
-        image = image * (1.0 - np.float32(effects.vignetting) * (u + v) / np.float32(r2_max))[
-            ..., None
-        ]
+        image *= _vignette(_camera_key(camera), float(effects.vignetting))[..., None]
     if effects.blur_sigma_px > 0:
         image = cv2.GaussianBlur(image, (0, 0), effects.blur_sigma_px)
-    span = np.float32(effects.white_level - effects.black_level)
-    image = np.float32(effects.black_level) + span * image
+    span = float(effects.white_level - effects.black_level)
     if effects.noise_std > 0:
         rng = rng if rng is not None else np.random.default_rng(0)
-        image = image + gaussian_noise(rng, image.shape) * np.float32(effects.noise_std)
-    out = np.clip(np.rint(image), 0, 255).astype(np.uint8)
+        noise = gaussian_noise(rng, image.shape)
+    else:
+        noise = np.zeros_like(image)
+    # span * image + noise_std * noise + black, rounded and saturated to uint8 in one pass.
+    out = cv2.addWeighted(image, span, noise, float(effects.noise_std),
+                          float(effects.black_level), dtype=cv2.CV_8U)
     if effects.jpeg_quality is not None:
         ok, data = cv2.imencode(".jpg", out, [cv2.IMWRITE_JPEG_QUALITY, int(effects.jpeg_quality)])
         if not ok:
