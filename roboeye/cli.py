@@ -17,6 +17,8 @@ from roboeye.errors import UserError
 #: Modules with a `register(subparsers)` function, in the order their commands are listed.
 COMMAND_MODULES: tuple[str, ...] = (
     "roboeye.calibration.cli",
+    "roboeye.kinematics.cli",
+    "roboeye.demo",
     "roboeye.tracking.cli",
     "roboeye.vision.cli",
 )
