@@ -368,11 +368,11 @@ class FirmwareMirror:
             pending = self._pending.get(frame.seq)
             if pending is None or frame.msg_type not in pending.expect or pending.future.done():
                 return  # a late reply to a command already answered or abandoned
+            pending.future.set_result(frame)  # first: a reset found below fails the others
             if isinstance(message, Status):
                 self._on_status(message)
             elif isinstance(message, Ack | Nak):
                 self._set_state(message.state)
-            pending.future.set_result(frame)
 
     def _on_status(self, status: Status) -> None:
         previous = self.last_status

@@ -154,7 +154,7 @@ class FirmwareEmulator:
         self._send_bytes = send
         self._clock = clock or asyncio.get_running_loop().time
         self.executions: list[Execution] = []
-        self.resets = 0
+        self.reset_times: list[float] = []  # clock time of every reset
         self.joints: Joints = self.config.release_pose
         self.servo = ServoModel(self.joints, self.config.servo_rate_deg_s, self._clock)
         self._motion: asyncio.Task[None] | None = None
@@ -178,7 +178,7 @@ class FirmwareEmulator:
 
     def reset(self) -> None:
         """A firmware reboot: motion stops where it is, all memory is lost."""
-        self.resets += 1
+        self.reset_times.append(self._clock())
         self._stop_motion()
         for execution in self.executions:
             if execution.result is None:
