@@ -21,6 +21,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "roboeye.demo",
     "roboeye.tracking.cli",
     "roboeye.vision.cli",
+    "roboeye.sim.emulator_cli",
 )
 
 EXIT_USAGE = 2

@@ -1,0 +1,84 @@
+"""`roboeye sim-firmware`: an emulated arm on a pseudo-terminal, for `roboeye arm` without
+hardware. Prints the port path on its first line, then serves until killed:
+
+    roboeye sim-firmware --faults corrupt=0.01,drop=0.005 &
+    roboeye arm --port /tmp/roboeye-pty-.../ttyEMU0 initialize move:90,80,100,90,90,40
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import signal
+from pathlib import Path
+
+FIRMWARES = ("roboeye", "visarm", "roboeye-legacy")
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "sim-firmware",
+        help="run an emulated arm firmware on a pseudo-terminal (prints its path first)",
+        description=__doc__.splitlines()[0],
+    )
+    parser.add_argument("--firmware", choices=FIRMWARES, default="roboeye")
+    parser.add_argument(
+        "--faults",
+        default="",
+        metavar="SPEC",
+        help="e.g. corrupt=0.01,drop=0.005,dup=0,delay=0,delay_s=0.05,reset=0.005,seed=1",
+    )
+    parser.add_argument(
+        "--soft-start-s", type=float, default=1.0, help="roboeye firmware soft start duration"
+    )
+    parser.add_argument(
+        "--boot-s", type=float, default=2.0, help="visarm boot delay after a reset"
+    )
+    parser.add_argument("--link-dir", type=Path, help="directory for the stable port symlink")
+    parser.set_defaults(handler=_run)
+
+
+def make_emulator_factory(args: argparse.Namespace):
+    """The emulator constructor for `args.firmware` (and its fault options)."""
+    from roboeye.sim.faults import parse_fault_spec
+
+    _, _, firmware_faults = parse_fault_spec(args.faults)
+    if args.firmware == "visarm":
+        from roboeye.sim.emulator_visarm import VisarmConfig, VisarmEmulator
+
+        config = VisarmConfig(boot_s=args.boot_s)
+        return lambda send: VisarmEmulator(send, config)
+    if args.firmware == "roboeye-legacy":
+        from roboeye.sim.emulator_legacy import LegacyConfig, LegacyRoboEyeEmulator
+
+        legacy = LegacyConfig(initialize_s=args.soft_start_s)
+        return lambda send: LegacyRoboEyeEmulator(send, legacy)
+    from roboeye.sim.emulator import FirmwareConfig, FirmwareEmulator
+
+    firmware = FirmwareConfig(soft_start_s=args.soft_start_s)
+    return lambda send: FirmwareEmulator(send, firmware, firmware_faults)
+
+
+async def _serve(args: argparse.Namespace) -> None:
+    from roboeye.sim.faults import parse_fault_spec
+    from roboeye.sim.pty_link import PtyFirmware
+
+    to_firmware, to_host, _ = parse_fault_spec(args.faults)
+    if args.link_dir is not None:
+        args.link_dir.mkdir(parents=True, exist_ok=True)
+    pty = PtyFirmware(make_emulator_factory(args), to_firmware, to_host, link_dir=args.link_dir)
+    print(pty.path, flush=True)
+    stop = asyncio.Event()
+    loop = asyncio.get_running_loop()
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        loop.add_signal_handler(signum, stop.set)
+    try:
+        await stop.wait()
+    finally:
+        pty.close()
+
+
+def _run(args: argparse.Namespace) -> int:
+    make_emulator_factory(args)  # bad --faults fail here, before anything is printed
+    asyncio.run(_serve(args))
+    return 0
