@@ -43,8 +43,14 @@ TOP_FACE_TOLERANCE_M = 0.006
 STACK_STEP_M = 0.005
 #: Below this height above the table a pixel is table, not block (depth mode).
 TABLE_CLEARANCE_M = 0.004
+#: A block claims its side faces down to this far above its base (the top of the one below).
+BASE_MARGIN_M = 0.002
 #: Smallest blob (pixels) worth judging in depth mode.
 MIN_DEPTH_BLOB_PX = 20
+#: A partly hidden top face is judged only if at least this fraction of it is visible.
+MIN_VISIBLE_FRACTION = 0.3
+#: Reach (pixels) from a visible top face into the block standing on it.
+OCCLUSION_PX = 9
 
 
 @dataclass(frozen=True)
@@ -238,6 +244,15 @@ class BlockDetector:
                 best = (mismatch, block)
         return None if best is None else best[1]
 
+    @staticmethod
+    def _footprint(
+        face_mask: NDArray, colour_mask: NDArray, heights: Array, claimed: NDArray, base_z_m: float
+    ) -> NDArray:
+        """A block's pixels: its top face and the side faces hanging from it down to base_z
+        (same colour, connected to the face), so a lower block is not confused with them."""
+        body = colour_mask & ~claimed & (np.nan_to_num(heights, nan=-1.0) > base_z_m)
+        return _component_of(body, face_mask > 0) | (face_mask > 0)
+
     def _area_ok(self, contour: NDArray[np.int32], plane_z_m: float) -> bool:
         world = self._contour_world(contour.reshape(-1, 2).astype(float), plane_z_m)
         if not np.all(np.isfinite(world)):
@@ -313,8 +328,13 @@ class BlockDetector:
                 region = ((mask > 0) & above).astype(np.uint8)
                 contours, _ = cv2.findContours(region, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
                 for contour in contours:
+                    blob = np.zeros(heights.shape, np.uint8)
+                    cv2.drawContours(blob, [contour], -1, 1, cv2.FILLED)
+                    inside = (blob > 0) & (region > 0) & ~claimed  # claimed: this pass
+                    if inside.sum() < MIN_DEPTH_BLOB_PX:
+                        continue
                     block, footprint = self._block_from_depth(
-                        colour, contour, heights, region > 0, claimed
+                        colour, inside, heights, mask > 0, claimed
                     )
                     if footprint is None:
                         continue
@@ -328,33 +348,41 @@ class BlockDetector:
     def _block_from_depth(
         self,
         colour: str,
-        contour: NDArray[np.int32],
+        inside: NDArray,
         heights: Array,
-        region: NDArray,
+        colour_mask: NDArray,
         claimed: NDArray,
     ) -> tuple[Block | None, NDArray | None]:
-        """(block or None if not a block shape, the pixels it claims) or (None, None) when
-        the blob is too small or too thin to judge yet."""
-        blob = np.zeros(heights.shape, np.uint8)
-        cv2.drawContours(blob, [contour], -1, 1, cv2.FILLED)
-        inside = (blob > 0) & region
-        if inside.sum() < MIN_DEPTH_BLOB_PX:
+        """(block, the pixels it claims); (None, pixels) for a blob that is not a block shape;
+        (None, None) for a blob too small to judge yet."""
+        top_z = _flat_top_height(heights[inside])
+        face_mask = inside & (np.abs(heights - top_z) < TOP_FACE_TOLERANCE_M)
+        near = cv2.dilate(face_mask.astype(np.uint8), np.ones((OCCLUSION_PX,) * 2, np.uint8)) > 0
+        hidden = _component_of(claimed, near & claimed) if (near & claimed).any() else None
+        if hidden is not None:  # a block standing on it hides part of its top face
+            face_mask = face_mask | hidden
+        face_contour = _largest_contour(face_mask.astype(np.uint8))
+        if face_contour is None or len(face_contour) < 5:
             return None, None
-        top_z = float(np.percentile(heights[inside], 90))
-        face_mask = (inside & (heights > top_z - TOP_FACE_TOLERANCE_M)).astype(np.uint8)
-        face_contour = _largest_contour(face_mask)
-        if face_contour is None or len(face_contour) < 5 or not self._area_ok(face_contour, top_z):
-            return None, None
-        near = cv2.dilate(face_mask, np.ones((5, 5), np.uint8)) > 0
-        if (near & claimed).any():  # a block standing on it hides part of its top
+        if hidden is not None:
             face_contour = cv2.convexHull(face_contour).reshape(-1, 2)
+        if not self._area_ok(face_contour, top_z):
+            return None, None
         face = classify_top_face(self._contour_world(face_contour.astype(float), top_z))
-        # What this block covers: its pixels from its top down to one block height below.
-        footprint = inside & (heights > top_z - max(self.profile.sizes_m.values()))
+        own_face = face_mask & ~claimed
+        if hidden is not None and own_face.sum() < MIN_VISIBLE_FRACTION * face_mask.sum():
+            face = replace(face, shape=None)  # too little of it is seen to judge its shape
         if face.shape is None:
-            return None, footprint
+            base = top_z - max(self.profile.sizes_m.values())
+            return None, self._footprint(own_face, colour_mask, heights, claimed, base)
         size, edge = size_class(face.shape, face.area_m2, self.profile.sizes_m)
-        moments = cv2.moments(contour)
+        base = top_z - self.profile.sizes_m[size] + BASE_MARGIN_M
+        footprint = self._footprint(own_face, colour_mask, heights, claimed, base)
+        # Pieces of the same top face cut off by the block standing on it are this block.
+        hull = np.zeros(heights.shape, np.uint8)
+        cv2.fillPoly(hull, [face_contour.reshape(-1, 1, 2).astype(np.int32)], 1)
+        footprint |= colour_mask & (hull > 0) & ~claimed
+        moments = cv2.moments(own_face.astype(np.uint8), binaryImage=True)
         centroid_px = np.array([moments["m10"], moments["m01"]]) / max(moments["m00"], 1e-9)
         block = Block(
             colour,
@@ -366,9 +394,26 @@ class BlockDetector:
             edge,
             top_z,
             centroid_px,
-            contour.reshape(-1, 2),
+            face_contour.reshape(-1, 2).astype(np.int32),
         )
         return block, footprint
+
+
+def _component_of(mask: NDArray, seed: NDArray) -> NDArray:
+    """The connected components of `mask` that touch `seed`."""
+    _, labels = cv2.connectedComponents(mask.astype(np.uint8), connectivity=8)
+    touched = np.unique(labels[seed & mask])
+    return np.isin(labels, touched[touched > 0])
+
+
+def _flat_top_height(heights_m: Array) -> float:
+    """The most common height among a blob's pixels (1 mm bins): its top face, which an
+    overhead camera sees larger than any side face."""
+    bins = np.round(heights_m * 1000.0).astype(int)
+    values, counts = np.unique(bins, return_counts=True)
+    mode = values[np.argmax(counts)] / 1000.0
+    near = heights_m[np.abs(heights_m - mode) < 0.002]
+    return float(np.mean(near))
 
 
 def _blocks_below(block: Block, blocks: list[Block]) -> int:
