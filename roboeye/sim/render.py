@@ -767,7 +767,7 @@ def _supersample_pass(casters, table, centre_map, pixels_vu, s, background) -> n
 
 def render(
     scene: Scene, camera: CameraModel, T_cam_world: ArrayLike, effects: Effects | None = None,
-    rng: np.random.Generator | None = None, supersample: int = 6, table_supersample: int = 2,
+    rng: np.random.Generator | None = None, supersample: int = 8, table_supersample: int = 2,
 ) -> RenderedImage:
     """Ray-cast the scene through the camera (with its distortion), then apply the effects.
 

@@ -344,6 +344,10 @@ def _wall(rng: np.random.Generator, depth_m: float) -> R.TexturedPlane:
     return R.TexturedPlane(table.texture, width * scale, height * scale, T)
 
 
+#: Calibration views: world = camera frame; the light comes from behind the camera.
+BOARD_LIGHTING = R.Lighting(light_dir_world=(0.2, -0.3, -1.0))
+
+
 def _views(rng, camera, n_views, plane_at, corners_at, outline, distance_range_m, max_tilt_deg,
            lighting) -> list[BoardView]:
     views = []
@@ -351,7 +355,7 @@ def _views(rng, camera, n_views, plane_at, corners_at, outline, distance_range_m
         T_cam_board = random_board_pose(rng, camera, outline, k, distance_range_m, max_tilt_deg)
         corners = corners_at(T_cam_board)
         scene = R.Scene(planes=[plane_at(T_cam_board), _wall(rng, 1.8)], table=None,
-                        lighting=lighting or R.Lighting())
+                        lighting=lighting or BOARD_LIGHTING)
         views.append(BoardView(scene, np.eye(4), T_cam_board, corners,
                                R.project_world_points(camera, np.eye(4), corners)))
     return views

@@ -122,28 +122,30 @@ def charuco_texture(
 
 
 def wood_texture(rng: np.random.Generator, height_px: int, width_px: int) -> np.ndarray:
-    """A low-contrast wood-grain BGR texture: warped stripes, knots of colour, fine noise."""
+    """A low-contrast wood-grain BGR texture: warped growth rings, blotches, fine streaks.
+
+    The grain is smooth, so it is computed at half resolution and upsampled; only the fine
+    streaks are made at full resolution.
+    """
+    h, w = max(2, height_px // 2), max(2, width_px // 2)
 
     def smooth_noise(scale_px: float) -> np.ndarray:
-        small = rng.standard_normal(
-            (max(2, int(height_px / scale_px)), max(2, int(width_px / scale_px)))
-        ).astype(np.float32)
-        return cv2.resize(small, (width_px, height_px), interpolation=cv2.INTER_CUBIC)
+        small = rng.standard_normal((max(2, int(h / scale_px)), max(2, int(w / scale_px))))
+        return cv2.resize(small.astype(np.float32), (w, h), interpolation=cv2.INTER_CUBIC)
 
-    y, x = np.mgrid[0:height_px, 0:width_px].astype(np.float32)
+    y, x = np.mgrid[0:h, 0:w].astype(np.float32)
     angle = rng.uniform(0.0, np.pi)
     along = np.cos(angle) * x + np.sin(angle) * y
     across = -np.sin(angle) * x + np.cos(angle) * y
-    period = rng.uniform(60.0, 120.0)
-    warp = 40.0 * smooth_noise(width_px / 4.0) + 10.0 * smooth_noise(width_px / 20.0)
-    rings = across + warp + 0.01 * along
+    period = rng.uniform(30.0, 60.0)
+    rings = across + 20.0 * smooth_noise(w / 4.0) + 5.0 * smooth_noise(w / 20.0) + 0.01 * along
     grain = np.abs(np.sin(np.pi * rings / period)) ** 3
-    streaks = cv2.GaussianBlur(rng.standard_normal((height_px, width_px)).astype(np.float32),
-                               (0, 0), sigmaX=1.0, sigmaY=1.0)
-    shade = 0.80 - 0.10 * grain + 0.04 * smooth_noise(width_px / 8.0) + 0.015 * streaks
-    tint = np.array(rng.uniform([0.56, 0.68, 0.80], [0.66, 0.76, 0.88]), dtype=np.float32)
-    texture = np.clip(shade[..., None] * tint * 255.0, 0, 255)
-    return texture.astype(np.uint8)
+    shade = 0.80 - 0.10 * grain + 0.04 * smooth_noise(w / 8.0)
+    shade = cv2.resize(shade, (width_px, height_px), interpolation=cv2.INTER_LINEAR)
+    streaks = rng.random((height_px, width_px), dtype=np.float32) - 0.5
+    shade += 0.05 * cv2.GaussianBlur(streaks, (0, 0), 1.0)
+    tint = rng.uniform([0.56, 0.68, 0.80], [0.66, 0.76, 0.88])
+    return cv2.merge([cv2.convertScaleAbs(shade, alpha=255.0 * t) for t in tint])
 
 
 def not_in_dictionary(
