@@ -60,6 +60,7 @@ from roboeye.control.motion import keypoint_step_count
 from roboeye.control.transport import ByteLink, LinkFactory
 
 Joints = tuple[int, ...]
+_POLL = object()  # an outcome that needs a fresh STATUS to decide
 
 # Upper bounds of the firmware's own moves, before `time_scale`: the Braccio soft start (6 s)
 # plus a full-range move at the slowest step delay.
@@ -206,6 +207,7 @@ class FirmwareMirror:
         self._epoch = 0  # bumped at every detected firmware reset
         self._status_count = 0
         self._done: dict[int, TrajDone] = {}
+        self._last_poll = float("-inf")
         self._motions = 0  # motions being waited for: heartbeats flow while > 0
         self._closed = False
 
@@ -493,21 +495,25 @@ class FirmwareMirror:
         epoch: int,
         what: str,
     ) -> object:
-        """Wait for `outcome()` to return non-None, polling STATUS meanwhile."""
+        """Wait for `outcome()` to return non-None, polling STATUS meanwhile (at once, or
+        nearly, when it returns _POLL)."""
         deadline = self._clock() + timeout_s
         next_poll = self._clock() + self.config.poll_s
         while True:
             if epoch != self._epoch:
                 raise FirmwareReset(f"firmware reset during {what}; not confirmed, not resent")
             result = outcome()
-            if result is not None:
-                return result
             now = self._clock()
+            if result is _POLL:
+                next_poll = min(next_poll, self._last_poll + self.config.poll_s / 10)
+            elif result is not None:
+                return result
             if now >= deadline:
                 if self._link is None:
                     raise LinkLost(f"serial link lost during {what}; not confirmed")
                 raise MotionFailed(f"{what} not confirmed within {timeout_s:.1f} s")
             if now >= next_poll:
+                self._last_poll = now
                 next_poll = now + self.config.poll_s
                 with contextlib.suppress(LinkLost, LinkTimeout, FirmwareReset):
                     await self.status()
@@ -515,11 +521,16 @@ class FirmwareMirror:
             with contextlib.suppress(TimeoutError):
                 await asyncio.wait_for(self._changed.wait(), min(deadline, next_poll) - now)
 
-    def _failed_in_error_state(self, what: str) -> MotionFailed | None:
-        if self.state is State.ERROR_STATE:
-            code = self.last_error
+    def _error_outcome(self, what: str, since_count: int) -> object | None:
+        """In ERROR_STATE, the failure with its cause from a STATUS taken in that state (the
+        last error seen so far may be an older NAK's)."""
+        if self.state is not State.ERROR_STATE:
+            return None
+        status = self.last_status
+        if self._status_count > since_count and status and status.state == State.ERROR_STATE:
+            code = status.last_error
             return MotionFailed(f"{what} failed: {describe_error(code)}", code)
-        return None
+        return _POLL
 
     async def _motion_command(
         self, msg_type: int, final: State, expected_joints: Joints | None = None
@@ -533,7 +544,7 @@ class FirmwareMirror:
             count = self._status_count
 
             def outcome() -> object | None:
-                error = self._failed_in_error_state(name)
+                error = self._error_outcome(name, count)
                 if error is not None:
                     return error
                 if self.state is not final:
@@ -650,7 +661,7 @@ class FirmwareMirror:
                         return TrajDone(traj_id, status.last_error or ErrorCode.NONE, status.joints)
                 if status is not None and status.running_traj_id == traj_id:
                     return None
-                return self._failed_in_error_state(what)
+                return self._error_outcome(what, count)
 
             timeout = expected_s * self.config.time_scale + self.config.motion_slack_s
             result = await self._until(outcome, timeout, epoch, what)

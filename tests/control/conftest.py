@@ -1,0 +1,124 @@
+"""Backends for the firmware contract suite: the Python emulator and the real firmware in
+simavr, each a subprocess serving the protocol on a pty whose path it prints first."""
+
+from __future__ import annotations
+
+import asyncio
+import subprocess
+import sys
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+
+from roboeye.control.frames import Frame, FrameDecoder, MsgType, encode_frame
+from roboeye.control.mirror import FirmwareMirror, MirrorConfig
+from roboeye.control.transport import SerialLink, serial_factory
+
+PROJECT_DIR = Path(__file__).resolve().parents[2]
+FIRMWARE_ELF = PROJECT_DIR / "firmware" / "build" / "roboeye-braccio.elf"
+SIM_RUN = PROJECT_DIR / "firmware" / "sim" / "run"
+BRIDGE = PROJECT_DIR / "firmware" / "build" / "sim" / "bridge"
+
+
+@dataclass
+class Backend:
+    name: str
+    path: str
+    process: subprocess.Popen
+    config: MirrorConfig
+    #: seconds of wall time to allow for one second of firmware time
+    slack: float
+
+    def mirror(self) -> FirmwareMirror:
+        return FirmwareMirror(serial_factory(self.path), self.config)
+
+    def stop(self) -> None:
+        self.process.terminate()
+        try:
+            self.process.wait(5)
+        except subprocess.TimeoutExpired:
+            self.process.kill()
+            self.process.wait()
+
+
+def start_backend(name: str) -> Backend:
+    if name == "emulator":
+        command = [sys.executable, "-m", "roboeye.cli", "sim-firmware", "--soft-start-s", "0.3"]
+        config, slack = MirrorConfig(reply_timeout_s=0.3), 1.0
+    else:
+        missing = [p for p in (FIRMWARE_ELF, SIM_RUN, BRIDGE) if not p.exists()]
+        if missing:
+            pytest.fail(
+                f"simavr backend needs {', '.join(map(str, missing))}: run `make -C firmware`",
+                pytrace=False,
+            )
+        command = [str(SIM_RUN), str(FIRMWARE_ELF)]
+        config, slack = MirrorConfig(reply_timeout_s=0.6, time_scale=3.0), 3.0
+    process = subprocess.Popen(command, stdout=subprocess.PIPE, text=True, cwd=PROJECT_DIR)
+    assert process.stdout is not None
+    path = process.stdout.readline().strip()
+    if not path:
+        process.kill()
+        pytest.fail(f"{name} backend printed no pty path ({command})", pytrace=False)
+    return Backend(name, path, process, config, slack)
+
+
+@pytest.fixture(scope="module", params=["emulator", "simavr"])
+def backend(request: pytest.FixtureRequest) -> Iterator[Backend]:
+    """One running firmware per module and backend; tests put it in the state they need."""
+    started = start_backend(request.param)
+    yield started
+    started.stop()
+
+
+@pytest.fixture(params=["emulator", "simavr"])
+def fresh_backend(request: pytest.FixtureRequest) -> Iterator[Backend]:
+    """A just-booted firmware, for tests that leave it in a state only a reset leaves."""
+    started = start_backend(request.param)
+    yield started
+    started.stop()
+
+
+class RawClient:
+    """Frames straight on the port, for the protocol checks the mirror never does."""
+
+    def __init__(self, link: SerialLink) -> None:
+        self.link = link
+        self.decoder = FrameDecoder()
+        self.received: list[Frame] = []
+
+    @classmethod
+    async def open(cls, path: str) -> RawClient:
+        return cls(await SerialLink.open(path))
+
+    async def send(self, data: bytes) -> None:
+        await self.link.write(data)
+
+    async def frame(self, seq: int, msg_type: int, payload: bytes = b"") -> None:
+        await self.send(encode_frame(seq, msg_type, payload))
+
+    async def wait_for(self, predicate, timeout_s: float) -> Frame | None:
+        """The first frame (received before or now) matching `predicate`; consumed."""
+        loop = asyncio.get_running_loop()
+        deadline = loop.time() + timeout_s
+        while True:
+            for i, frame in enumerate(self.received):
+                if predicate(frame):
+                    return self.received.pop(i)
+            left = deadline - loop.time()
+            if left <= 0:
+                return None
+            try:
+                data = await asyncio.wait_for(self.link.read(), left)
+            except TimeoutError:
+                return None
+            self.received += self.decoder.feed(data)
+
+    async def reply(self, seq: int, timeout_s: float = 2.0) -> Frame | None:
+        replies = {MsgType.ACK, MsgType.NAK, MsgType.STATUS_REPLY}
+        return await self.wait_for(lambda f: f.seq == seq and f.msg_type in replies, timeout_s)
+
+    async def close(self) -> None:
+        await self.link.close()
