@@ -31,7 +31,7 @@ SHAPE_SYMMETRY: dict[str, int] = {"cube": 4, "cuboid": 2, "triangle": 3, "cylind
 
 _MM = 1000.0  # OpenCV's geometry runs on float32 millimetres
 ARCH_MAX_SOLIDITY = 0.9  # area / convex-hull area: the U of an arch is ~0.83, a cube ~1
-CYLINDER_MIN_CIRCULARITY = 0.86  # 4 pi A / P^2: a circle 1, a square 0.785
+CYLINDER_MIN_CIRCULARITY = 0.88  # 4 pi A / P^2 of the hull: a circle 1, a square 0.785
 CUBE_MAX_ASPECT = 1.4  # the cuboid is 2:1
 
 
@@ -61,9 +61,11 @@ def classify_top_face(polygon_xy_m: Array) -> TopFace:
         return TopFace(None, np.full(2, np.nan), 0.0, 0.0, 0)
     centroid = np.array([moments["m10"], moments["m01"]]) / moments["m00"] / _MM
     perimeter = cv2.arcLength(points, True)
-    hull_area = cv2.contourArea(cv2.convexHull(points))
+    hull = cv2.convexHull(points)
+    hull_area = cv2.contourArea(hull)
     solidity = area_mm2 / hull_area if hull_area > 0 else 0.0
-    circularity = 4.0 * np.pi * area_mm2 / perimeter**2
+    # On the hull's perimeter: pixel staircase and noise do not lengthen it.
+    circularity = 4.0 * np.pi * hull_area / cv2.arcLength(hull, True) ** 2
     vertices = len(cv2.approxPolyDP(points, 0.04 * perimeter, True))
     (_, _), (w, h), angle_deg = cv2.minAreaRect(points)
     long_side_yaw = np.radians(angle_deg if w >= h else angle_deg + 90.0)

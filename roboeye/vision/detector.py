@@ -28,7 +28,7 @@ from roboeye.vision.pose import MarkerPose, choose_with_previous, estimate_poses
 from roboeye.vision.roi_extraction import extract_rois
 from roboeye.vision.roi_matching import match_rois
 from roboeye.vision.roi_refinement import refine_rois
-from roboeye.vision.subpixel import Undistorter, refine_corners
+from roboeye.vision.subpixel import COARSE_PASSES, FINE_PASSES, Undistorter, refine_corners
 
 METHODS = ("roboeye", "opencv")
 
@@ -144,27 +144,25 @@ class MarkerDetector:
         ordered = p.roi_extraction_method == "adaptth-moore"
         quads = refine_rois(rois, p, gray.shape, ordered=ordered)
         t2 = time.perf_counter()
-        # Sub-pixel corners before matching: cells of 2 px read right only on good corners.
+        cells = self.dictionary.marker_size + 2
+        # A coarse sub-pixel pass before matching: cells of 2 px read right only on good
+        # corners. The fine passes then run on the matched markers alone.
         if p.subpixel and len(quads):
-            quads, ideal, _ = refine_corners(
-                gray, quads, self.dictionary.marker_size + 2, self.camera
-            )
-        else:
-            ideal = Undistorter(self.camera).undistort(quads)
+            quads, _, _ = refine_corners(gray, quads, cells, None, COARSE_PASSES)
         t3 = time.perf_counter()
         matches = match_rois(gray, quads, self.dictionary, p)
         t4 = time.perf_counter()
         corners = np.stack([m.corners_px for m in matches]) if matches else np.zeros((0, 4, 2))
-        ideal = (
-            np.stack([ideal[m.quad_index][m.order] for m in matches])
-            if matches
-            else np.zeros((0, 4, 2))
-        )
+        if p.subpixel and len(corners):
+            corners, ideal, _ = refine_corners(gray, corners, cells, self.camera, FINE_PASSES)
+        else:
+            ideal = Undistorter(self.camera).undistort(corners)
+        t5 = time.perf_counter()
         timing.update(
             roi_extraction=(t1 - t0) * 1e3,
             roi_refinement=(t2 - t1) * 1e3,
-            subpixel=(t3 - t2) * 1e3,
             roi_matching=(t4 - t3) * 1e3,
+            subpixel=(t3 - t2 + t5 - t4) * 1e3,
         )
         counts = {"extracted": len(rois), "refined": len(quads), "matched": len(matches)}
         return corners, [(m.marker_id, m.hamming) for m in matches], ideal, counts

@@ -53,7 +53,12 @@ class RoboEyeParams:
     # ROI matching (III-C)
     roi_bb_padding: int = 2
     roi_h_side: int = 80
-    roi_hamming_th: int = 2  # capped at the dictionary's own correction capacity
+    roi_hamming_th: int = 2
+    #: Like OpenCV's errorCorrectionRate: at most this fraction of the dictionary's
+    #: correction capacity is used (DICT_4X4_50 corrects 1 bit: here 0; tag36h11: 2 of 5).
+    #: A random 4x4 pattern is within 1 bit of one of DICT_4X4_50's 200 rotated codes 5 % of
+    #: the time, so correcting it would report marker-like prints as markers.
+    roi_error_correction_rate: float = 0.6
     roi_border_errors_max: float = 0.1  # fraction of border cells read white
     roi_min_contrast: float = 20.0  # grey levels between the two Otsu classes
     # Sub-pixel corners and pose (beyond the paper)

@@ -1,11 +1,11 @@
 """ROI matching (RoboEye III-C): read each quad's cells and look them up in the dictionary.
 
 Per quad: Otsu's threshold over its padded bounding box, the homography from the quad to a
-roi_h_side x roi_h_side square (warpPerspective), the square downsampled to the (n + 2) x
-(n + 2) cell grid (mean grey of each cell's central half) and binarised with the Otsu
-threshold, the black border checked, and the n x n data cells matched over four rotations by
-Hamming distance. (Averaging grey before thresholding, rather than after, keeps cells of
-2 px or less readable when blur mixes neighbours.)
+roi_h_side x roi_h_side square (the paper's DLT, as for the pose), the square downsampled to
+the (n + 2) x (n + 2) cell grid (mean grey of each cell's central half) and binarised with
+the Otsu threshold, the black border checked, and the n x n data cells matched over four
+rotations by Hamming distance. (Averaging grey before thresholding, rather than after,
+keeps cells of 2 px or less readable when blur mixes neighbours.)
 """
 
 from __future__ import annotations
@@ -18,6 +18,7 @@ from numpy.typing import NDArray
 
 from roboeye.vision.dictionary import Dictionary
 from roboeye.vision.params import RoboEyeParams
+from roboeye.vision.pose import homography_dlt
 
 
 @dataclass(frozen=True)
@@ -29,47 +30,60 @@ class Match:
     order: NDArray[np.intp]  # corners_px = quads[quad_index][order]
 
 
-def read_cells(
-    gray: NDArray[np.uint8], quad: NDArray[np.float64], cells: int, params: RoboEyeParams
-) -> NDArray[np.uint8] | None:
-    """(cells, cells) grid of 0/1 (1 = white) seen through the clockwise `quad`, or None
-    when the bounding box has too little contrast to hold a marker."""
+def otsu_thresholds(
+    gray: NDArray[np.uint8], quads: NDArray[np.float64], params: RoboEyeParams
+) -> NDArray[np.float64]:
+    """Otsu's threshold over each quad's padded bounding box; NaN where the box has too little
+    contrast between its two classes to hold a marker."""
     h, w = gray.shape
     pad = params.roi_bb_padding
-    x0, y0 = np.maximum(np.floor(quad.min(axis=0)).astype(int) - pad, 0)
-    x1, y1 = np.minimum(np.ceil(quad.max(axis=0)).astype(int) + pad + 1, (w, h))
-    crop = gray[y0:y1, x0:x1]
-    if crop.size < 16:
-        return None
-    threshold, _ = cv2.threshold(crop, 0, 255, cv2.THRESH_BINARY | cv2.THRESH_OTSU)
-    bright = crop > threshold
-    if bright.all() or not bright.any():
-        return None
-    if float(crop[bright].mean()) - float(crop[~bright].mean()) < params.roi_min_contrast:
-        return None
-    side = params.roi_h_side
-    square = np.array([[0, 0], [side, 0], [side, side], [0, side]], dtype=np.float32)
-    # Quad corners are pixel centres: the square's edges are at -0.5 and side - 0.5.
-    H = cv2.getPerspectiveTransform((quad - (x0, y0)).astype(np.float32), square - 0.5)
-    warped = cv2.warpPerspective(crop, H, (side, side), flags=cv2.INTER_LINEAR)
-    integral = cv2.integral(warped)
+    low = np.maximum(np.floor(quads.min(axis=1)).astype(int) - pad, 0)
+    high = np.minimum(np.ceil(quads.max(axis=1)).astype(int) + pad + 1, (w, h))
+    out = np.full(len(quads), np.nan)
+    for q, ((x0, y0), (x1, y1)) in enumerate(zip(low, high, strict=True)):
+        crop = gray[y0:y1, x0:x1]
+        if crop.size < 16:
+            continue
+        threshold, _ = cv2.threshold(crop, 0, 255, cv2.THRESH_BINARY | cv2.THRESH_OTSU)
+        bright = crop > threshold
+        if bright.all() or not bright.any():
+            continue
+        if float(crop[bright].mean()) - float(crop[~bright].mean()) >= params.roi_min_contrast:
+            out[q] = threshold
+    return out
+
+
+def read_cells(
+    gray: NDArray[np.uint8], quads: NDArray[np.float64], cells: int, params: RoboEyeParams
+) -> tuple[NDArray[np.uint8], NDArray[np.bool_]]:
+    """(Q, cells, cells) grids of 0/1 (1 = white) seen through the clockwise quads, and which
+    quads could hold a marker (enough contrast).
+
+    The warp to the roi_h_side square is evaluated only where the downsampling reads it, the
+    central half of each cell, for all quads in one cv2.remap call: the same numbers as
+    warpPerspective followed by cell means, without the per-quad calls.
+    """
+    quads = np.asarray(quads, dtype=np.float64).reshape(-1, 4, 2)
+    thresholds = otsu_thresholds(gray, quads, params)
+    valid = np.isfinite(thresholds)
+    side = float(params.roi_h_side)
     cell = side / cells
-    starts = np.arange(cells) * cell
-    lo = np.round(starts + cell / 4).astype(int)
-    hi = np.maximum(np.round(starts + 3 * cell / 4).astype(int), lo + 1)
-    sums = (
-        integral[hi[:, None], hi[None, :]]
-        - integral[lo[:, None], hi[None, :]]
-        - integral[hi[:, None], lo[None, :]]
-        + integral[lo[:, None], lo[None, :]]
-    )
-    area = (hi - lo)[:, None] * (hi - lo)[None, :]
-    return (sums > area * threshold).astype(np.uint8)
-
-
-def border_errors(grid: NDArray[np.uint8]) -> int:
-    """White cells in the outer ring (the border must be black)."""
-    return int(grid.sum() - grid[1:-1, 1:-1].sum())
+    k = max(2, round(cell / 2))  # warped pixels across a cell's central half
+    offsets = cell / 4 + (np.arange(k) + 0.5) * (cell / 2) / k
+    ticks = (np.arange(cells)[:, None] * cell + offsets[None]).reshape(-1) - 0.5
+    gx, gy = np.meshgrid(ticks, ticks)  # warped-square pixel centres, rows = y
+    square = np.array([[0.0, 0.0], [side, 0.0], [side, side], [0.0, side]]) - 0.5
+    # Quad corners are pixel centres: the square's edges are at -0.5 and side - 0.5.
+    H = homography_dlt(np.broadcast_to(square, quads.shape), quads)  # square -> image
+    points = np.stack([gx.ravel(), gy.ravel(), np.ones(gx.size)])
+    mapped = H @ points  # (Q, 3, P)
+    uv = (mapped[:, :2] / mapped[:, 2:]).transpose(0, 2, 1).astype(np.float32)
+    values = cv2.remap(
+        gray, uv[..., 0], uv[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
+    ).astype(np.float64)
+    means = values.reshape(len(quads), cells, k, cells, k).mean(axis=(2, 4))
+    grids = (means > np.nan_to_num(thresholds, nan=255.0)[:, None, None]).astype(np.uint8)
+    return grids, valid
 
 
 def match_rois(
@@ -80,17 +94,20 @@ def match_rois(
 ) -> list[Match]:
     """Dictionary markers among the quads, corners reordered TL, TR, BR, BL."""
     n = dictionary.marker_size
-    ring = 4 * (n + 1)
-    grids, kept = [], []
-    for q, quad in enumerate(quads):
-        grid = read_cells(gray, quad, n + 2, params)
-        if grid is not None and border_errors(grid) <= params.roi_border_errors_max * ring:
-            grids.append(grid[1:-1, 1:-1])
-            kept.append(q)
-    if not grids:
+    if len(quads) == 0:
         return []
-    ids, rotations, distances = dictionary.match(np.stack(grids))
-    max_distance = min(params.roi_hamming_th, dictionary.max_correction_bits)
+    grids, valid = read_cells(gray, quads, n + 2, params)
+    ring = 4 * (n + 1)
+    border = grids.sum(axis=(1, 2)) - grids[:, 1:-1, 1:-1].sum(axis=(1, 2))
+    kept = np.flatnonzero(valid & (border <= params.roi_border_errors_max * ring))
+    if len(kept) == 0:
+        return []
+    grids = grids[kept, 1:-1, 1:-1]
+    ids, rotations, distances = dictionary.match(grids)
+    max_distance = min(
+        params.roi_hamming_th,
+        int(params.roi_error_correction_rate * dictionary.max_correction_bits),
+    )
     matches = []
     for q, marker_id, k, distance in zip(kept, ids, rotations, distances, strict=True):
         if distance <= max_distance:

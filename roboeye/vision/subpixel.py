@@ -21,9 +21,12 @@ from roboeye.vision.distortion import ideal_pixels_to_distorted
 
 Array = NDArray[np.float64]
 
-_T = np.linspace(0.15, 0.85, 16)  # positions along a side, away from the blurred corners
-_D = np.linspace(-1.0, 1.0, 21)  # profile offsets, in units of the half window
-_WINDOWS = (1.0, 0.5, 0.5)  # half window per pass, in cells
+_T = np.linspace(0.15, 0.85, 12)  # positions along a side, away from the blurred corners
+_D = np.linspace(-1.0, 1.0, 15)  # profile offsets, in units of the half window
+#: Half window per pass, in cells: a wide first pass finds the edge from contour corners a
+#: few pixels off (and is enough to read the cells); narrower ones then settle on it.
+COARSE_PASSES = (1.0,)
+FINE_PASSES = (0.5, 0.5)
 _MIN_CONTRAST = 8.0
 _MIN_POINTS = 5
 
@@ -119,9 +122,14 @@ def _edge_points(
 
 
 def refine_corners(
-    gray: NDArray[np.uint8], corners_px: Array, cells: int, camera: CameraModel | None = None
+    gray: NDArray[np.uint8],
+    corners_px: Array,
+    cells: int,
+    camera: CameraModel | None = None,
+    passes: tuple[float, ...] = COARSE_PASSES + FINE_PASSES,
 ) -> tuple[Array, Array, NDArray[np.bool_]]:
-    """Refined corners of (M, 4, 2) quads whose sides span `cells` cells (border included).
+    """Refined corners of (M, 4, 2) quads whose sides span `cells` cells (border included),
+    with one pass per half window in `passes` (in cells).
 
     Returns the corners in distorted pixels, in ideal (undistorted) pixels, and which markers
     were refined (the others keep their input corners).
@@ -132,7 +140,7 @@ def refine_corners(
     ok = np.ones(len(ideal), dtype=bool)
     if len(ideal) == 0:
         return corners_px, ideal, ok
-    for window in _WINDOWS:
+    for window in passes:
         points, found = _edge_points(gray, ideal, cells, window, lens)
         normal, c, enough = _fit_lines(points, found)
         new = _intersect(np.roll(normal, 1, axis=1), np.roll(c, 1, axis=1), normal, c)

@@ -83,8 +83,9 @@ def test_matching_orders_corners_from_the_marker_tl(k: int) -> None:
     image = np.full((1200, 1200), 255, np.uint8)
     image[100:220, 100:220] = np.rot90(d.marker_image(7, 20), k)
     quad = np.array([[99.5, 99.5], [219.5, 99.5], [219.5, 219.5], [99.5, 219.5]])
-    grid = read_cells(image, quad, 6, RoboEyeParams())
-    assert grid is not None and grid[0].sum() == 0  # black border
+    grids, valid = read_cells(image, quad[None], 6, RoboEyeParams())
+    assert valid[0] and grids[0, 0].sum() == 0  # black border
+    assert np.array_equal(grids[0, 1:-1, 1:-1], np.rot90(d.bits[7], k))
     (match,) = match_rois(image, quad[None], d, RoboEyeParams())
     assert match.marker_id == 7 and match.hamming == 0
     # np.rot90 turns the print counter-clockwise: its TL moves to image corner 3, 2, 1 ...
