@@ -61,8 +61,10 @@ class CheckerboardPattern:
             )
             if not found:
                 return None
-            criteria = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 50, 1e-4)
-            corners = cv2.cornerSubPix(gray, corners, (5, 5), (-1, -1), criteria)
+        # Sub-pixel refinement helps even after the SB detector (0.08 -> 0.07 px RMS on
+        # renders); the window stays inside a square for boards of 10 px squares and up.
+        criteria = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 50, 1e-4)
+        corners = cv2.cornerSubPix(gray, corners.astype(np.float32), (4, 4), (-1, -1), criteria)
         pixels = corners.reshape(-1, 2).astype(float)
         if pixels[-1, 0] < pixels[0, 0]:
             pixels = pixels[::-1].copy()

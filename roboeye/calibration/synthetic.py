@@ -13,7 +13,13 @@ from numpy.typing import ArrayLike, NDArray
 from roboeye.calibration.patterns import square_corners
 from roboeye.calibration.robot_camera import PoseObservation
 from roboeye.camera_model import CameraModel
-from roboeye.geometry import invert_transform, make_transform, transform_points
+from roboeye.geometry import (
+    invert_transform,
+    make_transform,
+    rot_z,
+    rvec_to_matrix,
+    transform_points,
+)
 
 Array = NDArray[np.float64]
 
@@ -86,3 +92,52 @@ def noisy_observations(
         PoseObservation(q, corners, px + rng.normal(0.0, noise_px, px.shape))
         for q, px in zip(joints_rad, pixels, strict=True)
     ]
+
+
+def random_board_poses(
+    rng: np.random.Generator, camera: CameraModel, n: int, board_points: Array,
+    *, depth_range_m: tuple[float, float] = (0.35, 0.8), max_tilt_rad: float = 0.8,
+    margin_px: float = 15.0, max_tries: int = 200,
+) -> list[Array]:
+    """n poses T_cam_board of a board facing the camera whose points (`board_points`, (N, 3)
+    in its frame) all land inside the image, as a careful person takes them: the board centre
+    cycles over a 3x3 grid of image cells, the tilt axis turns by the golden angle from view
+    to view, and the tilt is 40-100 % of `max_tilt_rad` (tilted views fix the focal length
+    and principal point)."""
+    centre = board_points.mean(axis=0)
+    image_corners = [[0, 0], [camera.width, 0], [0, camera.height], [camera.width, camera.height]]
+    radius2 = np.max(np.sum(camera.undistort_to_normalized(image_corners) ** 2, axis=1))
+    facing = np.diag([1.0, -1.0, -1.0])  # board z (out of the face) towards the camera
+    size = np.array([camera.width, camera.height], dtype=float)
+    poses: list[Array] = []
+    for k in range(n):
+        cell = np.array([k % 3, (k // 3) % 3], dtype=float)
+        axis_angle = k * np.pi * (3.0 - np.sqrt(5.0))
+        for _ in range(max_tries):
+            pixel = (cell + rng.uniform(0.0, 1.0, 2)) / 3.0 * size
+            ray = np.append(camera.undistort_to_normalized(pixel)[0], 1.0)
+            axis = np.array([np.cos(axis_angle), np.sin(axis_angle), 0.0])
+            tilt = rng.uniform(0.4, 1.0) * max_tilt_rad * axis
+            R = rvec_to_matrix(tilt) @ facing @ rot_z(rng.uniform(-0.4, 0.4))
+            T_cam_board = make_transform(R, ray * rng.uniform(*depth_range_m) - R @ centre)
+            if _board_in_view(camera, T_cam_board, board_points, radius2, margin_px):
+                poses.append(T_cam_board)
+                break
+        else:
+            raise RuntimeError(f"no board pose {k} fits in the image: a smaller board?")
+    return poses
+
+
+def _board_in_view(
+    camera: CameraModel, T_cam_board: Array, board_points: Array, radius2: float,
+    margin_px: float,
+) -> bool:
+    cam_points = transform_points(T_cam_board, board_points)
+    if np.any(cam_points[:, 2] < 0.1):
+        return False
+    xy = cam_points[:, :2] / cam_points[:, 2:]
+    if np.any(np.sum(xy**2, axis=1) > radius2):  # outside the lens model's valid range
+        return False
+    uv = camera.project_points(cam_points)
+    return bool(uv.min() > margin_px and np.all(uv[:, 0] < camera.width - margin_px)
+                and np.all(uv[:, 1] < camera.height - margin_px))
