@@ -129,3 +129,47 @@ def pipe_pair() -> tuple[PipeEnd, PipeEnd]:
     a_to_b: asyncio.Queue[bytes | None] = asyncio.Queue()
     b_to_a: asyncio.Queue[bytes | None] = asyncio.Queue()
     return PipeEnd(b_to_a, a_to_b), PipeEnd(a_to_b, b_to_a)
+
+
+class BufferedReader:
+    """Lines and exact byte counts from a ByteLink, with timeouts (for the ASCII and byte
+    protocols of the compatibility drivers)."""
+
+    def __init__(self, link: ByteLink) -> None:
+        self.link = link
+        self._buffer = bytearray()
+
+    def drop_pending(self) -> bytes:
+        dropped = bytes(self._buffer)
+        self._buffer.clear()
+        return dropped
+
+    async def _fill(self, deadline: float) -> None:
+        left = deadline - asyncio.get_running_loop().time()
+        if left <= 0:
+            raise TimeoutError
+        self._buffer += await asyncio.wait_for(self.link.read(), left)
+
+    async def read_line(self, timeout_s: float) -> str:
+        deadline = asyncio.get_running_loop().time() + timeout_s
+        while b"\n" not in self._buffer:
+            await self._fill(deadline)
+        line, _, rest = bytes(self._buffer).partition(b"\n")
+        self._buffer[:] = rest
+        return line.decode(errors="replace").strip()
+
+    async def read_exact(self, n: int, timeout_s: float) -> bytes:
+        deadline = asyncio.get_running_loop().time() + timeout_s
+        while len(self._buffer) < n:
+            await self._fill(deadline)
+        data = bytes(self._buffer[:n])
+        del self._buffer[:n]
+        return data
+
+    async def drain(self, quiet_s: float) -> bytes:
+        """Everything that arrives until the line stays quiet for `quiet_s`."""
+        while True:
+            try:
+                await self._fill(asyncio.get_running_loop().time() + quiet_s)
+            except TimeoutError:
+                return self.drop_pending()

@@ -1,11 +1,11 @@
 """Emulator of the original RoboEye firmware's byte protocol (FACTS.md, RoboEye V-A).
 
 Every command byte is echoed; every transition is sent as the two bytes (previous, next).
-START sends the number of states (10), the maximum of points (170), the 6 home bytes and
-the start/initialise/release delays in seconds (1, 6, 1), then moves to NOP. NOP: 1 ->
-INITIALIZE, 0 -> END. READY sends the 6 current joint bytes on entry; 0 -> RELEASE, 2 -> go
-home, 1 or 3-8 -> LOAD_TRAJECTORY. The trajectory packet (traj_type, N, delta_t_ms, N x 6
-joint bytes) is echoed whole; the host answers 1 (execute) or 0 (discard); N > 170 ->
+START waits its delay, sends the number of states (10), the maximum of points (170), the 6
+home bytes and the start/initialise/release delays in seconds (1, 6, 1), then moves to NOP.
+NOP: 1 -> INITIALIZE, 0 -> END. READY sends the 6 current joint bytes on entry; 0 -> RELEASE,
+2 -> go home, 1 or 3-8 -> LOAD_TRAJECTORY. The trajectory packet (traj_type, N, delta_t_ms,
+N x 6 joint bytes) is echoed whole; the host answers 1 (execute) or 0 (discard); N > 170 ->
 ERROR_STATE. ERROR_STATE accepts only 0 -> RELEASE. No joint-limit check, as the original.
 
 Choices where the description is silent: "go home" runs as KEYPOINTS_TRAJECTORY and back to
@@ -82,8 +82,8 @@ class LegacyRoboEyeEmulator:
     async def _run(self) -> None:
         cfg = self.config
         self.state = State.START
-        self._send(bytes((N_STATES, MAX_POINTS, *cfg.home, 1, 6, 1)))
         await asyncio.sleep(cfg.start_s)
+        self._send(bytes((N_STATES, MAX_POINTS, *cfg.home, 1, 6, 1)))
         self._transition(State.NOP)
         while True:
             if self.state is State.NOP:

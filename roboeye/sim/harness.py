@@ -2,8 +2,8 @@
 
 `InProcessFirmware(...).factory` is a `LinkFactory` for the mirror or a driver; each call is
 one "port open". `unplug()` cuts the cable (host reads raise LinkLost, opening fails) and
-`replug()` restores it; a replug resets the firmware like a USB Arduino when
-`reset_on_replug` is set.
+`replug()` restores it; a replug (`reset_on_replug`) or every open (`reset_on_open`) resets
+the firmware like a USB Arduino.
 """
 
 from __future__ import annotations
@@ -25,8 +25,10 @@ class InProcessFirmware:
         to_firmware: ByteFaults | None = None,
         to_host: ByteFaults | None = None,
         reset_on_replug: bool = True,
+        reset_on_open: bool = False,
     ) -> None:
         self.reset_on_replug = reset_on_replug
+        self.reset_on_open = reset_on_open
         self.plugged = True
         self._host_end: PipeEnd | None = None
         self._fw_end: PipeEnd | None = None
@@ -49,6 +51,8 @@ class InProcessFirmware:
             await self._host_end.close()
         host_end, fw_end = pipe_pair()
         self._host_end, self._fw_end = host_end, fw_end
+        if self.reset_on_open:  # DTR of a USB Uno: every port open reboots it
+            self.emulator.reset()  # type: ignore[attr-defined]
         return _HostEnd(host_end, self._to_firmware)
 
     def unplug(self) -> None:

@@ -1,0 +1,211 @@
+"""`roboeye arm`: run arm commands in order over one connection, one JSON line each.
+
+    roboeye arm --port /dev/ttyACM0 --driver roboeye initialize move:90,80,100,90,90,40 release
+
+Each line is {"command", "ok", "state", "servo_deg", "error"}; after a failure the remaining
+commands are not run (their lines say so) and the exit status is 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import sys
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+from roboeye.errors import UserError
+
+DRIVERS = ("roboeye", "visarm", "roboeye-legacy")
+SIMPLE = ("status", "initialize", "home", "release", "estop")
+EXIT_FAILED = 2
+
+
+@dataclass(frozen=True)
+class ArmCommand:
+    text: str
+    name: str
+    points: tuple[tuple[int, ...], ...] = ()
+    seconds: float = 0.0
+
+
+def _ints(text: str, where: str) -> tuple[int, ...]:
+    try:
+        values = tuple(int(v) for v in text.split(","))
+    except ValueError:
+        raise UserError(f"{where}: expected comma-separated integer servo degrees") from None
+    if len(values) != 6:
+        raise UserError(f"{where}: expected 6 servo degrees (gripper last), got {len(values)}")
+    return values
+
+
+def parse_command(text: str) -> ArmCommand:
+    """`status`, `move:A1,...,A6`, `pointwise:A1,...;B1,...`, `wait:SECONDS`, ..."""
+    name, sep, arg = text.partition(":")
+    if name in SIMPLE and not sep:
+        return ArmCommand(text, name)
+    if name == "move" and sep:
+        return ArmCommand(text, name, (_ints(arg, f"command {text!r}"),))
+    if name == "pointwise" and sep:
+        points = tuple(
+            _ints(p, f"command {text!r}, point {i + 1}") for i, p in enumerate(arg.split(";"))
+        )
+        return ArmCommand(text, name, points)
+    if name == "wait" and sep:
+        try:
+            seconds = float(arg)
+        except ValueError:
+            seconds = -1.0
+        if not 0 <= seconds <= 3600:
+            raise UserError(f"command {text!r}: expected wait:SECONDS with 0..3600 seconds")
+        return ArmCommand(text, name, seconds=seconds)
+    raise UserError(
+        f"unknown arm command {text!r}; expected one of {', '.join(SIMPLE)}, move:A1,...,A6,"
+        " pointwise:A1,...,A6;B1,...,B6, wait:SECONDS"
+    )
+
+
+@dataclass(frozen=True)
+class ServoLimits:
+    """Per-joint servo limits (gripper last) from a robot profile."""
+
+    profile: str
+    limits_deg: tuple[tuple[float, float], ...]
+    home_deg: tuple[int, ...]
+    delta_t_ms: int
+
+    def check(self, command: ArmCommand) -> None:
+        for point in command.points:
+            for i, (value, (lo, hi)) in enumerate(zip(point, self.limits_deg, strict=True)):
+                if not lo <= value <= hi:
+                    raise UserError(
+                        f"command {command.text!r}: joint {i + 1} at {value} deg is outside "
+                        f"profile {self.profile} servo limits {lo:g}..{hi:g}"
+                    )
+
+
+def load_limits(name: str) -> ServoLimits:
+    from roboeye.profiles import load_robot_profile
+
+    profile = load_robot_profile(name)
+    limits = [j.servo_limits_deg for j in profile.joints] + [profile.gripper.servo_limits_deg]
+    # A 5-DOF arm still takes 6 values: the missing wrist joint is pinned at its home value.
+    while len(limits) < 6:
+        home = profile.home_servo_deg[len(limits) - 1]
+        limits.insert(len(limits) - 1, (home, home))
+    home = tuple(round(v) for v in profile.home_servo_deg)
+    home = home[:-1] + (0,) * (6 - len(home)) + home[-1:]
+    return ServoLimits(
+        profile.name,
+        tuple((float(lo), float(hi)) for lo, hi in limits[:6]),
+        home,
+        int(profile.step_delay_ms_default),
+    )
+
+
+def make_driver(args: argparse.Namespace, limits: ServoLimits | None):
+    from roboeye.control.transport import serial_factory
+
+    factory = serial_factory(args.port)
+    if args.driver == "visarm":
+        from roboeye.control.driver_visarm import VisarmDriver
+
+        home = limits.home_deg if limits else (0, 0, 0, 0, 0, 65)
+        return VisarmDriver(factory, home_deg=home, reset_wait_s=args.reset_wait_s)
+    if args.driver == "roboeye-legacy":
+        from roboeye.control.driver_legacy import LegacyRoboEyeDriver
+
+        return LegacyRoboEyeDriver(factory, reset_wait_s=args.reset_wait_s)
+    from roboeye.control.driver_roboeye import RoboEyeDriver
+    from roboeye.control.mirror import MirrorConfig
+
+    return RoboEyeDriver(factory, MirrorConfig(time_scale=args.time_scale))
+
+
+def _line(command: str, ok: bool, state=None, error: str | None = None) -> str:
+    return json.dumps(
+        {
+            "command": command,
+            "ok": ok,
+            "state": state.state if state else None,
+            "servo_deg": list(state.servo_deg) if state and state.servo_deg else None,
+            "error": error,
+        }
+    )
+
+
+async def run_commands(
+    driver, commands: Sequence[ArmCommand], delta_t_ms: int, out=sys.stdout
+) -> bool:
+    from roboeye.control.errors import ArmError
+
+    try:
+        state = await driver.connect()
+    except ArmError as error:
+        for command in commands:
+            print(_line(command.text, False, error=f"cannot connect: {error}"), file=out)
+        return False
+    ok = True
+    try:
+        for command in commands:
+            if not ok:
+                print(_line(command.text, False, error="not run: an earlier command failed"),
+                      file=out)
+                continue
+            try:
+                if command.name == "wait":
+                    await asyncio.sleep(command.seconds)
+                    state = await driver.status()
+                elif command.name == "move":
+                    state = await driver.execute_keypoints(command.points, delta_t_ms)
+                elif command.name == "pointwise":
+                    state = await driver.execute_pointwise(command.points, delta_t_ms)
+                else:
+                    state = await getattr(driver, command.name)()
+                print(_line(command.text, True, state), file=out, flush=True)
+            except (ArmError, ValueError) as error:
+                ok = False
+                try:
+                    state = await driver.status()
+                except ArmError:
+                    state = None
+                print(_line(command.text, False, state, str(error)), file=out, flush=True)
+    finally:
+        await driver.close()
+    return ok
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "arm",
+        help="run arm commands over a serial port, one JSON line per command",
+        description=__doc__.splitlines()[0],
+    )
+    parser.add_argument("--port", required=True, help="serial URL: /dev/ttyACM0, a pty, socket://")
+    parser.add_argument("--driver", choices=DRIVERS, default="roboeye")
+    parser.add_argument("--profile", help="robot profile (profiles/robots/NAME.toml): limits")
+    parser.add_argument("--delta-t-ms", type=int, help="step delay of move/pointwise")
+    parser.add_argument(
+        "--time-scale", type=float, default=1.0,
+        help="stretch the expected motion times (a slow simulator)",
+    )
+    parser.add_argument(
+        "--reset-wait-s", type=float, default=2.0,
+        help="visarm / roboeye-legacy: wait for the board's reboot after opening the port",
+    )
+    parser.add_argument("commands", nargs="+", metavar="COMMAND",
+                        help="status initialize home move:A1,...,A6 pointwise:A1,...;B1,... "
+                             "release estop wait:SECONDS")
+    parser.set_defaults(handler=_run)
+
+
+def _run(args: argparse.Namespace) -> int:
+    commands = [parse_command(text) for text in args.commands]
+    limits = load_limits(args.profile) if args.profile else None
+    if limits is not None:
+        for command in commands:
+            limits.check(command)
+    delta_t_ms = args.delta_t_ms or (limits.delta_t_ms if limits else 20)
+    driver = make_driver(args, limits)
+    return 0 if asyncio.run(run_commands(driver, commands, delta_t_ms)) else EXIT_FAILED

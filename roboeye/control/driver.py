@@ -1,0 +1,81 @@
+"""One interface for every arm firmware, with a lifecycle like ros2_control's hardware
+components: UNCONFIGURED -> (connect) ACTIVE -> (close) FINALIZED, ERROR when the link is
+lost. Commands return the arm's state afterwards; failures raise `ArmError` subclasses.
+
+Servo degrees are in each firmware's own convention, as the robot profile's
+`servo_limits_deg` (ours: 0..180; Visarm: -90..90), joints in order with the gripper last.
+"""
+
+from __future__ import annotations
+
+import abc
+import enum
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+from roboeye.control.frames import State, enum_name
+
+
+class Lifecycle(enum.Enum):
+    UNCONFIGURED = "unconfigured"
+    ACTIVE = "active"
+    ERROR = "error"
+    FINALIZED = "finalized"
+
+
+@dataclass(frozen=True)
+class ArmState:
+    """What a driver knows after a command: the FSM state name and the commanded angles."""
+
+    state: str
+    servo_deg: tuple[float, ...] | None
+    error: str | None = None
+
+
+def state_name(value: int | None) -> str:
+    return "UNKNOWN" if value is None else enum_name(State, value)
+
+
+class ArmDriver(abc.ABC):
+    name: str = ""
+
+    def __init__(self) -> None:
+        self.lifecycle = Lifecycle.UNCONFIGURED
+
+    @abc.abstractmethod
+    async def connect(self) -> ArmState: ...
+
+    @abc.abstractmethod
+    async def close(self) -> None: ...
+
+    @abc.abstractmethod
+    async def status(self) -> ArmState: ...
+
+    @abc.abstractmethod
+    async def initialize(self) -> ArmState: ...
+
+    @abc.abstractmethod
+    async def home(self) -> ArmState: ...
+
+    @abc.abstractmethod
+    async def execute_keypoints(
+        self, points_servo_deg: Sequence[Sequence[int]], delta_t_ms: int
+    ) -> ArmState: ...
+
+    @abc.abstractmethod
+    async def execute_pointwise(
+        self, points_servo_deg: Sequence[Sequence[int]], delta_t_ms: int
+    ) -> ArmState: ...
+
+    @abc.abstractmethod
+    async def release(self) -> ArmState: ...
+
+    @abc.abstractmethod
+    async def estop(self) -> ArmState: ...
+
+    async def __aenter__(self) -> ArmDriver:
+        await self.connect()
+        return self
+
+    async def __aexit__(self, *exc: object) -> None:
+        await self.close()
