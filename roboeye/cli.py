@@ -22,6 +22,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "roboeye.tracking.cli",
     "roboeye.vision.cli",
     "roboeye.sim.emulator_cli",
+    "roboeye.control.cli",
 )
 
 EXIT_USAGE = 2
