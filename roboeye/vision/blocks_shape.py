@@ -2,8 +2,9 @@
 
 Working in the world (metres on the plane of the top face) instead of pixels removes the
 perspective: a square top stays square wherever it is in the image, and areas are real.
-Shape by polygon approximation (Armlab): 3 vertices triangle, 4 cube or cuboid by the aspect
-of the minimum-area rectangle, a concave outline an arch, a round one a cylinder.
+Shape: a concave outline (low solidity) is an arch; otherwise how much of its minimum-area
+rectangle the outline fills tells rectangles (cube or cuboid by the rectangle's aspect, as
+Armlab) from circles (cylinder) and triangles (with 3 vertices by polygon approximation).
 """
 
 from __future__ import annotations
@@ -30,8 +31,12 @@ SHAPE_AREA_FACTORS: dict[str, float] = {
 SHAPE_SYMMETRY: dict[str, int] = {"cube": 4, "cuboid": 2, "triangle": 3, "cylinder": 0, "arch": 1}
 
 _MM = 1000.0  # OpenCV's geometry runs on float32 millimetres
-ARCH_MAX_SOLIDITY = 0.9  # area / convex-hull area: the U of an arch is ~0.83, a cube ~1
-CYLINDER_MIN_CIRCULARITY = 0.88  # 4 pi A / P^2 of the hull: a circle 1, a square 0.785
+ARCH_MAX_SOLIDITY = 0.9  # area / convex-hull area: the U of an arch is ~0.87, a cube ~1
+ARCH_MIN_SOLIDITY = 0.75
+RECTANGLE_MIN_FILL = 0.9  # of the minimum-area rectangle
+CIRCLE_MIN_FILL = 0.7  # a circle fills pi/4 = 0.785
+ROUND_MAX_ASPECT = 1.25
+TRIANGLE_MAX_FILL = 0.62  # a triangle fills 1/2
 CUBE_MAX_ASPECT = 1.4  # the cuboid is 2:1
 
 
@@ -61,23 +66,25 @@ def classify_top_face(polygon_xy_m: Array) -> TopFace:
         return TopFace(None, np.full(2, np.nan), 0.0, 0.0, 0)
     centroid = np.array([moments["m10"], moments["m01"]]) / moments["m00"] / _MM
     perimeter = cv2.arcLength(points, True)
-    hull = cv2.convexHull(points)
-    hull_area = cv2.contourArea(hull)
+    hull_area = cv2.contourArea(cv2.convexHull(points))
     solidity = area_mm2 / hull_area if hull_area > 0 else 0.0
-    # On the hull's perimeter: pixel staircase and noise do not lengthen it.
-    circularity = 4.0 * np.pi * hull_area / cv2.arcLength(hull, True) ** 2
     vertices = len(cv2.approxPolyDP(points, 0.04 * perimeter, True))
     (_, _), (w, h), angle_deg = cv2.minAreaRect(points)
     long_side_yaw = np.radians(angle_deg if w >= h else angle_deg + 90.0)
     aspect = max(w, h) / max(min(w, h), 1e-9)
-    if solidity < ARCH_MAX_SOLIDITY:
-        shape: str | None = "arch"
-    elif circularity > CYLINDER_MIN_CIRCULARITY:
-        shape = "cylinder"
-    elif vertices == 3:
-        shape = "triangle"
-    elif vertices == 4:
+    # Area over the minimum-area rectangle's: square/rectangle 1, circle pi/4, triangle 1/2;
+    # unlike vertex counts or perimeters it barely moves with blur and pixel staircases.
+    rectangularity = area_mm2 / max(w * h, 1e-9)
+    if solidity < ARCH_MIN_SOLIDITY:
+        shape: str | None = None  # a star, a hand: far more concave than an arch
+    elif solidity < ARCH_MAX_SOLIDITY:
+        shape = "arch"
+    elif rectangularity > RECTANGLE_MIN_FILL:
         shape = "cube" if aspect < CUBE_MAX_ASPECT else "cuboid"
+    elif rectangularity > CIRCLE_MIN_FILL and aspect < ROUND_MAX_ASPECT:
+        shape = "cylinder"
+    elif rectangularity < TRIANGLE_MAX_FILL and vertices == 3:
+        shape = "triangle"
     else:
         shape = None
     yaw = 0.0 if shape is None else _yaw_within_symmetry(long_side_yaw, SHAPE_SYMMETRY[shape])
