@@ -20,6 +20,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "roboeye.kinematics.cli",
     "roboeye.demo",
     "roboeye.tracking.cli",
+    "roboeye.vision.blocks_cli",
     "roboeye.vision.cli",
     "roboeye.sim.emulator_cli",
     "roboeye.control.cli",
