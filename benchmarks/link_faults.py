@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 
 from roboeye.control.errors import ArmError
 from roboeye.control.frames import MOVING_STATES, State, TrajType
-from roboeye.control.mirror import FirmwareMirror
+from roboeye.control.mirror import FirmwareMirror, MirrorConfig
 from roboeye.sim.emulator import FirmwareConfig, FirmwareEmulator
 from roboeye.sim.faults import ByteFaults, FirmwareFaults
 from roboeye.sim.harness import InProcessFirmware
@@ -120,7 +120,7 @@ async def run(n: int, seed: int, faulty: bool) -> Outcome:
         lambda send: FirmwareEmulator(send, config, faults), link_faults(2), link_faults(3)
     )
     emulator: FirmwareEmulator = firmware.emulator  # type: ignore[assignment]
-    mirror = FirmwareMirror(firmware.factory)
+    mirror = FirmwareMirror(firmware.factory, MirrorConfig(first_seq=1))
     loop = asyncio.get_running_loop()
     outcome = Outcome()
     sent: dict[tuple, int] = {}

@@ -180,6 +180,8 @@ class FrameDecoder:
     clock: Callable[[], float] | None = None
     timeout_s: float = FRAME_TIMEOUT_S
     stats: DecoderStats = field(default_factory=DecoderStats)
+    #: called with (ErrorCode.BAD_LENGTH, 0) or (ErrorCode.BAD_CRC, seq of the bad frame)
+    on_error: Callable[[int, int], None] | None = None
     _buffer: bytearray = field(default_factory=bytearray, repr=False)
     _sof_time: float | None = field(default=None, repr=False)
 
@@ -230,6 +232,8 @@ class FrameDecoder:
             length = buf[1]
             if length > MAX_PAYLOAD:
                 self.stats.bad_length += 1
+                if self.on_error is not None:
+                    self.on_error(ErrorCode.BAD_LENGTH, 0)
                 del buf[:1]
                 self._sof_time = None
                 continue
@@ -240,6 +244,8 @@ class FrameDecoder:
             (crc,) = struct.unpack_from("<H", buf, HEADER_SIZE + length)
             if crc != crc16_ccitt(body):
                 self.stats.bad_crc += 1
+                if self.on_error is not None:
+                    self.on_error(ErrorCode.BAD_CRC, body[1])
                 del buf[:1]
                 self._sof_time = None
                 continue

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import random
 from collections.abc import Awaitable, Callable, Sequence
 from dataclasses import dataclass, field
 
@@ -79,6 +80,7 @@ class MirrorConfig:
     reconnect_min_s: float = 0.05
     reconnect_max_s: float = 2.0
     points_per_frame: int = MAX_POINTS_PER_DATA
+    first_seq: int | None = None  # None: random, so a new session rarely meets its old SEQs
 
 
 # ----------------------------------------------------------------------------- events
@@ -202,7 +204,11 @@ class FirmwareMirror:
         self._subscribers: set[Subscription] = set()
         self._changed = asyncio.Event()
         self._command_lock = asyncio.Lock()
-        self._seq = 0
+        self._seq = (
+            self.config.first_seq - 1
+            if self.config.first_seq is not None
+            else random.SystemRandom().randrange(255)
+        )
         self._traj_id = 0
         self._epoch = 0  # bumped at every detected firmware reset
         self._status_count = 0
@@ -264,11 +270,15 @@ class FirmwareMirror:
                     ) from None
         self._traj_id = max(self._traj_id, status.running_traj_id, status.last_done_traj_id)
         # A command from an earlier session may sit in the firmware's deduplication memory
-        # with the sequence number we would use next: overwrite it with a harmless CANCEL
-        # (NAKed outside LOAD_TRAJECTORY; in it, it drops a half-loaded trajectory).
-        with contextlib.suppress(FirmwareNak):
-            await self._command(MsgType.CANCEL)
-        return self.last_status or status
+        # with the SEQ we use next; it would get the old reply and not run. Overwrite it with
+        # a harmless CANCEL (NAKed outside LOAD_TRAJECTORY; in it, it drops a half-loaded
+        # trajectory), except in ERROR_STATE, where the NAK would overwrite the last_error
+        # that says why. There the random first SEQ keeps the odds at 1/255, and a swallowed
+        # command can only fail (the mirror waits for its effect), never succeed falsely.
+        if status.state != State.ERROR_STATE:
+            with contextlib.suppress(FirmwareNak):
+                await self._command(MsgType.CANCEL)
+        return status
 
     async def close(self) -> None:
         self._closed = True

@@ -8,9 +8,9 @@ pty, in process, and on virtual time. It records every trajectory it starts exec
 Choices where PROTOCOL.md is silent (the real firmware may differ; tests accept both):
 - HOME runs as a keypoint move in state KEYPOINTS_TRAJECTORY (so the watchdog covers it),
   then READY; it sends no TRAJ_DONE.
-- A CRC error is not NAKed (the SEQ of a corrupted frame cannot be trusted); the host
-  retransmits on timeout. BAD_LENGTH / BAD_TYPE of an intact frame are NAKed.
-- NAKs are stored in the deduplication memory like ACKs.
+- As the firmware does: a CRC error is NAKed with the SEQ found in the bad frame, a LEN
+  above 64 with SEQ 0; every NAK sets `last_error`; a NAK BAD_TYPE is not stored in the
+  deduplication memory, other NAKs are, like ACKs.
 - ESTOP in END keeps END (it already holds); an aborted trajectory still becomes
   `last_done_traj_id` and gets a TRAJ_DONE with the error as result.
 - At boot the servos are taken to be at the release pose.
@@ -162,7 +162,7 @@ class FirmwareEmulator:
 
     # ------------------------------------------------------------------ lifecycle
     def _boot(self) -> None:
-        self._decoder = FrameDecoder(clock=self._clock)
+        self._decoder = FrameDecoder(clock=self._clock, on_error=self._framing_error)
         self._event_seq = 0
         self._boot_time = self._clock()
         self._last_host_frame = self._boot_time
@@ -237,13 +237,19 @@ class FirmwareEmulator:
                 continue
             self._handle(frame)
 
+    def _framing_error(self, error: int, seq: int) -> None:
+        self.last_error = ErrorCode(error)
+        self._send_frame(seq, MsgType.NAK, Nak(error, self.state).encode())
+
     def _handle(self, frame: Frame) -> None:
         if frame.msg_type not in HOST_TYPES:
-            self._reply(frame, MsgType.NAK, Nak(ErrorCode.BAD_TYPE, self.state).encode())
+            self.last_error = ErrorCode.BAD_TYPE
+            self._send_frame(frame.seq, MsgType.NAK, Nak(ErrorCode.BAD_TYPE, self.state).encode())
             return
         try:
             message = decode_payload(frame)
         except PayloadError:
+            self.last_error = ErrorCode.BAD_LENGTH
             self._reply(frame, MsgType.NAK, Nak(ErrorCode.BAD_LENGTH, self.state).encode())
             return
         self._last_host_frame = self._clock()
@@ -266,6 +272,7 @@ class FirmwareEmulator:
         return MsgType.ACK, Ack(self.state, flags).encode()
 
     def _nak(self, error: ErrorCode) -> tuple[int, bytes]:
+        self.last_error = error
         return MsgType.NAK, Nak(error, self.state).encode()
 
     def _handle_realtime(self, frame: Frame) -> None:
