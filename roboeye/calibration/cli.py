@@ -88,6 +88,8 @@ def _robot_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--robot", default="braccio", help="robot profile name or path")
     parser.add_argument("--observations", type=Path, help="observations JSON (see README)")
     parser.add_argument("--extrinsics", type=Path, help="extrinsics.yaml: adds T_robot_world")
+    parser.add_argument("--detector", default="opencv", choices=["opencv", "roboeye"],
+                        help="marker detector for the observation images")
 
 
 def _size(text: str) -> tuple[int, int]:
@@ -275,7 +277,7 @@ def _extrinsics(args: argparse.Namespace) -> int:
         )
     if args.markers is not None:
         layout = load_marker_layout(args.markers)
-        found = detect_markers(image, layout.dictionary, args.detector)
+        found = detect_markers(image, layout.dictionary, args.detector, camera)
         result, used = extrinsics_from_markers(camera, layout, found)
         source = f"markers {used} of {args.markers.name}"
     else:
@@ -314,10 +316,14 @@ def _load_robot_inputs(args: argparse.Namespace):
 
 def _observations(args: argparse.Namespace, camera, profile):
     from roboeye.calibration.observations import load_observations
+    from roboeye.calibration.patterns import detect_markers
 
     if args.observations is None:
         raise UserError("--observations FILE is needed (or --manual-origin-mm for robot)")
-    loaded = load_observations(args.observations, profile, (camera.width, camera.height))
+    loaded = load_observations(
+        args.observations, profile, (camera.width, camera.height),
+        lambda image, dictionary: detect_markers(image, dictionary, args.detector, camera),
+    )
     for reason in loaded.skipped:
         print(f"skipped {reason}", file=sys.stderr)
     return loaded

@@ -5,8 +5,9 @@ the bottom-left inner corner; ChArUco: the bottom-left outer corner of the squar
 the right along the rows, y up, z out of the printed face. So a board lying on the table
 gives a world frame with z up and the board in the first quadrant.
 
-A checkerboard has no marked corner: its corners are ordered so that the first row seen is
-the one OpenCV reports first, reversed if needed so that x runs left to right in the image.
+A checkerboard has no marked corner: its corners are ordered so that the board is seen from
+its face and its x axis runs left to right in the image (a 180-degree turn of the board
+moves the origin).
 Use ChArUco (or markers) when the world origin must not depend on how the board is seen.
 """
 
@@ -18,6 +19,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from roboeye.camera_model import CameraModel
 from roboeye.errors import UserError
 
 Array = NDArray[np.float64]
@@ -51,24 +53,34 @@ class CheckerboardPattern:
         return np.column_stack([x, y, np.zeros_like(x)])
 
     def detect(self, gray: np.ndarray) -> PatternView | None:
+        """The classic detector first (a millisecond, and after cornerSubPix as precise as
+        the sector-based one on renders: 0.043 px RMS), the slower SB detector if it fails."""
         size = (self.inner_cols, self.inner_rows)
-        found, corners = cv2.findChessboardCornersSB(
-            gray, size, flags=cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_ACCURACY
+        found, corners = cv2.findChessboardCorners(
+            gray, size, flags=cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
         )
         if not found:
-            found, corners = cv2.findChessboardCorners(
-                gray, size, flags=cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
-            )
+            found, corners = cv2.findChessboardCornersSB(gray, size,
+                                                         flags=cv2.CALIB_CB_NORMALIZE_IMAGE)
             if not found:
                 return None
-        # Sub-pixel refinement helps even after the SB detector (0.08 -> 0.07 px RMS on
-        # renders); the window stays inside a square for boards of 10 px squares and up.
         criteria = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 50, 1e-4)
         corners = cv2.cornerSubPix(gray, corners.astype(np.float32), (4, 4), (-1, -1), criteria)
-        pixels = corners.reshape(-1, 2).astype(float)
-        if pixels[-1, 0] < pixels[0, 0]:
-            pixels = pixels[::-1].copy()
-        return PatternView(self.board_points_m(), pixels)
+        grid = corners.reshape(self.inner_rows, self.inner_cols, 2).astype(float)
+        return PatternView(self.board_points_m(), _canonical_order(grid).reshape(-1, 2))
+
+
+def _canonical_order(grid: Array) -> Array:
+    """Corner grid (rows, cols, 2) ordered as the printed board seen from its face (board y
+    up appears as image up, so z points at the camera), the first row's x running left to
+    right in the image."""
+    along_row = np.mean(grid[:, -1] - grid[:, 0], axis=0)
+    up = np.mean(grid[0] - grid[-1], axis=0)
+    if along_row[0] * up[1] - along_row[1] * up[0] > 0:  # mirrored: seen from behind
+        grid = grid[:, ::-1]
+    if grid[-1, -1, 0] < grid[0, 0, 0]:
+        grid = grid[::-1, ::-1]
+    return grid
 
 
 @dataclass(frozen=True)
@@ -128,14 +140,13 @@ def to_gray(image: np.ndarray) -> np.ndarray:
 
 
 def detect_markers(
-    image: np.ndarray, dictionary: str, method: str = "opencv"
+    image: np.ndarray, dictionary: str, method: str = "opencv",
+    camera: CameraModel | None = None,
 ) -> dict[int, Array]:
-    """Corners (4, 2) TL, TR, BR, BL of every marker found, by id."""
-    detector = cv2.aruco.ArucoDetector(opencv_dictionary(dictionary))
-    corners, ids, _ = detector.detectMarkers(to_gray(image))
-    if ids is None:
-        return {}
-    return {
-        int(marker_id): np.asarray(c, dtype=float).reshape(4, 2)
-        for marker_id, c in zip(np.asarray(ids).reshape(-1), corners, strict=True)
-    }
+    """Corners (4, 2) TL, TR, BR, BL of every marker found, by id, with the project's
+    detector (`method` "opencv" or "roboeye"; the camera lets "roboeye" undistort)."""
+    from roboeye.vision.detector import MarkerDetector
+
+    result = MarkerDetector(dictionary, method=method, camera=camera).detect(image)
+    return {marker.marker_id: np.asarray(marker.corners_px, dtype=float)
+            for marker in result.markers}

@@ -18,7 +18,7 @@ def _views(pattern, width, height, n, supersample=3):
 
 
 def test_full_size_checkerboard_meets_the_acceptance_figures() -> None:
-    camera, views = _views(CHECKERBOARD, 1280, 720, 15, supersample=6)
+    camera, views = _views(CHECKERBOARD, 1280, 720, 15, supersample=4)
     assert all(view is not None for _, view in views)
     result = calibrate_intrinsics(views, camera.width, camera.height)
     K = result.camera.K
