@@ -364,14 +364,16 @@ def _interpolate_rays(centre_map: np.ndarray, u: np.ndarray, v: np.ndarray) -> t
 
 @functools.lru_cache(maxsize=4)
 def _grid_map(camera_key: tuple, s: int) -> np.ndarray:
-    """float32 normalised coordinates (H*s, W*s, 2) on the regular s x s grid of each pixel."""
-    width, height = camera_key[0], camera_key[1]
-    centre = _centre_map(camera_key)
-    offsets = (np.arange(s) + 0.5) / s - 0.5
-    u = (np.arange(width)[:, None] + offsets).ravel()
-    v = (np.arange(height)[:, None] + offsets).ravel()
-    x, y = _interpolate_rays(centre, u[None, :], v[:, None])
-    return np.stack([x, y], axis=-1).astype(np.float32)
+    """float32 normalised coordinates (H*s, W*s, 2) on the regular s x s grid of each pixel.
+
+    cv2.resize's linear mode samples its source at (a + 0.5) / s - 0.5, which is exactly the
+    sub-pixel grid; resizing the map with its one-pixel border and cropping s samples off
+    each side keeps the interpolation bilinear up to the image edge.
+    """
+    centre = _centre_map(camera_key).astype(np.float32)
+    rows, cols = centre.shape[:2]
+    grid = cv2.resize(centre, (cols * s, rows * s), interpolation=cv2.INTER_LINEAR)
+    return np.ascontiguousarray(grid[s:-s, s:-s])
 
 
 # --- casters: one per surface --------------------------------------------------------------
@@ -382,6 +384,7 @@ class _Caster:
 
     label: int
     coplanar_wins: bool = False
+    smooth: bool = False  # a photo-like texture: no supersampling for colour changes
     bbox: tuple[int, int, int, int]  # u0, v0, u1, v1 (inclusive-exclusive) in pixels
 
     def cast(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -425,6 +428,23 @@ def _densify(polyline: np.ndarray, per_edge: int = 12) -> np.ndarray:
     return (a[:, None] + (b - a)[:, None] * f).reshape(-1, polyline.shape[1])
 
 
+#: A texture with more distinct values than this (in a subsample) is a photo-like "smooth"
+#: texture: sampled bilinearly and not supersampled inside (its colours vary everywhere).
+PRINT_MAX_LEVELS = 16
+
+
+def _bilinear(texture: np.ndarray, texel_xy: np.ndarray, border_value=(0, 0, 0)) -> np.ndarray:
+    """uint8 values (N, 3) of a BGR texture at texel coordinates (N, 2) (centre convention)."""
+    n = len(texel_xy)
+    if n == 0:
+        return np.zeros((0, 3), np.uint8)
+    width = 4096  # cv2.remap wants a 2D map shorter than 32767 each way
+    maps = np.pad(np.asarray(texel_xy, np.float32), ((0, (-n) % width), (0, 0)))
+    out = cv2.remap(texture, maps.reshape(-1, width, 2), None, cv2.INTER_LINEAR,
+                    borderMode=cv2.BORDER_CONSTANT, borderValue=border_value)
+    return out.reshape(-1, 3)[:n]
+
+
 class _PlaneCaster(_Caster):
     coplanar_wins = True
 
@@ -437,7 +457,9 @@ class _PlaneCaster(_Caster):
         self.half = (plane.width_m / 2.0, plane.height_m / 2.0)
         tex = plane.texture
         tex = np.repeat(tex[..., None], 3, axis=2) if tex.ndim == 2 else tex
-        self.texture = tex.astype(np.float32) / 255.0
+        step = (max(1, tex.shape[0] // 64), max(1, tex.shape[1] // 64))
+        self.smooth = len(np.unique(tex[:: step[0], :: step[1]])) > PRINT_MAX_LEVELS
+        self.texture = np.ascontiguousarray(tex, dtype=np.uint8)
         normal = T_world_plane[:3, 2]
         front = self.T_plane_cam[2, 3] > 0.0
         self.front = front
@@ -448,6 +470,8 @@ class _PlaneCaster(_Caster):
         return _densify(np.array([[-w, -h, 0.0], [w, -h, 0.0], [w, h, 0.0], [-w, h, 0.0]]))
 
     def cast(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Printed textures by nearest texel (exact edges under supersampling), smooth ones
+        bilinearly."""
         o, dx, dy, dz = _ray_in_frame(self.T_plane_cam, x, y)
         with np.errstate(divide="ignore", invalid="ignore"):
             t = -o[2] / dz
@@ -455,14 +479,20 @@ class _PlaneCaster(_Caster):
         w, h = self.half
         hit = (t > 0.0) & (np.abs(px) <= w) & (np.abs(py) <= h)
         depth = np.where(hit, t, np.inf)
-        rows, cols = self.texture.shape[:2]
-        c = np.clip(np.floor((px[hit] + w) / (2.0 * w) * cols).astype(np.intp), 0, cols - 1)
-        r = np.clip(np.floor((h - py[hit]) / (2.0 * h) * rows).astype(np.intp), 0, rows - 1)
         colour = np.zeros((*x.shape, 3), np.float32)
-        if self.front:
-            colour[hit] = self.texture[r, c] * self.shade
-        else:
+        if not self.front:
             colour[hit] = BACK_FACE_REFLECTANCE * self.shade
+            return depth, colour
+        rows, cols = self.texture.shape[:2]
+        c = (px[hit] + w) / (2.0 * w) * cols
+        r = (h - py[hit]) / (2.0 * h) * rows
+        if self.smooth:
+            values = _bilinear(self.texture, np.column_stack([c - 0.5, r - 0.5]))
+        else:
+            ci = np.clip(c.astype(np.intp), 0, cols - 1)  # c, r >= 0: truncation = floor
+            ri = np.clip(r.astype(np.intp), 0, rows - 1)
+            values = self.texture[ri, ci]
+        colour[hit] = values * np.float32(self.shade / 255.0)
         return depth, colour
 
 
@@ -572,15 +602,10 @@ class _TableSampler:
         shape = xy.shape[:-1]
         points = np.ascontiguousarray(xy, dtype=np.float32).reshape(-1, 1, 2)
         texel = cv2.perspectiveTransform(points, self.M)
-        n = len(texel)
-        if xy.ndim == 3 and shape[0] < 32767 and shape[1] < 32767:
-            maps = texel.reshape(*shape, 2)
-        else:  # remap wants a 2D map shorter than 32767 each way
-            width = 4096
-            maps = np.pad(texel.reshape(-1, 2), ((0, (-n) % width), (0, 0))).reshape(-1, width, 2)
-        out = cv2.remap(self.texture, maps, None, cv2.INTER_LINEAR,
-                        borderMode=cv2.BORDER_CONSTANT, borderValue=self.floor)
-        return out.reshape(-1, 3)[:n].reshape(*shape, 3)
+        if xy.ndim == 3 and shape[0] < 32767 and shape[1] < 32767:  # an image-shaped grid
+            return cv2.remap(self.texture, texel.reshape(*shape, 2), None, cv2.INTER_LINEAR,
+                             borderMode=cv2.BORDER_CONSTANT, borderValue=self.floor)
+        return _bilinear(self.texture, texel.reshape(-1, 2), self.floor).reshape(*shape, 3)
 
     def sample(self, x: np.ndarray, y: np.ndarray, background: np.ndarray
                ) -> tuple[np.ndarray, np.ndarray]:
@@ -676,19 +701,21 @@ def _centre_pass(casters, centre_xy, depth, labels, colour) -> None:
 
 
 def _edge_pixels(labels: np.ndarray, colour: np.ndarray, casters: list[_Caster]) -> np.ndarray:
-    """Pixels whose 3x3 neighbourhood holds another surface, or another colour of an object
-    (colours are compared only inside the objects' pixel boxes: the table is smooth)."""
+    """Pixels whose 3x3 neighbourhood holds another surface, or another colour of a printed
+    or flat-coloured object (the table and smooth textures are band-limited already)."""
     flagged = np.zeros(labels.shape, dtype=bool)
     _flag_differences(labels != 0, labels, None, flagged)
     H, W = labels.shape
     for caster in casters:
+        if caster.smooth:
+            continue
         u0, v0, u1, v1 = caster.bbox
         u0, v0, u1, v1 = max(u0 - 1, 0), max(v0 - 1, 0), min(u1 + 1, W), min(v1 + 1, H)
         if u1 - u0 < 2 or v1 - v0 < 2:
             continue
         window = (slice(v0, v1), slice(u0, u1))
         _flag_differences(
-            labels[window] >= 1, labels[window], colour[window], flagged[window]
+            labels[window] == caster.label, labels[window], colour[window], flagged[window]
         )
     return flagged
 

@@ -334,9 +334,9 @@ def random_board_pose(
     raise UserError("random_board_pose: the board does not fit in the image at these distances")
 
 
-def _wall(rng: np.random.Generator, depth_m: float) -> R.TexturedPlane:
+def _wall(depth_m: float) -> R.TexturedPlane:
     """A wood-textured wall facing the camera at depth_m, wide enough to fill the view."""
-    table = R.make_table(int(rng.integers(TABLE_SEEDS)))
+    table = R.make_table(0)
     T = make_transform(np.diag([1.0, -1.0, -1.0]), [0.0, 0.0, depth_m])
     width = table.texture.shape[1] * table.texel_m
     height = table.texture.shape[0] * table.texel_m
@@ -354,7 +354,7 @@ def _views(rng, camera, n_views, plane_at, corners_at, outline, distance_range_m
     for k in range(n_views):
         T_cam_board = random_board_pose(rng, camera, outline, k, distance_range_m, max_tilt_deg)
         corners = corners_at(T_cam_board)
-        scene = R.Scene(planes=[plane_at(T_cam_board), _wall(rng, 1.8)], table=None,
+        scene = R.Scene(planes=[plane_at(T_cam_board), _wall(1.8)], table=None,
                         lighting=lighting or BOARD_LIGHTING)
         views.append(BoardView(scene, np.eye(4), T_cam_board, corners,
                                R.project_world_points(camera, np.eye(4), corners)))
