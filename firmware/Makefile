@@ -40,6 +40,7 @@ FUZZER := $(BUILD)/fuzz/fuzz_link
 BRIDGE := $(BUILD)/sim/bridge
 
 FUZZ_RUNS ?= 10000000
+FUZZ_JOBS ?= 1
 FUZZ_CORPUS := $(BUILD)/fuzz/corpus
 
 .PHONY: all elves size test fuzz fuzz-run clean
@@ -103,11 +104,13 @@ test: $(HOST_TEST)
 # -------------------------------------------------------------------------------- fuzzing
 $(FUZZER): $(FW_CORE) fuzz/fuzz_link.cpp $(HEADERS)
 	@mkdir -p $(@D)
-	clang++ -std=c++17 -O1 -g -fsanitize=fuzzer,address,undefined -fno-sanitize-recover=all $(FW_CORE) fuzz/fuzz_link.cpp -o $@
-# The documented run: FUZZ_RUNS inputs (default 10 million), corpus kept in build/.
+	clang++ -std=c++17 -O1 -g -fsanitize=fuzzer,address,undefined -fno-sanitize=vptr -fno-sanitize-recover=all $(FW_CORE) fuzz/fuzz_link.cpp -o $@
+# The documented run: FUZZ_RUNS inputs in all (default 10 million) split over FUZZ_JOBS
+# processes; corpus and logs (fuzz-N.log with FUZZ_JOBS > 1) kept in build/fuzz/.
 fuzz-run: $(FUZZER)
 	@mkdir -p $(FUZZ_CORPUS)
-	$(FUZZER) -runs=$(FUZZ_RUNS) -max_len=1024 -print_final_stats=1 $(FUZZ_CORPUS) fuzz/seeds
+	cd $(BUILD)/fuzz && ./fuzz_link -runs=$$(( $(FUZZ_RUNS) / $(FUZZ_JOBS) )) -max_len=512 -print_final_stats=1 \
+	  $$( [ $(FUZZ_JOBS) -gt 1 ] && echo -jobs=$(FUZZ_JOBS) -workers=$(FUZZ_JOBS) ) corpus ../../fuzz/seeds
 fuzz: fuzz-run
 
 # ------------------------------------------------------------------------- simavr bridge

@@ -50,8 +50,10 @@ void begin(const uint8_t pins[kServos]) {
 }
 
 void write(const uint8_t deg[kServos]) {
+  uint16_t ticks[kServos];  // the divisions stay outside the atomic block: it delays the ISR
+  for (uint8_t i = 0; i < kServos; ++i) ticks[i] = widthUs(deg[i]) * 2;
   ATOMIC_BLOCK(ATOMIC_RESTORESTATE) {
-    for (uint8_t i = 0; i < kServos; ++i) pendingTicks[i] = widthUs(deg[i]) * 2;
+    for (uint8_t i = 0; i < kServos; ++i) pendingTicks[i] = ticks[i];
   }
 }
 

@@ -1,0 +1,137 @@
+"""The Braccio firmware in simavr moves as commanded: soft start, keypoints, pointwise.
+
+Checked from the recorded servo pulses (simulated timestamps): the servos follow the
+commanded path to within 1 degree, the final targets included.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+
+from roboeye.control.frames import ACK_DUPLICATE, MsgType, State, TrajDone
+
+from .simlink import BRACCIO_ELF, PulseFrame, SimFirmware, read_pulse_frames, running
+from .trajectories import deviation, frames_between, held_position, keypoint_path, match_path
+
+pytestmark = pytest.mark.firmware
+
+HOME = (90, 90, 90, 90, 90, 73)
+RELEASE_POSE = (90, 90, 90, 90, 90, 10)
+SOFT_START_MS = 6000
+MOVE_STEP_MS = 20
+HOLD_S = 0.4  # wall seconds of holding the end pose (>= 5 frames even when slow)
+
+
+@dataclass
+class ReadyArm:
+    sim: SimFirmware
+    pulses: Path
+    init_start_ms: int
+    ready_ms: int
+
+
+@pytest.fixture(scope="module")
+def arm(tmp_path_factory: pytest.TempPathFactory) -> Iterator[ReadyArm]:
+    pulses = tmp_path_factory.mktemp("pulses") / "pulses.csv"
+    with running(BRACCIO_ELF, pulses) as sim:
+        start = sim.status().uptime_ms
+        sim.initialize()
+        yield ReadyArm(sim, pulses, start, sim.status().uptime_ms)
+
+
+@dataclass
+class Run:
+    start_ms: int  # just before TRAJ_EXEC
+    done_ms: int  # just after TRAJ_DONE
+    frames: list[PulseFrame]  # pulses of the run
+    held: tuple[float, ...]  # the pose held after it (median over its frames)
+    done: TrajDone
+
+
+def run_trajectory(arm: ReadyArm, traj_type: int, points, delta_t_ms: int, traj_id: int) -> Run:
+    """Loads and runs a trajectory, lets the arm hold the end pose for a while, back home."""
+    sim = arm.sim
+    sim.load(traj_type, points, delta_t_ms, traj_id)
+    start_ms = sim.status().uptime_ms
+    sim.clear_events()
+    ack = sim.ack(MsgType.TRAJ_EXEC, sim.exec_payload(points, traj_id))
+    assert ack.flags == 0 and ack.state in (State.POINTWISE_TRAJECTORY, State.KEYPOINTS_TRAJECTORY)
+    done = sim.wait_traj_done(traj_id)
+    done_ms = sim.status().uptime_ms
+    time.sleep(HOLD_S)
+    hold_end_ms = sim.status().uptime_ms
+    assert sim.status().state == State.READY
+    sim.home()
+    frames = read_pulse_frames(arm.pulses)
+    held = held_position(frames_between(frames, done_ms, hold_end_ms))
+    return Run(start_ms, done_ms, frames_between(frames, start_ms, done_ms), held, done)
+
+
+def test_initialize_soft_start_then_home(arm: ReadyArm) -> None:
+    steps = HOME[5] - RELEASE_POSE[5]  # only the gripper moves: 10 -> 73
+    assert arm.ready_ms - arm.init_start_ms >= SOFT_START_MS + steps * MOVE_STEP_MS
+    frames = read_pulse_frames(arm.pulses)
+    assert frames and frames[0].t_us >= arm.init_start_ms * 1000  # no pulses before INITIALIZE
+    soft = frames_between(frames, arm.init_start_ms, arm.init_start_ms + SOFT_START_MS - 50)
+    assert len(soft) > 200  # 50 Hz pulses during the soft start, holding the release pose
+    assert all(deviation(f, RELEASE_POSE) <= 1.0 for f in soft)
+    after = frames_between(frames, arm.init_start_ms, arm.ready_ms)
+    match_path(after, keypoint_path(RELEASE_POSE, [HOME]))
+    assert deviation(frames[-1], HOME) <= 0.5
+
+
+def test_keypoints_follow_the_path_to_the_final_target(arm: ReadyArm) -> None:
+    keypoints = [
+        (120, 60, 100, 90, 90, 30),
+        (118, 62, 100, 80, 100, 73),
+        (60, 120, 80, 100, 80, 50),
+    ]
+    run = run_trajectory(arm, 2, keypoints, 30, traj_id=101)
+    assert run.done.result == 0 and run.done.joints == keypoints[-1]
+    path = keypoint_path(HOME, keypoints)
+    assert len(run.frames) >= len(path) * 30 // 20 - 5  # every step held 30 ms: >= 1 frame
+    assert match_path(run.frames, path) <= 1.0
+    # The base overshoots past 120 to 125, and past 60 to 55, then comes back.
+    assert any(deviation(f, (125, 90, 90, 90, 90, 73)) <= 1.0 for f in run.frames)
+    assert min(f.deg[0] for f in run.frames) == pytest.approx(55, abs=1.0)
+    # The final target exactly, on every joint: no stop-one-degree-short.
+    assert max(abs(h - t) for h, t in zip(run.held, keypoints[-1], strict=True)) <= 0.5
+
+
+def test_pointwise_points_are_written_in_order(arm: ReadyArm) -> None:
+    points = [(90 + 3 * i, 90 - 2 * i, 90, 90 + i, 90, 73 - 2 * i) for i in range(20)]
+    run = run_trajectory(arm, 1, points, 30, traj_id=102)
+    assert run.done.result == 0 and run.done.joints == points[-1]
+    # Each frame shows one of the points (within 1 degree), visiting all of them in order.
+    nearest = [
+        min(range(len(points)), key=lambda i, f=f: deviation(f, points[i])) for f in run.frames
+    ]
+    assert all(deviation(f, points[i]) <= 1.0 for f, i in zip(run.frames, nearest, strict=True))
+    assert list(dict.fromkeys(nearest)) == list(range(len(points)))
+    assert max(abs(h - t) for h, t in zip(run.held, points[-1], strict=True)) <= 0.5
+
+
+def test_retransmitted_or_repeated_trajectory_never_runs_twice(arm: ReadyArm) -> None:
+    sim = arm.sim
+    keypoints = [(100, 90, 90, 90, 90, 60)]
+    sim.load(2, keypoints, 10, 103)
+    payload = sim.exec_payload(keypoints, 103)
+    sim.clear_events()
+    seq = sim.send(MsgType.TRAJ_EXEC, payload)
+    first = sim.reply(seq)
+    assert sim.request(MsgType.TRAJ_EXEC, payload, seq=seq) == first  # stored reply
+    sim.wait_traj_done(103)
+    sim.clear_events()
+    repeated = sim.ack(MsgType.TRAJ_EXEC, payload)  # new seq, same traj_id
+    assert repeated.flags & ACK_DUPLICATE and repeated.state == State.READY
+    time.sleep(0.5)  # room for a wrongful second run to show itself
+    after = sim.status()
+    assert after.state == State.READY and after.running_traj_id == 0
+    assert after.last_done_traj_id == 103 and after.joints == keypoints[0]
+    assert sim.event_list(MsgType.TRAJ_DONE) == [] and sim.event_list(MsgType.STATE) == []
+    sim.home()
