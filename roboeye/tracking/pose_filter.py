@@ -39,7 +39,7 @@ class MotionNoise:
     """White-acceleration spectral densities (m^2/s^3 and rad^2/s^3) and the initial spreads."""
 
     accel_psd: float = 2e-7
-    angular_accel_psd: float = 1e-4
+    angular_accel_psd: float = 2e-5
     initial_speed_std_m_s: float = 0.5
     initial_rate_std_rad_s: float = 1.0
 
