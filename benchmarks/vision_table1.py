@@ -11,6 +11,7 @@ the minimum of --repeats runs per frame, so that other load on a shared machine 
 method. Units: mm and ms where the paper has cm and s.
 
     python benchmarks/vision_table1.py [--quick] [--frames N] [--distractor-frames N]
+                                       [--cache DIR]
 """
 
 from __future__ import annotations
@@ -23,7 +24,9 @@ import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
+from pathlib import Path
 
+import cv2
 import numpy as np
 
 from roboeye.geometry import rotation_angle_between, rvec_to_matrix
@@ -51,9 +54,16 @@ TARGETS = {
 }
 
 
-def render_frame(args: tuple[int, bool]) -> tuple[np.ndarray, list[dict]]:
-    """One seeded frame: (BGR image, marker ground truth); distractor frames have none."""
-    seed, distractors_only = args
+def render_frame(args: tuple[int, bool, str | None]) -> tuple[np.ndarray, list[dict]]:
+    """One seeded frame: (BGR image, marker ground truth); distractor frames have none.
+    With a cache directory, a frame rendered before is read back (lossless PNG + JSON)."""
+    seed, distractors_only, cache = args
+    stem = (
+        None if cache is None else Path(cache) / f"{'free' if distractors_only else 'frame'}-{seed}"
+    )
+    if stem is not None and stem.with_suffix(".json").exists():
+        image = cv2.imread(str(stem.with_suffix(".png")), cv2.IMREAD_COLOR)
+        return image, json.loads(stem.with_suffix(".json").read_text())
     rng = np.random.default_rng(seed)
     camera = scenes.default_camera()
     if distractors_only:
@@ -61,7 +71,12 @@ def render_frame(args: tuple[int, bool]) -> tuple[np.ndarray, list[dict]]:
     else:
         scene, T_cam_world, truth = scenes.random_marker_scene(rng, DICTIONARY)
     effects = scenes.random_effects(rng)
-    return render(scene, camera, T_cam_world, effects, rng).image, truth
+    image = render(scene, camera, T_cam_world, effects, rng).image
+    if stem is not None:
+        stem.parent.mkdir(parents=True, exist_ok=True)
+        cv2.imwrite(str(stem.with_suffix(".png")), image)
+        stem.with_suffix(".json").write_text(json.dumps(truth))
+    return image, truth
 
 
 def paper_theta_deg(R_est: np.ndarray, R_true: np.ndarray) -> float:
@@ -197,11 +212,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--seed", type=int, default=2026)
     parser.add_argument("--workers", type=int, default=2, help="render processes")
+    parser.add_argument("--cache", metavar="DIR", help="keep rendered frames here for reruns")
     args = parser.parse_args(argv)
     n_frames, n_free = (8, 2) if args.quick else (args.frames, args.distractor_frames)
     start = time.perf_counter()
-    jobs = [(args.seed + i, False) for i in range(n_frames)]
-    jobs += [(args.seed + 100_000 + i, True) for i in range(n_free)]
+    jobs = [(args.seed + i, False, args.cache) for i in range(n_frames)]
+    jobs += [(args.seed + 100_000 + i, True, args.cache) for i in range(n_free)]
     with ProcessPoolExecutor(args.workers) as pool:
         frames = list(pool.map(render_frame, jobs))
     render_s = time.perf_counter() - start

@@ -9,7 +9,7 @@ import numpy as np
 from PIL import Image
 
 from roboeye.cli import main
-from roboeye.vision.detector import MarkerDetector
+from roboeye.vision.detector import MarkerDetector, marker_lengths_from_profiles
 
 from .conftest import SAMPLE
 
@@ -107,52 +107,36 @@ def test_one_bad_image_among_good_ones(capsys, tmp_path) -> None:
     assert drawn.shape == (1080, 1920, 3)
 
 
+def _detect(*args: str) -> int:
+    return main(["detect", IMAGE, "--dictionary", "DICT_4X4_50", *args])
+
+
 def test_missing_camera_unknown_dictionary_bad_length(capsys, tmp_path) -> None:
-    assert (
-        main(
-            [
-                "detect",
-                IMAGE,
-                "--dictionary",
-                "DICT_4X4_50",
-                "--camera",
-                str(tmp_path / "nope.yaml"),
-            ]
-        )
-        == 2
-    )
+    assert _detect("--camera", str(tmp_path / "nope.yaml")) == 2
     assert "nope.yaml: camera file not found" in capsys.readouterr().err
     assert main(["detect", IMAGE, "--dictionary", "DICT_9X9_7"]) == 2
     err = capsys.readouterr().err
     assert err.startswith("roboeye detect: unknown dictionary 'DICT_9X9_7'")
     assert err.count("\n") == 1
-    assert main(["detect", IMAGE, "--dictionary", "DICT_4X4_50", "--marker-length", "-1"]) == 2
+    assert _detect("--marker-length", "-1") == 2
     assert "--marker-length -1.0" in capsys.readouterr().err
 
 
 def test_lengths_from_object_profiles(capsys) -> None:
-    assert (
-        main(
-            [
-                "detect",
-                IMAGE,
-                "--dictionary",
-                "DICT_4X4_50",
-                "--camera",
-                CAMERA,
-                "--objects",
-                "profiles/objects",
-                "--json",
-            ]
-        )
-        == 0
-    )
+    image = str(SAMPLE / "rendered-sample_00.jpg")  # holds ids 1 and 2, two profiled cubes
+    args = ["detect", image, "--dictionary", "DICT_4X4_50", "--camera", CAMERA, "--json"]
+    assert main([*args, "--objects", "profiles/objects"]) == 0
     (line,), _ = _lines(capsys)
-    from roboeye.vision.detector import marker_lengths_from_profiles
-
     known = marker_lengths_from_profiles("profiles/objects")
+    with_pose = {m["id"] for m in line["markers"] if "tvec" in m}
+    assert with_pose == {m["id"] for m in line["markers"]} & set(known) and len(with_pose) >= 2
+    # The pose scales with the profile's length: same direction, distance x length ratio.
+    assert main([*args, "--marker-length", "0.01"]) == 0
+    (unit,), _ = _lines(capsys)
     for m in line["markers"]:
-        assert ("tvec" in m) == (m["id"] in known)
+        if m["id"] in with_pose:
+            ref = next(u for u in unit["markers"] if u["id"] == m["id"])
+            assert np.allclose(np.array(m["tvec"]), np.array(ref["tvec"]) * known[m["id"]] / 0.01)
 
 
 def test_markers_print_png_and_pdf(capsys, tmp_path) -> None:
