@@ -120,7 +120,8 @@ def make_driver(args: argparse.Namespace, limits: ServoLimits | None):
     from roboeye.control.driver_roboeye import RoboEyeDriver
     from roboeye.control.mirror import MirrorConfig
 
-    return RoboEyeDriver(factory, MirrorConfig(time_scale=args.time_scale))
+    config = MirrorConfig(time_scale=args.time_scale, connect_timeout_s=args.connect_timeout_s)
+    return RoboEyeDriver(factory, config)
 
 
 def _line(command: str, ok: bool, state=None, error: str | None = None) -> str:
@@ -136,10 +137,11 @@ def _line(command: str, ok: bool, state=None, error: str | None = None) -> str:
 
 
 async def run_commands(
-    driver, commands: Sequence[ArmCommand], delta_t_ms: int, out=sys.stdout
+    driver, commands: Sequence[ArmCommand], delta_t_ms: int, out=None
 ) -> bool:
     from roboeye.control.errors import ArmError
 
+    out = out or sys.stdout
     try:
         state = await driver.connect()
     except ArmError as error:
@@ -189,6 +191,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--time-scale", type=float, default=1.0,
         help="stretch the expected motion times (a slow simulator)",
+    )
+    parser.add_argument(
+        "--connect-timeout-s", type=float, default=5.0,
+        help="roboeye: keep trying to open the port and get a STATUS this long",
     )
     parser.add_argument(
         "--reset-wait-s", type=float, default=2.0,

@@ -92,6 +92,11 @@ class LegacyRoboEyeDriver(ArmDriver):
         await self._reader.link.write(data)
 
     async def _command(self, byte: int) -> None:
+        assert self._reader is not None
+        stale = self._reader.drop_pending()  # nothing unrequested is ever a reply
+        if stale.startswith(bytes((N_STATES, MAX_POINTS))):
+            self.state = State.NOP
+            raise FirmwareReset("roboeye-legacy: the firmware restarted (START bytes)")
         await self._send(bytes((byte,)))
         echo = await self._read(1, self.reply_timeout_s, f"echo of command {byte}")
         if echo[0] != byte:

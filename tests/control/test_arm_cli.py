@@ -1,0 +1,122 @@
+"""`roboeye arm` against `roboeye sim-firmware` (all three firmwares) over real ptys."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from collections.abc import Iterator
+
+import pytest
+
+from roboeye.cli import main
+
+from .conftest import PROJECT_DIR
+
+
+def serve(*options: str) -> tuple[subprocess.Popen, str]:
+    command = [sys.executable, "-m", "roboeye.cli", "sim-firmware", *options]
+    process = subprocess.Popen(command, stdout=subprocess.PIPE, text=True, cwd=PROJECT_DIR)
+    assert process.stdout is not None
+    return process, process.stdout.readline().strip()
+
+
+@pytest.fixture(scope="module")
+def port() -> Iterator[str]:
+    process, path = serve("--soft-start-s", "0.1")
+    yield path
+    process.terminate()
+    process.wait(5)
+
+
+def arm(capsys: pytest.CaptureFixture[str], *args: str) -> tuple[int, list[dict], str]:
+    status = main(["arm", *args])
+    captured = capsys.readouterr()
+    return status, [json.loads(line) for line in captured.out.splitlines()], captured.err
+
+
+def test_commands_run_in_order_one_json_line_each(port: str, capsys) -> None:
+    status, lines, _ = arm(
+        capsys, "--port", port, "--profile", "braccio", "status", "initialize",
+        "move:100,80,100,90,90,40", "pointwise:100,80,100,90,90,41;101,80,100,90,90,42",
+        "home", "wait:0.1", "estop", "release",
+    )
+    assert status == 0
+    assert [line["command"] for line in lines][:3] == [
+        "status", "initialize", "move:100,80,100,90,90,40"
+    ]
+    assert all(set(line) == {"command", "ok", "state", "servo_deg", "error"} for line in lines)
+    assert all(line["ok"] and line["error"] is None for line in lines)
+    assert [line["state"] for line in lines] == [
+        "NOP", "READY", "READY", "READY", "READY", "READY", "ERROR_STATE", "NOP"
+    ]
+    assert lines[2]["servo_deg"] == [100, 80, 100, 90, 90, 40]
+    assert lines[3]["servo_deg"] == [101, 80, 100, 90, 90, 42]
+    assert lines[4]["servo_deg"] == [90, 90, 90, 90, 90, 73]
+
+
+def test_a_failed_command_stops_the_rest_and_exits_2(port: str, capsys) -> None:
+    status, lines, _ = arm(capsys, "--port", port, "move:90,90,90,90,90,40", "status")
+    assert status == 2
+    assert lines[0]["ok"] is False
+    assert "BAD_STATE" in lines[0]["error"] and lines[0]["state"] == "NOP"
+    assert lines[1] == {"command": "status", "ok": False, "state": None, "servo_deg": None,
+                        "error": "not run: an earlier command failed"}
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["jump"], "unknown arm command 'jump'"),
+        (["move:1,2,3"], "expected 6 servo degrees"),
+        (["pointwise:1,2,3,4,5,6;x"], "point 2"),
+        (["wait:-1"], "wait:SECONDS"),
+        (["--profile", "braccio", "move:90,5,90,90,90,40"],
+         "joint 2 at 5 deg is outside profile braccio servo limits 15..165"),
+    ],
+)
+def test_bad_commands_are_refused_before_connecting(capsys, args, message: str) -> None:
+    status, lines, err = arm(capsys, "--port", "/nonexistent/tty", *args)
+    assert status == 2
+    assert lines == []
+    assert message in err and err.count("\n") == 1
+
+
+def test_an_absent_port_fails_every_command(capsys) -> None:
+    status, lines, _ = arm(
+        capsys, "--port", "/nonexistent/tty", "--connect-timeout-s", "0.2", "status", "home"
+    )
+    assert status == 2
+    assert [line["ok"] for line in lines] == [False, False]
+    assert "cannot connect" in lines[0]["error"] and "/nonexistent/tty" in lines[0]["error"]
+
+
+def test_visarm_driver_from_the_command_line(capsys) -> None:
+    process, path = serve("--firmware", "visarm", "--boot-s", "0.05")
+    try:
+        status, lines, _ = arm(
+            capsys, "--port", path, "--driver", "visarm", "--profile", "visarm",
+            "--reset-wait-s", "0.2", "status", "move:2,-3,4,0,0,68", "home", "estop",
+        )
+    finally:
+        process.terminate()
+        process.wait(5)
+    assert status == 2
+    assert lines[1]["servo_deg"] == [2, -3, 4, 0, 0, 68]
+    assert lines[2]["servo_deg"] == [0, 0, 0, 0, 0, 65]
+    assert lines[3]["ok"] is False and "no e-stop" in lines[3]["error"]
+
+
+def test_legacy_driver_from_the_command_line(capsys) -> None:
+    process, path = serve("--firmware", "roboeye-legacy", "--soft-start-s", "0.1")
+    try:
+        status, lines, _ = arm(
+            capsys, "--port", path, "--driver", "roboeye-legacy", "--reset-wait-s", "1.5",
+            "initialize", "move:100,80,100,90,90,40", "release",
+        )
+    finally:
+        process.terminate()
+        process.wait(5)
+    assert status == 0, lines
+    assert [line["state"] for line in lines] == ["READY", "READY", "NOP"]
+    assert lines[1]["servo_deg"] == [100, 80, 100, 90, 90, 40]
