@@ -19,7 +19,7 @@ class VisarmConfig:
     boot_s: float = 2.0  # the Uno's bootloader delay after a reset
     step_s: float = 0.049  # per degree, one servo at a time
     set_reply: str = "OK"  # "READY" in another version of the firmware
-    start_deg: tuple[float, ...] = (0.0,) * 6
+    start_deg: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0, 0.0, 65.0)  # resting at home
 
 
 class VisarmEmulator:

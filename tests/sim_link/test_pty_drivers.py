@@ -82,7 +82,7 @@ async def test_visarm_driver_skips_debug_lines_and_maps_commands() -> None:
     driver = VisarmDriver(serial_factory(pty.path), reset_wait_s=0.2)
     try:
         state = await driver.connect()
-        assert state.servo_deg == (0.0,) * 6
+        assert state.servo_deg == (0.0, 0.0, 0.0, 0.0, 0.0, 65.0)
         state = await driver.execute_keypoints([(10, -20, 30, 0, 0, 70), (5, 5, 5, 5, 5, 80)], 20)
         assert state.servo_deg == (5.0, 5.0, 5.0, 5.0, 5.0, 80.0)
         assert (await driver.home()).servo_deg == (0.0, 0.0, 0.0, 0.0, 0.0, 65.0)
