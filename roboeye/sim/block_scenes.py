@@ -17,8 +17,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from roboeye.camera_model import CameraModel
-from roboeye.geometry import invert_transform, make_transform, rot_x, rot_z
+from roboeye.geometry import make_transform, rot_z
 from roboeye.sim.render import Lighting, Prism, Scene
+from roboeye.sim.scenes import look_at
 
 Array = NDArray[np.float64]
 
@@ -81,11 +82,6 @@ def footprint_polygon(shape: str, edge_m: float) -> Array:
     raise ValueError(f"shape {shape!r}: expected one of {', '.join(SHAPES)}")
 
 
-def block_height_m(shape: str, size: str) -> float:
-    del shape  # every shape is as tall as its cube edge
-    return BLOCK_SIZES_M[size]
-
-
 @dataclass(frozen=True)
 class BlockTruth:
     colour: str
@@ -108,7 +104,7 @@ def block_prism(
     T_world_prism = make_transform(rot_z(yaw_rad), [xy_world[0], xy_world[1], base_z_m])
     return Prism(
         footprint_polygon(shape, BLOCK_SIZES_M[size]),
-        block_height_m(shape, size),
+        BLOCK_SIZES_M[size],  # as tall as its cube edge
         T_world_prism,
         BLOCK_COLOURS_BGR[colour],
     )
@@ -133,17 +129,11 @@ def overhead_camera(
     height_m: float = 0.7,
     tilt_deg: float = 10.0,
 ) -> tuple[CameraModel, Array]:
-    """A webcam above the table centre looking down, tilted about the world x axis.
-
-    Returns the camera and T_cam_world. Camera axes: x right (world +x), y down the image.
-    """
-    camera = CameraModel(
-        width, height, [[focal_px, 0, width / 2 - 0.5], [0, focal_px, height / 2 - 0.5], [0, 0, 1]]
-    )
-    tilt = np.radians(tilt_deg)
-    R_world_cam = rot_x(np.pi + tilt)  # z down (towards the table), leaning towards -y
-    position = np.array([0.0, -height_m * np.tan(tilt), height_m])
-    return camera, invert_transform(make_transform(R_world_cam, position))
+    """A webcam `height_m` above the table looking at its centre, `tilt_deg` off vertical
+    (Armlab's overhead camera, Visarm's survey pose). Returns the camera and T_cam_world."""
+    K = [[focal_px, 0, width / 2 - 0.5], [0, focal_px, height / 2 - 0.5], [0, 0, 1]]
+    eye = [0.0, -height_m * np.tan(np.radians(tilt_deg)), height_m]
+    return CameraModel(width, height, K), look_at(eye, [0.0, 0.0, 0.0])
 
 
 def all_block_kinds(shapes: Sequence[str] = SHAPES) -> list[tuple[str, str, str]]:
@@ -155,10 +145,11 @@ def block_grid_scene(
     rng: np.random.Generator,
     kinds: Sequence[tuple[str, str, str]],
     condition: str = "nominal",
-    area_m: tuple[float, float] = (0.72, 0.40),
-    cell_m: float = 0.1,
+    area_m: tuple[float, float] = (0.77, 0.44),
+    cell_m: float = 0.11,
 ) -> tuple[Scene, list[BlockTruth]]:
-    """Blocks on a jittered grid (shuffled cells, random yaw, +-1.5 cm), never touching."""
+    """Blocks on a jittered grid (shuffled cells, random yaw, +-1 cm): 9 cm between
+    cells at least, more than any footprint (the large cuboid's diagonal is 85 mm)."""
     cols, rows = int(area_m[0] // cell_m), int(area_m[1] // cell_m)
     if len(kinds) > cols * rows:
         raise ValueError(f"{len(kinds)} blocks do not fit a {cols} x {rows} grid")
@@ -171,7 +162,7 @@ def block_grid_scene(
                 (cell // cols + 0.5) * cell_m - rows * cell_m / 2,
             ]
         )
-        xy = centre + rng.uniform(-0.015, 0.015, 2)
+        xy = centre + rng.uniform(-0.01, 0.01, 2)
         prism = block_prism(colour, shape, size, xy, float(rng.uniform(-np.pi, np.pi)))
         prisms.append(prism)
         truths.append(truth_of(prism, colour, shape, size, index))
