@@ -43,4 +43,10 @@ def test_darkness_equals_the_projected_area_through_distortion(rvec, xy, height,
     assume(np.all((outline_px > 1) & (outline_px < [CAMERA.width - 2, CAMERA.height - 2])))
     area = shoelace(outline_px)
     assert abs(darkness.sum() - area) < 0.002 * area + 0.5
-    assert np.all(out.depth_m[out.labels == 1] < 0.5)
+    # Depth at pixel centres: camera z of the exact ray/plane intersection.
+    v, u = np.nonzero(out.labels == 1)
+    rays = CAMERA.pixel_rays(np.column_stack([u, v]).astype(float))
+    T_cam_sheet = T_CAM_WORLD_DOWN @ T_world_sheet
+    normal, point = T_cam_sheet[:3, 2], T_cam_sheet[:3, 3]
+    depth = (normal @ point) / (rays / rays[:, 2:] @ normal)
+    assert np.allclose(out.depth_m[v, u], depth, rtol=1e-6, atol=0)
