@@ -46,6 +46,7 @@ from roboeye.calibration.patterns import (
     to_gray,
 )
 from roboeye.calibration.robot_camera import PoseObservation, calibrate_robot_camera, closed_form
+from roboeye.calibration.sim_scenes import board_plane_and_points, render_board_views
 from roboeye.calibration.synthetic import (
     ArmRig,
     look_at,
@@ -66,9 +67,6 @@ from roboeye.profiles import load_robot_profile
 from roboeye.sim.render import (
     Effects,
     Scene,
-    charuco_corners_world,
-    charuco_plane,
-    checkerboard_corners_world,
     checkerboard_plane,
     marker_plane,
     render,
@@ -93,16 +91,6 @@ def pose_errors(T, T_true) -> tuple[float, float]:
 
 
 # ----------------------------------------------------------------------------- intrinsics
-def board(pattern):
-    if isinstance(pattern, CheckerboardPattern):
-        args = (pattern.inner_cols, pattern.inner_rows, pattern.square_m, np.eye(4))
-        return checkerboard_plane(*args), checkerboard_corners_world(*args)
-    plane = charuco_plane(pattern.squares_x, pattern.squares_y, pattern.square_m,
-                          pattern.marker_m, pattern.dictionary, np.eye(4))
-    return plane, charuco_corners_world(pattern.squares_x, pattern.squares_y,
-                                        pattern.square_m, np.eye(4))
-
-
 def sb_detect(pattern: CheckerboardPattern, gray: np.ndarray) -> PatternView | None:
     """The peer: OpenCV's sector-based detector, as precise as it gets (ACCURACY flag)."""
     found, corners = cv2.findChessboardCornersSB(
@@ -117,12 +105,10 @@ def sb_detect(pattern: CheckerboardPattern, gray: np.ndarray) -> PatternView | N
 
 
 def intrinsics_case(pattern, camera: CameraModel, seed: int, supersample: int) -> dict:
-    plane, points = board(pattern)
     rng = np.random.default_rng(seed)
-    poses = random_board_poses(rng, camera, 15, points)
-    scene = Scene(planes=[plane], table=None)
-    images = [to_gray(render(scene, camera, T, EFFECTS, rng=rng, supersample=supersample).image)
-              for T in poses]
+    poses = random_board_poses(rng, camera, 15, board_plane_and_points(pattern)[1])
+    images = [to_gray(image) for image in
+              render_board_views(pattern, camera, poses, EFFECTS, rng, supersample)]
     row: dict = {"pattern": type(pattern).__name__, "seed": seed}
     detectors = [("ours", pattern.detect)]
     if isinstance(pattern, CheckerboardPattern):

@@ -50,19 +50,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
     robot = commands.add_parser("robot", help="robot <-> camera from a gripper marker")
     _robot_arguments(robot)
-    robot.add_argument("--manual-origin-mm", type=_triple, metavar="X,Y,Z",
-                       help="RoboEye's manual method: the world origin in the robot frame "
-                            "(axes aligned); needs --extrinsics, no observations")
-    robot.add_argument("--manual-yaw-deg", type=float, default=0.0)
+    _manual_arguments(robot, "RoboEye's manual method: the world origin in the robot frame "
+                             "(axes aligned); needs --extrinsics, no observations")
     robot.add_argument("-o", "--output", type=Path, required=True)
     robot.set_defaults(handler=_robot)
 
     offsets = commands.add_parser("joint-offsets", help="joint zero offsets by least squares")
     _robot_arguments(offsets)
-    offsets.add_argument("--manual-origin-mm", type=_triple, metavar="X,Y,Z",
-                         help="known world origin in the robot frame (with --extrinsics): "
-                              "makes the base offset observable")
-    offsets.add_argument("--manual-yaw-deg", type=float, default=0.0)
+    _manual_arguments(offsets, "known world origin in the robot frame (with --extrinsics): "
+                               "makes the base offset observable")
     offsets.add_argument("--marker-mount-mm", type=_triple, metavar="X,Y,Z",
                          help="known T_gripper_marker translation: makes the last joint "
                               "observable")
@@ -90,6 +86,12 @@ def _robot_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--extrinsics", type=Path, help="extrinsics.yaml: adds T_robot_world")
     parser.add_argument("--detector", default="opencv", choices=["opencv", "roboeye"],
                         help="marker detector for the observation images")
+
+
+def _manual_arguments(parser: argparse.ArgumentParser, origin_help: str) -> None:
+    parser.add_argument("--manual-origin-mm", type=_triple, metavar="X,Y,Z", help=origin_help)
+    parser.add_argument("--manual-yaw-deg", type=float, default=0.0,
+                        help="world x axis turned by this yaw from the robot's x axis")
 
 
 def _size(text: str) -> tuple[int, int]:
