@@ -44,6 +44,10 @@ def match_path(frames: Sequence[PulseFrame], path: Sequence[Joints], tol_deg: fl
         while index < len(path) and deviation(frame, path[index]) > tol_deg:
             index += 1
         assert index < len(path), f"frame at {frame.t_us} us {frame.rounded()} is off the path"
+        while index + 1 < len(path) and deviation(frame, path[index + 1]) < deviation(
+            frame, path[index]
+        ):
+            index += 1  # the closest point ahead, not just the first within tolerance
         worst = max(worst, deviation(frame, path[index]))
     return worst
 
