@@ -433,13 +433,15 @@ def _densify(polyline: np.ndarray, per_edge: int = 12) -> np.ndarray:
 PRINT_MAX_LEVELS = 16
 
 
-def _bilinear(texture: np.ndarray, texel_xy: np.ndarray, border_value=(0, 0, 0)) -> np.ndarray:
-    """uint8 values (N, 3) of a BGR texture at texel coordinates (N, 2) (centre convention)."""
-    n = len(texel_xy)
+def _bilinear(texture: np.ndarray, cols: np.ndarray, rows: np.ndarray, border_value=(0, 0, 0)
+              ) -> np.ndarray:
+    """uint8 values (N, 3) of a BGR texture at texel coordinates (N,) (centre convention)."""
+    n = len(cols)
+    width = 4096  # cv2.remap wants a 2D map shorter than 32767 each way
+    maps = np.zeros((-(-n // width) * width, 2), np.float32)
+    maps[:n, 0], maps[:n, 1] = cols, rows
     if n == 0:
         return np.zeros((0, 3), np.uint8)
-    width = 4096  # cv2.remap wants a 2D map shorter than 32767 each way
-    maps = np.pad(np.asarray(texel_xy, np.float32), ((0, (-n) % width), (0, 0)))
     out = cv2.remap(texture, maps.reshape(-1, width, 2), None, cv2.INTER_LINEAR,
                     borderMode=cv2.BORDER_CONSTANT, borderValue=border_value)
     return out.reshape(-1, 3)[:n]
@@ -487,7 +489,7 @@ class _PlaneCaster(_Caster):
         c = (px[hit] + w) / (2.0 * w) * cols
         r = (h - py[hit]) / (2.0 * h) * rows
         if self.smooth:
-            values = _bilinear(self.texture, np.column_stack([c - 0.5, r - 0.5]))
+            values = _bilinear(self.texture, c - 0.5, r - 0.5)
         else:
             ci = np.clip(c.astype(np.intp), 0, cols - 1)  # c, r >= 0: truncation = floor
             ri = np.clip(r.astype(np.intp), 0, rows - 1)
@@ -605,7 +607,8 @@ class _TableSampler:
         if xy.ndim == 3 and shape[0] < 32767 and shape[1] < 32767:  # an image-shaped grid
             return cv2.remap(self.texture, texel.reshape(*shape, 2), None, cv2.INTER_LINEAR,
                              borderMode=cv2.BORDER_CONSTANT, borderValue=self.floor)
-        return _bilinear(self.texture, texel.reshape(-1, 2), self.floor).reshape(*shape, 3)
+        texel = texel.reshape(-1, 2)
+        return _bilinear(self.texture, texel[:, 0], texel[:, 1], self.floor).reshape(*shape, 3)
 
     def sample(self, x: np.ndarray, y: np.ndarray, background: np.ndarray
                ) -> tuple[np.ndarray, np.ndarray]:
