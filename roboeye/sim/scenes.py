@@ -20,6 +20,7 @@ from roboeye.errors import UserError
 from roboeye.geometry import (
     invert_transform,
     make_transform,
+    rot_x,
     rot_z,
     rvec_to_matrix,
     transform_points,
@@ -172,9 +173,12 @@ def random_marker_scene(
     camera: CameraModel | None = None, tilt_range_deg: tuple[float, float] = (12, 45),
     block_fraction: float = 0.25, block_heights_m: tuple[float, ...] = (0.03, 0.05),
     n_distractors: int = 12, lighting: R.Lighting | None = None,
+    max_marker_tilt_deg: float = 0.0,
 ) -> tuple[R.Scene, np.ndarray, list[dict]]:
-    """Markers flat on a wood table (some on blocks), all fully visible and unoccluded, at
-    `distance_range_m` from the camera; the table carries marker-like distractors.
+    """Markers on a wood table (some on blocks), all fully visible and unoccluded, at
+    `distance_range_m` from the camera; the table carries marker-like distractors. Markers
+    lie flat, or (on the table, with max_marker_tilt_deg > 0) lean up to that angle about a
+    random horizontal axis, their lowest edge on the table, as on a stand.
 
     Returns (scene, T_cam_world, ground truth per marker). Fewer than n_markers are placed
     only if the view has no room left (never silently for the default ranges).
@@ -186,6 +190,8 @@ def random_marker_scene(
     near, far = distance_range_m
     T_cam_world = random_camera_pose(rng, rng.uniform(near + 0.1 * (far - near),
                                                       far - 0.1 * (far - near)), tilt_range_deg)
+    table = _table(rng, dictionary_name, n_distractors)
+    half_table = np.array(table.size_m) / 2.0 - 0.03
     check = _Visibility(camera, T_cam_world, margin_px=12.0)
     outlines: list[np.ndarray] = []
     ids = rng.choice(len(dictionary.bytesList), n_markers, replace=False)
@@ -199,9 +205,14 @@ def random_marker_scene(
             height = float(rng.choice(block_heights_m)) if on_block else 0.0
             pixel = rng.uniform([40.0, 40.0], [camera.width - 40.0, camera.height - 40.0])
             point = _table_point(camera, T_cam_world, pixel, height + PAPER_THICKNESS_M)
-            if point is None:
+            if point is None or np.any(np.abs(point[:2]) > half_table):
                 continue
-            T_world_marker = make_transform(rot_z(rng.uniform(-np.pi, np.pi)), point)
+            R_world_marker = rot_z(rng.uniform(-np.pi, np.pi))
+            if max_marker_tilt_deg > 0 and not on_block:
+                tilt = np.radians(rng.uniform(-max_marker_tilt_deg, max_marker_tilt_deg))
+                R_world_marker = R_world_marker @ rot_x(tilt)
+                point = point + np.array([0.0, 0.0, (length / 2.0 + cell) * abs(np.sin(tilt))])
+            T_world_marker = make_transform(R_world_marker, point)
             distance = np.linalg.norm(transform_points(T_cam_world, point))
             radius = (length / 2.0 + cell) * np.sqrt(2.0) + (0.004 if on_block else 0.0)
             if not near <= distance <= far or any(
@@ -234,8 +245,7 @@ def random_marker_scene(
             truth.append(marker_truth(camera, T_cam_world, int(marker_id), length,
                                       T_world_marker))
             break
-    scene = R.Scene(planes=planes, prisms=prisms,
-                    table=_table(rng, dictionary_name, n_distractors),
+    scene = R.Scene(planes=planes, prisms=prisms, table=table,
                     lighting=lighting or R.Lighting())
     return scene, T_cam_world, truth
 

@@ -169,3 +169,20 @@ def test_block_scene_labels_every_block_in_its_colour():
         expected = np.array(S.BLOCK_COLOURS_BGR[block["colour"]], dtype=float)
         # Shaded, so darker, but the same hue: channel ratios within 15 %.
         assert mean_bgr / mean_bgr.max() == pytest.approx(expected / expected.max(), abs=0.15)
+
+
+def test_tilted_markers_lean_on_the_table_within_the_tilt():
+    scene, T_cam_world, truth = S.random_marker_scene(np.random.default_rng(9), DICT, 8,
+                                                      block_fraction=0.0,
+                                                      max_marker_tilt_deg=30.0)
+    tilts = []
+    for marker in truth:
+        T_world_marker = invert_transform(T_cam_world) @ transform_from_rvec_tvec(
+            marker["rvec"], marker["tvec"])
+        tilts.append(np.degrees(np.arccos(T_world_marker[2, 2])))
+        outline = R.marker_corners_world(marker["length"] * 8 / 6, T_world_marker)  # + margin
+        assert outline[:, 2].min() == pytest.approx(S.PAPER_THICKNESS_M, abs=1e-9)
+    assert max(tilts) <= 30.0 + 1e-9 and max(tilts) > 10.0
+    assert np.array([p.T_world_plane for p in scene.planes]) == pytest.approx(np.array(
+        [invert_transform(T_cam_world) @ transform_from_rvec_tvec(m["rvec"], m["tvec"])
+         for m in truth]))
