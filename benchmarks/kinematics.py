@@ -9,7 +9,8 @@ methods 1, 2, visarm, ikine_LM and ikpy; the roll for method 3; position for arm
 Analytic methods are timed twice: batched (one vectorised call for all targets, what a
 planner sampling many targets uses) and per call through `solve_ik` (one target at a time, as
 the CLI and the pick planner call it). The numeric methods run on the first NUMERIC_TARGETS
-targets (they take tens of ms each). Usage: python benchmarks/kinematics.py [--quick]
+targets and ikpy on the first IKPY_TARGETS (they take tens of ms each); ikine_LM on all.
+Usage: python benchmarks/kinematics.py [--quick]
 """
 
 from __future__ import annotations
@@ -39,6 +40,7 @@ from roboeye.profiles import RobotProfile, load_robot_profile
 POS_TOL_M = 1e-5
 ROT_TOL_RAD = 1e-4
 NUMERIC_TARGETS = 1000
+IKPY_TARGETS = 2000
 
 
 def sample_targets(profile: RobotProfile, n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
@@ -150,7 +152,8 @@ def run_ikpy(profile: RobotProfile, T: np.ndarray) -> tuple[np.ndarray, np.ndarr
     return q, np.ones(len(T), bool)
 
 
-def bench_profile(profile: RobotProfile, n: int, n_numeric: int, seed: int) -> dict[str, Any]:
+def bench_profile(profile: RobotProfile, n: int, n_numeric: int, n_ikpy: int, seed: int
+                  ) -> dict[str, Any]:
     q_true, T = sample_targets(profile, n, seed)
     P = T[:, :3, 3]
     arm = pl.planar_arm(profile)
@@ -189,8 +192,8 @@ def bench_profile(profile: RobotProfile, n: int, n_numeric: int, seed: int) -> d
         record(name, out, seconds, count, check)
     out, seconds = timed(lambda: run_ikine_lm(profile, T))
     record("ikine_LM", out, seconds, n, "rotation")
-    out, seconds = timed(lambda: run_ikpy(profile, T))
-    record("ikpy", out, seconds, n, "rotation")
+    out, seconds = timed(lambda: run_ikpy(profile, T[:n_ikpy]))
+    record("ikpy", out, seconds, n_ikpy, "rotation")
     reference = results["ikine_LM"]["solves_per_s"]
     for stats in results.values():
         stats["speedup_vs_ikine_LM"] = stats["solves_per_s"] / reference
@@ -217,14 +220,17 @@ def main() -> None:
     args = parser.parse_args()
     n = args.targets or (200 if args.quick else 10_000)
     n_numeric = min(n, 50 if args.quick else NUMERIC_TARGETS)
+    n_ikpy = min(n, IKPY_TARGETS)
     report: dict[str, Any] = {"benchmark": "kinematics", "targets": n,
-                              "numeric_targets": n_numeric, "nproc": os.cpu_count(),
+                              "numeric_targets": n_numeric, "ikpy_targets": n_ikpy,
+                              "nproc": os.cpu_count(),
                               "cpu": cpu_model(), "profiles": {}}
-    print(f"kinematics: {n} reachable targets per profile (numeric methods: first {n_numeric})")
+    print(f"kinematics: {n} reachable targets per profile (numeric methods: first "
+          f"{n_numeric}, ikpy: first {n_ikpy})")
     print(f"{'profile':<8} {'method':<17} {'targets':>7} {'solves/s':>11} {'x ikine_LM':>10} "
           f"{'success':>8} {'outside':>7}")
     for name in args.profiles:
-        results = bench_profile(load_robot_profile(name), n, n_numeric, args.seed)
+        results = bench_profile(load_robot_profile(name), n, n_numeric, n_ikpy, args.seed)
         report["profiles"][name] = results
         for method, s in results.items():
             print(f"{name:<8} {method:<17} {s['targets']:>7} {s['solves_per_s']:>11.0f} "

@@ -13,18 +13,26 @@ from scipy.optimize import least_squares
 
 from roboeye.geometry import matrix_to_rvec
 from roboeye.kinematics.dh import DHChain, jacobian, joint_frames
-from roboeye.kinematics.ik_common import IKResult, IKTarget, check_z_min, finish, unreachable
+from roboeye.kinematics.ik_common import (
+    POSITION_TOL_M,
+    IKResult,
+    IKTarget,
+    check_z_min,
+    finish,
+    unreachable,
+)
 from roboeye.profiles import RobotProfile
 
 Array = NDArray[np.float64]
 
 ORIENTATION_TOL_RAD = 1e-6
+BOUND_SLACK_RAD = 1e-7
 
 
 def _seeds(profile: RobotProfile, q_prev: Array | None, n_random: int) -> list[Array]:
     lo, hi = profile.lower_limits_rad, profile.upper_limits_rad
     seeds = [] if q_prev is None else [np.clip(q_prev, lo, hi)]
-    seeds += [np.clip(profile.home_joints_rad, lo, hi), (lo + hi) / 2.0]
+    seeds += [np.clip(profile.home_joints_rad, lo, hi), (lo + hi) / 2.0 + 0.1]
     rng = np.random.default_rng(12345)
     seeds += list(rng.uniform(lo, hi, size=(n_random, profile.n_joints)))
     return seeds
@@ -36,7 +44,7 @@ def solve_numeric(
     *,
     q_prev_rad: Array | None = None,
     method: str = "numeric",
-    n_random_seeds: int = 12,
+    n_random_seeds: int = 8,
     orientation_weight_m: float = 0.1,
 ) -> IKResult:
     """Least-squares IK within the limits; the first seed that converges wins (q_prev first)."""
@@ -60,14 +68,29 @@ def solve_numeric(
         return np.vstack([J[:3], w * (R_target.T @ J[3:])])
 
     lo, hi = profile.lower_limits_rad, profile.upper_limits_rad
+    # The solver's iterates stay strictly inside its bounds, so it only creeps towards a
+    # solution on a limit: a short unbounded polish follows, kept if it stays within the
+    # limits (up to BOUND_SLACK_RAD, then clipped). Full-turn joints are wrapped.
+    full_turn = hi - lo >= 2 * np.pi - 1e-9
+
+    def into_limits(x: Array) -> Array | None:
+        x = np.where(full_turn, lo + np.mod(x - lo + 1e-12, 2 * np.pi) - 1e-12, x)
+        if np.any(x < lo - BOUND_SLACK_RAD) or np.any(x > hi + BOUND_SLACK_RAD):
+            return None
+        return np.clip(x, lo, hi)
+
     best_q, best_cost, best_pos_err = None, np.inf, np.inf
     for seed in _seeds(profile, q_prev_rad, n_random_seeds):
         sol = least_squares(residual, seed, jac=jac, bounds=(lo, hi), method="trf",
-                            xtol=1e-14, ftol=1e-14, gtol=1e-14, max_nfev=200)
+                            xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=100)
+        polish = least_squares(residual, sol.x, jac=jac, method="trf", xtol=1e-15,
+                               ftol=1e-15, gtol=1e-15, max_nfev=20)
+        polished = into_limits(polish.x)
+        sol.x = polished if polished is not None else sol.x
         r = residual(sol.x)
         pos_err = float(np.linalg.norm(r[:3]))
         rot_err = float(np.linalg.norm(r[3:]) / w) if R_target is not None else 0.0
-        if pos_err < 1e-7 and rot_err < ORIENTATION_TOL_RAD:
+        if pos_err < POSITION_TOL_M and rot_err < ORIENTATION_TOL_RAD:
             tip_z = joint_frames(DHChain.from_profile(profile), sol.x)[-1, 2, 3]
             if tip_z >= profile.z_min_m - 1e-9:
                 return finish(profile, target, sol.x, method)

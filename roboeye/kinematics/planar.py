@@ -283,9 +283,8 @@ def wrap(angle: ArrayLike) -> Array:
     return (np.asarray(angle, dtype=float) + math.pi) % (2.0 * math.pi) - math.pi
 
 
-def tool_rotation(arm: PlanarArm, positions_m: ArrayLike, pitch_rad: ArrayLike,
-                  roll_rad: ArrayLike) -> Array:
-    """R_base_tip of tips at `positions_m` (..., 3) with the given pitch and roll: (..., 3, 3)."""
+def _frame4(arm: PlanarArm, positions_m: ArrayLike, pitch_rad: ArrayLike) -> Array:
+    """R_base_4 (the wrist-pitch frame, z = approach axis) for the given pitch: (..., 3, 3)."""
     P = np.asarray(positions_m, dtype=float)
     pitch = np.asarray(pitch_rad, dtype=float)
     psi = np.arctan2(P[..., 1], P[..., 0])
@@ -295,7 +294,13 @@ def tool_rotation(arm: PlanarArm, positions_m: ArrayLike, pitch_rad: ArrayLike,
     z4 = np.cos(pitch)[..., None] * radial + np.sin(pitch)[..., None] * up
     phi = np.arctan2(arm.s1 * np.sin(pitch), np.cos(pitch)) + arm.s4 * math.pi / 2
     x4 = np.cos(phi)[..., None] * radial + (arm.s1 * np.sin(phi))[..., None] * up
-    R4 = np.stack([x4, np.cross(z4, x4), z4], axis=-1)
+    return np.stack([x4, np.cross(z4, x4), z4], axis=-1)
+
+
+def tool_rotation(arm: PlanarArm, positions_m: ArrayLike, pitch_rad: ArrayLike,
+                  roll_rad: ArrayLike) -> Array:
+    """R_base_tip of tips at `positions_m` (..., 3) with the given pitch and roll: (..., 3, 3)."""
+    R4 = _frame4(arm, positions_m, pitch_rad)
     t5 = np.asarray(roll_rad, dtype=float) + arm.offsets[4]
     alpha5 = arm.chain.alpha_rad[4]
     c, s = np.cos(t5), np.sin(t5)
@@ -309,17 +314,27 @@ def tool_rotation(arm: PlanarArm, positions_m: ArrayLike, pitch_rad: ArrayLike,
 
 def roll_for_jaw_yaw(arm: PlanarArm, positions_m: ArrayLike, pitch_rad: ArrayLike,
                      yaw_rad: ArrayLike, symmetry_rad: float) -> Array:
-    """The roll that turns the jaw axis (tip frame x) to the object's yaw, modulo the object's
-    yaw symmetry, reduced to [-symmetry/2, symmetry/2): the smallest wrist turn.
+    """The smallest roll that makes the jaw axis (tip frame x), seen from above, parallel to
+    the object's yaw or to the yaw turned by a multiple of its symmetry (a parallel-jaw
+    gripper is symmetric under a half turn).
 
-    For a square block (90 deg symmetry) this is Armlab's rule of turning the wrist by 90 deg
-    when the base passes +-45 deg. Exact for a vertical approach; for a tilted one it aligns
-    the jaw axis's horizontal projection."""
+    For a square block (90 deg symmetry) and a vertical approach this is Armlab's rule of
+    turning the wrist by 90 deg when the base passes +-45 deg. For a tilted approach the
+    projection of the jaw axis is aligned exactly; a horizontal approach cannot turn it."""
     pitch = np.asarray(pitch_rad, dtype=float)
-    x0 = tool_rotation(arm, positions_m, pitch, np.zeros_like(pitch))[..., :, 0]
-    yaw0 = np.arctan2(x0[..., 1], x0[..., 0])
-    # Turning about an approach axis that points down turns the jaw clockwise seen from above.
-    sign = np.where(np.sin(pitch) > 0, 1.0, -1.0)
-    roll = sign * (np.asarray(yaw_rad, dtype=float) - yaw0)
-    half = symmetry_rad / 2.0
-    return np.mod(roll + half, symmetry_rad) - half
+    R4 = _frame4(arm, positions_m, pitch)
+    # Jaw axis at roll r: cos(t) x4 + sin(t) y4 with t = r + theta_offset_5 (R45's first column).
+    a, b = R4[..., :, 0], R4[..., :, 1]
+    yaw = np.asarray(yaw_rad, dtype=float)
+    turns = max(1, min(8, round(2 * math.pi / symmetry_rad)))
+    best = None
+    for m in range(turns):
+        d = yaw + m * symmetry_rad
+        A = a[..., 0] * np.sin(d) - a[..., 1] * np.cos(d)
+        B = b[..., 0] * np.sin(d) - b[..., 1] * np.cos(d)
+        t = np.arctan2(-A, B)
+        for k in (-1.0, 0.0, 1.0):
+            r = wrap(t - arm.offsets[4] + k * math.pi)
+            best = r if best is None else np.where(np.abs(r) < np.abs(best), r, best)
+    assert best is not None
+    return best

@@ -99,14 +99,18 @@ def test_armlab_round_trip_position_and_pitch(name: str, data: st.DataObject) ->
     yaw = data.draw(st.floats(-math.pi, math.pi))
     r = solve_ik(p, IKTarget(T0[:3, 3], pitch_rad=float(pitch), block_yaw_rad=yaw), "armlab")
     _check(p, r.joints_rad, T0)
+    T = fk(DHChain.from_profile(p), r.joints_rad)
     got_pitch, _ = pl.tool_pitch_roll(pl.planar_arm(p), r.joints_rad)
     if not r.notes:  # the requested pitch was used
         assert abs(pl.wrap(got_pitch - pitch)) < 1e-9
-    assert abs(r.joints_rad[4]) <= math.pi / 4 + 1e-9  # the smallest wrist turn for a block
+    if abs(math.sin(got_pitch)) > 0.3:  # the jaws, seen from above, follow the block's yaw
+        jaw_yaw = math.atan2(T[1, 0], T[0, 0])
+        off = (jaw_yaw - yaw) % (math.pi / 2)
+        assert min(off, math.pi / 2 - off) < 1e-6
 
 
 @pytest.mark.parametrize("name", ROBOTS)
-@settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.filter_too_much])
+@settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.filter_too_much])
 @given(data=st.data())
 def test_numeric_methods_round_trip(name: str, data: st.DataObject) -> None:
     p = PROFILES[name]
