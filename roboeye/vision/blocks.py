@@ -23,49 +23,21 @@ is `visarm_offset_correction`, kept as the baseline the benchmark compares again
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from roboeye.calibration.pixel_to_world import pixel_depth_to_world, pixel_to_world_plane
+from roboeye.calibration.pixel_to_world import pixel_to_world_plane
 from roboeye.camera_model import CameraModel
 from roboeye.geometry import transform_points
+from roboeye.vision.blocks_depth import detect_with_depth
+from roboeye.vision.blocks_model import Block, segment_kernel
 from roboeye.vision.blocks_profile import ColourProfile, ColourRange
 from roboeye.vision.blocks_shape import TopFace, classify_top_face, size_class
 
 Array = NDArray[np.float64]
-
-#: Pixels within this height of a blob's top belong to its top face (depth mode).
-TOP_FACE_TOLERANCE_M = 0.006
-#: Step of the descending height threshold when peeling stacks (depth mode).
-STACK_STEP_M = 0.005
-#: Below this height above the table a pixel is table, not block (depth mode).
-TABLE_CLEARANCE_M = 0.004
-#: A block claims its side faces down to this far above its base (the top of the one below).
-BASE_MARGIN_M = 0.002
-#: Smallest blob (pixels) worth judging in depth mode.
-MIN_DEPTH_BLOB_PX = 20
-#: A partly hidden top face is judged only if at least this fraction of it is visible.
-MIN_VISIBLE_FRACTION = 0.3
-#: Reach (pixels) from a visible top face into the block standing on it.
-OCCLUSION_PX = 9
-
-
-@dataclass(frozen=True)
-class Block:
-    colour: str
-    shape: str
-    size: str
-    centroid_world: Array  # (3,) centre of the top face, metres
-    yaw_rad: float  # about world z, within the shape's symmetry
-    area_m2: float  # of the top face
-    edge_m: float  # the cube edge the area implies
-    height_m: float  # of the top face above the table
-    centroid_px: Array  # (2,) blob centroid by image moments
-    contour_px: NDArray[np.int32]  # (N, 2) the blob's outline
-    stack_level: int = 0  # 0 on the table, 1 on another block, ...
 
 
 @dataclass
@@ -107,16 +79,6 @@ def white_balance_gains(
         return np.ones(3)
     measured = np.maximum(np.median(pixels, axis=0), 1.0)
     return np.asarray(table_bgr, dtype=float) / measured
-
-
-def _segment_kernel(d_px: Array) -> tuple[NDArray[np.uint8], tuple[int, int]]:
-    """Erosion kernel of the offsets t * d (t in [0, 1]) and its anchor (offset 0): eroding S
-    with it keeps the x whose whole segment x + [0, d] lies in S."""
-    dx, dy = round(d_px[0]), round(d_px[1])
-    kernel = np.zeros((abs(dy) + 1, abs(dx) + 1), np.uint8)
-    anchor = (0 if dx > 0 else -dx, 0 if dy > 0 else -dy)
-    cv2.line(kernel, anchor, (anchor[0] + dx, anchor[1] + dy), 1, 1)
-    return kernel, anchor
 
 
 def _largest_contour(mask: NDArray[np.uint8]) -> NDArray[np.int32] | None:
@@ -183,28 +145,30 @@ class BlockDetector:
         return masks, gains
 
     # -- geometry -------------------------------------------------------------------------
-    def _vertical_px(self, centroid_px: Array, height_m: float) -> Array:
-        """Image vector of the block's vertical edge (bottom -> top) near a blob centroid."""
-        middle = pixel_to_world_plane(self.camera, self.T_cam_world, centroid_px, height_m / 2)
+    def vertical_px(self, centroid_px: Array, height_m: float, base_z_m: float = 0.0) -> Array:
+        """Image vector of a block's vertical edge (base -> top) near a blob centroid."""
+        middle = pixel_to_world_plane(
+            self.camera, self.T_cam_world, centroid_px, base_z_m + height_m / 2
+        )
         ends = np.vstack([middle, middle]) + np.array([[0, 0, -height_m / 2], [0, 0, height_m / 2]])
         pixels = self.camera.project_points(transform_points(self.T_cam_world, ends))
         return pixels[1] - pixels[0]
 
-    def _contour_world(self, contour_px: Array, plane_z_m: float) -> Array:
+    def contour_world(self, contour_px: Array, plane_z_m: float) -> Array:
         return pixel_to_world_plane(self.camera, self.T_cam_world, contour_px, plane_z_m)[:, :2]
 
     def _top_face_from_silhouette(
         self, blob: NDArray[np.uint8], offset: Array, centroid_px: Array, height_m: float
     ) -> TopFace | None:
-        d = self._vertical_px(centroid_px, height_m)
-        kernel, anchor = _segment_kernel(d)
+        d = self.vertical_px(centroid_px, height_m)
+        kernel, anchor = segment_kernel(d)
         bottom = cv2.erode(blob, kernel, anchor=anchor, borderValue=0)
         contour = _largest_contour(bottom)
         if contour is None or len(contour) < 3:
             return None
         contour_px = contour.astype(float) + offset
-        bottom_world = self._contour_world(contour_px, 0.0)
-        top_world = self._contour_world(contour_px + d, height_m)
+        bottom_world = self.contour_world(contour_px, 0.0)
+        top_world = self.contour_world(contour_px + d, height_m)
         if not (np.all(np.isfinite(bottom_world)) and np.all(np.isfinite(top_world))):
             return None
         return classify_top_face((bottom_world + top_world) / 2.0)
@@ -244,17 +208,8 @@ class BlockDetector:
                 best = (mismatch, block)
         return None if best is None else best[1]
 
-    @staticmethod
-    def _footprint(
-        face_mask: NDArray, colour_mask: NDArray, heights: Array, claimed: NDArray, base_z_m: float
-    ) -> NDArray:
-        """A block's pixels: its top face and the side faces hanging from it down to base_z
-        (same colour, connected to the face), so a lower block is not confused with them."""
-        body = colour_mask & ~claimed & (np.nan_to_num(heights, nan=-1.0) > base_z_m)
-        return _component_of(body, face_mask > 0) | (face_mask > 0)
-
-    def _area_ok(self, contour: NDArray[np.int32], plane_z_m: float) -> bool:
-        world = self._contour_world(contour.reshape(-1, 2).astype(float), plane_z_m)
+    def area_ok(self, contour: NDArray[np.int32], plane_z_m: float) -> bool:
+        world = self.contour_world(contour.reshape(-1, 2).astype(float), plane_z_m)
         if not np.all(np.isfinite(world)):
             return False
         area_mm2 = cv2.contourArea((world * 1000.0).astype(np.float32))
@@ -278,7 +233,7 @@ class BlockDetector:
         if depth_m is None:
             blocks, rejected = self._detect_flat(masks)
         else:
-            blocks, rejected = self._detect_with_depth(masks, np.asarray(depth_m, float))
+            blocks, rejected = detect_with_depth(self, masks, np.asarray(depth_m, float))
         timing["total"] = (time.perf_counter() - start) * 1000.0
         return BlockDetectionResult(blocks, None, rejected, timing, gains)
 
@@ -287,7 +242,7 @@ class BlockDetector:
         for colour, mask in masks.items():
             contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
             for contour in contours:
-                if len(contour) < 5 or not self._area_ok(contour, 0.0):
+                if len(contour) < 5 or not self.area_ok(contour, 0.0):
                     continue
                 block = self._block_without_depth(colour, contour)
                 if block is None:
@@ -295,132 +250,3 @@ class BlockDetector:
                 else:
                     blocks.append(block)
         return blocks, rejected
-
-    def height_map(self, depth_m: NDArray) -> Array:
-        """World z of every pixel (NaN where the depth is not finite)."""
-        h, w = depth_m.shape
-        v, u = np.mgrid[0:h, 0:w]
-        pixels = np.column_stack([u.ravel(), v.ravel()]).astype(float)
-        depth = depth_m.ravel()
-        finite = np.isfinite(depth) & (depth > 0)
-        z = np.full(depth.shape, np.nan)
-        if finite.any():
-            world = pixel_depth_to_world(
-                self.camera, self.T_cam_world, pixels[finite], depth[finite]
-            )
-            z[finite] = world[:, 2]
-        return z.reshape(h, w)
-
-    def _detect_with_depth(
-        self, masks: dict[str, NDArray], depth_m: NDArray
-    ) -> tuple[list[Block], int]:
-        """Armlab's stacking: lower a height threshold step by step from the highest point;
-        blobs that rise above it and are not yet claimed are the next-highest blocks."""
-        heights = self.height_map(depth_m)
-        solid = np.nan_to_num(heights, nan=0.0) > TABLE_CLEARANCE_M
-        claimed = np.zeros(depth_m.shape, bool)
-        top = float(np.nanmax(np.where(solid, heights, np.nan))) if solid.any() else 0.0
-        blocks: list[Block] = []
-        rejected = 0
-        for threshold in np.arange(top - STACK_STEP_M, 0.0, -STACK_STEP_M):
-            above = solid & (heights > threshold) & ~claimed
-            for colour, mask in masks.items():
-                region = ((mask > 0) & above).astype(np.uint8)
-                contours, _ = cv2.findContours(region, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
-                for contour in contours:
-                    blob = np.zeros(heights.shape, np.uint8)
-                    cv2.drawContours(blob, [contour], -1, 1, cv2.FILLED)
-                    inside = (blob > 0) & (region > 0) & ~claimed  # claimed: this pass
-                    if inside.sum() < MIN_DEPTH_BLOB_PX:
-                        continue
-                    block, footprint = self._block_from_depth(
-                        colour, inside, heights, mask > 0, claimed
-                    )
-                    if footprint is None:
-                        continue
-                    claimed |= footprint
-                    if block is None:
-                        rejected += 1
-                    else:
-                        blocks.append(block)
-        return [replace(b, stack_level=_blocks_below(b, blocks)) for b in blocks], rejected
-
-    def _block_from_depth(
-        self,
-        colour: str,
-        inside: NDArray,
-        heights: Array,
-        colour_mask: NDArray,
-        claimed: NDArray,
-    ) -> tuple[Block | None, NDArray | None]:
-        """(block, the pixels it claims); (None, pixels) for a blob that is not a block shape;
-        (None, None) for a blob too small to judge yet."""
-        top_z = _flat_top_height(heights[inside])
-        face_mask = inside & (np.abs(heights - top_z) < TOP_FACE_TOLERANCE_M)
-        near = cv2.dilate(face_mask.astype(np.uint8), np.ones((OCCLUSION_PX,) * 2, np.uint8)) > 0
-        hidden = _component_of(claimed, near & claimed) if (near & claimed).any() else None
-        if hidden is not None:  # a block standing on it hides part of its top face
-            face_mask = face_mask | hidden
-        face_contour = _largest_contour(face_mask.astype(np.uint8))
-        if face_contour is None or len(face_contour) < 5:
-            return None, None
-        if hidden is not None:
-            face_contour = cv2.convexHull(face_contour).reshape(-1, 2)
-        if not self._area_ok(face_contour, top_z):
-            return None, None
-        face = classify_top_face(self._contour_world(face_contour.astype(float), top_z))
-        own_face = face_mask & ~claimed
-        if hidden is not None and own_face.sum() < MIN_VISIBLE_FRACTION * face_mask.sum():
-            face = replace(face, shape=None)  # too little of it is seen to judge its shape
-        if face.shape is None:
-            base = top_z - max(self.profile.sizes_m.values())
-            return None, self._footprint(own_face, colour_mask, heights, claimed, base)
-        size, edge = size_class(face.shape, face.area_m2, self.profile.sizes_m)
-        base = top_z - self.profile.sizes_m[size] + BASE_MARGIN_M
-        footprint = self._footprint(own_face, colour_mask, heights, claimed, base)
-        # Pieces of the same top face cut off by the block standing on it are this block.
-        hull = np.zeros(heights.shape, np.uint8)
-        cv2.fillPoly(hull, [face_contour.reshape(-1, 1, 2).astype(np.int32)], 1)
-        footprint |= colour_mask & (hull > 0) & ~claimed
-        moments = cv2.moments(own_face.astype(np.uint8), binaryImage=True)
-        centroid_px = np.array([moments["m10"], moments["m01"]]) / max(moments["m00"], 1e-9)
-        block = Block(
-            colour,
-            face.shape,
-            size,
-            np.array([*face.centroid_xy_m, top_z]),
-            face.yaw_rad,
-            face.area_m2,
-            edge,
-            top_z,
-            centroid_px,
-            face_contour.reshape(-1, 2).astype(np.int32),
-        )
-        return block, footprint
-
-
-def _component_of(mask: NDArray, seed: NDArray) -> NDArray:
-    """The connected components of `mask` that touch `seed`."""
-    _, labels = cv2.connectedComponents(mask.astype(np.uint8), connectivity=8)
-    touched = np.unique(labels[seed & mask])
-    return np.isin(labels, touched[touched > 0])
-
-
-def _flat_top_height(heights_m: Array) -> float:
-    """The most common height among a blob's pixels (1 mm bins): its top face, which an
-    overhead camera sees larger than any side face."""
-    bins = np.round(heights_m * 1000.0).astype(int)
-    values, counts = np.unique(bins, return_counts=True)
-    mode = values[np.argmax(counts)] / 1000.0
-    near = heights_m[np.abs(heights_m - mode) < 0.002]
-    return float(np.mean(near))
-
-
-def _blocks_below(block: Block, blocks: list[Block]) -> int:
-    """Stack level: how many detected blocks lie lower, under this one's centroid."""
-    return sum(
-        1
-        for b in blocks
-        if b.height_m < block.height_m - TOP_FACE_TOLERANCE_M
-        and np.linalg.norm(b.centroid_world[:2] - block.centroid_world[:2]) < b.edge_m
-    )

@@ -34,6 +34,7 @@ _MM = 1000.0  # OpenCV's geometry runs on float32 millimetres
 ARCH_MAX_SOLIDITY = 0.9  # area / convex-hull area: the U of an arch is ~0.87, a cube ~1
 ARCH_MIN_SOLIDITY = 0.75
 RECTANGLE_MIN_FILL = 0.9  # of the minimum-area rectangle
+OCCLUDED_RECTANGLE_MIN_FILL = 0.84  # still well above a circle's pi/4
 CIRCLE_MIN_FILL = 0.7  # a circle fills pi/4 = 0.785
 ROUND_MAX_ASPECT = 1.25
 TRIANGLE_MAX_FILL = 0.62  # a triangle fills 1/2
@@ -56,8 +57,13 @@ def _yaw_within_symmetry(yaw: float, symmetry: int) -> float:
     return float((yaw + period / 2.0) % period - period / 2.0)
 
 
-def classify_top_face(polygon_xy_m: Array) -> TopFace:
-    """Shape and pose of a top face outline (N, 2) in metres, from moments and approxPolyDP."""
+def classify_top_face(polygon_xy_m: Array, occluded: bool = False) -> TopFace:
+    """Shape and pose of a top face outline (N, 2) in metres, from moments and approxPolyDP.
+
+    `occluded`: the outline is the hull of what is visible of a face partly hidden by a block
+    standing on it. A hidden corner can only lower the rectangle's fill, so rectangles are
+    accepted from OCCLUDED_RECTANGLE_MIN_FILL, and their centre and area are the rectangle's.
+    """
     points = (np.asarray(polygon_xy_m, dtype=np.float64) * _MM).astype(np.float32)
     points = points.reshape(-1, 1, 2)
     moments = cv2.moments(points)
@@ -69,7 +75,7 @@ def classify_top_face(polygon_xy_m: Array) -> TopFace:
     hull_area = cv2.contourArea(cv2.convexHull(points))
     solidity = area_mm2 / hull_area if hull_area > 0 else 0.0
     vertices = len(cv2.approxPolyDP(points, 0.04 * perimeter, True))
-    (_, _), (w, h), angle_deg = cv2.minAreaRect(points)
+    centre, (w, h), angle_deg = cv2.minAreaRect(points)
     long_side_yaw = np.radians(angle_deg if w >= h else angle_deg + 90.0)
     aspect = max(w, h) / max(min(w, h), 1e-9)
     # Area over the minimum-area rectangle's: square/rectangle 1, circle pi/4, triangle 1/2;
@@ -79,8 +85,10 @@ def classify_top_face(polygon_xy_m: Array) -> TopFace:
         shape: str | None = None  # a star, a hand: far more concave than an arch
     elif solidity < ARCH_MAX_SOLIDITY:
         shape = "arch"
-    elif rectangularity > RECTANGLE_MIN_FILL:
+    elif rectangularity > (OCCLUDED_RECTANGLE_MIN_FILL if occluded else RECTANGLE_MIN_FILL):
         shape = "cube" if aspect < CUBE_MAX_ASPECT else "cuboid"
+        if occluded:
+            centroid, area_mm2 = np.asarray(centre, dtype=float) / _MM, w * h
     elif rectangularity > CIRCLE_MIN_FILL and aspect < ROUND_MAX_ASPECT:
         shape = "cylinder"
     elif rectangularity < TRIANGLE_MAX_FILL and vertices == 3:

@@ -18,7 +18,8 @@ from roboeye.sim.block_scenes import (
     truth_of,
 )
 from roboeye.sim.render import Effects, Scene, render
-from roboeye.vision.blocks import BlockDetector, _segment_kernel, visarm_offset_correction
+from roboeye.vision.blocks import BlockDetector, visarm_offset_correction
+from roboeye.vision.blocks_model import segment_kernel
 from roboeye.vision.blocks_profile import load_colour_profile
 
 PROFILE = load_colour_profile("default")
@@ -107,7 +108,7 @@ def test_segment_kernel_erodes_along_the_vertical() -> None:
     mask = np.zeros((20, 30), np.uint8)
     mask[5:10, 5:20] = 255
     for d, expected in (((5.0, 0.0), (5, 14)), ((-5.0, 0.0), (10, 19))):
-        kernel, anchor = _segment_kernel(np.array(d))
+        kernel, anchor = segment_kernel(np.array(d))
         xs = np.where(cv2.erode(mask, kernel, anchor=anchor, borderValue=0)[7])[0]
         assert (xs.min(), xs.max()) == expected  # keeps x with x + [0, d] inside
 
