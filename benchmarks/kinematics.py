@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from roboeye.errors import UnreachableError
-from roboeye.geometry import matrix_to_rpy
+from roboeye.geometry import matrix_to_rpy, wrap_angle
 from roboeye.kinematics import planar as pl
 from roboeye.kinematics.dh import DHChain, fk
 from roboeye.kinematics.ik import solve_ik
@@ -70,7 +70,7 @@ def evaluate(profile: RobotProfile, q: np.ndarray, found: np.ndarray, T_target: 
         ok &= angle <= ROT_TOL_RAD
     elif check == "roll":
         _, got = pl.tool_pitch_roll(pl.planar_arm(profile), q)
-        ok &= np.abs(pl.wrap(got - roll)) <= 1e-6
+        ok &= np.abs(wrap_angle(got - roll)) <= 1e-6
     return {"success": int(ok.sum()), "outside_limits": int((found & ~inside).sum())}
 
 

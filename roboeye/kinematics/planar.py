@@ -28,6 +28,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from roboeye.errors import ProfileError
+from roboeye.geometry import wrap_angle
 from roboeye.kinematics.dh import DHChain, joint_frames
 from roboeye.profiles import RobotProfile
 
@@ -276,11 +277,7 @@ def tool_pitch_roll(arm: PlanarArm, q_rad: ArrayLike) -> tuple[Array, Array]:
     q = np.asarray(q_rad, dtype=float)
     facing = np.cos(q[..., 0] + arm.offsets[0] - psi) >= 0
     roll = np.where(facing, q[..., 4], q[..., 4] - math.pi)
-    return pitch, np.asarray(wrap(roll))
-
-
-def wrap(angle: ArrayLike) -> Array:
-    return (np.asarray(angle, dtype=float) + math.pi) % (2.0 * math.pi) - math.pi
+    return pitch, wrap_angle(roll)
 
 
 def _frame4(arm: PlanarArm, positions_m: ArrayLike, pitch_rad: ArrayLike) -> Array:
@@ -334,7 +331,7 @@ def roll_for_jaw_yaw(arm: PlanarArm, positions_m: ArrayLike, pitch_rad: ArrayLik
         B = b[..., 0] * np.sin(d) - b[..., 1] * np.cos(d)
         t = np.arctan2(-A, B)
         for k in (-1.0, 0.0, 1.0):
-            r = wrap(t - arm.offsets[4] + k * math.pi)
+            r = wrap_angle(t - arm.offsets[4] + k * math.pi)
             best = r if best is None else np.where(np.abs(r) < np.abs(best), r, best)
     assert best is not None
     return best

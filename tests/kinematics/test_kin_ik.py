@@ -11,7 +11,7 @@ from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 from roboeye.errors import UnreachableError, UserError
-from roboeye.geometry import rotation_angle_between
+from roboeye.geometry import rotation_angle_between, wrap_angle
 from roboeye.kinematics import planar as pl
 from roboeye.kinematics.dh import DHChain, fk, joint_frames
 from roboeye.kinematics.ik import solve_ik
@@ -82,7 +82,7 @@ def test_method3_round_trip_position_and_roll(name: str, data: st.DataObject) ->
     _, roll = pl.tool_pitch_roll(arm, q)
     r = solve_ik(p, IKTarget(T0[:3, 3], roll_rad=float(roll)), "3")
     _check(p, r.joints_rad, T0)
-    assert abs(pl.wrap(pl.tool_pitch_roll(arm, r.joints_rad)[1] - roll)) < 1e-9
+    assert abs(wrap_angle(pl.tool_pitch_roll(arm, r.joints_rad)[1] - roll)) < 1e-9
     # The wrist angle is on the scan grid, and no grid angle earlier in the scan works.
     steps = abs(math.degrees(r.joints_rad[3]))
     assert abs(steps - round(steps)) < 1e-9
@@ -102,7 +102,7 @@ def test_armlab_round_trip_position_and_pitch(name: str, data: st.DataObject) ->
     T = fk(DHChain.from_profile(p), r.joints_rad)
     got_pitch, _ = pl.tool_pitch_roll(pl.planar_arm(p), r.joints_rad)
     if not r.notes:  # the requested pitch was used
-        assert abs(pl.wrap(got_pitch - pitch)) < 1e-9
+        assert abs(wrap_angle(got_pitch - pitch)) < 1e-9
     if abs(math.sin(got_pitch)) > 0.3:  # the jaws, seen from above, follow the block's yaw
         jaw_yaw = math.atan2(T[1, 0], T[0, 0])
         off = (jaw_yaw - yaw) % (math.pi / 2)
