@@ -33,6 +33,8 @@ SHAPE_SYMMETRY: dict[str, int] = {"cube": 4, "cuboid": 2, "triangle": 3, "cylind
 _MM = 1000.0  # OpenCV's geometry runs on float32 millimetres
 ARCH_MAX_SOLIDITY = 0.9  # area / convex-hull area: the U of an arch is ~0.87, a cube ~1
 ARCH_MIN_SOLIDITY = 0.75
+ARCH_MAX_SOLIDITY_ELONGATED = 0.94  # a 2:1 outline (cubes, cylinders, triangles are ~1:1)
+ARCH_MIN_ASPECT = 1.5
 RECTANGLE_MIN_FILL = 0.9  # of the minimum-area rectangle
 OCCLUDED_RECTANGLE_MIN_FILL = 0.84  # still well above a circle's pi/4
 CIRCLE_MIN_FILL = 0.7  # a circle fills pi/4 = 0.785
@@ -83,7 +85,13 @@ def classify_top_face(polygon_xy_m: Array, occluded: bool = False) -> TopFace:
     rectangularity = area_mm2 / max(w * h, 1e-9)
     if solidity < ARCH_MIN_SOLIDITY:
         shape: str | None = None  # a star, a hand: far more concave than an arch
-    elif solidity < ARCH_MAX_SOLIDITY:
+    elif solidity < ARCH_MAX_SOLIDITY or (
+        # a notch half filled by the arch's own inner face, seen obliquely: still a 2:1
+        # bar that does not fill its rectangle
+        solidity < ARCH_MAX_SOLIDITY_ELONGATED
+        and rectangularity < RECTANGLE_MIN_FILL
+        and aspect > ARCH_MIN_ASPECT
+    ):
         shape = "arch"
     elif rectangularity > (OCCLUDED_RECTANGLE_MIN_FILL if occluded else RECTANGLE_MIN_FILL):
         shape = "cube" if aspect < CUBE_MAX_ASPECT else "cuboid"
