@@ -61,6 +61,7 @@ class RoboEyeParams:
     roi_error_correction_rate: float = 0.6
     roi_border_errors_max: float = 0.1  # fraction of border cells read white
     roi_min_contrast: float = 20.0  # grey levels between the two Otsu classes
+    roi_mixed_cells_max: float = 0.1  # fraction of cells whose samples disagree (> 25 %)
     # Sub-pixel corners and pose (beyond the paper)
     subpixel: bool = True
     lm_iterations: int = 20

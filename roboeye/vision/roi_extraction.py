@@ -85,12 +85,23 @@ def extract_adaptth_moore(
     if params.adaptth_small_window_ratio > 0:
         ratios.append(params.adaptth_small_window_ratio)
     min_points = max(8, params.roi_size_th // scale)
+    max_points = max_boundary_points(params, gray_search.shape)
     rois = []
     for ratio in ratios:
         binary = adaptive_threshold(gray_search, params, ratio)
         contours, _ = cv2.findContours(binary, cv2.RETR_LIST, cv2.CHAIN_APPROX_NONE)
-        rois += [_to_full(c.reshape(-1, 2), scale) for c in contours if len(c) >= min_points]
+        rois += [
+            _to_full(c.reshape(-1, 2), scale)
+            for c in contours
+            if min_points <= len(c) <= max_points
+        ]
     return rois
+
+
+def max_boundary_points(params: RoboEyeParams, shape: tuple[int, int]) -> int:
+    """More boundary pixels than this cannot trace a quad with sides <= roi_side_th_high
+    (8-connected tracing visits at most 2 pixels per pixel of side length, both ways round)."""
+    return int(8 * params.roi_side_th_high * np.hypot(*shape)) + 8
 
 
 def canny_edges(gray_search: NDArray[np.uint8], params: RoboEyeParams) -> NDArray[np.uint8]:
@@ -110,18 +121,19 @@ def extract_canny_dfs(
     """Pixel sets (N, 2), unordered, of the 8-connected edge components that are big enough
     and whose bounding box could hold a marker."""
     edges = canny_edges(gray_search, params)
-    count, labels, stats, _ = cv2.connectedComponentsWithStats(edges, connectivity=8)
+    _, labels, stats, _ = cv2.connectedComponentsWithStats(edges, connectivity=8)
     min_points = max(8, params.roi_size_th // scale)
     diag = float(np.hypot(*gray_search.shape))
     max_box = params.roi_side_th_high * diag * 1.5
     min_box = max(params.roi_side_th_low * diag, 3.0)
+    _, _, w, h, area = stats[1:].T
+    big_enough = (area >= min_points) & (np.maximum(w, h) <= max_box)
+    keep = np.flatnonzero(big_enough & (np.minimum(w, h) >= min_box)) + 1
     rois = []
-    for label in range(1, count):
-        x, y, w, h, area = stats[label]
-        if area < min_points or max(w, h) > max_box or min(w, h) < min_box:
-            continue
-        ys, xs = np.nonzero(labels[y : y + h, x : x + w] == label)
-        rois.append(_to_full(np.column_stack([xs + x, ys + y]), scale))
+    for label in keep:
+        x0, y0, w0, h0 = stats[label, :4]
+        ys, xs = np.nonzero(labels[y0 : y0 + h0, x0 : x0 + w0] == label)
+        rois.append(_to_full(np.column_stack([xs + x0, ys + y0]), scale))
     return rois
 
 

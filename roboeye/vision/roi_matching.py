@@ -33,8 +33,7 @@ class Match:
 def otsu_thresholds(
     gray: NDArray[np.uint8], quads: NDArray[np.float64], params: RoboEyeParams
 ) -> NDArray[np.float64]:
-    """Otsu's threshold over each quad's padded bounding box; NaN where the box has too little
-    contrast between its two classes to hold a marker."""
+    """Otsu's threshold over each quad's padded bounding box (NaN for a degenerate box)."""
     h, w = gray.shape
     pad = params.roi_bb_padding
     low = np.maximum(np.floor(quads.min(axis=1)).astype(int) - pad, 0)
@@ -44,12 +43,7 @@ def otsu_thresholds(
         crop = gray[y0:y1, x0:x1]
         if crop.size < 16:
             continue
-        threshold, _ = cv2.threshold(crop, 0, 255, cv2.THRESH_BINARY | cv2.THRESH_OTSU)
-        bright = crop > threshold
-        if bright.all() or not bright.any():
-            continue
-        if float(crop[bright].mean()) - float(crop[~bright].mean()) >= params.roi_min_contrast:
-            out[q] = threshold
+        out[q], _ = cv2.threshold(crop, 0, 255, cv2.THRESH_BINARY | cv2.THRESH_OTSU)
     return out
 
 
@@ -57,7 +51,7 @@ def read_cells(
     gray: NDArray[np.uint8], quads: NDArray[np.float64], cells: int, params: RoboEyeParams
 ) -> tuple[NDArray[np.uint8], NDArray[np.bool_]]:
     """(Q, cells, cells) grids of 0/1 (1 = white) seen through the clockwise quads, and which
-    quads could hold a marker (enough contrast).
+    quads could hold a marker (enough contrast, cells uniform).
 
     The warp to the roi_h_side square is evaluated only where the downsampling reads it, the
     central half of each cell, for all quads in one cv2.remap call: the same numbers as
@@ -65,7 +59,6 @@ def read_cells(
     """
     quads = np.asarray(quads, dtype=np.float64).reshape(-1, 4, 2)
     thresholds = otsu_thresholds(gray, quads, params)
-    valid = np.isfinite(thresholds)
     side = float(params.roi_h_side)
     cell = side / cells
     k = max(2, round(cell / 2))  # warped pixels across a cell's central half
@@ -81,9 +74,27 @@ def read_cells(
     values = cv2.remap(
         gray, uv[..., 0], uv[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
     ).astype(np.float64)
-    means = values.reshape(len(quads), cells, k, cells, k).mean(axis=(2, 4))
-    grids = (means > np.nan_to_num(thresholds, nan=255.0)[:, None, None]).astype(np.uint8)
-    return grids, valid
+    samples = values.reshape(len(quads), cells, k, cells, k)
+    means = samples.mean(axis=(2, 4))
+    threshold = np.nan_to_num(thresholds, nan=255.0)[:, None, None]
+    white = means > threshold
+    # A marker's cells are uniform; a finer pattern read on this grid has cells split by its
+    # own cell edges (a 5x5 print seen as 4x4 matches some code 1 time in 300 otherwise).
+    agree = (samples > threshold[..., None, None]) == white[:, :, None, :, None]
+    mixed = (agree.mean(axis=(2, 4)) < 0.75).sum(axis=(1, 2))
+    # Contrast between the two classes of cells: a uniform patch holds no marker.
+    n_white = white.sum(axis=(1, 2))
+    n_black = cells * cells - n_white
+    white_mean = (means * white).sum(axis=(1, 2)) / np.maximum(n_white, 1)
+    black_mean = (means * ~white).sum(axis=(1, 2)) / np.maximum(n_black, 1)
+    valid = (
+        np.isfinite(thresholds)
+        & (n_white > 0)
+        & (n_black > 0)
+        & (white_mean - black_mean >= params.roi_min_contrast)
+        & (mixed <= params.roi_mixed_cells_max * cells * cells)
+    )
+    return white.astype(np.uint8), valid
 
 
 def match_rois(

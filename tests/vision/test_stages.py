@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 import pytest
 
@@ -10,7 +11,7 @@ from roboeye.vision.params import RoboEyeParams
 from roboeye.vision.roi_extraction import adaptive_threshold, extract_rois
 from roboeye.vision.roi_matching import match_rois, read_cells
 from roboeye.vision.roi_refinement import refine_rois, validate_quads
-from roboeye.vision.subpixel import refine_corners
+from roboeye.vision.subpixel import COARSE_PASSES, refine_corners
 
 METHODS = [(e, r) for e in ("adaptth-moore", "canny-dfs") for r in ("geometric", "rdp")]
 
@@ -36,7 +37,9 @@ def test_extraction_refinement_matching(sample, extraction, refinement) -> None:
             corners = np.array(marker["corners"])
             # Integer boundary pixels found at half resolution: within a few pixels.
             assert _nearest(quads, corners) < 6.0
-        matches = match_rois(image.gray, quads, dictionary, params)
+        # As in the detector: one coarse sub-pixel pass, then the cells are read.
+        coarse, _, _ = refine_corners(image.gray, quads, 6, None, COARSE_PASSES)
+        matches = match_rois(image.gray, coarse, dictionary, params)
         assert sorted(m.marker_id for m in matches) == sorted(image.markers)
         for m in matches:  # TL, TR, BR, BL in the marker's own order
             err = np.linalg.norm(m.corners_px - image.markers[m.marker_id]["corners"], axis=1)
@@ -97,7 +100,8 @@ def test_subpixel_corners_on_rendered_sample(sample) -> None:
     errors = []
     for image in sample.images:
         quads = refine_rois(extract_rois(image.gray, params), params, image.gray.shape)
-        matches = match_rois(image.gray, quads, load_dictionary(sample.dictionary), params)
+        coarse, _, _ = refine_corners(image.gray, quads, 6, None, COARSE_PASSES)
+        matches = match_rois(image.gray, coarse, load_dictionary(sample.dictionary), params)
         corners = np.stack([m.corners_px for m in matches])
         refined, ideal, ok = refine_corners(image.gray, corners, 6, sample.camera)
         assert ok.all()
@@ -109,3 +113,22 @@ def test_subpixel_corners_on_rendered_sample(sample) -> None:
     # FACTS: OpenCV SUBPIX is about 0.5 px on such renders; the line fits reach < 0.1 px.
     assert np.median(errors) < 0.1
     assert np.percentile(errors, 95) < 0.25
+
+
+def test_finer_patterns_are_not_read_as_markers() -> None:
+    """A 5x5-bit print read on the 6x6 grid of DICT_4X4_50: cells split by the print's own
+    cell edges are mixed, so the quad is rejected whatever code its cell means spell."""
+    d = load_dictionary("DICT_4X4_50")
+    rng = np.random.default_rng(4)
+    quad = np.array([[99.5, 99.5], [239.5, 99.5], [239.5, 239.5], [99.5, 239.5]])
+    image = np.full((1200, 1200), 255, np.uint8)
+    finer = np.zeros((7, 7), np.uint8)
+    finer[1:-1, 1:-1] = rng.integers(0, 2, (5, 5)) * 255
+    image[100:240, 100:240] = np.kron(finer, np.ones((20, 20), np.uint8))
+    _, valid = read_cells(image, quad[None], 6, RoboEyeParams())
+    assert not valid[0]
+    image[100:240, 100:240] = cv2.resize(
+        d.marker_image(3, 20), (140, 140), interpolation=cv2.INTER_NEAREST
+    )
+    grids, valid = read_cells(image, quad[None], 6, RoboEyeParams())
+    assert valid[0] and np.array_equal(grids[0, 1:-1, 1:-1], d.bits[3])
