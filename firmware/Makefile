@@ -116,7 +116,7 @@ fuzz: fuzz-run
 # ------------------------------------------------------------------------- simavr bridge
 $(BRIDGE): sim/bridge.c
 	@mkdir -p $(@D)
-	gcc -O2 -Wall -Wextra -std=gnu11 -I/usr/include/simavr -I/usr/include/simavr/parts $< -o $@ -lsimavr -lelf -lpthread -lutil
+	gcc -O2 -Wall -Wextra -std=gnu11 -I/usr/include/simavr -I/usr/include/simavr/parts $< -o $@ -lsimavr -lelf -lpthread -lutil -lm
 
 clean:
 	rm -rf $(BUILD)

@@ -1,12 +1,14 @@
 /*
  * simavr bridge for the roboeye firmware.
  *
- *   bridge ELF [--pulses FILE]
+ *   bridge ELF [--pulses FILE] [--pca9685 FILE]
  *
  * Runs the ELF on a simulated ATmega328P, connects UART0 to a new pseudo-terminal and
  * prints the terminal's path as the first line on stdout (nothing else goes to stdout).
  * With --pulses, appends one CSV line per servo pulse: sim_time_us,arduino_pin,width_us
  * (time of the rising edge since reset, width rounded to the microsecond).
+ * With --pca9685, a PCA9685 PWM board answers at I2C address 0x40 and every change of its
+ * channels 0..5 appends sim_time_us,channel,width_us (0 when the channel is off).
  * Runs until killed (SIGTERM/SIGINT end it at once with _exit).
  *
  * The pty is served from the simulation thread (no extra thread, no fixed /tmp symlink, so
@@ -25,10 +27,12 @@
 #include <string.h>
 #include <termios.h>
 #include <time.h>
+#include <math.h>
 #include <unistd.h>
 
 #include "avr_extint.h"
 #include "avr_ioport.h"
+#include "avr_twi.h"
 #include "avr_uart.h"
 #include "sim_avr.h"
 #include "sim_elf.h"
@@ -156,15 +160,86 @@ static void pin_hook(avr_irq_t *irq, uint32_t value, void *param) {
 	}
 }
 
+/* --------------------------------------------------------------------------- PCA9685 */
+#define PCA_ADDRESS 0x40
+#define PCA_MODE1 0x00
+#define PCA_LED0 0x06
+#define PCA_PRESCALE 0xFE
+#define PCA_CHANNELS 6
+static FILE *pca_log;
+static avr_irq_t *pca_irq;
+static uint8_t pca_regs[256];
+static int pca_selected, pca_index;
+static uint8_t pca_reg;
+static long pca_width[PCA_CHANNELS];
+
+/* Output width of a channel in microseconds from its ON/OFF counts and the prescaler
+ * (25 MHz oscillator, 4096 counts per period); 0 when off or sleeping. */
+static long pca_channel_us(int ch) {
+	const uint8_t *r = pca_regs + PCA_LED0 + 4 * ch;
+	if ((pca_regs[PCA_MODE1] & 0x10) || (r[3] & 0x10)) return 0; /* sleep / full off */
+	unsigned on = r[0] | (r[1] & 0x0F) << 8, off = r[2] | (r[3] & 0x0F) << 8;
+	double period_us = (pca_regs[PCA_PRESCALE] + 1) * 4096.0 / 25.0;
+	return lround(((off - on) & 0x0FFF) * period_us / 4096.0);
+}
+
+static void pca_log_changes(void) {
+	for (int ch = 0; ch < PCA_CHANNELS; ++ch) {
+		long w = pca_channel_us(ch);
+		if (w == pca_width[ch]) continue;
+		pca_width[ch] = w;
+		fprintf(pca_log, "%llu,%d,%ld\n", (unsigned long long)sim_us(), ch, w);
+		fflush(pca_log);
+	}
+}
+
+static void pca_hook(avr_irq_t *irq, uint32_t value, void *param) {
+	(void)irq;
+	(void)param;
+	avr_twi_msg_irq_t v;
+	v.u.v = value;
+	if (v.u.twi.msg & TWI_COND_STOP) {
+		if (pca_selected) pca_log_changes();
+		pca_selected = 0;
+	}
+	if (v.u.twi.msg & TWI_COND_START) {
+		pca_selected = (v.u.twi.addr >> 1) == PCA_ADDRESS && !(v.u.twi.addr & 1);
+		pca_index = 0;
+		if (pca_selected) avr_raise_irq(pca_irq + TWI_IRQ_INPUT, avr_twi_irq_msg(TWI_COND_ACK, v.u.twi.addr, 1));
+	}
+	if (pca_selected && (v.u.twi.msg & TWI_COND_WRITE)) {
+		avr_raise_irq(pca_irq + TWI_IRQ_INPUT, avr_twi_irq_msg(TWI_COND_ACK, v.u.twi.addr, 1));
+		if (pca_index++ == 0) {
+			pca_reg = v.u.twi.data;
+		} else {
+			if (pca_reg == PCA_MODE1) v.u.twi.data &= (uint8_t)~0x80; /* RESTART reads back 0 */
+			pca_regs[pca_reg] = v.u.twi.data;
+			if (pca_regs[PCA_MODE1] & 0x20) ++pca_reg; /* auto-increment */
+		}
+	}
+}
+
+static void pca_attach(void) {
+	static const char *names[2] = {"8>pca9685.out", "32<pca9685.in"};
+	pca_irq = avr_alloc_irq(&avr->irq_pool, 0, 2, names);
+	avr_irq_register_notify(pca_irq + TWI_IRQ_OUTPUT, pca_hook, NULL);
+	avr_connect_irq(pca_irq + TWI_IRQ_INPUT, avr_io_getirq(avr, AVR_IOCTL_TWI_GETIRQ(0), TWI_IRQ_INPUT));
+	avr_connect_irq(avr_io_getirq(avr, AVR_IOCTL_TWI_GETIRQ(0), TWI_IRQ_OUTPUT), pca_irq + TWI_IRQ_OUTPUT);
+	pca_regs[PCA_MODE1] = 0x11; /* power-on: sleeping, ALLCALL */
+	pca_regs[PCA_PRESCALE] = 0x1E;
+	for (int ch = 0; ch < PCA_CHANNELS; ++ch) pca_regs[PCA_LED0 + 4 * ch + 3] = 0x10;
+}
+
 static int usage(void) {
-	fprintf(stderr, "usage: bridge ELF [--pulses FILE]\n");
+	fprintf(stderr, "usage: bridge ELF [--pulses FILE] [--pca9685 FILE]\n");
 	return 2;
 }
 
 int main(int argc, char **argv) {
-	const char *elf = NULL, *pulses_path = NULL;
+	const char *elf = NULL, *pulses_path = NULL, *pca_path = NULL;
 	for (int i = 1; i < argc; ++i) {
 		if (!strcmp(argv[i], "--pulses") && i + 1 < argc) pulses_path = argv[++i];
+		else if (!strcmp(argv[i], "--pca9685") && i + 1 < argc) pca_path = argv[++i];
 		else if (argv[i][0] == '-' || elf) return usage();
 		else elf = argv[i];
 	}
@@ -208,6 +283,15 @@ int main(int argc, char **argv) {
 			avr_irq_t *irq = avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ(servo_pins[i].port), servo_pins[i].bit);
 			avr_irq_register_notify(irq, pin_hook, (void *)i);
 		}
+	}
+
+	if (pca_path) {
+		pca_log = fopen(pca_path, "a");
+		if (!pca_log) {
+			fprintf(stderr, "bridge: cannot open %s: %s\n", pca_path, strerror(errno));
+			return 1;
+		}
+		pca_attach();
 	}
 
 	/* The pty: raw on both sides; the slave stays open here so that bytes sent before the

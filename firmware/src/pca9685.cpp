@@ -30,7 +30,9 @@ void writeChannel(uint8_t ch, uint16_t offCount, bool fullOff) {
 }
 }  // namespace
 
-uint16_t counts(uint8_t deg) { return static_cast<uint16_t>(102 + static_cast<uint32_t>(deg) * (512 - 102) / 180); }
+uint16_t counts(uint8_t deg) {  // rounded: 2.28 counts per degree
+  return static_cast<uint16_t>(102 + (static_cast<uint32_t>(deg) * (512 - 102) + 90) / 180);
+}
 
 void begin() {
   Wire.begin();

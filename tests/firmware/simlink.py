@@ -86,6 +86,13 @@ class PulseFrame:
         return tuple(round(d) for d in self.deg)
 
 
+def read_pca9685_widths(path: Path) -> list[tuple[int, int, int]]:
+    """The emulated PCA9685's log: (sim_time_us, channel, width_us), one per change."""
+    if not path.exists():
+        return []
+    return [tuple(int(v) for v in line.split(",")) for line in path.read_text().splitlines()]
+
+
 def read_pulse_frames(path: Path) -> list[PulseFrame]:
     """Groups the bridge's CSV pulses (sim_time_us,pin,width_us) into complete frames."""
     frames: list[PulseFrame] = []
@@ -107,9 +114,10 @@ def read_pulse_frames(path: Path) -> list[PulseFrame]:
 class SimFirmware:
     """One firmware in simavr and the host end of its serial line."""
 
-    def __init__(self, elf: Path, pulses: Path | None = None) -> None:
+    def __init__(self, elf: Path, pulses: Path | None = None, pca9685: Path | None = None) -> None:
         require_build(elf, BRIDGE)
         args = [str(RUN), str(elf)] + (["--pulses", str(pulses)] if pulses else [])
+        args += ["--pca9685", str(pca9685)] if pca9685 else []
         self.pulses_path = pulses
         self._proc = subprocess.Popen(args, stdout=subprocess.PIPE, text=True)
         assert self._proc.stdout is not None
@@ -295,8 +303,10 @@ class SimFirmware:
 
 
 @contextlib.contextmanager
-def running(elf: Path, pulses: Path | None = None) -> Iterator[SimFirmware]:
-    sim = SimFirmware(elf, pulses)
+def running(
+    elf: Path, pulses: Path | None = None, pca9685: Path | None = None
+) -> Iterator[SimFirmware]:
+    sim = SimFirmware(elf, pulses, pca9685)
     try:
         yield sim
     finally:

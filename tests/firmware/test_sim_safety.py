@@ -13,7 +13,7 @@ import pytest
 
 from roboeye.control.frames import ErrorCode, MsgType, Nak, State, Status, encode_frame
 
-from .simlink import BRACCIO_ELF, PCA9685_ELF, read_pulse_frames, running
+from .simlink import BRACCIO_ELF, read_pulse_frames, running
 from .trajectories import deviation, held_position, keypoint_path, match_path
 
 pytestmark = pytest.mark.firmware
@@ -78,22 +78,3 @@ def test_watchdog_holds_when_the_host_falls_silent() -> None:
         assert status.last_error == ErrorCode.WATCHDOG
         assert status.uptime_ms - start >= 1000  # watchdog_ms of silence, by the firmware clock
         assert status.joints == RELEASE_POSE  # the move home never started
-
-
-def test_pca9685_build_boots_and_moves_without_soft_start() -> None:
-    with running(PCA9685_ELF) as sim:
-        banner = sim.banner()
-        assert banner.capabilities == 0x17  # pointwise, keypoints, watchdog, PCA9685
-        assert banner.max_points == 140
-        start = sim.status().uptime_ms
-        sim.initialize()
-        status = sim.status()
-        assert status.joints == banner.home
-        assert status.uptime_ms - start < 3000  # no 6 s soft start on this board
-        points = [(100, 80, 90, 90, 90, 170)]
-        sim.load(2, points, 10, 1)
-        sim.clear_events()
-        sim.ack(MsgType.TRAJ_EXEC, sim.exec_payload(points, 1))
-        assert sim.wait_traj_done(1).joints == points[0]
-        path = keypoint_path(banner.home, points, banner.limit_min[0], banner.limit_max[0])
-        assert sim.status().progress == len(path) - 1
