@@ -23,6 +23,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "roboeye.vision.blocks_cli",
     "roboeye.vision.cli",
     "roboeye.sim.emulator_cli",
+    "roboeye.sim.render_cli",
     "roboeye.control.cli",
 )
 
