@@ -13,7 +13,9 @@ import enum
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+from roboeye.control.errors import LinkLost
 from roboeye.control.frames import State, enum_name
+from roboeye.control.transport import BufferedReader, LinkFactory
 
 
 class Lifecycle(enum.Enum):
@@ -79,3 +81,27 @@ class ArmDriver(abc.ABC):
 
     async def __aexit__(self, *exc: object) -> None:
         await self.close()
+
+
+class StreamDriver(ArmDriver):
+    """Base of the drivers that read their firmware's replies straight off the byte stream."""
+
+    def __init__(self, factory: LinkFactory) -> None:
+        super().__init__()
+        self._factory = factory
+        self._reader: BufferedReader | None = None
+
+    async def _open(self) -> BufferedReader:
+        try:
+            link = await self._factory()
+        except LinkLost:
+            self.lifecycle = Lifecycle.ERROR
+            raise
+        self._reader = BufferedReader(link)
+        return self._reader
+
+    async def close(self) -> None:
+        if self._reader is not None:
+            await self._reader.link.close()
+            self._reader = None
+        self.lifecycle = Lifecycle.FINALIZED

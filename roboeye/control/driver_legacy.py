@@ -12,7 +12,7 @@ from __future__ import annotations
 import asyncio
 from collections.abc import Sequence
 
-from roboeye.control.driver import ArmDriver, ArmState, Lifecycle, state_name
+from roboeye.control.driver import ArmState, Lifecycle, StreamDriver, state_name
 from roboeye.control.errors import (
     FirmwareReset,
     LinkLost,
@@ -22,14 +22,14 @@ from roboeye.control.errors import (
     ProtocolError,
 )
 from roboeye.control.frames import State, TrajType
-from roboeye.control.transport import BufferedReader, LinkFactory
+from roboeye.control.transport import LinkFactory
 
 N_STATES = 10
 MAX_POINTS = 170
 START_BYTES = 11  # n_states, max_points, home[6], three delays
 
 
-class LegacyRoboEyeDriver(ArmDriver):
+class LegacyRoboEyeDriver(StreamDriver):
     name = "roboeye-legacy"
 
     def __init__(
@@ -39,31 +39,24 @@ class LegacyRoboEyeDriver(ArmDriver):
         reply_timeout_s: float = 1.0,
         motion_timeout_s: float = 30.0,
     ) -> None:
-        super().__init__()
-        self._factory = factory
+        super().__init__(factory)
         self.reset_wait_s = reset_wait_s
         self.reply_timeout_s = reply_timeout_s
         self.motion_timeout_s = motion_timeout_s
         self.state: State | None = None
         self.home_deg: tuple[int, ...] | None = None
         self.joints: tuple[int, ...] | None = None
-        self._reader: BufferedReader | None = None
         self._lock = asyncio.Lock()
 
     # ------------------------------------------------------------------ link
     async def connect(self) -> ArmState:
-        try:
-            link = await self._factory()
-        except LinkLost:
-            self.lifecycle = Lifecycle.ERROR
-            raise
-        self._reader = BufferedReader(link)
+        reader = await self._open()
         # A real Uno reboots on port open: its START bytes and (START, NOP) come within the
         # wait. If they do not (the board was already running), assume it waits in NOP.
         try:
-            start = await self._reader.read_exact(START_BYTES + 2, self.reset_wait_s)
+            start = await reader.read_exact(START_BYTES + 2, self.reset_wait_s)
         except TimeoutError:
-            self._reader.drop_pending()
+            reader.drop_pending()
             self.state = State.NOP
         else:
             if start[0] != N_STATES or start[-2:] != bytes((State.START, State.NOP)):
@@ -72,12 +65,6 @@ class LegacyRoboEyeDriver(ArmDriver):
             self.state = State.NOP
         self.lifecycle = Lifecycle.ACTIVE
         return await self.status()
-
-    async def close(self) -> None:
-        if self._reader is not None:
-            await self._reader.link.close()
-            self._reader = None
-        self.lifecycle = Lifecycle.FINALIZED
 
     async def _read(self, n: int, timeout_s: float, what: str) -> bytes:
         assert self._reader is not None

@@ -14,9 +14,9 @@ from __future__ import annotations
 import asyncio
 from collections.abc import Sequence
 
-from roboeye.control.driver import ArmDriver, ArmState, Lifecycle
+from roboeye.control.driver import ArmState, Lifecycle, StreamDriver
 from roboeye.control.errors import LinkLost, LinkTimeout, NotSupported, ProtocolError
-from roboeye.control.transport import BufferedReader, LinkFactory
+from roboeye.control.transport import LinkFactory
 
 N_VALUES = 6
 SECONDS_PER_DEGREE = 0.049
@@ -26,7 +26,7 @@ def _is_debug(line: str) -> bool:
     return not line or line.startswith("RAW:") or line.startswith("COUNT=")
 
 
-class VisarmDriver(ArmDriver):
+class VisarmDriver(StreamDriver):
     name = "visarm"
 
     def __init__(
@@ -36,32 +36,19 @@ class VisarmDriver(ArmDriver):
         reset_wait_s: float = 2.0,
         reply_timeout_s: float = 1.0,
     ) -> None:
-        super().__init__()
-        self._factory = factory
+        super().__init__(factory)
         self.home_deg = tuple(home_deg)
         self.reset_wait_s = reset_wait_s
         self.reply_timeout_s = reply_timeout_s
-        self._reader: BufferedReader | None = None
         self._angles: tuple[float, ...] | None = None
         self._lock = asyncio.Lock()
 
     async def connect(self) -> ArmState:
-        try:
-            link = await self._factory()
-        except LinkLost:
-            self.lifecycle = Lifecycle.ERROR
-            raise
-        self._reader = BufferedReader(link)
+        reader = await self._open()
         await asyncio.sleep(self.reset_wait_s)  # the Uno reboots when the port opens
-        await self._reader.drain(0.05)
+        await reader.drain(0.05)
         self.lifecycle = Lifecycle.ACTIVE
         return await self.status()
-
-    async def close(self) -> None:
-        if self._reader is not None:
-            await self._reader.link.close()
-            self._reader = None
-        self.lifecycle = Lifecycle.FINALIZED
 
     async def _exchange(self, command: str, timeout_s: float, expect: tuple[str, ...]) -> str:
         """Send one line; return the first non-debug reply starting with one of `expect`."""

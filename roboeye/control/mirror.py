@@ -463,12 +463,13 @@ class FirmwareMirror:
                     frame = await asyncio.wait_for(asyncio.shield(future), timeout)
                 except TimeoutError:
                     continue
-                if frame.msg_type == MsgType.NAK:
-                    nak = Nak.decode(frame.payload)
-                    if nak.error == ErrorCode.BAD_CRC and attempt < self.config.retries:
-                        future = asyncio.get_running_loop().create_future()
-                        self._pending[seq] = _Pending(expect, future)
-                        continue
+                nak_crc = frame.msg_type == MsgType.NAK and (
+                    Nak.decode(frame.payload).error == ErrorCode.BAD_CRC
+                )
+                if nak_crc:  # the firmware saw our frame damaged: send it again
+                    future = asyncio.get_running_loop().create_future()
+                    self._pending[seq] = _Pending(expect, future)
+                    continue
                 return frame
             raise LinkTimeout(
                 f"no reply to {name} (seq {seq}) after {self.config.retries + 1} tries"
@@ -531,6 +532,12 @@ class FirmwareMirror:
             with contextlib.suppress(TimeoutError):
                 await asyncio.wait_for(self._changed.wait(), min(deadline, next_poll) - now)
 
+    def _confirm_slack_s(self) -> float:
+        """Time past the expected end of a motion: the slack, plus one STATUS with all its
+        retransmissions, so a noisy link delays the confirmation rather than failing it."""
+        cfg = self.config
+        return cfg.motion_slack_s + (cfg.retries + 1) * cfg.reply_timeout_s * cfg.time_scale
+
     def _error_outcome(self, what: str, since_count: int) -> object | None:
         """In ERROR_STATE, the failure with its cause from a STATUS taken in that state (the
         last error seen so far may be an older NAK's)."""
@@ -568,7 +575,7 @@ class FirmwareMirror:
                 return None
 
             timeout = _EXPECTED_S[MsgType(msg_type)] * self.config.time_scale
-            result = await self._until(outcome, timeout + self.config.motion_slack_s, epoch, name)
+            result = await self._until(outcome, timeout + self._confirm_slack_s(), epoch, name)
         finally:
             self._motions -= 1
         if isinstance(result, MotionFailed):
@@ -673,7 +680,7 @@ class FirmwareMirror:
                     return None
                 return self._error_outcome(what, count)
 
-            timeout = expected_s * self.config.time_scale + self.config.motion_slack_s
+            timeout = expected_s * self.config.time_scale + self._confirm_slack_s()
             result = await self._until(outcome, timeout, epoch, what)
         finally:
             self._motions -= 1

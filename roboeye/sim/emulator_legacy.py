@@ -21,6 +21,7 @@ from dataclasses import dataclass
 
 from roboeye.control.frames import State
 from roboeye.control.motion import joint_steps, keypoint_steps
+from roboeye.sim.emulator_base import ScriptedEmulator
 
 N_STATES = 10
 MAX_POINTS = 170
@@ -35,26 +36,14 @@ class LegacyConfig:
     step_ms: int = 20
 
 
-class LegacyRoboEyeEmulator:
+class LegacyRoboEyeEmulator(ScriptedEmulator[int]):
     def __init__(self, send: Callable[[bytes], None], config: LegacyConfig | None = None):
+        super().__init__(send)
         self.config = config or LegacyConfig()
-        self._send = send
         self.joints = tuple(self.config.home)
         self.executions: list[tuple[int, int, tuple[tuple[int, ...], ...]]] = []
-        self._queue: asyncio.Queue[int] = asyncio.Queue()
-        self._task: asyncio.Task[None] | None = None
         self.state = State.START
         self.reset()
-
-    def reset(self) -> None:
-        self.close()
-        self._queue = asyncio.Queue()
-        self._task = asyncio.get_running_loop().create_task(self._run())
-
-    def close(self) -> None:
-        if self._task is not None:
-            self._task.cancel()
-            self._task = None
 
     def receive(self, data: bytes) -> None:
         for byte in data:

@@ -13,6 +13,8 @@ import asyncio
 from collections.abc import Callable
 from dataclasses import dataclass
 
+from roboeye.sim.emulator_base import ScriptedEmulator
+
 
 @dataclass(frozen=True)
 class VisarmConfig:
@@ -22,28 +24,19 @@ class VisarmConfig:
     start_deg: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0, 0.0, 65.0)  # resting at home
 
 
-class VisarmEmulator:
+class VisarmEmulator(ScriptedEmulator[str]):
     def __init__(self, send: Callable[[bytes], None], config: VisarmConfig | None = None):
+        super().__init__(send)
         self.config = config or VisarmConfig()
-        self._send = send
         self.angles_deg = list(self.config.start_deg)
         self.set_commands: list[tuple[int, ...]] = []
         self._buffer = bytearray()
-        self._queue: asyncio.Queue[str] = asyncio.Queue()
-        self._task: asyncio.Task[None] | None = None
         self.reset()
 
     def reset(self) -> None:
         """Opening the port resets the Uno: input is lost, READY comes after the boot delay."""
-        self.close()
         self._buffer.clear()
-        self._queue = asyncio.Queue()
-        self._task = asyncio.get_running_loop().create_task(self._run())
-
-    def close(self) -> None:
-        if self._task is not None:
-            self._task.cancel()
-            self._task = None
+        super().reset()
 
     def _line(self, text: str) -> None:
         self._send(text.encode() + b"\r\n")

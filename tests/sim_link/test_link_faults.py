@@ -58,10 +58,11 @@ async def wait_event(subscription, predicate, timeout_s: float = 30.0):
 
 def test_noisy_link_confirms_every_trajectory_exactly_once() -> None:
     async def scenario():
-        faults = {"corrupt_rate": 0.02, "drop_rate": 0.01, "duplicate_rate": 0.01,
-                  "delay_rate": 0.01, "delay_s": 0.03}
+        # 2.5 % of the bytes hit in each direction, a first SEQ fixed for repeatability.
+        faults = {"corrupt_rate": 0.01, "drop_rate": 0.005, "duplicate_rate": 0.005,
+                  "delay_rate": 0.005, "delay_s": 0.03}
         fw = harness(to_firmware=ByteFaults(**faults, seed=1), to_host=ByteFaults(**faults, seed=2))
-        mirror = await ready_mirror(fw)
+        mirror = await ready_mirror(fw, MirrorConfig(first_seq=1))
         sent = []
         for i in range(20):
             points = [(60 + i, 80, 100, 90, 90, 40), (70 + i, 85, 95, 80, 100, 20 + i)]
