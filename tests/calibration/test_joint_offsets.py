@@ -90,3 +90,22 @@ def test_corrected_servo_zero_reads_the_true_angle(braccio_rig) -> None:
         replace(joint, servo_zero_deg=float(z)) for joint, z in zip(profile.joints, zero,
                                                                    strict=True)))
     np.testing.assert_allclose(servo_deg_to_joints(fixed, servo), q_read + offsets)
+
+
+def test_link_length_errors_are_fitted_instead_of_biasing_the_offsets(braccio_rig) -> None:
+    rig, profile = braccio_rig
+    chain = DHChain.from_profile(profile)
+    long_chain = replace(chain, a_m=chain.a_m + np.array([0, 0.004, -0.003, 0, 0]))
+    offsets = np.radians([5.0, -4.0, 6.0, -3.0, 7.0])
+    true_rig = replace(rig, fk=lambda Q: fk(long_chain, Q + offsets))
+    rng = np.random.default_rng(0)
+    Q = visible_poses(true_rig, rng, 30, profile.lower_limits_rad + 0.15,
+                      profile.upper_limits_rad - 0.15)
+    observations = noisy_observations(true_rig, Q, rng, 0.3)
+    args = (rig.camera, observations, chain, rig.T_cam_robot, rig.T_gripper_marker)
+    plain = estimate_joint_offsets(*args, fix_A=True, fix_B=True)
+    fitted = estimate_joint_offsets(*args, fix_A=True, fix_B=True, link_lengths=True)
+    assert np.max(np.abs(np.degrees(plain.offsets_rad - offsets))) > 0.5
+    assert np.max(np.abs(np.degrees(fitted.offsets_rad - offsets))) < 0.1
+    np.testing.assert_allclose(fitted.link_da_m[1:3], [0.004, -0.003], atol=2e-4)
+    assert fitted.rms_after_px < 0.5 < plain.rms_after_px
