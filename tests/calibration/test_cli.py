@@ -196,6 +196,20 @@ def test_robot_manual_method_needs_extrinsics(tmp_path: Path, capsys, braccio_ri
     assert main(["calibrate", "robot", "--camera", str(tmp_path / "camera.yaml"),
                  "--manual-origin-mm", "100,-50,0", "-o", str(tmp_path / "r.yaml")]) == 2
     assert "--manual-origin-mm needs --extrinsics" in capsys.readouterr().err
+    from roboeye.calibration.calibration_dir import save_extrinsics
+    from roboeye.calibration.extrinsics import Extrinsics
+
+    T_cam_world = look_at([0.3, -0.5, 0.5], [0.1, 0.0, 0.0])
+    save_extrinsics(tmp_path / "e.yaml", Extrinsics(T_cam_world, 0.1, 54, rig.camera.width,
+                                                    rig.camera.height, "x"))
+    assert main(["calibrate", "robot", "--camera", str(tmp_path / "camera.yaml"),
+                 "--extrinsics", str(tmp_path / "e.yaml"), "--manual-origin-mm", "100,-50,0",
+                 "--manual-yaw-deg", "90", "-o", str(tmp_path / "r.yaml")]) == 0
+    robot = load_robot_calibration(tmp_path / "r.yaml")
+    np.testing.assert_allclose(robot.T_robot_world[:3, 3], [0.1, -0.05, 0.0])
+    np.testing.assert_allclose(robot.T_robot_world[:3, 0], [0.0, 1.0, 0.0], atol=1e-12)
+    np.testing.assert_allclose(robot.T_robot_cam @ T_cam_world, robot.T_robot_world, atol=1e-12)
+    assert robot.method == "manual"
 
 
 def test_joint_offsets_written_into_the_profile(tmp_path: Path, braccio_rig, capsys) -> None:
