@@ -8,6 +8,7 @@ import json
 import cv2
 import numpy as np
 import pytest
+from scipy.ndimage import map_coordinates
 
 from roboeye.calibration.camera_file import load_camera
 from roboeye.geometry import invert_transform, rot_z, transform_from_rvec_tvec
@@ -82,13 +83,39 @@ def test_distractor_scene_has_no_dictionary_marker():
     assert len(rejected) >= 10
 
 
+def edge_offsets_px(gray: np.ndarray, corners: np.ndarray) -> list[float]:
+    """Per border edge: the mean signed distance (outwards) of the 50 % black-white crossing
+    from the straight line between the true corners, from 25 profiles across the edge."""
+    corners = np.asarray(corners, dtype=float)
+    centre = corners.mean(axis=0)
+    s = np.arange(-3.5, 3.51, 0.05)
+    offsets = []
+    for a, b in zip(corners, np.roll(corners, -1, axis=0), strict=True):
+        e = (b - a) / np.linalg.norm(b - a)
+        n = np.array([e[1], -e[0]]) * np.sign(np.dot([e[1], -e[0]], (a + b) / 2 - centre))
+        crossings = []
+        for t in np.linspace(0.2, 0.8, 25):
+            points = a + t * (b - a) + s[:, None] * n
+            profile = map_coordinates(gray, [points[:, 1], points[:, 0]], order=1)
+            half = (np.median(profile[s < -2.5]) + np.median(profile[s > 2.5])) / 2.0
+            i = np.nonzero((profile[:-1] < half) & (profile[1:] >= half))[0]
+            if len(i) == 1:
+                i = i[0]
+                crossings.append(s[i] + (half - profile[i]) / (profile[i + 1] - profile[i])
+                                 * (s[i + 1] - s[i]))
+        offsets.append(float(np.mean(crossings)))
+    return offsets
+
+
 def test_render_of_rendered_sample_poses_puts_edges_where_the_reference_has_them(data_dir):
     """The marker poses and styles of tests/data/rendered-sample (rendered by an exact ray
-    caster): OpenCV's refined corners agree between the two renders, pooled over the four
-    images (per image, the reference's own noise moves the mean by ~0.05 px)."""
+    caster), over its four images: the 50 % crossings of every marker border edge sit on the
+    true edge in both renders (measured: mean offsets -0.002 px ours, -0.004 px reference),
+    and OpenCV's refined corners agree between the two renders (per image, the reference's
+    own noise moves their mean by ~0.05 px, so only the pooled mean is tight)."""
     sample = data_dir / "rendered-sample"
     camera = load_camera(sample / "camera.yaml")
-    paired, ours_error, ref_error = [], [], []
+    paired, ours_error, ref_error, ours_edges, ref_edges = [], [], [], [], []
     for entry in json.loads((sample / "gt.json").read_text())["images"]:
         T_cam_world = np.array(entry["T_cam_world"])
         T_world_cam = invert_transform(T_cam_world)
@@ -101,17 +128,26 @@ def test_render_of_rendered_sample_poses_puts_edges_where_the_reference_has_them
         effects = R.Effects(blur_sigma_px=style["blur"], noise_std=style["noise"],
                             black_level=style["black"], white_level=style["white"],
                             vignetting=style["vignette"], jpeg_quality=92)
-        ours = aruco_corners(R.render(R.Scene(planes=planes), camera, T_cam_world, effects,
-                                      np.random.default_rng(0)).image)
-        reference = aruco_corners(cv2.imread(str(sample / entry["file"])))
+        ours_image = R.render(R.Scene(planes=planes), camera, T_cam_world, effects,
+                              np.random.default_rng(0)).image
+        ref_image = cv2.imread(str(sample / entry["file"]))
+        ours, reference = aruco_corners(ours_image), aruco_corners(ref_image)
+        ours_gray = cv2.cvtColor(ours_image, cv2.COLOR_BGR2GRAY).astype(float)
+        ref_gray = cv2.cvtColor(ref_image, cv2.COLOR_BGR2GRAY).astype(float)
         ids = [m["id"] for m in entry["markers"]]
         assert set(ours) == set(reference) == set(ids)
         for m in entry["markers"]:
             paired.append(ours[m["id"]] - reference[m["id"]])
             ours_error.append(np.hypot(*(ours[m["id"]] - np.array(m["corners"])).T))
             ref_error.append(np.hypot(*(reference[m["id"]] - np.array(m["corners"])).T))
+            ours_edges += edge_offsets_px(ours_gray, m["corners"])
+            ref_edges += edge_offsets_px(ref_gray, m["corners"])
+    ours_edges, ref_edges = np.array(ours_edges), np.array(ref_edges)
+    assert len(ours_edges) == 128
+    assert abs(ours_edges.mean()) < 0.01 and abs(ref_edges.mean()) < 0.01
+    assert abs((ours_edges - ref_edges).mean()) < 0.01
+    assert np.median(np.abs(ours_edges - ref_edges)) < 0.03
     paired = np.concatenate(paired)
-    assert len(paired) == 128
     assert np.abs(paired.mean(axis=0)).max() < 0.03  # no offset between the renderers
     assert np.median(np.hypot(*paired.T)) < 0.2  # the rest is the two images' noise
     assert np.median(np.concatenate(ours_error)) == pytest.approx(
