@@ -146,7 +146,8 @@ class MarkerDetector:
         t2 = time.perf_counter()
         cells = self.dictionary.marker_size + 2
         # A coarse sub-pixel pass before matching: cells of 2 px read right only on good
-        # corners. The fine passes then run on the matched markers alone.
+        # corners. The fine passes then run on the matched markers alone, and all passes
+        # again where they fail (the coarse pass had failed too: contour corners far off).
         if p.subpixel and len(quads):
             quads, _, _ = refine_corners(gray, quads, cells, None, COARSE_PASSES)
         t3 = time.perf_counter()
@@ -154,7 +155,11 @@ class MarkerDetector:
         t4 = time.perf_counter()
         corners = np.stack([m.corners_px for m in matches]) if matches else np.zeros((0, 4, 2))
         if p.subpixel and len(corners):
-            corners, ideal, _ = refine_corners(gray, corners, cells, self.camera, FINE_PASSES)
+            refined, ideal, ok = refine_corners(gray, corners, cells, self.camera, FINE_PASSES)
+            if not ok.all():
+                retry, retry_ideal, _ = refine_corners(gray, corners[~ok], cells, self.camera)
+                refined[~ok], ideal[~ok] = retry, retry_ideal
+            corners = refined
         else:
             ideal = Undistorter(self.camera).undistort(corners)
         t5 = time.perf_counter()
