@@ -34,14 +34,16 @@ class Effects:
 
 
 @functools.lru_cache(maxsize=4)
-def _vignette(key: tuple, strength: float) -> np.ndarray:
-    """Radial falloff 1 - strength * (r / r_corner)^2 about the principal point (H, W)."""
+def _relative_radius2(key: tuple) -> np.ndarray:
+    """(r / r_corner)^2 about the principal point, (H, W) float32, cached per camera."""
     W, H, K = key[0], key[1], key[2]
     cx, cy = K[2], K[5]
     r2_max = max(cx**2, (W - 1 - cx) ** 2) + max(cy**2, (H - 1 - cy) ** 2)
     u = ((np.arange(W) - cx) ** 2)[None, :]
     v = ((np.arange(H) - cy) ** 2)[:, None]
-    return (1.0 - strength * (u + v) / r2_max).astype(np.float32)
+    r2 = ((u + v) / r2_max).astype(np.float32)
+    r2.setflags(write=False)
+    return r2
 
 
 @functools.lru_cache(maxsize=1)
@@ -54,7 +56,7 @@ def _normal_quantiles() -> np.ndarray:
 
 def gaussian_noise(rng: np.random.Generator, shape: tuple[int, ...]) -> np.ndarray:
     """Standard normal float32 noise by inverse-CDF lookup of 16-bit uniforms (5x faster
-    than rng.standard_normal on a 1080p frame; tails cut at 4.4 sigma)."""
+    than rng.standard_normal on a 1080p frame; tails cut at 4.3 sigma)."""
     return _normal_quantiles()[rng.integers(0, 65536, size=shape, dtype=np.uint16)]
 
 
@@ -68,7 +70,8 @@ def apply_effects(
     )
     image = radiance_bgr * gain
     if effects.vignetting:
-        image *= _vignette(camera_key(camera), float(effects.vignetting))[..., None]
+        falloff = 1.0 - np.float32(effects.vignetting) * _relative_radius2(camera_key(camera))
+        image *= falloff[..., None]
     if effects.blur_sigma_px > 0:
         image = cv2.GaussianBlur(image, (0, 0), effects.blur_sigma_px)
     span = float(effects.white_level - effects.black_level)

@@ -35,7 +35,9 @@ def centre_rays(key: tuple) -> np.ndarray:
         np.arange(-1, camera.width + 1, dtype=float), np.arange(-1, camera.height + 1, dtype=float)
     )
     xy = camera.undistort_to_normalized(np.column_stack([u.ravel(), v.ravel()]))
-    return xy.reshape(camera.height + 2, camera.width + 2, 2)
+    xy = xy.reshape(camera.height + 2, camera.width + 2, 2)
+    xy.setflags(write=False)  # cached and shared between renders
+    return xy
 
 
 def camera_key(camera: CameraModel) -> tuple:
@@ -61,7 +63,9 @@ def grid_rays(key: tuple, s: int) -> np.ndarray:
     centre = centre_rays(key).astype(np.float32)
     rows, cols = centre.shape[:2]
     grid = cv2.resize(centre, (cols * s, rows * s), interpolation=cv2.INTER_LINEAR)
-    return np.ascontiguousarray(grid[s:-s, s:-s])
+    grid = np.ascontiguousarray(grid[s:-s, s:-s])
+    grid.setflags(write=False)  # cached and shared between renders
+    return grid
 
 
 def local_rays(centre_map: np.ndarray, pixels_vu: np.ndarray, du: np.ndarray, dv: np.ndarray
