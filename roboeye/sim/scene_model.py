@@ -124,6 +124,12 @@ def make_table(
 
 @dataclass
 class Scene:
+    """Everything the camera can see. `table=None` leaves only the planes and prisms in
+    front of `background_bgr` (the colour of rays that hit nothing, also above the horizon).
+    `lighting.light_dir_world` is in the world frame: for views where the world is the
+    camera frame (calibration boards), light the boards from the camera's side, e.g.
+    (0.2, -0.3, -1.0)."""
+
     planes: list[TexturedPlane] = field(default_factory=list)
     prisms: list[Prism] = field(default_factory=list)
     table: Table | None = field(default_factory=make_table)
