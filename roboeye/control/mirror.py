@@ -79,7 +79,7 @@ class MirrorConfig:
     connect_timeout_s: float = 5.0
     reconnect_min_s: float = 0.05
     reconnect_max_s: float = 2.0
-    points_per_frame: int = MAX_POINTS_PER_DATA
+    points_per_frame: int = MAX_POINTS_PER_DATA  # at most; fewer on a noisy link
     first_seq: int | None = None  # None: random, so a new session rarely meets its old SEQs
 
 
@@ -214,6 +214,7 @@ class FirmwareMirror:
         self._status_count = 0
         self._done: dict[int, TrajDone] = {}
         self._last_poll = float("-inf")
+        self._chunk = self.config.points_per_frame
         self._motions = 0  # motions being waited for: heartbeats flow while > 0
         self._closed = False
 
@@ -630,6 +631,14 @@ class FirmwareMirror:
         """Each point written as is, one per `delta_t_ms`."""
         return await self._execute(TrajType.POINTWISE, points_servo_deg, delta_t_ms)
 
+    def _adapt_chunk(self, retransmitted: bool) -> None:
+        """Points per TRAJ_DATA, additive increase, multiplicative decrease: on a noisy link
+        a long frame is rarely intact, so after a retransmission the next frames get shorter."""
+        if retransmitted:
+            self._chunk = max(1, self._chunk // 2)
+        else:
+            self._chunk = min(self.config.points_per_frame, self._chunk + 1)
+
     def _next_traj_id(self) -> int:
         self._traj_id = self._traj_id % 0xFFFF + 1
         return self._traj_id
@@ -657,10 +666,13 @@ class FirmwareMirror:
         await self._command(
             MsgType.TRAJ_BEGIN, TrajBegin(traj_type, len(points), delta_t_ms, traj_id).encode()
         )
-        step = self.config.points_per_frame
-        for start in range(0, len(points), step):
-            chunk = TrajData(start, points[start : start + step])
+        start = 0
+        while start < len(points):
+            chunk = TrajData(start, points[start : start + self._chunk])
+            retransmits = self.stats.retransmits
             await self._command(MsgType.TRAJ_DATA, chunk.encode())
+            start += len(chunk.points)
+            self._adapt_chunk(self.stats.retransmits > retransmits)
         self._motions += 1
         try:
             duplicate = await self._start(traj_id, points_crc(points), epoch, what)
