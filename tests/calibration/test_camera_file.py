@@ -77,3 +77,14 @@ def test_projection_and_undistortion_invert_each_other() -> None:
     rays = camera.pixel_rays(pixels)
     expected = points / np.linalg.norm(points, axis=1, keepdims=True)
     assert np.allclose(rays, expected, atol=1e-9)
+
+
+@pytest.mark.parametrize("writer", [save_camera_ros, save_camera_opencv])
+def test_rational_polynomial_round_trip_is_exact(tmp_path: Path, writer) -> None:
+    dist = np.array([0.1, -0.2, 1e-3, -2e-4, 0.05, 0.011, -0.0123456789, 0.3])
+    K = np.array([[700.0123456789, 0, 641.3], [0, 701.987654321, 359.9], [0, 0, 1]])
+    camera = CameraModel(1280, 720, K, dist, "rational_polynomial", "wide")
+    writer(tmp_path / "c.yaml", camera)
+    back = load_camera(tmp_path / "c.yaml")
+    assert back.distortion_model == "rational_polynomial"
+    assert np.array_equal(back.dist, dist) and np.array_equal(back.K, camera.K)
