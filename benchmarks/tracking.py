@@ -34,6 +34,7 @@ from roboeye.geometry import (
     project_to_so3,
     rot_x,
     rot_y,
+    rotation_angle_between,
     rvec_to_matrix,
 )
 from roboeye.sim import render as R
@@ -134,9 +135,17 @@ def moving(n_frames: int, sigma_px: float, rng: np.random.Generator) -> dict[str
     }
 
 
-def _corrupt(d, kind: str, rng: np.random.Generator):
-    if kind == "flip":  # the detector picked the wrong planar solution
+def _angle_to(rvec: np.ndarray, R_true: np.ndarray) -> float:
+    return rotation_angle_between(rvec_to_matrix(rvec), R_true)
+
+
+def _corrupt(d, kind: str, R_true: np.ndarray, rng: np.random.Generator):
+    """A flip: the wrong planar solution as the primary (the right one as the alternative);
+    a jump: the position moved 5 cm in a random direction, no alternative."""
+    if kind == "flip":
         r, t, e = d.alternative
+        if _angle_to(d.rvec, R_true) > _angle_to(r, R_true):
+            return d  # IPPE already put the wrong solution first
         return replace(
             d,
             rvec=r,
@@ -149,26 +158,47 @@ def _corrupt(d, kind: str, rng: np.random.Generator):
     return replace(d, tvec=d.tvec + jump, alternative=None)
 
 
+def _accepted_wrong_solution(d, outcome: Outcome, R_true: np.ndarray) -> bool:
+    """Whether the track took the planar solution farther from the truth."""
+    if d.alternative is None or outcome not in (Outcome.PRIMARY, Outcome.ALTERNATIVE):
+        return False
+    primary_wrong = _angle_to(d.rvec, R_true) > _angle_to(d.alternative[0], R_true)
+    return primary_wrong == (outcome is Outcome.PRIMARY)
+
+
 def outliers(n_frames: int, sigma_px: float, rng: np.random.Generator) -> dict[str, float]:
-    """Static then moving marker; 5 % of frames (after warm-up) are flips or 5 cm jumps."""
+    """Static then moving marker; 5 % of frames (after warm-up) are flips or 5 cm jumps.
+
+    Passed: an injected frame whose corrupted solution the track accepted. Natural flips
+    (IPPE itself ranking the wrong solution first, common at high noise) are counted too.
+    """
     tracker, clean = _tracker(), _tracker()
     times = frame_times(rng, n_frames)
     bad = set(
         rng.choice(np.flatnonzero(times >= WARMUP_S), int(0.05 * n_frames), replace=False).tolist()
     )
-    passed = flips = jumps = 0
+    passed = flips = jumps = natural = natural_taken = 0
     deviation = []
     for i, t in enumerate(times):
         x = -0.1 + SPEED_M_S * max(0.0, t - times[-1] / 2)
-        d = simulate_marker_detection(CAMERA, _marker_pose(x), LENGTH_M, sigma_px, rng, 3)
+        T_true = _marker_pose(x)
+        d = simulate_marker_detection(CAMERA, T_true, LENGTH_M, sigma_px, rng, 3)
         reference = clean.update_detections(float(t), [d])[0]
+        kind = None
         if i in bad:
             kind = "flip" if i % 2 and d.alternative is not None else "jump"
             flips, jumps = flips + (kind == "flip"), jumps + (kind == "jump")
-            d = _corrupt(d, kind, rng)
+            d = _corrupt(d, kind, T_true[:3, :3], rng)
+        elif d.alternative is not None and _angle_to(d.rvec, T_true[:3, :3]) > _angle_to(
+            d.alternative[0], T_true[:3, :3]
+        ):
+            natural += 1
         snapshot = tracker.update_detections(float(t), [d])[0]
-        if i in bad and snapshot.outcome is Outcome.PRIMARY:
+        wrong = _accepted_wrong_solution(d, snapshot.outcome, T_true[:3, :3])
+        if (kind == "jump" and snapshot.outcome is Outcome.PRIMARY) or (kind == "flip" and wrong):
             passed += 1
+        elif kind is None and wrong:
+            natural_taken += 1
         deviation.append(
             np.linalg.norm(snapshot.T_frame_object[:3, 3] - reference.T_frame_object[:3, 3])
         )
@@ -177,6 +207,8 @@ def outliers(n_frames: int, sigma_px: float, rng: np.random.Generator) -> dict[s
         "flips": flips,
         "jumps": jumps,
         "passed": passed,
+        "natural_flips": natural,
+        "natural_flips_taken": natural_taken,
         "max_deviation_from_clean_mm": float(np.max(deviation)) * 1e3,
     }
 
@@ -223,8 +255,9 @@ def main() -> int:
         )
         print(
             f"  {2 * n} frames with {o['injected']} corrupted ({o['flips']} flips, "
-            f"{o['jumps']} 5 cm jumps): {o['passed']} passed; max deviation from the clean "
-            f"run {o['max_deviation_from_clean_mm']:.3f} mm"
+            f"{o['jumps']} 5 cm jumps): {o['passed']} passed; natural flips by IPPE "
+            f"{o['natural_flips']}, taken {o['natural_flips_taken']}; max deviation from the "
+            f"clean run {o['max_deviation_from_clean_mm']:.3f} mm"
         )
     print(f"time {time.perf_counter() - start:.1f} s")
     print(
