@@ -8,9 +8,11 @@ pty, in process, and on virtual time. It records every trajectory it starts exec
 Choices where PROTOCOL.md is silent (the real firmware may differ; tests accept both):
 - HOME runs as a keypoint move in state KEYPOINTS_TRAJECTORY (so the watchdog covers it),
   then READY; it sends no TRAJ_DONE.
-- As the firmware does: a CRC error is NAKed with the SEQ found in the bad frame, a LEN
-  above 64 with SEQ 0; every NAK sets `last_error`; a NAK BAD_TYPE is not stored in the
-  deduplication memory, other NAKs are, like ACKs.
+- As the firmware does (PROTOCOL.md "Firmware behaviour in detail"): a CRC error is NAKed
+  with the SEQ found in the bad frame, a LEN above 64 with SEQ 0 (neither stored nor setting
+  `last_error`); checks in the firmware's order; command NAKs set `last_error`, which is
+  never cleared; a command's reply goes before the events it causes; a pose is written,
+  then held one step.
 - ESTOP in END keeps END (it already holds); an aborted trajectory still becomes
   `last_done_traj_id` and gets a TRAJ_DONE with the error as result.
 - At boot the servos are taken to be at the release pose.
@@ -47,7 +49,6 @@ from roboeye.control.frames import (
     TrajType,
     decode_payload,
     encode_frame,
-    is_deduplicated,
     is_realtime,
     points_crc,
 )
@@ -163,6 +164,7 @@ class FirmwareEmulator:
     # ------------------------------------------------------------------ lifecycle
     def _boot(self) -> None:
         self._decoder = FrameDecoder(clock=self._clock, on_error=self._framing_error)
+        self._deferred: list[bytes] | None = None
         self._event_seq = 0
         self._boot_time = self._clock()
         self._last_host_frame = self._boot_time
@@ -200,8 +202,12 @@ class FirmwareEmulator:
         return wire
 
     def _send_event(self, msg_type: int, payload: bytes) -> None:
-        self._send_frame(self._event_seq, msg_type, payload)
+        wire = encode_frame(self._event_seq, msg_type, payload)
         self._event_seq = (self._event_seq + 1) & 0xFF
+        if self._deferred is not None:
+            self._deferred.append(wire)
+        else:
+            self._send_bytes(wire)
 
     def _set_state(self, state: State, error: int = ErrorCode.NONE) -> None:
         previous = self.state
@@ -238,35 +244,41 @@ class FirmwareEmulator:
             self._handle(frame)
 
     def _framing_error(self, error: int, seq: int) -> None:
-        self.last_error = ErrorCode(error)
+        """A hint to retransmit: not deduplicated, `last_error` untouched."""
         self._send_frame(seq, MsgType.NAK, Nak(error, self.state).encode())
 
     def _handle(self, frame: Frame) -> None:
-        if frame.msg_type not in HOST_TYPES:
-            self.last_error = ErrorCode.BAD_TYPE
-            self._send_frame(frame.seq, MsgType.NAK, Nak(ErrorCode.BAD_TYPE, self.state).encode())
-            return
-        try:
-            message = decode_payload(frame)
-        except PayloadError:
-            self.last_error = ErrorCode.BAD_LENGTH
-            self._reply(frame, MsgType.NAK, Nak(ErrorCode.BAD_LENGTH, self.state).encode())
-            return
         self._last_host_frame = self._clock()
+        self._deferred = []  # events a command causes follow its reply
+        try:
+            self._dispatch(frame)
+        finally:
+            deferred, self._deferred = self._deferred, None
+            for wire in deferred:
+                self._send_bytes(wire)
+
+    def _dispatch(self, frame: Frame) -> None:
+        """The firmware's order of checks: BAD_TYPE, deduplication, BAD_LENGTH, the rest."""
+        if frame.msg_type not in HOST_TYPES:
+            self._send_frame(frame.seq, *self._nak(ErrorCode.BAD_TYPE))
+            return
         if is_realtime(frame.msg_type):
-            self._handle_realtime(frame)
+            if frame.payload:
+                self._send_frame(frame.seq, *self._nak(ErrorCode.BAD_LENGTH))
+            else:
+                self._handle_realtime(frame)
             return
         if self._memory is not None and self._memory[:2] == (frame.seq, frame.msg_type):
             self._send_bytes(self._memory[2])
             return
-        msg_type, payload = self._command(frame.msg_type, message)
+        try:
+            message = decode_payload(frame)
+        except PayloadError:
+            msg_type, payload = self._nak(ErrorCode.BAD_LENGTH)
+        else:
+            msg_type, payload = self._command(frame.msg_type, message)
         wire = self._send_frame(frame.seq, msg_type, payload)
         self._memory = (frame.seq, frame.msg_type, wire)
-
-    def _reply(self, frame: Frame, msg_type: int, payload: bytes) -> None:
-        wire = self._send_frame(frame.seq, msg_type, payload)
-        if is_deduplicated(frame.msg_type):
-            self._memory = (frame.seq, frame.msg_type, wire)
 
     def _ack(self, flags: int = 0) -> tuple[int, bytes]:
         return MsgType.ACK, Ack(self.state, flags).encode()
@@ -320,7 +332,6 @@ class FirmwareEmulator:
             assert isinstance(message, TrajExec)
             return self._traj_exec(message)
         elif msg_type == MsgType.RELEASE:
-            self.last_error = ErrorCode.NONE
             self._set_state(State.RELEASE)
             self._start_motion(self._release())
         elif msg_type == MsgType.END:
@@ -338,11 +349,11 @@ class FirmwareEmulator:
 
     def _traj_begin(self, begin: TrajBegin) -> tuple[int, bytes]:
         cfg = self.config
-        if begin.traj_type not in (TrajType.POINTWISE, TrajType.KEYPOINTS) or begin.traj_id == 0:
+        if begin.traj_type not in (TrajType.POINTWISE, TrajType.KEYPOINTS) or begin.n_points == 0:
             return self._nak(ErrorCode.BAD_PAYLOAD)
         if begin.n_points > cfg.max_points:
             return self._nak(ErrorCode.CAPACITY)
-        if begin.n_points == 0 or not cfg.min_delta_t_ms <= begin.delta_t_ms <= cfg.max_delta_t_ms:
+        if not cfg.min_delta_t_ms <= begin.delta_t_ms <= cfg.max_delta_t_ms or not begin.traj_id:
             return self._nak(ErrorCode.BAD_PAYLOAD)
         self._load = _Load(begin, [None] * begin.n_points)
         self._set_state(State.LOAD_TRAJECTORY)
@@ -406,11 +417,12 @@ class FirmwareEmulator:
             await asyncio.sleep(min(left, 0.05))
 
     async def _steps(self, steps: Iterable[Joints], delta_t_ms: int) -> bool:
+        """Each pose written, then held for a full step (so the last one is, before the end)."""
         for joints in steps:
-            if not await self._wait(delta_t_ms / 1000):
-                return False
             self._write_joints(joints)
             self.progress += 1
+            if not await self._wait(delta_t_ms / 1000):
+                return False
         return True
 
     async def _initialize(self) -> None:
