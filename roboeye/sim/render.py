@@ -96,9 +96,9 @@ class RenderedImage:
     labels: np.ndarray
 
 
-
 def _casters(scene: Scene, camera: CameraModel, T_cam_world: np.ndarray, radius_max2: float
              ) -> list[Caster]:
+    """One caster per surface, labelled as RenderedImage.labels says, with its pixel box."""
     casters: list[Caster] = []
     label = 1
     for prism in scene.prisms:
@@ -280,7 +280,7 @@ def render(
         depth = np.full((H, W), np.inf)
         labels = np.full((H, W), -1, np.int32)
     casters = _casters(scene, camera, T_cam_world, radius_max2)
-    colour = base.copy()
+    colour = base  # a fresh array: the surfaces are drawn into it
     _centre_pass(casters, centre_map, depth, labels, colour)
     if casters:
         pixels_vu = np.argwhere(_edge_pixels(labels, colour, casters))
