@@ -156,10 +156,13 @@ class MarkerDetector:
         corners = np.stack([m.corners_px for m in matches]) if matches else np.zeros((0, 4, 2))
         if p.subpixel and len(corners):
             refined, ideal, ok = refine_corners(gray, corners, cells, self.camera, FINE_PASSES)
-            if not ok.all():
-                retry, retry_ideal, _ = refine_corners(gray, corners[~ok], cells, self.camera)
-                refined[~ok], ideal[~ok] = retry, retry_ideal
-            corners = refined
+            failed = ~ok
+            if failed.any():
+                retry = refine_corners(gray, corners[failed], cells, self.camera)
+                refined[failed], ideal[failed], ok[failed] = retry
+            # A marker whose four border edges cannot be fitted was read through a wrong quad.
+            corners, ideal = refined[ok], ideal[ok]
+            matches = [m for m, keep in zip(matches, ok, strict=True) if keep]
         else:
             ideal = Undistorter(self.camera).undistort(corners)
         t5 = time.perf_counter()

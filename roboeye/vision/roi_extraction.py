@@ -104,10 +104,12 @@ def max_boundary_points(params: RoboEyeParams, shape: tuple[int, int]) -> int:
     return int(8 * params.roi_side_th_high * np.hypot(*shape)) + 8
 
 
-def canny_edges(gray_search: NDArray[np.uint8], params: RoboEyeParams) -> NDArray[np.uint8]:
+def canny_edges(
+    gray_search: NDArray[np.uint8], params: RoboEyeParams, scale: int = 1
+) -> NDArray[np.uint8]:
     """Canny with thresholds relative to the largest gradient magnitude (Matlab's `edge`),
-    after a Gaussian of sigma sqrt(2) (Matlab's default)."""
-    smooth = cv2.GaussianBlur(gray_search, (0, 0), np.sqrt(2.0))
+    after a Gaussian of sigma sqrt(2) full-resolution pixels (Matlab's default)."""
+    smooth = cv2.GaussianBlur(gray_search, (0, 0), np.sqrt(2.0) / scale)
     dx = cv2.Sobel(smooth, cv2.CV_16S, 1, 0)
     dy = cv2.Sobel(smooth, cv2.CV_16S, 0, 1)
     magnitude = cv2.magnitude(dx.astype(np.float32), dy.astype(np.float32))
@@ -120,7 +122,7 @@ def extract_canny_dfs(
 ) -> list[NDArray[np.float64]]:
     """Pixel sets (N, 2), unordered, of the 8-connected edge components that are big enough
     and whose bounding box could hold a marker."""
-    edges = canny_edges(gray_search, params)
+    edges = canny_edges(gray_search, params, scale)
     _, labels, stats, _ = cv2.connectedComponentsWithStats(edges, connectivity=8)
     min_points = max(8, params.roi_size_th // scale)
     diag = float(np.hypot(*gray_search.shape))

@@ -132,12 +132,14 @@ def refine_corners(
     with one pass per half window in `passes` (in cells).
 
     Returns the corners in distorted pixels, in ideal (undistorted) pixels, and which markers
-    were refined (the others keep their input corners).
+    were refined (the others keep their input corners). A pass that fails for a marker (an
+    edge not found, say a dark neighbour where its white margin should be) leaves that
+    marker's corners as the previous pass left them.
     """
     lens = Undistorter(camera)
     corners_px = np.asarray(corners_px, dtype=np.float64).reshape(-1, 4, 2)
     ideal = lens.undistort(corners_px)
-    ok = np.ones(len(ideal), dtype=bool)
+    ok = np.zeros(len(ideal), dtype=bool)
     if len(ideal) == 0:
         return corners_px, ideal, ok
     for window in passes:
@@ -149,6 +151,6 @@ def refine_corners(
         good = enough.all(axis=1) & np.isfinite(new).all(axis=(1, 2))
         good &= moved < window * side / cells + 1.0
         ideal = np.where(good[:, None, None], new, ideal)
-        ok &= good
+        ok |= good
     refined = np.where(ok[:, None, None], lens.distort(ideal), corners_px)
     return refined, ideal, ok
