@@ -126,3 +126,25 @@ def test_print_on_a_block_top_wins_over_the_coplanar_face(camera):
     assert out.image[int(v), int(u)].min() > 200
     u, v = np.rint(R.project_world_points(camera, T_CAM_WORLD_DOWN, [[0.0215, 0.0, 0.03]])[0])
     assert out.labels[int(v), int(u)] == 1  # the block's rim around the print
+
+
+def test_horizon_view_shows_sky_above_and_objects_behind_the_camera_are_ignored(camera):
+    from roboeye.sim.scenes import look_at
+
+    T_cam_world = look_at([0.0, -0.5, 0.1], [0.0, 1.0, 0.1])  # level camera 0.1 m up
+    behind = R.box_prism((0.05, 0.05, 0.05), make_transform(np.eye(3), [0.0, -0.7, 0.0]),
+                         (0, 0, 255))
+    ahead = R.box_prism((0.05, 0.05, 0.05), make_transform(np.eye(3), [0.0, 0.0, 0.0]),
+                        (255, 0, 0))
+    scene = R.Scene(prisms=[behind, ahead], background_bgr=(250, 200, 150),
+                    lighting=R.Lighting(ambient=1.0))
+    out = R.render(scene, camera, T_cam_world)
+    horizon_v = camera.K[1, 2]
+    assert np.all(out.labels[: int(horizon_v) - 2] != 0)  # no table above the horizon
+    assert np.all(np.isinf(out.depth_m[:5]))
+    assert out.image[2, 5].tolist() == [250, 200, 150]
+    assert np.all(out.labels[int(horizon_v) + 3 :] >= 0)  # table (or the block) below
+    assert not np.any(out.labels == 1)  # the block behind the camera
+    u, v = np.rint(R.project_world_points(camera, T_cam_world, [[0, -0.025, 0.02]])[0])
+    assert out.labels[int(v), int(u)] == 2
+    assert out.depth_m[int(v), int(u)] == pytest.approx(0.475, abs=1e-9)
