@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 import pytest
 
@@ -148,3 +149,16 @@ def test_horizon_view_shows_sky_above_and_objects_behind_the_camera_are_ignored(
     u, v = np.rint(R.project_world_points(camera, T_cam_world, [[0, -0.025, 0.02]])[0])
     assert out.labels[int(v), int(u)] == 2
     assert out.depth_m[int(v), int(u)] == pytest.approx(0.475, abs=1e-9)
+
+
+def test_a_print_seen_from_behind_is_blank_paper(camera):
+    from roboeye.geometry import rot_x
+
+    face_down = make_transform(rot_x(np.pi), [0.0, 0.0, 0.01])
+    plane = R.marker_plane("DICT_4X4_50", 1, 0.06, face_down)
+    scene = R.Scene(planes=[plane], table=None, lighting=R.Lighting(ambient=1.0))
+    out = R.render(scene, camera, T_CAM_WORLD_DOWN)
+    inside = cv2.erode((out.labels == 1).astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
+    values = out.image[inside]
+    assert len(values) > 1000
+    assert np.all(values == round(255 * 0.9))  # the paper's blank back, no bits
