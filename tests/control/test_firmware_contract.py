@@ -45,7 +45,7 @@ pytestmark = pytest.mark.firmware
 
 async def goto(mirror: FirmwareMirror, target: State) -> Status:
     """Walk the FSM to READY or NOP from wherever the last test left it."""
-    for _ in range(8):
+    for _ in range(40):  # a move left running (INITIALIZE: 6 s of soft start) is waited out
         status = await mirror.status()
         state = State(status.state)
         if state is target:
@@ -248,6 +248,21 @@ async def test_bad_type_and_length_are_naked(
         reply = await raw.reply(210, 3 * backend.slack)
         assert reply is not None and reply.msg_type == MsgType.NAK
         assert Nak.decode(reply.payload) == Nak(code, State.NOP)
+    finally:
+        await raw.close()
+
+
+async def test_reply_comes_before_the_state_event_it_causes(backend: Backend) -> None:
+    raw = await raw_at(backend, State.NOP)
+    try:
+        await raw.frame(215, MsgType.INITIALIZE)
+        first = await raw.wait_for(lambda f: True, 3 * backend.slack)
+        second = await raw.wait_for(lambda f: True, 3 * backend.slack)
+        assert first is not None and second is not None
+        assert (first.seq, first.msg_type) == (215, MsgType.ACK)
+        assert Ack.decode(first.payload) == Ack(State.INITIALIZE, 0)
+        assert second.msg_type == MsgType.STATE
+        assert StateEvent.decode(second.payload) == StateEvent(State.NOP, State.INITIALIZE, 0)
     finally:
         await raw.close()
 
