@@ -7,7 +7,9 @@ reset on about one host frame in 200 (heartbeats and polls included). After each
 caller recovers (release / initialize) and goes on with the next trajectory; failed ones are
 not retried. The emulator's own record of what it executed is the ground truth.
 
-Peer: the same run with a clean link (no faults), as a ratio of virtual time per trajectory.
+Peers, in the same run: the same trajectories over a clean link (ratio of virtual time per
+trajectory), and the original RoboEye byte protocol (its driver and emulator) over the same
+byte faults (ratio of confirmed trajectories, and what it executed wrongly).
 
     python benchmarks/link_faults.py [--quick] [--seed N]
 """
@@ -23,10 +25,12 @@ import time
 from collections import Counter
 from dataclasses import dataclass, field
 
+from roboeye.control.driver_legacy import LegacyRoboEyeDriver
 from roboeye.control.errors import ArmError
 from roboeye.control.frames import MOVING_STATES, State, TrajType
 from roboeye.control.mirror import FirmwareMirror, MirrorConfig
 from roboeye.sim.emulator import FirmwareConfig, FirmwareEmulator
+from roboeye.sim.emulator_legacy import LegacyConfig, LegacyRoboEyeEmulator
 from roboeye.sim.faults import ByteFaults, FirmwareFaults
 from roboeye.sim.harness import InProcessFirmware
 from roboeye.sim.virtual_time import run_virtual
@@ -106,43 +110,66 @@ async def ensure_ready(mirror: FirmwareMirror) -> None:
     raise RuntimeError("could not bring the emulated arm back to READY")
 
 
-async def run(n: int, seed: int, faulty: bool) -> Outcome:
+def make_trajectories(n: int, seed: int, config: FirmwareConfig) -> list[Trajectory]:
     rng = random.Random(seed)
+    unique: dict[tuple, Trajectory] = {}
+    while len(unique) < n:
+        trajectory = random_trajectory(rng, config)
+        unique.setdefault(trajectory.key, trajectory)
+    return list(unique.values())
+
+
+def score(
+    outcome: Outcome,
+    trajectories: list[Trajectory],
+    executed: list[tuple],
+    completed: list[tuple],
+    confirmed: list[tuple],
+) -> None:
+    """Compare what the caller was told with what the emulator logged."""
+    sent = {t.key for t in trajectories}
+    counts = Counter(executed)
+    outcome.executed_twice = sum(1 for count in counts.values() if count > 1)
+    outcome.executed_wrong = sum(count for key, count in counts.items() if key not in sent)
+    done = set(completed)
+    outcome.confirmed_not_executed = sum(1 for key in confirmed if key not in done)
+
+
+async def execute(driver, trajectory: Trajectory) -> None:
+    if trajectory.traj_type is TrajType.KEYPOINTS:
+        await driver.execute_keypoints(trajectory.points, trajectory.delta_t_ms)
+    else:
+        await driver.execute_pointwise(trajectory.points, trajectory.delta_t_ms)
+
+
+def link_faults(seed: int) -> ByteFaults:
+    return ByteFaults(corrupt_rate=CORRUPT_RATE, drop_rate=DROP_RATE, seed=seed)
+
+
+async def run(trajectories: list[Trajectory], seed: int, faulty: bool) -> Outcome:
     config = FirmwareConfig()
     faults = FirmwareFaults(reset_rate=RESET_RATE if faulty else 0.0, seed=seed + 1)
-
-    def link_faults(offset: int) -> ByteFaults | None:
-        if not faulty:
-            return None
-        return ByteFaults(corrupt_rate=CORRUPT_RATE, drop_rate=DROP_RATE, seed=seed + offset)
-
     firmware = InProcessFirmware(
-        lambda send: FirmwareEmulator(send, config, faults), link_faults(2), link_faults(3)
+        lambda send: FirmwareEmulator(send, config, faults),
+        link_faults(seed + 2) if faulty else None,
+        link_faults(seed + 3) if faulty else None,
     )
     emulator: FirmwareEmulator = firmware.emulator  # type: ignore[assignment]
     mirror = FirmwareMirror(firmware.factory, MirrorConfig(first_seq=1))
     loop = asyncio.get_running_loop()
     outcome = Outcome()
-    sent: dict[tuple, int] = {}
-    confirmed_keys: list[tuple] = []
+    confirmed: list[tuple] = []
     wall_start = time.perf_counter()
     await mirror.connect()
     await ensure_ready(mirror)
     recovered_resets = len(emulator.reset_times)
     start = loop.time()
-    for i in range(n):
-        trajectory = random_trajectory(rng, config)
-        while trajectory.key in sent:
-            trajectory = random_trajectory(rng, config)
-        sent[trajectory.key] = i
+    for trajectory in trajectories:
         outcome.trajectories += 1
         try:
-            if trajectory.traj_type is TrajType.KEYPOINTS:
-                await mirror.execute_keypoints(trajectory.points, trajectory.delta_t_ms)
-            else:
-                await mirror.execute_pointwise(trajectory.points, trajectory.delta_t_ms)
+            await execute(mirror, trajectory)
             outcome.confirmed += 1
-            confirmed_keys.append(trajectory.key)
+            confirmed.append(trajectory.key)
         except ArmError as error:
             outcome.reported_failed += 1
             outcome.failures[type(error).__name__] += 1
@@ -157,15 +184,67 @@ async def run(n: int, seed: int, faulty: bool) -> Outcome:
     await mirror.close()
     firmware.close()
 
-    executed = Counter(
-        (e.traj_type, e.points, e.delta_t_ms) for e in emulator.executions
+    def key(e) -> tuple:
+        return (e.traj_type, e.points, e.delta_t_ms)
+
+    score(
+        outcome,
+        trajectories,
+        [key(e) for e in emulator.executions],
+        [key(e) for e in emulator.executions if e.result == 0],
+        confirmed,
     )
-    outcome.executed_twice = sum(1 for count in executed.values() if count > 1)
-    outcome.executed_wrong = sum(count for key, count in executed.items() if key not in sent)
-    completed = Counter(
-        (e.traj_type, e.points, e.delta_t_ms) for e in emulator.executions if e.result == 0
+    return outcome
+
+
+async def run_legacy(trajectories: list[Trajectory], seed: int) -> Outcome:
+    """The peer: the original RoboEye byte protocol over the same byte faults (no resets
+    injected: its failures already need one). Recovery is what its host can do: reopen the
+    port, which reboots the Uno, and initialize again."""
+    config = LegacyConfig(initialize_s=1.0)  # as our emulator's soft start
+    firmware = InProcessFirmware(
+        lambda send: LegacyRoboEyeEmulator(send, config),
+        link_faults(seed + 2),
+        link_faults(seed + 3),
+        reset_on_open=True,
     )
-    outcome.confirmed_not_executed = sum(1 for key in confirmed_keys if not completed[key])
+    emulator: LegacyRoboEyeEmulator = firmware.emulator  # type: ignore[assignment]
+    driver = LegacyRoboEyeDriver(firmware.factory)
+    loop = asyncio.get_running_loop()
+    outcome = Outcome()
+    confirmed: list[tuple] = []
+
+    async def recover() -> None:
+        for _ in range(50):
+            try:
+                await driver.close()
+                await driver.connect()
+                await driver.initialize()
+                return
+            except ArmError:
+                continue
+        raise RuntimeError("could not bring the legacy emulated arm back to READY")
+
+    wall_start = time.perf_counter()
+    await recover()
+    start = loop.time()
+    for trajectory in trajectories:
+        outcome.trajectories += 1
+        try:
+            await execute(driver, trajectory)
+            outcome.confirmed += 1
+            confirmed.append(trajectory.key)
+        except ArmError as error:
+            outcome.reported_failed += 1
+            outcome.failures[type(error).__name__] += 1
+            await recover()
+            outcome.resets += 1
+    outcome.virtual_s = loop.time() - start
+    outcome.wall_s = time.perf_counter() - wall_start
+    await driver.close()
+    firmware.close()
+    executed = [(kind, points, delta_t) for kind, delta_t, points in emulator.executions]
+    score(outcome, trajectories, executed, executed, confirmed)
     return outcome
 
 
@@ -182,17 +261,21 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=1)
     args = parser.parse_args()
     n = 100 if args.quick else 1000
-    faulty = run_virtual(run(n, args.seed, faulty=True))
-    clean = run_virtual(run(n, args.seed, faulty=False))
+    trajectories = make_trajectories(n, args.seed, FirmwareConfig())
+    faulty = run_virtual(run(trajectories, args.seed, faulty=True))
+    clean = run_virtual(run(trajectories, args.seed, faulty=False))
+    legacy = run_virtual(run_legacy(trajectories, args.seed))
     median = statistics.median(faulty.recovery_ms) if faulty.recovery_ms else None
     p95 = percentile(faulty.recovery_ms, 95)
     print(f"{'link':<8}{'traj':>6}{'confirmed':>11}{'failed':>8}{'twice':>7}{'wrong':>7}"
           f"{'resets':>8}{'retx':>7}{'virtual s':>11}{'wall s':>8}")
-    for name, o in (("faulty", faulty), ("clean", clean)):
+    for name, o in (("faulty", faulty), ("clean", clean), ("legacy", legacy)):
         print(f"{name:<8}{o.trajectories:>6}{o.confirmed:>11}{o.reported_failed:>8}"
               f"{o.executed_twice:>7}{o.executed_wrong:>7}{o.resets:>8}{o.retransmits:>7}"
               f"{o.virtual_s:>11.1f}{o.wall_s:>8.2f}")
-    print(f"failures by kind: {dict(faulty.failures)}")
+    print(f"failures by kind: {dict(faulty.failures)}; legacy: {dict(legacy.failures)}")
+    print("legacy = the original RoboEye byte protocol, same byte faults, no injected resets"
+          " ('resets' counts its recoveries by reopening the port)")
     if median is not None:
         print(f"recovery after a reset: median {median:.0f} ms, p95 {p95:.0f} ms"
               f" over {len(faulty.recovery_ms)} resets (virtual time)")
@@ -213,6 +296,12 @@ def main() -> None:
         "virtual_s": round(faulty.virtual_s, 1),
         "wall_s": round(faulty.wall_s, 2),
         "clean_confirmed": clean.confirmed,
+        "legacy_confirmed": legacy.confirmed,
+        "legacy_reported_failed": legacy.reported_failed,
+        "legacy_executed_twice": legacy.executed_twice,
+        "legacy_executed_wrong": legacy.executed_wrong,
+        "legacy_confirmed_not_executed": legacy.confirmed_not_executed,
+        "confirmed_ratio_ours_vs_legacy": round(faulty.confirmed / max(legacy.confirmed, 1), 3),
         "time_per_trajectory_ratio_faulty_vs_clean": round(ratio, 3),
     }))
 
