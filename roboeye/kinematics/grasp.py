@@ -87,9 +87,8 @@ def _align_roll(profile: RobotProfile, q: Array, tool_offset_m: float, yaw_rad: 
     psi = math.atan2(tip[1], tip[0])
     facing = math.cos(q[0] + arm.offsets[0] - psi) >= 0
     q5 = roll if facing else roll + math.pi
-    # Any turn by the symmetry is equivalent: take the smallest one within the limits.
-    k = np.arange(-8, 9)
-    options = q5 + k * symmetry_rad
+    # The jaws look the same after a half turn: take the smallest such roll within the limits.
+    options = q5 + np.arange(-2, 3) * math.pi
     lo, hi = profile.joints[4].limits_rad
     options = options[(options >= lo - 1e-9) & (options <= hi + 1e-9)]
     if not len(options):

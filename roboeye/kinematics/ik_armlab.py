@@ -2,10 +2,11 @@
 
 Inputs are the position, the wrist angle psi (the approach axis's angle below the horizontal:
 psi = 90 deg grasps vertically, as Armlab always asks) and the block's yaw. The wrist roll
-comes from the block yaw reduced modulo 90 deg to [-45, 45) deg (Armlab's +-90 deg rule when
-the base passes +-45 deg). Armlab solved the planar part with fsolve and retried with slightly
-different targets; here it is closed form, and when psi is not reachable the nearest reachable
-pitch is used (searched outward in PSI_STEP steps) and the result says so.
+turns the jaws to the block's yaw with the smallest wrist turn, modulo the block's 90 deg
+symmetry (for a vertical grasp, Armlab's +-90 deg rule when the base passes +-45 deg).
+Armlab solved the planar part with fsolve and retried with slightly different targets; here
+it is closed form, and when psi is not reachable the nearest reachable pitch is used (searched
+outward in PSI_STEP steps) and the result says so.
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ Array = NDArray[np.float64]
 
 PSI_STEP_RAD = math.radians(1.0)
 BLOCK_SYMMETRY_RAD = math.pi / 2
+JAW_SYMMETRY_RAD = math.pi  # a parallel-jaw gripper looks the same after a half turn
 
 
 def armlab_batch(arm: pl.PlanarArm, positions_m: ArrayLike, psi_rad: ArrayLike,
@@ -40,7 +42,7 @@ def armlab_batch(arm: pl.PlanarArm, positions_m: ArrayLike, psi_rad: ArrayLike,
     pitch = np.broadcast_to(-np.asarray(psi_rad, dtype=float), (n,)).copy()
     yaw = np.broadcast_to(np.asarray(block_yaw_rad, dtype=float), (n,))
     roll = pl.roll_for_jaw_yaw(arm, P, pitch, yaw, BLOCK_SYMMETRY_RAD)
-    cand = pl.candidates_pitch_roll(arm, P, pitch, roll, BLOCK_SYMMETRY_RAD)
+    cand = pl.candidates_pitch_roll(arm, P, pitch, roll, JAW_SYMMETRY_RAD)
     q, found = pl.select(cand, "elbow_up")
     reason = pl.failure_reason(cand.reason)
     miss = np.flatnonzero(~found)
@@ -51,7 +53,7 @@ def armlab_batch(arm: pl.PlanarArm, positions_m: ArrayLike, psi_rad: ArrayLike,
         tried = pitch[miss, None] + offsets
         r = pl.roll_for_jaw_yaw(arm, P[miss, None, :], tried, yaw[miss, None],
                                 BLOCK_SYMMETRY_RAD)
-        alt = pl.candidates_pitch_roll(arm, P[miss, None, :], tried, r, BLOCK_SYMMETRY_RAD)
+        alt = pl.candidates_pitch_roll(arm, P[miss, None, :], tried, r, JAW_SYMMETRY_RAD)
         ok_any = alt.valid.any(axis=-1)
         first = np.argmax(ok_any, axis=1)
         rows = np.arange(len(miss))

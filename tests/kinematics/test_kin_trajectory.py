@@ -181,3 +181,17 @@ def test_pick_without_place_returns_home_holding_the_object() -> None:
 def test_unreachable_pick() -> None:
     with pytest.raises(UnreachableError, match="keypoint 'above object': target"):
         plan_pick_place(BRACCIO, [0.9, 0.0, 0.04], obj=OBJECTS["aruco-cube-40"])
+
+
+@pytest.mark.parametrize("yaw_deg", [0.0, 20.0, -65.0])
+def test_jaws_follow_the_object_yaw(yaw_deg: float) -> None:
+    rx200 = load_robot_profile("rx200")
+    plan = plan_pick_place(rx200, [0.22, 0.08, 0.038], obj=OBJECTS["block-large"],
+                           object_yaw_rad=math.radians(yaw_deg))
+    grasp = plan.keypoints[2]
+    assert grasp.keypoint.label == "object (open)"
+    T = fk(DHChain.from_profile(rx200), grasp.keypoint.joints_rad)
+    assert abs(T[2, 2]) > 0.3  # a steep approach, where the jaw yaw is well defined
+    jaw_yaw = math.degrees(math.atan2(T[1, 0], T[0, 0]))
+    off = (jaw_yaw - yaw_deg) % 90.0
+    assert min(off, 90.0 - off) < 1e-6
