@@ -3,9 +3,10 @@
 Frames come from roboeye.sim.scenes.random_marker_scene (8 DICT_4X4_50 markers of 30-50 mm at
 0.45-0.95 m, random tilt, some on blocks, marker-like distractors on the table) through
 random_effects (blur, noise, levels, vignetting, JPEG), plus marker-free frames from
-random_distractor_scene. Every frame goes through four detectors, interleaved: RoboEye with
+random_distractor_scene. Every frame goes through five detectors, interleaved: RoboEye with
 "adaptth-moore" and with "canny-dfs" extraction (geometric refinement, sub-pixel line fits),
-and OpenCV's ArucoDetector with its default (no) corner refinement and with SUBPIX (poses by
+RoboEye with exactly the paper's Table III parameters (adaptth-moore, no sub-pixel stage), and
+OpenCV's ArucoDetector with its default (no) corner refinement and with SUBPIX (poses by
 solvePnPGeneric IPPE_SQUARE). Times are the detector's own "total" (grey conversion to poses),
 the minimum of --repeats runs per frame, so that other load on a shared machine biases no
 method. Units: mm and ms where the paper has cm and s.
@@ -33,11 +34,13 @@ from roboeye.geometry import rotation_angle_between, rvec_to_matrix
 from roboeye.sim import scenes
 from roboeye.sim.render import render
 from roboeye.vision.detector import MarkerDetector
+from roboeye.vision.params import TABLE_III
 
 DICTIONARY = "DICT_4X4_50"
 METHODS: dict[str, dict] = {
     "adaptth-moore": {"method": "roboeye", "roi_extraction_method": "adaptth-moore"},
     "canny-dfs": {"method": "roboeye", "roi_extraction_method": "canny-dfs"},
+    "table-iii": {"method": "roboeye", **TABLE_III},
     "opencv-default": {"method": "opencv", "refinement": "none"},
     "opencv-subpix": {"method": "opencv", "refinement": "subpix"},
 }

@@ -57,8 +57,8 @@ class RoboEyeParams:
     #: Like OpenCV's errorCorrectionRate: at most this fraction of the dictionary's
     #: correction capacity is used (DICT_4X4_50 corrects 1 bit: here 0; tag36h11: 2 of 5).
     #: A random 4x4 pattern is within 1 bit of one of DICT_4X4_50's 200 rotated codes 5 % of
-    #: the time, so correcting it would report marker-like prints as markers.
-    roi_error_correction_rate: float = 0.6
+    #: the time, so correcting it would report marker-like prints as markers. None: no cap.
+    roi_error_correction_rate: float | None = 0.6
     roi_border_errors_max: float = 0.1  # fraction of border cells read white
     roi_min_contrast: float = 20.0  # grey levels between the two Otsu classes
     roi_mixed_cells_max: float = 0.1  # fraction of cells whose samples disagree (> 25 %)
@@ -84,6 +84,20 @@ class RoboEyeParams:
         if unknown:
             raise UserError(f"unknown detector parameter(s): {', '.join(sorted(unknown))}")
         return replace(cls(), **kwargs)
+
+
+#: RoboEye's Table III exactly, for comparison: `MarkerDetector(dictionary, **TABLE_III)`
+#: (the paper's thresholds, one adaptive-threshold window, Hamming distance 2 whatever the
+#: dictionary, no uniformity check and no sub-pixel corners).
+TABLE_III: dict[str, Any] = {
+    "roi_side_th_low": 1 / 100,
+    "roi_angle_th_low": 20.0,
+    "roi_angle_th_high": 160.0,
+    "adaptth_small_window_ratio": 0.0,
+    "roi_error_correction_rate": None,
+    "roi_mixed_cells_max": 1.0,
+    "subpixel": False,
+}
 
 
 def _check_choice(field_name: str, value: str, choices: tuple[str, ...]) -> None:

@@ -115,10 +115,10 @@ def match_rois(
         return []
     grids = grids[kept, 1:-1, 1:-1]
     ids, rotations, distances = dictionary.match(grids)
-    max_distance = min(
-        params.roi_hamming_th,
-        int(params.roi_error_correction_rate * dictionary.max_correction_bits),
-    )
+    max_distance = params.roi_hamming_th
+    if params.roi_error_correction_rate is not None:
+        capacity = int(params.roi_error_correction_rate * dictionary.max_correction_bits)
+        max_distance = min(max_distance, capacity)
     matches = []
     for q, marker_id, k, distance in zip(kept, ids, rotations, distances, strict=True):
         if distance <= max_distance:

@@ -132,3 +132,20 @@ def test_finer_patterns_are_not_read_as_markers() -> None:
     )
     grids, valid = read_cells(image, quad[None], 6, RoboEyeParams())
     assert valid[0] and np.array_equal(grids[0, 1:-1, 1:-1], d.bits[3])
+
+
+def test_table_iii_preset_runs_the_paper_pipeline(sample) -> None:
+    """The paper's own parameters find the sample's markers too, with contour corners only
+    (about a pixel off), which is what the sub-pixel stage is for."""
+    from roboeye.vision.detector import MarkerDetector
+    from roboeye.vision.params import TABLE_III
+
+    errors = []
+    for image in sample.images:
+        found = MarkerDetector(sample.dictionary, **TABLE_III).detect(image.gray).markers
+        assert sorted(m.marker_id for m in found) == sorted(image.markers)
+        for m in found:
+            errors += list(
+                np.linalg.norm(m.corners_px - image.markers[m.marker_id]["corners"], axis=1)
+            )
+    assert 0.5 < np.median(errors) < 3.0
