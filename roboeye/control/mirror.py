@@ -215,6 +215,7 @@ class FirmwareMirror:
         self._done: dict[int, TrajDone] = {}
         self._last_poll = float("-inf")
         self._chunk = self.config.points_per_frame
+        self._joints: Joints | None = None
         self._motions = 0  # motions being waited for: heartbeats flow while > 0
         self._closed = False
 
@@ -225,7 +226,8 @@ class FirmwareMirror:
 
     @property
     def joints(self) -> Joints | None:
-        return self.last_status.joints if self.last_status else None
+        """The last commanded servo degrees the firmware reported (STATUS or TRAJ_DONE)."""
+        return self._joints
 
     def subscribe(self, maxsize: int = 256) -> Subscription:
         return Subscription(self._subscribers, maxsize)
@@ -374,6 +376,7 @@ class FirmwareMirror:
             self._set_state(message.next, message.error)
         elif isinstance(message, TrajDone):
             self._done[message.traj_id] = message
+            self._joints = message.joints
             if message.result:
                 self.last_error = message.result
             self._publish(TrajectoryFinished(message.traj_id, message.result, message.joints))
@@ -394,6 +397,7 @@ class FirmwareMirror:
                 f"uptime went back from {previous.uptime_ms} to {status.uptime_ms} ms", None
             )
         self.last_status = status
+        self._joints = status.joints
         self._status_count += 1
         self.last_error = status.last_error
         self._set_state(status.state)
@@ -696,6 +700,7 @@ class FirmwareMirror:
             result = await self._until(outcome, timeout, epoch, what)
         finally:
             self._motions -= 1
+            self._done.pop(traj_id, None)
         if isinstance(result, MotionFailed):
             raise result
         assert isinstance(result, TrajDone)
