@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import shutil
 from pathlib import Path
 
@@ -240,3 +241,25 @@ def test_joint_offsets_written_into_the_profile(tmp_path: Path, braccio_rig, cap
     np.testing.assert_allclose(zero, 90.0 - np.degrees(offsets), atol=0.3)
     printed = capsys.readouterr().out
     assert "before" in printed and "after" in printed and str(profile_copy) in printed
+
+
+def test_live_capture_from_a_video_device_path(tmp_path: Path, capsys) -> None:
+    """--camera takes anything cv2.VideoCapture opens: a video file stands in for /dev/video0;
+    repeated frames (the board not moved) are not counted twice."""
+    _, _, images = rendered_views(CHECKERBOARD, 640, 360, 10)
+    video = tmp_path / "board.avi"
+    writer = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"MJPG"), 10, (640, 360))
+    assert writer.isOpened()
+    for image in images[:6]:
+        writer.write(image)
+        writer.write(image)
+    writer.release()
+    out = tmp_path / "c.yaml"
+    assert main(["calibrate", "intrinsics", *BOARD_ARGS, "--camera", str(video),
+                 "--views", "6", "-o", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert len(re.findall(r"^  live_\d\d ", printed, re.MULTILINE)) == 6
+    assert abs(load_camera(out).K[0, 0] / make_camera(640, 360).K[0, 0] - 1) < 0.03
+    assert main(["calibrate", "intrinsics", *BOARD_ARGS, "--camera", str(video),
+                 "--views", "7", "-o", str(tmp_path / "d.yaml")]) == 2
+    assert "gives no frames" in capsys.readouterr().err
