@@ -1,5 +1,5 @@
 """Every driver against its emulator over a real pseudo-terminal, opened through pyserial
-like a USB port; plus byte faults and unplug/replug on the pty."""
+like a USB port; plus byte faults and unplug/replug on the pty, and a socket:// URL."""
 
 from __future__ import annotations
 
@@ -159,3 +159,28 @@ async def test_legacy_driver_discards_a_corrupted_trajectory_echo() -> None:
         await driver.close()
         pty.close()
     assert pty.emulator.executions == []
+
+
+async def test_socket_url_reaches_an_emulator_over_tcp() -> None:
+    emulators: list[FirmwareEmulator] = []
+
+    async def serve(reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+        emulator = FirmwareEmulator(writer.write, FirmwareConfig(soft_start_s=0.05))
+        emulators.append(emulator)
+        while data := await reader.read(256):
+            emulator.receive(data)
+        emulator.close()
+
+    server = await asyncio.start_server(serve, "127.0.0.1", 0)
+    port = server.sockets[0].getsockname()[1]
+    driver = RoboEyeDriver(serial_factory(f"socket://127.0.0.1:{port}"))
+    try:
+        assert (await driver.connect()).state == "NOP"
+        await driver.initialize()
+        point = (100, 80, 100, 90, 90, 60)
+        assert (await driver.execute_keypoints([point], 10)).servo_deg == point
+    finally:
+        await driver.close()
+        server.close()
+        await server.wait_closed()
+    assert [e.points for e in emulators[0].executions] == [(point,)]
