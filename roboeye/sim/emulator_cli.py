@@ -35,6 +35,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--boot-s", type=float, default=2.0, help="visarm boot delay after a reset"
     )
     parser.add_argument("--link-dir", type=Path, help="directory for the stable port symlink")
+    parser.add_argument(
+        "--unplug-every-s", type=float, metavar="S",
+        help="pull the cable after random intervals of mean S seconds (the path stays)",
+    )
+    parser.add_argument("--unplug-for-s", type=float, default=1.0, metavar="S")
     parser.set_defaults(handler=_run)
 
 
@@ -68,6 +73,12 @@ async def _serve(args: argparse.Namespace) -> None:
         args.link_dir.mkdir(parents=True, exist_ok=True)
     pty = PtyFirmware(make_emulator_factory(args), to_firmware, to_host, link_dir=args.link_dir)
     print(pty.path, flush=True)
+    if args.unplug_every_s:
+        from roboeye.sim.faults import unplug_at_rate
+
+        chaos = asyncio.ensure_future(
+            unplug_at_rate(pty, args.unplug_every_s, args.unplug_for_s, seed=1)
+        )
     stop = asyncio.Event()
     loop = asyncio.get_running_loop()
     for signum in (signal.SIGINT, signal.SIGTERM):
@@ -75,6 +86,8 @@ async def _serve(args: argparse.Namespace) -> None:
     try:
         await stop.wait()
     finally:
+        if args.unplug_every_s:
+            chaos.cancel()
         pty.close()
 
 

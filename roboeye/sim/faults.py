@@ -4,7 +4,9 @@ Byte faults (`ByteFaults`) apply to one direction of the link: each byte may be 
 corrupted (XOR with a random non-zero value), duplicated or delayed (the stream stalls
 before it, order kept), at a rate, or at scripted byte indices. Firmware faults
 (`FirmwareFaults`) reset the emulated firmware at a rate per received command or at
-scripted command counts. Unplug/replug is an action of the link (`roboeye.sim.harness`).
+scripted command counts. Unplug/replug is an action of the link (`roboeye.sim.harness`,
+`roboeye.sim.pty_link`), driven at scripted moments (`unplug_at`) or at a rate
+(`unplug_at_rate`).
 
 A fault spec string for the command line: `drop=0.005,corrupt=0.01,dup=0,delay=0.001,
 delay_s=0.05,reset=0.005,seed=1`.
@@ -17,6 +19,7 @@ import random
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import Enum
+from typing import Protocol
 
 from roboeye.errors import UserError
 
@@ -183,3 +186,33 @@ def parse_fault_spec(spec: str) -> tuple[ByteFaults, ByteFaults, FirmwareFaults]
         ByteFaults(**byte_kwargs, seed=seed * 3 + 2),
         FirmwareFaults(reset_rate=reset_rate, seed=seed * 3 + 3),
     )
+
+
+class Pluggable(Protocol):
+    def unplug(self) -> None: ...
+
+    def replug(self) -> None: ...
+
+
+async def unplug_at(port: Pluggable, moments: list[tuple[float, float]]) -> None:
+    """Scripted: for each (at_s, down_s), counted from now, pull the cable for down_s."""
+    loop = asyncio.get_running_loop()
+    start = loop.time()
+    for at_s, down_s in sorted(moments):
+        await asyncio.sleep(max(0.0, start + at_s - loop.time()))
+        port.unplug()
+        await asyncio.sleep(down_s)
+        port.replug()
+
+
+async def unplug_at_rate(
+    port: Pluggable, mean_interval_s: float, down_s: float, seed: int | None = None
+) -> None:
+    """At a rate: unplug after exponentially distributed intervals (mean `mean_interval_s`),
+    for `down_s` each time, until cancelled."""
+    rng = random.Random(seed)
+    while True:
+        await asyncio.sleep(rng.expovariate(1.0 / mean_interval_s))
+        port.unplug()
+        await asyncio.sleep(down_s)
+        port.replug()

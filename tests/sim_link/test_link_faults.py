@@ -25,7 +25,7 @@ from roboeye.control.mirror import (
     StateChanged,
 )
 from roboeye.sim.emulator import FirmwareConfig, FirmwareEmulator
-from roboeye.sim.faults import ByteFault, ByteFaults
+from roboeye.sim.faults import ByteFault, ByteFaults, unplug_at, unplug_at_rate
 from roboeye.sim.harness import InProcessFirmware
 from roboeye.sim.virtual_time import run_virtual
 
@@ -290,3 +290,49 @@ def test_unplug_mid_trajectory_without_reset_is_confirmed_after_reconnect() -> N
 
     result, target = run_virtual(scenario())
     assert result.joints == target
+
+
+def test_cable_pulled_at_a_rate_and_at_scripted_moments() -> None:
+    async def scenario():
+        fw = harness(reset_on_replug=False)
+        mirror = await ready_mirror(fw)
+        chaos = asyncio.ensure_future(unplug_at_rate(fw, mean_interval_s=2.0, down_s=0.3, seed=4))
+        confirmed = failed = 0
+        for i in range(30):
+            try:
+                await mirror.execute_keypoints([(100 + i % 5, 85, 95, 90, 90, 50 + i)], 10)
+                confirmed += 1
+            except ArmError:
+                failed += 1
+                await asyncio.sleep(0.5)
+                await ensure_ready_again(mirror)
+        chaos.cancel()
+        await unplug_at(fw, [(0.1, 0.2), (1.0, 0.2)])
+        await asyncio.sleep(1.0)
+        status = await mirror.status()
+        await mirror.close()
+        return confirmed, failed, mirror.stats.reconnects, status, fw
+
+    confirmed, failed, reconnects, status, fw = run_virtual(scenario())
+    assert confirmed + failed == 30 and confirmed > 0
+    assert reconnects >= 3
+    assert status.state == State.READY
+    executed = [e.points[0][-1] for e in fw.emulator.executions]
+    assert len(executed) == len(set(executed))  # none twice
+
+
+async def ensure_ready_again(mirror: FirmwareMirror) -> None:
+    for _ in range(20):
+        try:
+            status = await mirror.status()
+        except ArmError:
+            await asyncio.sleep(0.3)
+            continue
+        if status.state == State.READY:
+            return
+        if status.state == State.ERROR_STATE:
+            await mirror.release()
+        elif status.state == State.NOP:
+            await mirror.initialize()
+        else:
+            await asyncio.sleep(0.3)
