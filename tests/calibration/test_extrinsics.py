@@ -16,9 +16,16 @@ from roboeye.calibration.patterns import detect_markers, to_gray
 from roboeye.calibration.synthetic import look_at
 from roboeye.errors import CalibrationFileError, UserError
 from roboeye.geometry import invert_transform, make_transform, rotation_angle_between
-from roboeye.sim.render import Effects, Scene, checkerboard_plane, marker_plane, render
+from roboeye.sim.render import (
+    Effects,
+    Scene,
+    charuco_plane,
+    checkerboard_plane,
+    marker_plane,
+    render,
+)
 
-from .rendered import CHECKERBOARD, make_camera
+from .rendered import CHARUCO, CHECKERBOARD, make_camera
 
 LAYOUT = """
 dictionary = "DICT_4X4_50"
@@ -111,3 +118,20 @@ def test_bad_layouts_are_named(tmp_path: Path, text: str, expected: str) -> None
 def test_pnp_needs_four_points() -> None:
     with pytest.raises(UserError, match="at least 4 points"):
         solve_pnp_refined(make_camera(640, 360), np.zeros((3, 3)), np.zeros((3, 2)))
+
+
+def test_charuco_board_frame_is_its_bottom_left_corner_face_up() -> None:
+    camera = make_camera(960, 540)
+    pattern = CHARUCO
+    width, height = pattern.squares_x * pattern.square_m, pattern.squares_y * pattern.square_m
+    # World = the board frame of `patterns`: the plane's centre sits at (w/2, h/2, 0).
+    T_world_plane = make_transform(np.eye(3), [width / 2, height / 2, 0.0])
+    scene = Scene(planes=[charuco_plane(pattern.squares_x, pattern.squares_y, pattern.square_m,
+                                        pattern.marker_m, pattern.dictionary, T_world_plane)])
+    T_cam_world = look_at([0.05, -0.35, 0.45], [0.14, 0.1, 0.0])
+    image = render(scene, camera, T_cam_world, Effects(noise_std=1.0, blur_sigma_px=0.6)).image
+    view = pattern.detect(to_gray(image))
+    assert len(view.object_points_m) == (pattern.squares_x - 1) * (pattern.squares_y - 1)
+    result = solve_pnp_refined(camera, view.object_points_m, view.image_points_px)
+    moved_mm, turned_deg = _errors(result.T_cam_world, T_cam_world)
+    assert moved_mm < 1.0 and turned_deg < 0.1
