@@ -6,7 +6,9 @@
    (method roboeye). Jitter = spread about the mean over the frames after a 1 s warm-up:
    position as sqrt(trace of the covariance), orientation as the RMS angle to the mean
    rotation. The ratios raw / filtered are the figures.
-2. Moving at 0.2 m/s and 3. flips and 5 cm outliers in 5 % of frames: simulated detections
+2. Moving at 0.2 m/s (passes of 3 s across the view, each a new track) and 3. flips and
+   5 cm outliers in 5 % of frames of a marker moved like an arm moves it (still spells,
+   starts and stops, within the view): simulated detections
    (true corners + Gaussian pixel noise, then the same IPPE solve as the OpenCV backend),
    with the corner noise measured on the rendered frames of part 1, and again with 0.3 px
    (about what OpenCV's detector gives on webcam-like frames), at 30 fps with +-20 % jitter
@@ -50,6 +52,7 @@ LENGTH_M = 0.04
 DISTANCE_M = 0.7
 FPS = 30.0
 WARMUP_S = 1.0
+PASS_S = 3.0
 SPEED_M_S = 0.2
 CAMERA = CameraModel(1280, 720, [[900, 0, 639.5], [0, 900, 359.5], [0, 0, 1]])
 EFFECTS = R.Effects(noise_std=3.0, blur_sigma_px=0.8, jpeg_quality=90)
@@ -117,22 +120,44 @@ def _marker_pose(x_m: float) -> np.ndarray:
     return make_transform(rot_x(np.pi + 0.44) @ rot_y(0.1), [x_m, 0.02, DISTANCE_M])
 
 
-def moving(n_frames: int, sigma_px: float, rng: np.random.Generator) -> dict[str, float]:
-    tracker = _tracker()
-    times = frame_times(rng, n_frames)
+def moving(n_passes: int, sigma_px: float, rng: np.random.Generator) -> dict[str, float]:
+    """Passes across the view at SPEED_M_S (3 s each, 0.6 m, a fresh track each time, in a
+    random direction in the marker's plane); the lag is measured after each pass's warm-up."""
     along = []
-    for t in times:
-        x = -0.2 + SPEED_M_S * t
-        d = simulate_marker_detection(CAMERA, _marker_pose(x), LENGTH_M, sigma_px, rng, 3)
-        snapshot = tracker.update_detections(float(t), [d])[0]
-        if t >= WARMUP_S:
-            along.append(snapshot.T_frame_object[0, 3] - x)
-    frame_motion = SPEED_M_S * float(np.mean(np.diff(times)))
+    intervals = []
+    for _ in range(n_passes):
+        tracker = _tracker()
+        heading = rng.uniform(0.0, 2.0 * np.pi)
+        direction = np.array([np.cos(heading), np.sin(heading), 0.0])
+        times = frame_times(rng, int(PASS_S * FPS))
+        intervals.append(np.diff(times))
+        for t in times:
+            offset = direction * SPEED_M_S * (t - PASS_S / 2)
+            T_true = _marker_pose(0.0)
+            T_true[:3, 3] += offset
+            d = simulate_marker_detection(CAMERA, T_true, LENGTH_M, sigma_px, rng, 3)
+            snapshot = tracker.update_detections(float(t), [d])[0]
+            if t >= WARMUP_S:
+                along.append(float((snapshot.T_frame_object[:3, 3] - T_true[:3, 3]) @ direction))
+    frame_motion = SPEED_M_S * float(np.mean(np.concatenate(intervals)))
     return {
         "lag_mm": -float(np.mean(along)) * 1e3,
         "lag_frames": -float(np.mean(along)) / frame_motion,
         "frame_motion_mm": frame_motion * 1e3,
+        "samples": len(along),
     }
+
+
+def arm_like_x(t_s: float) -> float:
+    """Marker x (m): 4 s still at -0.2, 2 s moving +0.2 m/s, 4 s still at +0.2, 2 s back."""
+    phase = t_s % 12.0
+    if phase < 4.0:
+        return -0.2
+    if phase < 6.0:
+        return -0.2 + SPEED_M_S * (phase - 4.0)
+    if phase < 10.0:
+        return 0.2
+    return 0.2 - SPEED_M_S * (phase - 10.0)
 
 
 def _angle_to(rvec: np.ndarray, R_true: np.ndarray) -> float:
@@ -167,7 +192,8 @@ def _accepted_wrong_solution(d, outcome: Outcome, R_true: np.ndarray) -> bool:
 
 
 def outliers(n_frames: int, sigma_px: float, rng: np.random.Generator) -> dict[str, float]:
-    """Static then moving marker; 5 % of frames (after warm-up) are flips or 5 cm jumps.
+    """A marker moved like an arm moves it (arm_like_x: stops, starts, still and moving
+    spells, within the view); 5 % of frames (after warm-up) are flips or 5 cm jumps.
 
     Passed: an injected frame whose corrupted solution the track accepted. Natural flips
     (IPPE itself ranking the wrong solution first, common at high noise) are counted too.
@@ -180,7 +206,7 @@ def outliers(n_frames: int, sigma_px: float, rng: np.random.Generator) -> dict[s
     passed = flips = jumps = natural = natural_taken = 0
     deviation = []
     for i, t in enumerate(times):
-        x = -0.1 + SPEED_M_S * max(0.0, t - times[-1] / 2)
+        x = arm_like_x(float(t))
         T_true = _marker_pose(x)
         d = simulate_marker_detection(CAMERA, T_true, LENGTH_M, sigma_px, rng, 3)
         reference = clean.update_detections(float(t), [d])[0]
@@ -221,11 +247,11 @@ def main() -> int:
     start = time.perf_counter()
     static = static_rendered(300, rng)
     sigma = static["corner_sigma_px"]
-    n = 300 if args.quick else 1200
-    move = moving(n, sigma, rng)
-    out = outliers(2 * n, sigma, rng)
-    move_noisy = moving(n, NOISY_SIGMA_PX, rng)
-    out_noisy = outliers(2 * n, NOISY_SIGMA_PX, rng)
+    passes, n = (10, 600) if args.quick else (40, 2400)
+    move = moving(passes, sigma, rng)
+    out = outliers(n, sigma, rng)
+    move_noisy = moving(passes, NOISY_SIGMA_PX, rng)
+    out_noisy = outliers(n, NOISY_SIGMA_PX, rng)
     position_ratio = static["raw_position_jitter_mm"] / static["filtered_position_jitter_mm"]
     orientation_ratio = (
         static["raw_orientation_jitter_deg"] / static["filtered_orientation_jitter_deg"]
@@ -250,11 +276,11 @@ def main() -> int:
     ):
         print(f"simulated detections, corner noise {sig:.4f} px ({label}):")
         print(
-            f"  moving 0.2 m/s, {n} frames: lag {m['lag_mm']:+.3f} mm = {m['lag_frames']:+.3f}"
-            f" frames (one frame = {m['frame_motion_mm']:.2f} mm)"
+            f"  moving 0.2 m/s, {passes} passes of {PASS_S:g} s: lag {m['lag_mm']:+.3f} mm = "
+            f"{m['lag_frames']:+.3f} frames (one frame = {m['frame_motion_mm']:.2f} mm)"
         )
         print(
-            f"  {2 * n} frames with {o['injected']} corrupted ({o['flips']} flips, "
+            f"  {n} frames with {o['injected']} corrupted ({o['flips']} flips, "
             f"{o['jumps']} 5 cm jumps): {o['passed']} passed; natural flips by IPPE "
             f"{o['natural_flips']}, taken {o['natural_flips_taken']}; max deviation from the "
             f"clean run {o['max_deviation_from_clean_mm']:.3f} mm"

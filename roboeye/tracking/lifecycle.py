@@ -22,9 +22,13 @@ class LifecycleConfig:
     lost_after_s: float = 1.0  # a confirmed track coasts this long without an update
     tentative_lost_after_s: float = 0.3  # an unconfirmed one dies sooner
     # Consecutive gated-out measurements that mean the object really moved (started, stopped,
-    # was picked up): the track restarts from the measurement. Outliers in 5 % of frames
-    # reach 4 in a row once in ~160,000 frames.
+    # was picked up): the track restarts from the last three if they lie on one path.
+    # Outliers in 5 % of frames reach 4 in a row once in ~160,000 frames.
     reinit_after_rejections: int = 4
+    # Three rejected measurements lie on one path if the middle one is off the chord of the
+    # outer two by no more than their noise plus what this acceleration does between them.
+    reinit_max_accel_m_s2: float = 3.0
+    reinit_max_angular_accel_rad_s2: float = 30.0
 
 
 def next_state(

@@ -81,7 +81,15 @@ def symmetric_closest(R_measured: Array, R_ref: Array, symmetry_order: int) -> A
 class PoseFilter:
     """Filtered pose and twist of one object; all poses are in the tracker's frame."""
 
-    def __init__(self, T_frame_object: Array, covariance: Array, motion: MotionNoise) -> None:
+    def __init__(
+        self,
+        T_frame_object: Array,
+        covariance: Array,
+        motion: MotionNoise,
+        velocity: tuple[Array, Array] | None = None,
+    ) -> None:
+        """Start at a measured pose; `velocity` (mean, 3x3 covariance) when two measurements
+        gave one, else at rest with the motion model's initial spread."""
         self.motion = motion
         self.kf = KalmanFilter(dim_x=12, dim_z=6)
         self.kf.x = np.zeros((12, 1))
@@ -90,6 +98,9 @@ class PoseFilter:
         P = np.zeros((12, 12))
         P[np.ix_([0, 1, 2, 6, 7, 8], [0, 1, 2, 6, 7, 8])] = covariance
         P[3:6, 3:6] = np.eye(3) * motion.initial_speed_std_m_s**2
+        if velocity is not None:
+            self.kf.x[3:6, 0] = velocity[0]
+            P[3:6, 3:6] = velocity[1]
         P[9:12, 9:12] = np.eye(3) * motion.initial_rate_std_rad_s**2
         self.kf.P = P
         self.R_ref = T_frame_object[:3, :3].copy()

@@ -2,18 +2,24 @@
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass, field
 from enum import StrEnum
 
 import numpy as np
 from numpy.typing import NDArray
 
+from roboeye.geometry import matrix_to_rvec
 from roboeye.tracking.gating import chi2_gate, normalised_innovation_squared
 from roboeye.tracking.lifecycle import LifecycleConfig, TrackState, next_state
 from roboeye.tracking.measurement import PoseMeasurement
 from roboeye.tracking.pose_filter import MotionNoise, PoseFilter
 
 Array = NDArray[np.float64]
+
+
+#: Tail probability of the path test before a restart (see Track._restart).
+RESTART_PROBABILITY = 0.99
 
 
 class Outcome(StrEnum):
@@ -51,6 +57,12 @@ class TrackSnapshot:
     size_m: float | None = None
 
 
+def _solutions(measurement: PoseMeasurement) -> list[Array]:
+    """The measurement's primary pose and its planar alternative, if any."""
+    alternative = measurement.alternative_T_frame_object
+    return [measurement.T_frame_object, *([] if alternative is None else [alternative])]
+
+
 class Track:
     def __init__(
         self, track_id: int, t_s: float, measurement: PoseMeasurement, config: TrackConfig
@@ -61,15 +73,23 @@ class Track:
         self.label = measurement.label
         self._start(t_s, measurement)
 
-    def _start(self, t_s: float, measurement: PoseMeasurement) -> None:
-        """(Re)start the filter from one measurement; a confirmed track stays confirmed."""
-        self.filter = PoseFilter(
-            measurement.T_frame_object, measurement.covariance, self.config.motion
-        )
+    def _start(
+        self,
+        t_s: float,
+        measurement: PoseMeasurement,
+        T_frame_object: Array | None = None,
+        velocity: tuple[Array, Array] | None = None,
+    ) -> None:
+        """(Re)start the filter from a measurement (its pose `T_frame_object` if given, else
+        its primary) and optionally a two-point velocity (mean, covariance); a confirmed
+        track stays confirmed."""
+        T = measurement.T_frame_object if T_frame_object is None else T_frame_object
+        self.filter = PoseFilter(T, measurement.covariance, self.config.motion, velocity)
         self.t = t_s
         self.last_update_t = t_s
         self.hits = 1
         self.rejections = 0
+        self.rejected: list[tuple[float, PoseMeasurement]] = []
         self.size_m = measurement.size_m
         previous = getattr(self, "state", TrackState.TENTATIVE)
         self.state = next_state(previous, 1, True, 0.0, self.config.lifecycle)
@@ -103,13 +123,59 @@ class Track:
                 self._updated = True
                 return outcome
         self.rejections += 1
-        if self.rejections >= self.config.lifecycle.reinit_after_rejections:
-            self._start(self.t, measurement)
+        self.rejected = [*self.rejected[-2:], (self.t, measurement)]
+        if self.rejections >= self.config.lifecycle.reinit_after_rejections and self._restart():
             self.outcome = Outcome.REINITIALISED
             self._updated = True
             return self.outcome
         self.outcome = Outcome.REJECTED
         return self.outcome
+
+    def _restart(self) -> bool:
+        """Restart from the last three rejected measurements if they lie on one constant-
+        velocity path (the object really moved): the middle one must sit where the outer two
+        put it, within their noise and an acceleration allowance. A single outlier among them
+        (a 5 cm jump, a flip) breaks that, and the track waits for the next frame."""
+        if len(self.rejected) < 3:
+            return False
+        (t1, m1), (t2, m2), (t3, m3) = self.rejected[-3:]
+        if not t1 < t2 < t3:
+            return False
+        w = (t2 - t1) / (t3 - t1)
+        lifecycle = self.config.lifecycle
+        span = (t3 - t1) ** 2 / 4.0  # how far an acceleration moves the middle off the chord
+        allowance = np.diag(
+            [(lifecycle.reinit_max_accel_m_s2 * span) ** 2] * 3
+            + [(lifecycle.reinit_max_angular_accel_rad_s2 * span) ** 2] * 3
+        )
+        S = m2.covariance + w**2 * m3.covariance + (1 - w) ** 2 * m1.covariance + allowance
+        # Stricter than the track's gate: a wrong restart costs far more than waiting a frame.
+        gate, position_gate = chi2_gate(6, RESTART_PROBABILITY), chi2_gate(3, RESTART_PROBABILITY)
+        best: tuple[int, float, Array, Array] | None = None
+        combos = itertools.product(
+            enumerate(_solutions(m1)), enumerate(_solutions(m2)), enumerate(_solutions(m3))
+        )
+        for (i, T1), (j, T2), (k, T3) in combos:
+            chord = matrix_to_rvec(T3[:3, :3] @ T1[:3, :3].T)
+            y = np.concatenate(
+                [
+                    T2[:3, 3] - (T1[:3, 3] + w * (T3[:3, 3] - T1[:3, 3])),
+                    matrix_to_rvec(T2[:3, :3] @ T1[:3, :3].T) - w * chord,
+                ]
+            )
+            nis = normalised_innovation_squared(y, S)
+            if normalised_innovation_squared(y[:3], S[:3, :3]) > position_gate:
+                continue
+            # The detector's own choices first: flips agree with each other too.
+            if nis <= gate and (best is None or (i + j + k, nis) < best[:2]):
+                best = (i + j + k, nis, T1, T3)
+        if best is None:
+            return False
+        *_, T1, T3 = best
+        velocity = (T3[:3, 3] - T1[:3, 3]) / (t3 - t1)
+        velocity_cov = (m1.covariance[:3, :3] + m3.covariance[:3, :3]) / (t3 - t1) ** 2
+        self._start(t3, m3, T3, (velocity, velocity_cov))
+        return True
 
     def _accepted(self, measurement: PoseMeasurement) -> None:
         self.hits += 1
