@@ -181,6 +181,7 @@ def _detect_in_images(paths: list[Path], pattern) -> tuple[list, tuple[int, int]
     from roboeye.calibration.patterns import to_gray
 
     views, size = [], None
+    unique = len({path.name for path in paths}) == len(paths)  # views are named in reports
     for index, path in enumerate(paths):
         image = _read_image(path)
         image_size = (image.shape[1], image.shape[0])
@@ -191,7 +192,7 @@ def _detect_in_images(paths: list[Path], pattern) -> tuple[list, tuple[int, int]
                 f"{path}: image is {image_size[0]}x{image_size[1]}, the first image is "
                 f"{size[0]}x{size[1]}: all views must come from one camera mode"
             )
-        views.append((path.name, pattern.detect(to_gray(image))))
+        views.append((path.name if unique else str(path), pattern.detect(to_gray(image))))
         _progress(index + 1, len(paths), path.name)
     assert size is not None
     return views, size

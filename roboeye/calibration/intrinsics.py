@@ -116,12 +116,12 @@ def calibrate_intrinsics(
         del kept[worst]
     reports = []
     for view_name, view in views:
-        reports.append(ViewReport(
-            view_name,
-            0 if view is None else len(view.image_points_px),
-            errors.get(view_name, None if view is None else _rms_of(camera, view)),
-            rejected.get(view_name),
-        ))
+        if view is None:
+            reports.append(ViewReport(view_name, 0, None, rejected[view_name]))
+            continue
+        error = errors[view_name] if view_name in errors else _rms_of(camera, view)
+        reports.append(ViewReport(view_name, len(view.image_points_px), error,
+                                  rejected.get(view_name)))
     points = [view.image_points_px for view in kept.values()]
     return IntrinsicsResult(
         camera, rms, reports, coverage_counts(points, width, height), per_view,
