@@ -6,13 +6,16 @@ from collections.abc import Sequence
 
 from roboeye.control.driver import ArmDriver, ArmState, Lifecycle, state_name
 from roboeye.control.errors import LinkLost
-from roboeye.control.frames import ErrorCode, Status
+from roboeye.control.frames import ErrorCode, State, Status, enum_name
 from roboeye.control.mirror import FirmwareMirror, MirrorConfig, Subscription
 from roboeye.control.transport import LinkFactory
 
 
 def _arm_state(status: Status) -> ArmState:
-    error = None if status.last_error == ErrorCode.NONE else ErrorCode(status.last_error).name
+    """`error` says why the arm is in ERROR_STATE; elsewhere the firmware's last_error is
+    only the latest refused command's (the connect-time CANCEL's, often) and is left out."""
+    in_error = status.state == State.ERROR_STATE
+    error = enum_name(ErrorCode, status.last_error) if in_error else None
     return ArmState(state_name(status.state), tuple(status.joints), error)
 
 

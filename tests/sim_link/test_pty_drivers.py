@@ -39,8 +39,10 @@ async def test_roboeye_driver_on_a_noisy_pty() -> None:
             assert (await driver.execute_keypoints([point], 10)).servo_deg == point
         pointwise = [(100, 85, 95, 90, 90, 50 + i) for i in range(12)]
         assert (await driver.execute_pointwise(pointwise, 10)).servo_deg == pointwise[-1]
-        assert (await driver.estop()).state == "ERROR_STATE"
-        assert (await driver.release()).state == "NOP"
+        stopped = await driver.estop()
+        assert (stopped.state, stopped.error) == ("ERROR_STATE", "ESTOP")
+        released = await driver.release()
+        assert (released.state, released.error) == ("NOP", None)
     finally:
         await driver.close()
         pty.close()
