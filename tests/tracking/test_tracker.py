@@ -228,3 +228,27 @@ def test_block_tracker_associates_by_class_and_distance() -> None:
     # A block that jumps 10 cm is a new object, not an update of the old track.
     snapshots = tracker.update(0.5, [_block("blue/small/cube", 0.30)])
     assert len(snapshots) == 4
+
+
+def _still(x: float, z: float = 0.7) -> PoseMeasurement:
+    return PoseMeasurement(4, make_transform(np.eye(3), [x, 0.0, z]),
+                           np.diag([1e-6, 1e-6, 4e-6, 1e-4, 1e-4, 1e-4]))
+
+
+def test_restart_never_starts_from_an_outlier() -> None:
+    tracker = MarkerTracker()
+    t = 0.0
+    for _ in range(30):
+        tracker.update(t, [_still(0.0)])
+        t += 1 / 30
+    # The object is put down 10 cm away; the second frame there is a 5 cm outlier.
+    outcomes, positions = [], []
+    for z in (0.7, 0.75, 0.7, 0.7, 0.7, 0.7):
+        snapshot = tracker.update(t, [_still(0.1, z)])[0]
+        outcomes.append(snapshot.outcome)
+        positions.append(snapshot.T_frame_object[:3, 3].copy())
+        t += 1 / 30
+    # Rejected until three measurements in a row lie on one path, the outlier among none.
+    assert outcomes == ["rejected"] * 4 + ["reinitialised", "primary"]
+    assert all(abs(p[2] - 0.7) < 0.003 for p in positions)  # never pulled to z = 0.75
+    assert abs(positions[-1][0] - 0.1) < 0.002
