@@ -99,6 +99,8 @@ def calibrate_intrinsics(
     """Calibrate from named views (None where the pattern was not found)."""
     if model not in MODEL_FLAGS:
         raise UserError(f"--model {model!r}: expected one of {', '.join(MODEL_FLAGS)}")
+    if len({view_name for view_name, _ in views}) != len(views):
+        raise ValueError("view names must be unique: they name the views in the report")
     rejected: dict[str, str] = {
         view_name: "pattern not found" for view_name, view in views if view is None
     }

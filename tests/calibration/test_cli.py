@@ -137,6 +137,11 @@ def test_extrinsics_image_of_another_size_is_refused(tmp_path: Path, capsys) -> 
                  *BOARD_ARGS, "-o", str(tmp_path / "e.yaml"), str(tmp_path / "small.png")]) == 2
     assert "image is 640x360" in capsys.readouterr().err
     assert not (tmp_path / "e.yaml").exists()
+    cv2.imwrite(str(tmp_path / "blank.png"), np.full((720, 1280, 3), 200, np.uint8))
+    assert main(["calibrate", "extrinsics", "--camera", str(tmp_path / "camera.yaml"),
+                 *BOARD_ARGS, "-o", str(tmp_path / "e.yaml"), str(tmp_path / "blank.png")]) == 2
+    assert "blank.png: 9x6 checkerboard of 30 mm not found" in capsys.readouterr().err
+    assert not (tmp_path / "e.yaml").exists()
 
 
 def _observation_file(tmp_path: Path, braccio_rig, offsets_rad=None) -> Path:
