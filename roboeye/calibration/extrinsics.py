@@ -47,9 +47,13 @@ def solve_pnp_refined(
     if len(obj) < 4:
         raise UserError(f"PnP needs at least 4 points, got {len(obj)}")
     planar = np.ptp(obj[:, 2]) < 1e-9
-    flags = cv2.SOLVEPNP_IPPE if planar else cv2.SOLVEPNP_SQPNP
-    ok, rvec, tvec = cv2.solvePnP(obj, img, camera.K, camera.dist, flags=flags)
-    if not ok:
+    # IPPE suits planar targets but returns NaN on some exact (noise-free) inputs: SQPnP then.
+    methods = (cv2.SOLVEPNP_IPPE, cv2.SOLVEPNP_SQPNP) if planar else (cv2.SOLVEPNP_SQPNP,)
+    for flags in methods:
+        ok, rvec, tvec = cv2.solvePnP(obj, img, camera.K, camera.dist, flags=flags)
+        if ok and np.all(np.isfinite(rvec)) and np.all(np.isfinite(tvec)):
+            break
+    else:
         raise UserError("PnP failed: the points are degenerate (collinear?)")
     criteria = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 100, 1e-12)
     rvec, tvec = cv2.solvePnPRefineLM(obj, img, camera.K, camera.dist, rvec, tvec, criteria)
