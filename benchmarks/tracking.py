@@ -14,7 +14,8 @@
    (about what OpenCV's detector gives on webcam-like frames), at 30 fps with +-20 % jitter
    in the frame interval. Lag = mean along-track error of the filtered position after
    warm-up, in frames of motion. An outlier "passes" when the track accepted the corrupted
-   solution as its measurement; the deviation from a run without corruption is shown too.
+   solution as its measurement; the largest deviation from a run without the corruption
+   (in steady spells, 0.5 s away from starts and stops) is shown too.
 
 Usage: benchmarks/tracking.py [--quick]   (last line: JSON)
 """
@@ -148,6 +149,12 @@ def moving(n_passes: int, sigma_px: float, rng: np.random.Generator) -> dict[str
     }
 
 
+def steady(t_s: float) -> bool:
+    """More than 0.5 s from a start or a stop of arm_like_x (when restarts are settled)."""
+    phase = t_s % 12.0
+    return min(abs(phase - c) for c in (0.0, 4.0, 6.0, 10.0, 12.0)) > 0.5
+
+
 def arm_like_x(t_s: float) -> float:
     """Marker x (m): 4 s still at -0.2, 2 s moving +0.2 m/s, 4 s still at +0.2, 2 s back."""
     phase = t_s % 12.0
@@ -225,9 +232,10 @@ def outliers(n_frames: int, sigma_px: float, rng: np.random.Generator) -> dict[s
             passed += 1
         elif kind is None and wrong:
             natural_taken += 1
-        deviation.append(
-            np.linalg.norm(snapshot.T_frame_object[:3, 3] - reference.T_frame_object[:3, 3])
-        )
+        if steady(float(t)):
+            deviation.append(
+                np.linalg.norm(snapshot.T_frame_object[:3, 3] - reference.T_frame_object[:3, 3])
+            )
     return {
         "injected": len(bad),
         "flips": flips,
@@ -283,7 +291,7 @@ def main() -> int:
             f"  {n} frames with {o['injected']} corrupted ({o['flips']} flips, "
             f"{o['jumps']} 5 cm jumps): {o['passed']} passed; natural flips by IPPE "
             f"{o['natural_flips']}, taken {o['natural_flips_taken']}; max deviation from the "
-            f"clean run {o['max_deviation_from_clean_mm']:.3f} mm"
+            f"clean run (steady spells) {o['max_deviation_from_clean_mm']:.3f} mm"
         )
     print(f"time {time.perf_counter() - start:.1f} s")
     print(
