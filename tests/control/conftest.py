@@ -1,5 +1,6 @@
 """Backends for the firmware contract suite: the Python emulator and the real firmware in
-simavr, each a subprocess serving the protocol on a pty whose path it prints first."""
+simavr (Braccio and PCA9685 builds), each a subprocess serving the protocol on a pty whose
+path it prints first."""
 
 from __future__ import annotations
 
@@ -18,8 +19,38 @@ from roboeye.control.transport import SerialLink, serial_factory
 
 PROJECT_DIR = Path(__file__).resolve().parents[2]
 FIRMWARE_ELF = PROJECT_DIR / "firmware" / "build" / "roboeye-braccio.elf"
+PCA_ELF = PROJECT_DIR / "firmware" / "build" / "roboeye-pca9685.elf"
 SIM_RUN = PROJECT_DIR / "firmware" / "sim" / "run"
 BRIDGE = PROJECT_DIR / "firmware" / "build" / "sim" / "bridge"
+
+
+@dataclass(frozen=True)
+class Build:
+    """What the banner of a firmware build reports (the host cannot ask for the banner)."""
+
+    home: tuple[int, ...]
+    limit_min: tuple[int, ...]
+    limit_max: tuple[int, ...]
+    max_points: int
+
+    def fit(self, point: tuple[int, ...]) -> tuple[int, ...]:
+        """The point moved into this build's joint limits."""
+        return tuple(
+            min(max(v, lo), hi)
+            for v, lo, hi in zip(point, self.limit_min, self.limit_max, strict=True)
+        )
+
+    @property
+    def release_pose(self) -> tuple[int, ...]:
+        return (*self.home[:-1], self.limit_min[-1])
+
+
+BRACCIO = Build((90, 90, 90, 90, 90, 73), (0, 15, 0, 0, 0, 10), (180, 165, 180, 180, 180, 73), 170)
+# firmware/core/config.h, PCA9685 build
+PCA9685 = Build(
+    (90, 90, 90, 90, 90, 180), (10, 10, 0, 0, 0, 155), (180, 170, 180, 180, 180, 180), 140
+)
+BACKENDS = ["emulator", "simavr", "simavr-pca9685"]
 
 
 @dataclass
@@ -30,6 +61,7 @@ class Backend:
     config: MirrorConfig
     #: seconds of wall time to allow for one second of firmware time
     slack: float
+    build: Build
 
     def mirror(self) -> FirmwareMirror:
         return FirmwareMirror(serial_factory(self.path), self.config)
@@ -43,18 +75,22 @@ class Backend:
             self.process.wait()
 
 
-def start_backend(name: str) -> Backend:
+def start_backend(name: str, tmp_dir: Path) -> Backend:
+    build = PCA9685 if name == "simavr-pca9685" else BRACCIO
     if name == "emulator":
         command = [sys.executable, "-m", "roboeye.cli", "sim-firmware", "--soft-start-s", "0.3"]
         config, slack = MirrorConfig(reply_timeout_s=0.3), 1.0
     else:
-        missing = [p for p in (FIRMWARE_ELF, SIM_RUN, BRIDGE) if not p.exists()]
+        elf = PCA_ELF if name == "simavr-pca9685" else FIRMWARE_ELF
+        missing = [p for p in (elf, SIM_RUN, BRIDGE) if not p.exists()]
         if missing:
             pytest.fail(
                 f"simavr backend needs {', '.join(map(str, missing))}: run `make -C firmware`",
                 pytrace=False,
             )
-        command = [str(SIM_RUN), str(FIRMWARE_ELF)]
+        command = [str(SIM_RUN), str(elf)]
+        if name == "simavr-pca9685":
+            command += ["--pca9685", str(tmp_dir / "pca9685.csv")]  # the board it drives
         config, slack = MirrorConfig(reply_timeout_s=0.6, time_scale=3.0), 3.0
     process = subprocess.Popen(command, stdout=subprocess.PIPE, text=True, cwd=PROJECT_DIR)
     assert process.stdout is not None
@@ -62,21 +98,23 @@ def start_backend(name: str) -> Backend:
     if not path:
         process.kill()
         pytest.fail(f"{name} backend printed no pty path ({command})", pytrace=False)
-    return Backend(name, path, process, config, slack)
+    return Backend(name, path, process, config, slack, build)
 
 
-@pytest.fixture(scope="module", params=["emulator", "simavr"])
-def backend(request: pytest.FixtureRequest) -> Iterator[Backend]:
+@pytest.fixture(scope="module", params=BACKENDS)
+def backend(
+    request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory
+) -> Iterator[Backend]:
     """One running firmware per module and backend; tests put it in the state they need."""
-    started = start_backend(request.param)
+    started = start_backend(request.param, tmp_path_factory.mktemp(request.param))
     yield started
     started.stop()
 
 
-@pytest.fixture(params=["emulator", "simavr"])
-def fresh_backend(request: pytest.FixtureRequest) -> Iterator[Backend]:
+@pytest.fixture(params=BACKENDS)
+def fresh_backend(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[Backend]:
     """A just-booted firmware, for tests that leave it in a state only a reset leaves."""
-    started = start_backend(request.param)
+    started = start_backend(request.param, tmp_path)
     yield started
     started.stop()
 

@@ -36,9 +36,8 @@ from roboeye.control.mirror import FirmwareMirror, StateChanged
 
 from .conftest import Backend, RawClient
 
-HOME = (90, 90, 90, 90, 90, 73)
-RELEASE_POSE = (90, 90, 90, 90, 90, 10)
 NEAR = [(100, 85, 95, 90, 90, 60), (95, 88, 92, 90, 90, 70)]
+FAR = (170, 30, 150, 20, 170, 20)  # several seconds at 30 ms per degree
 
 pytestmark = pytest.mark.firmware
 
@@ -75,7 +74,7 @@ async def test_nop_refuses_motion_and_trajectories(backend: Backend) -> None:
     mirror = await with_mirror(backend, State.NOP)
     try:
         with pytest.raises(FirmwareNak) as nak:
-            await mirror.execute_keypoints(NEAR, 20)
+            await mirror.execute_keypoints([backend.build.fit(p) for p in NEAR], 20)
         assert (nak.value.code, nak.value.state) == (ErrorCode.BAD_STATE, State.NOP)
         for command in (mirror.home, mirror.release, mirror.cancel):
             with pytest.raises(FirmwareNak) as nak:
@@ -83,7 +82,7 @@ async def test_nop_refuses_motion_and_trajectories(backend: Backend) -> None:
             assert nak.value.code == ErrorCode.BAD_STATE
         status = await mirror.status()
         assert status.state == State.NOP
-        assert status.free_capacity == 170
+        assert status.free_capacity == backend.build.max_points
     finally:
         await mirror.close()
 
@@ -98,7 +97,7 @@ async def test_initialize_goes_through_initialize_to_ready_at_home(backend: Back
                 if isinstance(event, StateChanged):
                     seen.append(event.state)
         assert status.state == State.READY
-        assert status.joints == HOME
+        assert status.joints == backend.build.home
         assert seen[-2:] == [State.INITIALIZE, State.READY]
         with pytest.raises(FirmwareNak) as nak:
             await mirror.initialize()
@@ -111,11 +110,12 @@ async def test_initialize_goes_through_initialize_to_ready_at_home(backend: Back
 async def test_keypoints_stop_exactly_at_each_target(backend: Backend) -> None:
     mirror = await with_mirror(backend, State.READY)
     try:
-        result = await mirror.execute_keypoints(NEAR, 10)
-        assert result.joints == NEAR[-1]
+        near = [backend.build.fit(p) for p in NEAR]
+        result = await mirror.execute_keypoints(near, 10)
+        assert result.joints == near[-1]
         status = await mirror.status()
         assert status.state == State.READY
-        assert status.joints == NEAR[-1]
+        assert status.joints == near[-1]
         assert status.last_done_traj_id == result.traj_id
         assert status.running_traj_id == 0
     finally:
@@ -125,13 +125,13 @@ async def test_keypoints_stop_exactly_at_each_target(backend: Backend) -> None:
 async def test_pointwise_writes_every_point_and_home_returns(backend: Backend) -> None:
     mirror = await with_mirror(backend, State.READY)
     try:
-        points = [(90 + i, 90, 90 - i, 90, 90, 40 + i) for i in range(23)]  # three frames
+        points = [backend.build.fit((90 + i, 90, 90 - i, 90, 90, 40 + i)) for i in range(23)]
         result = await mirror.execute_pointwise(points, 10)
         assert result.joints == points[-1]
         assert (await mirror.status()).progress == len(points)
         status = await mirror.home()
         assert status.state == State.READY
-        assert status.joints == HOME
+        assert status.joints == backend.build.home
     finally:
         await mirror.close()
 
@@ -140,8 +140,8 @@ async def test_pointwise_writes_every_point_and_home_returns(backend: Backend) -
     ("points", "delta_t_ms", "code"),
     [
         ([(90, 5, 90, 90, 90, 50)], 20, ErrorCode.LIMITS),  # shoulder below 15
-        ([(90, 90, 90, 90, 90, 80)], 20, ErrorCode.LIMITS),  # gripper above 73
-        ([(90, 90, 90, 90, 90, 50)] * 171, 20, ErrorCode.CAPACITY),
+        ([(90, 90, 90, 90, 90, 80)], 20, ErrorCode.LIMITS),  # gripper outside 10..73, 155..180
+        ([(90, 90, 90, 90, 90, 50)] * 171, 20, ErrorCode.CAPACITY),  # 170 (140 with PCA9685)
         ([(90, 90, 90, 90, 90, 50)], 5, ErrorCode.BAD_PAYLOAD),  # below the step-delay bounds
         ([(90, 90, 90, 90, 90, 50)], 500, ErrorCode.BAD_PAYLOAD),
     ],
@@ -165,7 +165,7 @@ async def test_bad_trajectories_are_naked_and_change_nothing(
 async def test_estop_mid_trajectory_holds_and_fails_the_trajectory(backend: Backend) -> None:
     mirror = await with_mirror(backend, State.READY)
     try:
-        far = [(170, 30, 150, 20, 170, 20)]
+        far = [backend.build.fit(FAR)]
         with mirror.subscribe() as events:
             move = asyncio.ensure_future(mirror.execute_keypoints(far, 30))
             async for event in events:
@@ -188,7 +188,7 @@ async def test_estop_mid_trajectory_holds_and_fails_the_trajectory(backend: Back
             assert nak.value.code == ErrorCode.BAD_STATE
         status = await mirror.release()
         assert status.state == State.NOP
-        assert status.joints[-1] == RELEASE_POSE[-1]
+        assert status.joints[-1] == backend.build.release_pose[-1]
     finally:
         await mirror.close()
 
@@ -198,7 +198,7 @@ async def test_release_from_ready_opens_the_gripper_then_nop(backend: Backend) -
     try:
         status = await mirror.release()
         assert status.state == State.NOP
-        assert status.joints[-1] == RELEASE_POSE[-1]
+        assert status.joints[-1] == backend.build.release_pose[-1]
     finally:
         await mirror.close()
 
@@ -277,7 +277,7 @@ async def load(raw: RawClient, seq: int, traj_id: int, points, kind=TrajType.KEY
 async def test_retransmission_and_duplicate_traj_id_never_run_twice(backend: Backend) -> None:
     raw = await raw_at(backend, State.READY)
     try:
-        points = [(110, 80, 100, 90, 90, 50)]
+        points = [backend.build.fit((110, 80, 100, 90, 90, 50))]
         traj_id = 4000
         await load(raw, 220, traj_id, points)
         exec_payload = TrajExec(traj_id, points_crc(points)).encode()
@@ -308,7 +308,7 @@ async def test_retransmission_and_duplicate_traj_id_never_run_twice(backend: Bac
 async def test_exec_checks_traj_id_missing_points_and_data_crc(backend: Backend) -> None:
     raw = await raw_at(backend, State.READY)
     try:
-        points = [(100, 90, 90, 90, 90, 50), (101, 90, 90, 90, 90, 50)]
+        points = [backend.build.fit((100 + i, 90, 90, 90, 90, 50)) for i in range(2)]
         await raw.frame(230, MsgType.TRAJ_BEGIN, TrajBegin(2, 2, 10, 777).encode())
         await raw.reply(230)
         await raw.frame(231, MsgType.TRAJ_DATA, TrajData(0, (points[0],)).encode())
@@ -337,7 +337,7 @@ async def test_exec_checks_traj_id_missing_points_and_data_crc(backend: Backend)
 async def test_silent_host_trips_the_watchdog(backend: Backend) -> None:
     raw = await raw_at(backend, State.READY)
     try:
-        points = [(170, 30, 150, 20, 170, 20)]  # several seconds at 30 ms per degree
+        points = [backend.build.fit(FAR)]
         await raw.frame(240, MsgType.TRAJ_BEGIN, TrajBegin(2, 1, 30, 9001).encode())
         await raw.reply(240)
         await raw.frame(241, MsgType.TRAJ_DATA, TrajData(0, tuple(points)).encode())
