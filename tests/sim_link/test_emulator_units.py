@@ -3,16 +3,19 @@ fault spec of `roboeye sim-firmware`."""
 
 from __future__ import annotations
 
+import asyncio
 import itertools
 
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from roboeye.control.frames import FrameDecoder, encode_frame
 from roboeye.control.motion import keypoint_steps
 from roboeye.errors import UserError
-from roboeye.sim.emulator import ServoModel
+from roboeye.sim.emulator import FirmwareConfig, FirmwareEmulator, ServoModel
 from roboeye.sim.faults import ByteFault, ByteFaults, FirmwareFaults, parse_fault_spec
+from roboeye.sim.virtual_time import run_virtual
 
 LO = (0, 15, 0, 0, 0, 10)
 HI = (180, 165, 180, 180, 180, 73)
@@ -107,3 +110,34 @@ def test_fault_spec() -> None:
 def test_bad_fault_spec(spec: str, message: str) -> None:
     with pytest.raises(UserError, match=message):
         parse_fault_spec(spec)
+
+
+frame_st = st.builds(
+    lambda seq, kind, payload: encode_frame(seq, kind, payload),
+    st.integers(0, 255),
+    st.sampled_from([*range(0x10, 0x18), 0x20, 0x21, 0x22, 0x1E, 0x80]),
+    st.binary(max_size=20),
+)
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.lists(st.one_of(frame_st, st.binary(max_size=30)), max_size=25))
+def test_emulator_survives_any_input_and_answers_in_frames(chunks: list[bytes]) -> None:
+    """Any bytes, valid frames with any payload among them: no crash, and only whole, valid
+    firmware-to-host frames come out."""
+
+    async def scenario():
+        out = bytearray()
+        emulator = FirmwareEmulator(out.extend, FirmwareConfig(soft_start_s=0.01))
+        for chunk in chunks:
+            emulator.receive(chunk)
+            await asyncio.sleep(0.01)
+        emulator.close()
+        return bytes(out)
+
+    out = run_virtual(scenario())
+    decoder = FrameDecoder()
+    frames = decoder.feed(out)
+    assert decoder.errors == 0 and decoder.pending == 0
+    assert frames and all(f.msg_type >= 0x80 for f in frames)
+    assert frames[0].msg_type == 0x82  # the banner first
