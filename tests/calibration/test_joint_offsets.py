@@ -81,7 +81,11 @@ def test_link_length_model_is_the_nominal_chain_at_zero(braccio_rig) -> None:
 
 
 def test_corrected_servo_zero_reads_the_true_angle(braccio_rig) -> None:
-    _, profile = braccio_rig
+    _, braccio = braccio_rig
+    signs = [1, -1, 1, -1, 1]  # servos mounted the other way round on two joints
+    profile = replace(braccio, joints=tuple(
+        replace(joint, servo_sign=sign) for joint, sign in zip(braccio.joints, signs,
+                                                               strict=True)))
     offsets = np.radians([5.0, -3.0, 4.0, -6.0, 7.0])
     q_read = np.radians([10.0, 20.0, -30.0, 5.0, 0.0])
     servo = joints_to_servo_deg(profile, q_read)
