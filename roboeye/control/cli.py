@@ -206,7 +206,18 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(handler=_run)
 
 
+def check_port(url: str) -> None:
+    scheme, sep, _ = url.partition("://")
+    if sep and scheme not in ("socket", "rfc2217"):
+        hint = " (pyserial's loop:// does not work with asyncio; use a pty)"
+        hint = hint if scheme == "loop" else ""
+        raise UserError(
+            f"--port {url!r}: expected a device or pty path, or socket://host:port{hint}"
+        )
+
+
 def _run(args: argparse.Namespace) -> int:
+    check_port(args.port)
     commands = [parse_command(text) for text in args.commands]
     limits = load_limits(args.profile) if args.profile else None
     if limits is not None:

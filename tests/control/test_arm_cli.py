@@ -73,6 +73,8 @@ def test_a_failed_command_stops_the_rest_and_exits_2(port: str, capsys) -> None:
         (["wait:-1"], "wait:SECONDS"),
         (["--profile", "braccio", "move:90,5,90,90,90,40"],
          "joint 2 at 5 deg is outside profile braccio servo limits 15..165"),
+        (["--port", "loop://", "status"], "loop:// does not work"),
+        (["--port", "bogus://x", "status"], "expected a device or pty path"),
     ],
 )
 def test_bad_commands_are_refused_before_connecting(capsys, args, message: str) -> None:
