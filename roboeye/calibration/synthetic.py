@@ -141,3 +141,36 @@ def _board_in_view(
     uv = camera.project_points(cam_points)
     return bool(uv.min() > margin_px and np.all(uv[:, 0] < camera.width - margin_px)
                 and np.all(uv[:, 1] < camera.height - margin_px))
+
+
+def wrist_observations(
+    camera: CameraModel, fk: Callable[[Array], Array], T_gripper_cam: Array,
+    T_robot_target: Array, target_points: Array, rng: np.random.Generator, n: int,
+    lower_rad: Array, upper_rad: Array, noise_px: float, *, margin_px: float = 10.0,
+) -> list[PoseObservation]:
+    """n observations of a target fixed in the robot frame by a camera on the gripper: the
+    pose that sees the target most centrally among random ones, then poses around it."""
+
+    def seen(Q: Array) -> tuple[Array, Array]:
+        T_cam_target = invert_transform(T_gripper_cam) @ np.linalg.inv(fk(Q)) @ T_robot_target
+        points_cam = np.einsum("nij,kj->nki", T_cam_target[:, :3, :3], target_points)
+        points_cam += T_cam_target[:, None, :3, 3]
+        xy = points_cam[..., :2] / np.maximum(points_cam[..., 2:], 1e-9)
+        spread = np.where(np.all(points_cam[..., 2] > 0.08, axis=1),
+                          np.abs(xy).max(axis=(1, 2)), np.inf)
+        return points_cam, spread
+
+    Q = rng.uniform(lower_rad, upper_rad, (20000, len(lower_rad)))
+    q_look = Q[np.argmin(seen(Q)[1])]
+    Q = np.clip(q_look + rng.normal(0, 0.15, (4000, len(lower_rad))), lower_rad, upper_rad)
+    points_cam, spread = seen(Q)
+    size = np.array([camera.width, camera.height]) - margin_px
+    observations: list[PoseObservation] = []
+    for q, points in zip(Q[np.isfinite(spread)], points_cam[np.isfinite(spread)], strict=True):
+        pixels = camera.project_points(points)
+        if np.all((pixels > margin_px) & (pixels < size)):
+            noisy = pixels + rng.normal(0.0, noise_px, pixels.shape)
+            observations.append(PoseObservation(q, target_points, noisy))
+            if len(observations) == n:
+                return observations
+    raise RuntimeError(f"only {len(observations)} wrist-camera poses see the target")

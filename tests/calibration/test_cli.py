@@ -268,3 +268,29 @@ def test_live_capture_from_a_video_device_path(tmp_path: Path, capsys) -> None:
     assert main(["calibrate", "intrinsics", *BOARD_ARGS, "--camera", str(video),
                  "--views", "7", "-o", str(tmp_path / "d.yaml")]) == 2
     assert "gives no frames" in capsys.readouterr().err
+
+
+def test_robot_wrist_camera_from_an_observations_file(tmp_path: Path, braccio_rig) -> None:
+    from roboeye.calibration.patterns import square_corners
+    from roboeye.calibration.synthetic import wrist_observations
+    from roboeye.geometry import rpy_to_matrix
+
+    rig, profile = braccio_rig
+    T_gripper_cam = make_transform(rpy_to_matrix(0.05, -0.04, 1.5), [0.03, -0.01, -0.06])
+    T_robot_marker = make_transform(rpy_to_matrix(np.pi / 2, 0, -np.pi / 2), [0.45, 0.0, 0.25])
+    observations = wrist_observations(
+        rig.camera, rig.fk, T_gripper_cam, T_robot_marker, square_corners(0.08),
+        np.random.default_rng(2), 20, profile.lower_limits_rad, profile.upper_limits_rad, 0.3)
+    (tmp_path / "wrist.json").write_text(json.dumps({
+        "mount": "wrist", "marker": {"dictionary": "DICT_4X4_50", "id": 3, "length_mm": 80},
+        "poses": [{"joints_deg": np.degrees(o.joints_rad).tolist(),
+                   "corners_px": o.image_points_px.tolist()} for o in observations],
+    }))
+    save_camera_ros(tmp_path / "camera.yaml", rig.camera)
+    out = tmp_path / "robot.yaml"
+    assert main(["calibrate", "robot", "--camera", str(tmp_path / "camera.yaml"),
+                 "--observations", str(tmp_path / "wrist.json"), "-o", str(out)]) == 0
+    robot = load_robot_calibration(out)
+    assert robot.mount == "wrist" and robot.T_robot_cam is None
+    assert np.linalg.norm(robot.T_gripper_cam[:3, 3] - T_gripper_cam[:3, 3]) < 3e-3
+    assert rotation_angle_between(robot.T_gripper_cam[:3, :3], T_gripper_cam[:3, :3]) < 0.01

@@ -7,12 +7,15 @@ import pytest
 
 from roboeye.calibration.patterns import square_corners
 from roboeye.calibration.robot_camera import (
-    PoseObservation,
     calibrate_robot_camera,
     closed_form,
     manual_robot_world,
 )
-from roboeye.calibration.synthetic import noisy_observations, visible_poses
+from roboeye.calibration.synthetic import (
+    noisy_observations,
+    visible_poses,
+    wrist_observations,
+)
 from roboeye.errors import UserError
 from roboeye.geometry import (
     invert_transform,
@@ -53,32 +56,9 @@ def test_wrist_camera_recovers_T_gripper_cam(braccio_rig) -> None:
     T_robot_target = make_transform(rpy_to_matrix(np.pi / 2, 0, -np.pi / 2), [0.5, 0.02, 0.25])
     corners = np.array([[x, y, 0.0] for x in (-0.12, 0.0, 0.12) for y in (-0.08, 0.08)])
     corners = np.vstack([corners, square_corners(0.05)])
-    rng = np.random.default_rng(5)
-
-    def seen(Q):
-        T_cam_target = invert_transform(T_gripper_cam) @ np.linalg.inv(rig.fk(Q)) @ T_robot_target
-        points_cam = np.einsum("nij,kj->nki", T_cam_target[:, :3, :3], corners)
-        points_cam += T_cam_target[:, None, :3, 3]
-        xy = points_cam[..., :2] / np.maximum(points_cam[..., 2:], 1e-9)
-        spread = np.where(np.all(points_cam[..., 2] > 0.08, axis=1),
-                          np.abs(xy).max(axis=(1, 2)), np.inf)
-        return points_cam, spread
-
-    # The pose that sees the board best, then random poses around it.
-    Q = rng.uniform(profile.lower_limits_rad, profile.upper_limits_rad, (20000, profile.n_joints))
-    q_look = Q[np.argmin(seen(Q)[1])]
-    Q = np.clip(q_look + rng.normal(0, 0.15, (2000, profile.n_joints)),
-                profile.lower_limits_rad, profile.upper_limits_rad)
-    points_cam, spread = seen(Q)
-    in_front = np.isfinite(spread)
-    observations = []
-    for q, points in zip(Q[in_front], points_cam[in_front], strict=True):
-        pixels = camera.project_points(points)
-        if np.all((pixels > 10) & (pixels < [camera.width - 10, camera.height - 10])):
-            noisy = pixels + rng.normal(0, 0.3, pixels.shape)
-            observations.append(PoseObservation(q, corners, noisy))
-        if len(observations) == 20:
-            break
+    observations = wrist_observations(
+        camera, rig.fk, T_gripper_cam, T_robot_target, corners, np.random.default_rng(5), 20,
+        profile.lower_limits_rad, profile.upper_limits_rad, 0.3)
     result = calibrate_robot_camera(camera, observations, rig.fk, "wrist")
     moved_mm, turned_deg = _pose_error(invert_transform(result.A), T_gripper_cam)
     assert moved_mm < 2.0 and turned_deg < 0.3
@@ -86,7 +66,7 @@ def test_wrist_camera_recovers_T_gripper_cam(braccio_rig) -> None:
     assert target_mm < 2.0
 
 
-def test_refinement_survives_a_bad_closed_form_start(braccio_rig) -> None:
+def test_refinement_beats_the_closed_form(braccio_rig) -> None:
     rig, profile = braccio_rig
     rng = np.random.default_rng(9)
     Q = visible_poses(rig, rng, 20, profile.lower_limits_rad, profile.upper_limits_rad)
