@@ -53,10 +53,6 @@ def is_realtime(msg_type: int) -> bool:
     return 0x20 <= msg_type <= 0x2F
 
 
-def is_deduplicated(msg_type: int) -> bool:
-    return 0x10 <= msg_type <= 0x1F
-
-
 class State(IntEnum):
     """Firmware states, numbered as in RoboEye."""
 
