@@ -1,7 +1,9 @@
 """An asyncio event loop on virtual time: when nothing is ready, the clock jumps to the next
 timer instead of sleeping, so timeouts, rates and watchdogs keep their meaning while a long
-simulated run takes milliseconds. Real file descriptors (ptys, sockets) still work: they are
-polled without waiting; the loop only blocks for real when no timer is pending.
+simulated run takes milliseconds. Real file descriptors (ptys, sockets) are still polled,
+without waiting, but virtual timeouts run out long before real bytes cross a real pty: use
+it with in-process links (`roboeye.sim.harness`), not with ptys or subprocesses. The loop
+only blocks for real when no timer is pending.
 
 Each loop iteration also advances the clock by one microsecond, as a real clock would: code
 that sleeps the float rounding error left before a deadline then finishes instead of
