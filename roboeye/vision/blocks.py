@@ -11,9 +11,9 @@ opening, external contours filtered by area, then per blob:
   mapped to the world (z = 0 and z = height) and averaged, which cancels their opposite
   perspective errors. The height is the size class's; both classes are tried and the one
   whose measured area agrees with it wins.
-- with a depth image: heights come from the depth; blocks are peeled off from the highest
-  down by height thresholds (Armlab's stacking), and the top face is the blob's pixels at
-  the top height.
+- with a depth image (blocks_depth): heights come from the depth; blocks are peeled off
+  from the highest down by height thresholds (Armlab's stacking), and the top face is the
+  blob's pixels at its top height, completed where a block standing on it hides it.
 
 Shape, size class (by area in world units) and yaw (minimum-area rectangle) come from the
 top face polygon in the world (blocks_shape). Visarm's eq. 16 image-space offset correction
@@ -33,7 +33,7 @@ from roboeye.calibration.pixel_to_world import pixel_to_world_plane
 from roboeye.camera_model import CameraModel
 from roboeye.geometry import transform_points
 from roboeye.vision.blocks_depth import detect_with_depth
-from roboeye.vision.blocks_model import Block, segment_kernel
+from roboeye.vision.blocks_model import Block, largest_contour, segment_kernel
 from roboeye.vision.blocks_profile import ColourProfile, ColourRange
 from roboeye.vision.blocks_shape import TopFace, classify_top_face, size_class
 
@@ -79,13 +79,6 @@ def white_balance_gains(
         return np.ones(3)
     measured = np.maximum(np.median(pixels, axis=0), 1.0)
     return np.asarray(table_bgr, dtype=float) / measured
-
-
-def _largest_contour(mask: NDArray[np.uint8]) -> NDArray[np.int32] | None:
-    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
-    if not contours:
-        return None
-    return max(contours, key=cv2.contourArea).reshape(-1, 2)
 
 
 class BlockDetector:
@@ -163,7 +156,7 @@ class BlockDetector:
         d = self.vertical_px(centroid_px, height_m)
         kernel, anchor = segment_kernel(d)
         bottom = cv2.erode(blob, kernel, anchor=anchor, borderValue=0)
-        contour = _largest_contour(bottom)
+        contour = largest_contour(bottom)
         if contour is None or len(contour) < 3:
             return None
         contour_px = contour.astype(float) + offset

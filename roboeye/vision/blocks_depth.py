@@ -21,7 +21,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from roboeye.calibration.pixel_to_world import pixel_depth_to_world
-from roboeye.vision.blocks_model import Block, segment_kernel
+from roboeye.vision.blocks_model import Block, largest_contour, segment_kernel
 from roboeye.vision.blocks_shape import classify_top_face, size_class
 
 if TYPE_CHECKING:
@@ -180,7 +180,11 @@ def _block_in_window(
     points = np.argwhere(face)[:, ::-1].astype(np.int32)
     if len(points) < MIN_BLOB_PX:
         return None, None
-    contour = cv2.convexHull(points).reshape(-1, 2) if hidden is not None else _outline(face)
+    contour = (
+        cv2.convexHull(points).reshape(-1, 2)
+        if hidden is not None
+        else largest_contour(face.astype(np.uint8))
+    )
     if contour is None or len(contour) < 3:
         return None, None
     contour_px = contour.astype(float) + w.offset
@@ -213,11 +217,6 @@ def _block_in_window(
         np.round(contour_px).astype(np.int32),
     )
     return block, footprint
-
-
-def _outline(face: NDArray) -> NDArray[np.int32] | None:
-    contours, _ = cv2.findContours(face.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
-    return max(contours, key=cv2.contourArea).reshape(-1, 2) if contours else None
 
 
 def _footprint(w: _Window, face: NDArray, base_z_m: float) -> NDArray:

@@ -34,3 +34,11 @@ def segment_kernel(d_px: Array) -> tuple[NDArray[np.uint8], tuple[int, int]]:
     anchor = (0 if dx > 0 else -dx, 0 if dy > 0 else -dy)
     cv2.line(kernel, anchor, (anchor[0] + dx, anchor[1] + dy), 1, 1)
     return kernel, anchor
+
+
+def largest_contour(mask: NDArray[np.uint8]) -> NDArray[np.int32] | None:
+    """The outline (N, 2) of the largest external contour of a binary mask, or None."""
+    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    if not contours:
+        return None
+    return max(contours, key=cv2.contourArea).reshape(-1, 2)
