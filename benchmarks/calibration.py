@@ -46,10 +46,8 @@ from roboeye.calibration.patterns import (
     to_gray,
 )
 from roboeye.calibration.robot_camera import PoseObservation, calibrate_robot_camera, closed_form
-from roboeye.calibration.sim_scenes import board_plane_and_points, render_board_views
 from roboeye.calibration.synthetic import (
     ArmRig,
-    look_at,
     noisy_observations,
     random_board_poses,
     visible_poses,
@@ -57,6 +55,7 @@ from roboeye.calibration.synthetic import (
 from roboeye.camera_model import CameraModel
 from roboeye.geometry import (
     invert_transform,
+    look_at,
     make_transform,
     rotation_angle_between,
     rpy_to_matrix,
@@ -64,6 +63,7 @@ from roboeye.geometry import (
 )
 from roboeye.kinematics.dh import DHChain, fk
 from roboeye.profiles import load_robot_profile
+from roboeye.sim.calibration_views import board_plane_and_points, render_board_views
 from roboeye.sim.render import (
     Effects,
     Scene,

@@ -124,3 +124,21 @@ def matrix_to_rpy(rotation: ArrayLike) -> tuple[float, float, float]:
 def wrap_angle(angle_rad: ArrayLike) -> Array:
     """Angles wrapped into [-pi, pi)."""
     return (np.asarray(angle_rad, dtype=float) + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def look_at(
+    eye_world: ArrayLike, target_world: ArrayLike, up_world: ArrayLike = (0.0, 0.0, 1.0),
+    roll_rad: float = 0.0,
+) -> Array:
+    """T_cam_world of a camera (OpenCV axes) at `eye` looking at `target`, image x horizontal
+    with respect to `up_world`, then rolled about the optical axis by `roll_rad`."""
+    eye = np.asarray(eye_world, dtype=float)
+    z = np.asarray(target_world, dtype=float) - eye
+    z /= np.linalg.norm(z)
+    x = np.cross(z, np.asarray(up_world, dtype=float))
+    if np.linalg.norm(x) < 1e-9:  # looking along `up`: any horizontal x will do
+        x = np.cross(z, [0.0, 1.0, 0.0])
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    R_world_cam = np.column_stack([x, y, z]) @ rot_z(roll_rad)
+    return invert_transform(make_transform(R_world_cam, eye))

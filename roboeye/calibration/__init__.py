@@ -7,6 +7,6 @@
   layout), `pixel_to_world` (pixel -> table plane, pixel + depth -> world).
 - `robot_camera` (hand-eye, fixed or wrist camera, joint least squares), `joint_offsets`
   (zero offsets, link lengths, deflection), `observations` (the JSON file of arm poses).
-- `reports` (PNG), `cli` (`roboeye calibrate ...`); `synthetic` and `sim_scenes` make data
-  with known answers for tests and benchmarks/calibration.py.
+- `reports` (PNG), `cli` (`roboeye calibrate ...`); `synthetic` makes arm observations with
+  known answers (rendered board views are in roboeye.sim.calibration_views).
 """

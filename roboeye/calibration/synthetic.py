@@ -8,7 +8,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import NDArray
 
 from roboeye.calibration.patterns import square_corners
 from roboeye.calibration.robot_camera import PoseObservation
@@ -22,20 +22,6 @@ from roboeye.geometry import (
 )
 
 Array = NDArray[np.float64]
-
-
-def look_at(eye_world: ArrayLike, target_world: ArrayLike, up_world: ArrayLike = (0, 0, 1)
-            ) -> Array:
-    """T_cam_world of a camera at `eye_world` looking at `target_world` (OpenCV axes)."""
-    eye = np.asarray(eye_world, dtype=float)
-    z = np.asarray(target_world, dtype=float) - eye
-    z /= np.linalg.norm(z)
-    x = np.cross(z, np.asarray(up_world, dtype=float))
-    if np.linalg.norm(x) < 1e-9:
-        x = np.cross(z, [0.0, 1.0, 0.0])
-    x /= np.linalg.norm(x)
-    y = np.cross(z, x)
-    return invert_transform(make_transform(np.column_stack([x, y, z]), eye))
 
 
 @dataclass(frozen=True)

@@ -12,13 +12,13 @@ import functools
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import ArrayLike
 
 from roboeye.calibration.camera_file import load_camera
 from roboeye.camera_model import CameraModel
 from roboeye.errors import UserError
 from roboeye.geometry import (
     invert_transform,
+    look_at,
     make_transform,
     rot_x,
     rot_z,
@@ -51,18 +51,6 @@ def default_camera() -> CameraModel:
     return load_camera(profiles_dir() / "cameras" / "sim_webcam_1080p.yaml")
 
 
-def look_at(eye_world: ArrayLike, target_world: ArrayLike, roll_rad: float = 0.0) -> np.ndarray:
-    """T_cam_world of a camera at `eye` looking at `target`, image x horizontal (then rolled)."""
-    eye, target = np.asarray(eye_world, float), np.asarray(target_world, float)
-    z = target - eye
-    z /= np.linalg.norm(z)
-    x = np.cross(z, [0.0, 0.0, 1.0])
-    x = np.array([1.0, 0.0, 0.0]) if np.linalg.norm(x) < 1e-9 else x / np.linalg.norm(x)
-    y = np.cross(z, x)
-    R_world_cam = np.column_stack([x, y, z]) @ rot_z(roll_rad)
-    return invert_transform(make_transform(R_world_cam, eye))
-
-
 def random_camera_pose(
     rng: np.random.Generator, distance_m: float, tilt_range_deg: tuple[float, float] = (12, 45),
     target_radius_m: float = 0.05, max_roll_deg: float = 10.0,
@@ -75,7 +63,7 @@ def random_camera_pose(
     direction = np.array([np.sin(tilt) * np.cos(azimuth), np.sin(tilt) * np.sin(azimuth),
                           np.cos(tilt)])
     return look_at(target + distance_m * direction, target,
-                   np.radians(rng.uniform(-max_roll_deg, max_roll_deg)))
+                   roll_rad=np.radians(rng.uniform(-max_roll_deg, max_roll_deg)))
 
 
 def random_effects(rng: np.random.Generator) -> R.Effects:

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from roboeye.calibration.synthetic import ArmRig, look_at
-from roboeye.geometry import make_transform, rpy_to_matrix
+from roboeye.calibration.synthetic import ArmRig
+from roboeye.geometry import look_at, make_transform, rpy_to_matrix
 from roboeye.kinematics.dh import DHChain, fk
 from roboeye.profiles import load_robot_profile
 

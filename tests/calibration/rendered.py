@@ -8,9 +8,9 @@ from functools import cache
 import numpy as np
 
 from roboeye.calibration.patterns import CharucoPattern, CheckerboardPattern
-from roboeye.calibration.sim_scenes import board_plane_and_points, render_board_views
 from roboeye.calibration.synthetic import random_board_poses
 from roboeye.camera_model import CameraModel
+from roboeye.sim.calibration_views import board_plane_and_points, render_board_views
 from roboeye.sim.render import Effects
 
 DIST = np.array([0.09, -0.15, 0.001, -0.0005, 0.04])

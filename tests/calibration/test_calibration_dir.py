@@ -17,9 +17,8 @@ from roboeye.calibration.calibration_dir import (
 )
 from roboeye.calibration.camera_file import save_camera_ros
 from roboeye.calibration.extrinsics import Extrinsics
-from roboeye.calibration.synthetic import look_at
 from roboeye.errors import CalibrationFileError
-from roboeye.geometry import make_transform, rpy_to_matrix
+from roboeye.geometry import look_at, make_transform, rpy_to_matrix
 
 from .rendered import make_camera
 

@@ -13,9 +13,9 @@ import pytest
 
 from roboeye.calibration.calibration_dir import load_extrinsics, load_robot_calibration
 from roboeye.calibration.camera_file import load_camera, save_camera_ros
-from roboeye.calibration.synthetic import look_at, noisy_observations, visible_poses
+from roboeye.calibration.synthetic import noisy_observations, visible_poses
 from roboeye.cli import main
-from roboeye.geometry import invert_transform, make_transform, rotation_angle_between
+from roboeye.geometry import invert_transform, look_at, make_transform, rotation_angle_between
 from roboeye.profiles import joints_to_servo_deg, load_robot_profile, profiles_dir
 from roboeye.sim.render import Effects, Scene, checkerboard_plane, marker_plane, render
 

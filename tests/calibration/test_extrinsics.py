@@ -13,9 +13,8 @@ from roboeye.calibration.extrinsics import (
     solve_pnp_refined,
 )
 from roboeye.calibration.patterns import detect_markers, to_gray
-from roboeye.calibration.synthetic import look_at
 from roboeye.errors import CalibrationFileError, UserError
-from roboeye.geometry import invert_transform, make_transform, rotation_angle_between
+from roboeye.geometry import invert_transform, look_at, make_transform, rotation_angle_between
 from roboeye.sim.render import (
     Effects,
     Scene,
