@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -23,6 +24,10 @@ from roboeye.tracking.measurement import (
     marker_measurement,
 )
 from roboeye.tracking.track import Track, TrackConfig, TrackSnapshot
+from roboeye.vision.blocks_model import frame_problem
+
+if TYPE_CHECKING:
+    from roboeye.vision.detector import MarkerDetector
 
 #: Weight of a new frame in the running mean of a marker's squared reprojection error.
 RMS_SMOOTHING = 0.05
@@ -106,6 +111,22 @@ class MarkerTracker(_TrackManager):
             else:
                 measurements.append(measurement)
         return self.update(t_s, measurements)
+
+    def update_frame(
+        self,
+        t_s: float,
+        image: object,
+        detector: MarkerDetector,
+        T_robot_cam: ArrayLike | None = None,
+    ) -> tuple[list[TrackSnapshot], str | None]:
+        """Detect markers in one camera frame and track them: (snapshots, problem).
+
+        A frame that cannot be used (empty, wrong size or type: `problem` says which) counts
+        as a frame without detections, so tracks coast instead of anything raising.
+        """
+        problem = frame_problem(image, detector.camera)
+        markers = [] if problem else detector.detect(image).markers
+        return self.update_detections(t_s, markers, T_robot_cam), problem
 
     def _smoothed_sigma_px(self, marker_id: int, rms_px: float | None) -> float | None:
         """Corner noise from a running mean of the squared reprojection error of this marker.

@@ -33,7 +33,7 @@ from roboeye.calibration.pixel_to_world import pixel_to_world_plane
 from roboeye.camera_model import CameraModel
 from roboeye.geometry import transform_points
 from roboeye.vision.blocks_depth import detect_with_depth
-from roboeye.vision.blocks_model import Block, largest_contour, segment_kernel
+from roboeye.vision.blocks_model import Block, frame_problem, largest_contour, segment_kernel
 from roboeye.vision.blocks_profile import ColourProfile, ColourRange
 from roboeye.vision.blocks_shape import TopFace, classify_top_face, size_class
 
@@ -112,16 +112,6 @@ class BlockDetector:
         return mask
 
     # -- frame checks and colour ----------------------------------------------------------
-    def _problem(self, image: object) -> str | None:
-        if not isinstance(image, np.ndarray) or image.size == 0:
-            return "empty frame"
-        if image.ndim != 3 or image.shape[2] != 3 or image.dtype != np.uint8:
-            return f"expected an HxWx3 uint8 BGR frame, got {image.shape} {image.dtype}"
-        h, w = image.shape[:2]
-        if (w, h) != (self.camera.width, self.camera.height):
-            return f"frame is {w}x{h}, the camera is {self.camera.width}x{self.camera.height}"
-        return None
-
     def colour_masks(self, image: NDArray[np.uint8]) -> tuple[dict[str, NDArray], Array]:
         """Cleaned binary mask per colour (and the white-balance gains used)."""
         gains = np.ones(3)
@@ -216,7 +206,7 @@ class BlockDetector:
         Bad frames (empty, wrong size or type) give an empty result with `problem` set.
         """
         start = time.perf_counter()
-        problem = self._problem(image)
+        problem = frame_problem(image, self.camera)
         if problem is None and depth_m is not None and np.shape(depth_m) != image.shape[:2]:
             problem = f"depth image is {np.shape(depth_m)}, the frame is {image.shape[:2]}"
         if problem is not None:

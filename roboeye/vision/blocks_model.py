@@ -1,4 +1,5 @@
-"""What a detected block is, and the image geometry of a block's vertical sweep."""
+"""What a detected block is, the image geometry of a block's vertical sweep, and the check
+every consumer of camera frames (block detection, tracking) makes before using one."""
 
 from __future__ import annotations
 
@@ -7,6 +8,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 from numpy.typing import NDArray
+
+from roboeye.camera_model import CameraModel
 
 Array = NDArray[np.float64]
 
@@ -42,3 +45,15 @@ def largest_contour(mask: NDArray[np.uint8]) -> NDArray[np.int32] | None:
     if not contours:
         return None
     return max(contours, key=cv2.contourArea).reshape(-1, 2)
+
+
+def frame_problem(image: object, camera: CameraModel) -> str | None:
+    """Why a frame cannot be used (empty, not 8-bit BGR, not the camera's size), or None."""
+    if not isinstance(image, np.ndarray) or image.size == 0:
+        return "empty frame"
+    if image.ndim != 3 or image.shape[2] != 3 or image.dtype != np.uint8:
+        return f"expected an HxWx3 uint8 BGR frame, got {image.shape} {image.dtype}"
+    h, w = image.shape[:2]
+    if (w, h) != (camera.width, camera.height):
+        return f"frame is {w}x{h}, the camera is {camera.width}x{camera.height}"
+    return None

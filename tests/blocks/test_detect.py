@@ -55,8 +55,12 @@ def test_drawn_blocks_shapes_colours_and_red_wraparound() -> None:
     detector = BlockDetector(PROFILE, CAMERA, T_CAM_WORLD)
     result = detector.detect(image)
     found = sorted((b.colour, b.shape) for b in result.blocks)
-    assert found == [("blue", "cylinder"), ("green", "cuboid"), ("red", "cube"),
-                     ("red", "triangle")]
+    assert found == [
+        ("blue", "cylinder"),
+        ("green", "cuboid"),
+        ("red", "cube"),
+        ("red", "triangle"),
+    ]
     cube = next(b for b in result.blocks if b.shape == "cube")
     assert np.linalg.norm(cube.centroid_world - [-0.1, 0.05, 0.025]) < 1e-3
     assert cube.size == "small"
@@ -94,8 +98,20 @@ def test_depth_of_the_wrong_size_is_reported() -> None:
 def test_noise_blobs_and_unknown_shapes_are_rejected() -> None:
     image = _blank()
     cv2.circle(image, (100, 100), 3, (195, 95, 25), -1)  # too small
-    star = np.array([[400, 200], [420, 260], [480, 260], [430, 300], [450, 360], [400, 320],
-                     [350, 360], [370, 300], [320, 260], [380, 260]])
+    star = np.array(
+        [
+            [400, 200],
+            [420, 260],
+            [480, 260],
+            [430, 300],
+            [450, 360],
+            [400, 320],
+            [350, 360],
+            [370, 300],
+            [320, 260],
+            [380, 260],
+        ]
+    )
     star = np.round((star - [400, 280]) * 0.4 + [400, 280]).astype(np.int32)  # ~2000 mm^2
     cv2.fillPoly(image, [star], (195, 95, 25))  # far more concave than an arch
     cv2.rectangle(image, (600, 100), (780, 580), (195, 95, 25), -1)  # far too big
@@ -130,32 +146,37 @@ def test_rendered_blocks_under_lighting_changes(small_camera, condition) -> None
     kinds = all_block_kinds()
     picks = [kinds[i] for i in rng.choice(len(kinds), 14, replace=False)]
     scene, truths = block_grid_scene(rng, picks, condition)
-    frame = render(scene, camera, T_cam_world, Effects(noise_std=2.0, blur_sigma_px=0.6),
-                   supersample=3)
+    frame = render(
+        scene, camera, T_cam_world, Effects(noise_std=2.0, blur_sigma_px=0.6), supersample=3
+    )
     result = BlockDetector(PROFILE, camera, T_cam_world).detect(frame.image)
     assert len(result.blocks) == len(truths)
     errors = []
     for truth in truths:
-        block = min(result.blocks,
-                    key=lambda b: np.linalg.norm(b.centroid_world - truth.centroid_world))
-        assert (block.colour, block.shape, block.size) == (truth.colour, truth.shape,
-                                                           truth.size)
+        block = min(
+            result.blocks, key=lambda b: np.linalg.norm(b.centroid_world - truth.centroid_world)
+        )
+        assert (block.colour, block.shape, block.size) == (truth.colour, truth.shape, truth.size)
         errors.append(np.linalg.norm(block.centroid_world - truth.centroid_world))
     assert np.median(errors) < 0.002
 
 
 def test_rendered_stack_with_depth(small_camera) -> None:
     camera, T_cam_world = small_camera
-    prisms, truths = stacked_pair(("red", "cube", "large"), ("blue", "cube", "small"),
-                                  (-0.1, 0.0), 0.2)
+    prisms, truths = stacked_pair(
+        ("red", "cube", "large"), ("blue", "cube", "small"), (-0.1, 0.0), 0.2
+    )
     single = block_prism("green", "cylinder", "small", (0.12, 0.05), 0.0)
     scene = Scene(prisms=[*prisms, single])
     truths.append(truth_of(single, "green", "cylinder", "small", 2))
     frame = render(scene, camera, T_cam_world, Effects(noise_std=1.0), supersample=3)
     result = BlockDetector(PROFILE, camera, T_cam_world).detect(frame.image, frame.depth_m)
     got = {(b.colour, b.shape, b.size, b.stack_level): b for b in result.blocks}
-    assert set(got) == {("red", "cube", "large", 0), ("blue", "cube", "small", 1),
-                        ("green", "cylinder", "small", 0)}
+    assert set(got) == {
+        ("red", "cube", "large", 0),
+        ("blue", "cube", "small", 1),
+        ("green", "cylinder", "small", 0),
+    }
     for truth in truths:
         block = next(b for b in result.blocks if b.colour == truth.colour)
         assert np.linalg.norm(block.centroid_world - truth.centroid_world) < 0.003

@@ -24,7 +24,13 @@ v = [40, 255]
 def test_default_profile_has_six_colours_and_armlab_sizes() -> None:
     profile = load_colour_profile("default")
     assert [c.name for c in profile.colours] == [
-        "red", "orange", "yellow", "green", "blue", "purple"]
+        "red",
+        "orange",
+        "yellow",
+        "green",
+        "blue",
+        "purple",
+    ]
     assert profile.sizes_m == {"small": 0.025, "large": 0.038}
     red = profile.colours[0]
     assert red.wraps and not profile.colours[1].wraps

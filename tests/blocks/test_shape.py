@@ -32,13 +32,18 @@ def test_scene_footprints_match_the_detector_block_set(shape: str) -> None:
     noise_m=st.floats(0.0, 0.0003),
     seed=st.integers(0, 1000),
 )
-def test_shape_size_and_centroid_of_noisy_rotated_outlines(shape, size, yaw, offset, noise_m,
-                                                            seed) -> None:
+def test_shape_size_and_centroid_of_noisy_rotated_outlines(
+    shape, size, yaw, offset, noise_m, seed
+) -> None:
     rng = np.random.default_rng(seed)
     polygon = footprint_polygon(shape, BLOCK_SIZES_M[size])
     # A dense outline, as a contour mapped from pixels, with sub-millimetre noise.
-    dense = np.vstack([np.linspace(a, b, 12, endpoint=False)
-                       for a, b in zip(polygon, np.roll(polygon, -1, axis=0), strict=True)])
+    dense = np.vstack(
+        [
+            np.linspace(a, b, 12, endpoint=False)
+            for a, b in zip(polygon, np.roll(polygon, -1, axis=0), strict=True)
+        ]
+    )
     outline = dense @ rot_z(yaw)[:2, :2].T + np.asarray(offset)
     outline += rng.normal(0.0, noise_m, outline.shape)
     face = classify_top_face(outline)

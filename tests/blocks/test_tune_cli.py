@@ -37,7 +37,8 @@ def test_clustering_finds_the_six_colours_and_they_detect(rendered) -> None:
     camera, T_cam_world, frame, truths, _ = rendered
     tuned = tune_by_clustering(frame.image, PROFILE, 6)
     assert sorted(c.name for c in tuned.colours) == sorted(
-        ["red", "orange", "yellow", "green", "blue", "purple"])
+        ["red", "orange", "yellow", "green", "blue", "purple"]
+    )
     result = BlockDetector(tuned, camera, T_cam_world).detect(frame.image)
     assert sorted(b.colour for b in result.blocks) == sorted(t.colour for t in truths)
 
@@ -55,8 +56,10 @@ def test_roi_tune_replaces_one_colour(rendered) -> None:
 
 
 def test_separate_ranges_never_overlap() -> None:
-    wide = [(ColourRange(n, (0, 0), (0, 255), (0, 255)), c, 30.0)
-            for n, c in (("a", 5.0), ("b", 20.0), ("c", 170.0))]
+    wide = [
+        (ColourRange(n, (0, 0), (0, 255), (0, 255)), c, 30.0)
+        for n, c in (("a", 5.0), ("b", 20.0), ("c", 170.0))
+    ]
     ranges = {r.name: r.h for r in separate_ranges(wide)}
     # Each meets its neighbours halfway (a-b at 12.5, c-a through 0 at 177.5); b and c keep
     # their own 30 on the free side.
@@ -69,8 +72,9 @@ def test_cli_tune_writes_a_loadable_profile(rendered, tmp_path, capsys) -> None:
     assert main(["blocks", "tune", str(path), "--out", str(out)]) == 0
     assert len(load_colour_profile(out).colours) == 6
     assert f"wrote {out}" in capsys.readouterr().out
-    assert main(["blocks", "tune", str(path), "--roi", "1,2,3", "--name", "x",
-                 "--out", str(out)]) == 2
+    assert (
+        main(["blocks", "tune", str(path), "--roi", "1,2,3", "--name", "x", "--out", str(out)]) == 2
+    )
     assert "--roi '1,2,3'" in capsys.readouterr().err
     assert main(["blocks", "tune", str(tmp_path / "missing.png")]) == 2
     assert "not a readable image" in capsys.readouterr().err
@@ -81,18 +85,41 @@ def test_cli_detect_json(rendered, tmp_path, capsys) -> None:
     calibration = tmp_path / "calib"
     calibration.mkdir()
     save_camera_ros(calibration / "camera.yaml", camera)
-    save_extrinsics(calibration / "extrinsics.yaml",
-                    Extrinsics(T_cam_world, 0.1, 20, camera.width, camera.height, "test"))
+    save_extrinsics(
+        calibration / "extrinsics.yaml",
+        Extrinsics(T_cam_world, 0.1, 20, camera.width, camera.height, "test"),
+    )
     depth = tmp_path / "depth.npy"
     np.save(depth, frame.depth_m)
-    status = main(["blocks", "detect", str(path), str(tmp_path / "nope.png"), "--calibration",
-                   str(calibration), "--json"])
+    status = main(
+        [
+            "blocks",
+            "detect",
+            str(path),
+            str(tmp_path / "nope.png"),
+            "--calibration",
+            str(calibration),
+            "--json",
+        ]
+    )
     out, err = capsys.readouterr()
     assert status == 2 and "nope.png: not a readable image" in err
     record = json.loads(out.splitlines()[0])
     assert len(record["blocks"]) == len(truths)
     first = record["blocks"][0]
     assert {"colour", "shape", "size", "centroid_world_mm", "yaw_deg"} <= set(first)
-    assert main(["blocks", "detect", str(path), "--calibration", str(calibration),
-                 "--depth", str(depth)]) == 0
+    assert (
+        main(
+            [
+                "blocks",
+                "detect",
+                str(path),
+                "--calibration",
+                str(calibration),
+                "--depth",
+                str(depth),
+            ]
+        )
+        == 0
+    )
     assert f"{path}: {len(truths)} blocks" in capsys.readouterr().out

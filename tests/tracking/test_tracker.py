@@ -231,8 +231,9 @@ def test_block_tracker_associates_by_class_and_distance() -> None:
 
 
 def _still(x: float, z: float = 0.7) -> PoseMeasurement:
-    return PoseMeasurement(4, make_transform(np.eye(3), [x, 0.0, z]),
-                           np.diag([1e-6, 1e-6, 4e-6, 1e-4, 1e-4, 1e-4]))
+    return PoseMeasurement(
+        4, make_transform(np.eye(3), [x, 0.0, z]), np.diag([1e-6, 1e-6, 4e-6, 1e-4, 1e-4, 1e-4])
+    )
 
 
 def test_restart_never_starts_from_an_outlier() -> None:

@@ -17,9 +17,15 @@ T_ROBOT_WORLD = make_transform(rot_z(np.pi / 2), [0.3, 0.0, 0.0])
 
 
 def _block(x: float, yaw: float, shape: str = "cube"):
-    return SimpleNamespace(colour="red", shape=shape, size="small",
-                           centroid_world=np.array([x, 0.1, 0.025]), yaw_rad=yaw,
-                           edge_m=0.025, height_m=0.025)
+    return SimpleNamespace(
+        colour="red",
+        shape=shape,
+        size="small",
+        centroid_world=np.array([x, 0.1, 0.025]),
+        yaw_rad=yaw,
+        edge_m=0.025,
+        height_m=0.025,
+    )
 
 
 def test_block_measurement_in_the_robot_frame() -> None:
@@ -42,7 +48,8 @@ def test_world_model_from_marker_and_block_tracks() -> None:
         yaw = 0.1 + (np.pi / 2 if i % 2 else 0.0)  # a cube reads the same every 90 degrees
         snapshots = blocks.update(t, [block_measurement(_block(0.05, yaw), T_ROBOT_WORLD)])
         marker_snapshots = markers.update_detections(
-            t, [simulate_marker_detection(camera, T_cam_marker, 0.04, 0.2, rng, 9)])
+            t, [simulate_marker_detection(camera, T_cam_marker, 0.04, 0.2, rng, 9)]
+        )
     classes = {block_label(_block(0, 0)): block_class(_block(0, 0))}
     objects = build_world_model(marker_snapshots, snapshots, classes)
     assert [o.object_id for o in objects] == ["marker:9", "block:1"]
