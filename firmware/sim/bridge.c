@@ -1,7 +1,7 @@
 /*
  * simavr bridge for the roboeye firmware.
  *
- *   bridge ELF [--pulses FILE] [--pca9685 FILE]
+ *   bridge ELF [--pulses FILE] [--pca9685 FILE] [--soft-start FILE]
  *
  * Runs the ELF on a simulated ATmega328P, connects UART0 to a new pseudo-terminal and
  * prints the terminal's path as the first line on stdout (nothing else goes to stdout).
@@ -9,6 +9,8 @@
  * (time of the rising edge since reset, width rounded to the microsecond).
  * With --pca9685, a PCA9685 PWM board answers at I2C address 0x40 and every change of its
  * channels 0..5 appends sim_time_us,channel,width_us (0 when the channel is off).
+ * With --soft-start, every edge of pin 12 (the Braccio shield's soft start) appends
+ * sim_time_us,level.
  * Runs until killed (SIGTERM/SIGINT end it at once with _exit).
  *
  * The pty is served from the simulation thread (no extra thread, no fixed /tmp symlink, so
@@ -230,16 +232,31 @@ static void pca_attach(void) {
 	for (int ch = 0; ch < PCA_CHANNELS; ++ch) pca_regs[PCA_LED0 + 4 * ch + 3] = 0x10;
 }
 
+/* ------------------------------------------------------------------- soft start pin */
+static FILE *soft_log;
+static int soft_level = -1;
+
+static void soft_hook(avr_irq_t *irq, uint32_t value, void *param) {
+	(void)irq;
+	(void)param;
+	int level = value ? 1 : 0;
+	if (level == soft_level) return;
+	soft_level = level;
+	fprintf(soft_log, "%llu,%d\n", (unsigned long long)sim_us(), level);
+	fflush(soft_log);
+}
+
 static int usage(void) {
-	fprintf(stderr, "usage: bridge ELF [--pulses FILE] [--pca9685 FILE]\n");
+	fprintf(stderr, "usage: bridge ELF [--pulses FILE] [--pca9685 FILE] [--soft-start FILE]\n");
 	return 2;
 }
 
 int main(int argc, char **argv) {
-	const char *elf = NULL, *pulses_path = NULL, *pca_path = NULL;
+	const char *elf = NULL, *pulses_path = NULL, *pca_path = NULL, *soft_path = NULL;
 	for (int i = 1; i < argc; ++i) {
 		if (!strcmp(argv[i], "--pulses") && i + 1 < argc) pulses_path = argv[++i];
 		else if (!strcmp(argv[i], "--pca9685") && i + 1 < argc) pca_path = argv[++i];
+		else if (!strcmp(argv[i], "--soft-start") && i + 1 < argc) soft_path = argv[++i];
 		else if (argv[i][0] == '-' || elf) return usage();
 		else elf = argv[i];
 	}
@@ -285,6 +302,14 @@ int main(int argc, char **argv) {
 		}
 	}
 
+	if (soft_path) {
+		soft_log = fopen(soft_path, "a");
+		if (!soft_log) {
+			fprintf(stderr, "bridge: cannot open %s: %s\n", soft_path, strerror(errno));
+			return 1;
+		}
+		avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ('B'), 4), soft_hook, NULL);
+	}
 	if (pca_path) {
 		pca_log = fopen(pca_path, "a");
 		if (!pca_log) {

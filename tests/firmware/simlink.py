@@ -86,6 +86,11 @@ class PulseFrame:
         return tuple(round(d) for d in self.deg)
 
 
+def read_edges(path: Path) -> list[tuple[int, int]]:
+    """The bridge's pin-12 log: (sim_time_us, level), one per edge."""
+    return [(int(t), int(v)) for t, v in (line.split(",") for line in path.read_text().split())]
+
+
 def read_pca9685_widths(path: Path) -> list[tuple[int, int, int]]:
     """The emulated PCA9685's log: (sim_time_us, channel, width_us), one per change."""
     if not path.exists():
@@ -114,10 +119,17 @@ def read_pulse_frames(path: Path) -> list[PulseFrame]:
 class SimFirmware:
     """One firmware in simavr and the host end of its serial line."""
 
-    def __init__(self, elf: Path, pulses: Path | None = None, pca9685: Path | None = None) -> None:
+    def __init__(
+        self,
+        elf: Path,
+        pulses: Path | None = None,
+        pca9685: Path | None = None,
+        soft_start: Path | None = None,
+    ) -> None:
         require_build(elf, BRIDGE)
         args = [str(RUN), str(elf)] + (["--pulses", str(pulses)] if pulses else [])
         args += ["--pca9685", str(pca9685)] if pca9685 else []
+        args += ["--soft-start", str(soft_start)] if soft_start else []
         self.pulses_path = pulses
         self._proc = subprocess.Popen(args, stdout=subprocess.PIPE, text=True)
         assert self._proc.stdout is not None
@@ -304,9 +316,12 @@ class SimFirmware:
 
 @contextlib.contextmanager
 def running(
-    elf: Path, pulses: Path | None = None, pca9685: Path | None = None
+    elf: Path,
+    pulses: Path | None = None,
+    pca9685: Path | None = None,
+    soft_start: Path | None = None,
 ) -> Iterator[SimFirmware]:
-    sim = SimFirmware(elf, pulses, pca9685)
+    sim = SimFirmware(elf, pulses, pca9685, soft_start)
     try:
         yield sim
     finally:

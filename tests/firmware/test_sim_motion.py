@@ -6,6 +6,8 @@ commanded path to within 1 degree, the final targets included.
 
 from __future__ import annotations
 
+import itertools
+import statistics
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -15,7 +17,14 @@ import pytest
 
 from roboeye.control.frames import ACK_DUPLICATE, MsgType, State, TrajDone
 
-from .simlink import BRACCIO_ELF, PulseFrame, SimFirmware, read_pulse_frames, running
+from .simlink import (
+    BRACCIO_ELF,
+    PulseFrame,
+    SimFirmware,
+    read_edges,
+    read_pulse_frames,
+    running,
+)
 from .trajectories import deviation, frames_between, held_position, keypoint_path, match_path
 
 pytestmark = pytest.mark.firmware
@@ -31,17 +40,19 @@ HOLD_S = 0.4  # wall seconds of holding the end pose (>= 5 frames even when slow
 class ReadyArm:
     sim: SimFirmware
     pulses: Path
+    soft_start: Path
     init_start_ms: int
     ready_ms: int
 
 
 @pytest.fixture(scope="module")
 def arm(tmp_path_factory: pytest.TempPathFactory) -> Iterator[ReadyArm]:
-    pulses = tmp_path_factory.mktemp("pulses") / "pulses.csv"
-    with running(BRACCIO_ELF, pulses) as sim:
+    logs = tmp_path_factory.mktemp("pulses")
+    pulses, soft_start = logs / "pulses.csv", logs / "pin12.csv"
+    with running(BRACCIO_ELF, pulses, soft_start=soft_start) as sim:
         start = sim.status().uptime_ms
         sim.initialize()
-        yield ReadyArm(sim, pulses, start, sim.status().uptime_ms)
+        yield ReadyArm(sim, pulses, soft_start, start, sim.status().uptime_ms)
 
 
 @dataclass
@@ -81,8 +92,31 @@ def test_initialize_soft_start_then_home(arm: ReadyArm) -> None:
     assert len(soft) > 200  # 50 Hz pulses during the soft start, holding the release pose
     assert all(deviation(f, RELEASE_POSE) <= 1.0 for f in soft)
     after = frames_between(frames, arm.init_start_ms, arm.ready_ms)
-    match_path(after, keypoint_path(RELEASE_POSE, [HOME]))
-    assert deviation(frames[-1], HOME) <= 0.5
+    assert match_path(after, keypoint_path(RELEASE_POSE, [HOME])) <= 1.0
+    assert deviation(after[-1], HOME) <= 1.0  # exactness: the trajectory tests' held poses
+
+
+def test_soft_start_waveform_on_pin_12(arm: ReadyArm) -> None:
+    """80 us high / 450 us low until 2 s, then 75 / 430 (76 with 2 us ticks) until 6 s, then
+    HIGH; LOW before INITIALIZE. Medians: single edges move with interrupt latency."""
+    edges = read_edges(arm.soft_start)
+    start_us = arm.init_start_ms * 1000
+    assert all(level == 0 for t, level in edges if t < start_us)
+    ramp = [(t, level) for t, level in edges if t >= start_us]
+    first_us = ramp[0][0]
+    phases: dict[tuple[int, int], list[int]] = {(1, 0): [], (1, 1): [], (2, 0): [], (2, 1): []}
+    for (t, level), (t_next, _) in itertools.pairwise(ramp):
+        elapsed_us = t - first_us
+        if elapsed_us < SOFT_START_MS * 1000 - 1000:
+            phases[(1 if elapsed_us < 2_000_000 else 2, level)].append(t_next - t)
+    assert statistics.median(phases[(1, 1)]) == pytest.approx(80, abs=2)
+    assert statistics.median(phases[(1, 0)]) == pytest.approx(450, abs=2)
+    assert statistics.median(phases[(2, 1)]) == pytest.approx(76, abs=2)
+    assert statistics.median(phases[(2, 0)]) == pytest.approx(430, abs=2)
+    assert len(phases[(1, 1)]) > 3000 and len(phases[(2, 1)]) > 6000  # the whole ramp ran
+    last_us, last_level = ramp[-1]
+    assert last_level == 1  # HIGH: servo power on, and it stays on
+    assert last_us - first_us == pytest.approx(SOFT_START_MS * 1000, abs=20_000)
 
 
 def test_keypoints_follow_the_path_to_the_final_target(arm: ReadyArm) -> None:
