@@ -63,3 +63,41 @@ def test_world_model_from_marker_and_block_tracks() -> None:
     assert later[0].state is TrackState.COASTING and later[0].confidence < block.confidence
     fresh = BlockTracker().update(0.0, [block_measurement(_block(0.2, 0.0), T_ROBOT_WORLD)])
     assert build_world_model([], fresh, classes) == []
+
+
+def test_rendered_blocks_become_world_objects_in_the_robot_frame() -> None:
+    from roboeye.sim import render as R
+    from roboeye.sim.block_scenes import block_grid_scene, overhead_camera
+    from roboeye.vision.blocks import BlockDetector
+    from roboeye.vision.blocks_profile import load_colour_profile
+
+    camera, T_cam_world = overhead_camera(width=960, height=540, focal_px=675.0)
+    rng = np.random.default_rng(8)
+    kinds = [
+        ("red", "cube", "large"),
+        ("blue", "cylinder", "small"),
+        ("green", "triangle", "large"),
+    ]
+    scene, truths = block_grid_scene(rng, kinds, "warm")
+    radiance = R.render(scene, camera, T_cam_world, R.Effects(), supersample=3).image / 255.0
+    detector = BlockDetector(load_colour_profile("default"), camera, T_cam_world)
+    tracker = BlockTracker()
+    classes = {}
+    for i in range(4):
+        frame = R.apply_effects(
+            radiance.astype(np.float32), camera, R.Lighting(), R.Effects(noise_std=2.0), rng
+        )
+        blocks = detector.detect(frame).blocks
+        classes |= {block_label(b): block_class(b) for b in blocks}
+        snapshots = tracker.update(i / 10, [block_measurement(b, T_ROBOT_WORLD) for b in blocks])
+    objects = build_world_model([], snapshots, classes)
+    assert sorted((o.colour, o.shape) for o in objects) == [
+        ("blue", "cylinder"),
+        ("green", "triangle"),
+        ("red", "cube"),
+    ]
+    for truth in truths:
+        found = next(o for o in objects if o.colour == truth.colour)
+        expected = (T_ROBOT_WORLD @ [*truth.centroid_world, 1.0])[:3]
+        assert np.linalg.norm(found.T_robot_object[:3, 3] - expected) < 0.002
+        assert found.state is TrackState.CONFIRMED and found.confidence > 0.5
