@@ -34,7 +34,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     detect.add_argument(
         "--objects",
         metavar="PATH",
-        help="per-marker lengths from object profiles (file or directory)",
+        help="per-marker lengths from object profiles (file or directory); markers without "
+        "a profile get no pose; overrides --marker-length",
     )
     detect.add_argument("--method", choices=("roboeye", "opencv"), default="roboeye")
     detect.add_argument(

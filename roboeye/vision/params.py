@@ -43,9 +43,10 @@ class RoboEyeParams:
     rdp_th: float = 0.2  # x diag(ROI bounding box)
     roi_sum_angles_tol: float = 10.0  # deg
     roi_parallelism_tol: float = 10.0  # deg
-    #: Table III: 1/100 (22 px at 1080p), which drops the small tilted markers the benchmark
-    #: must find (30 mm at 0.95 m, tilted 60 degrees: about 16 px); 1/250 is 8.8 px there.
-    roi_side_th_low: float = 1 / 250  # x diag(image)
+    #: Table III: 1/100 (22 px at 1080p, where the benchmark's smallest sides are 23 px);
+    #: 1/150 keeps markers down to 15 px at 1080p and 6 px on 800 x 533 photos, and still
+    #: drops the dark blobs of 13 px letters that can spell a mostly black code.
+    roi_side_th_low: float = 1 / 150  # x diag(image)
     roi_side_th_high: float = 1 / 5  # x diag(image)
     #: Table III: 20 / 160; 15 / 165 keeps tags seen at grazing angles (real photos).
     roi_angle_th_low: float = 15.0  # deg
