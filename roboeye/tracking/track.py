@@ -122,6 +122,11 @@ class Track:
                 self.outcome = outcome
                 self._updated = True
                 return outcome
+        if self.state is TrackState.TENTATIVE:
+            # An unconfirmed track has no history worth defending against the new evidence.
+            self._start(self.t, measurement)
+            self.outcome = Outcome.REINITIALISED
+            return self.outcome
         self.rejections += 1
         self.rejected = [*self.rejected[-2:], (self.t, measurement)]
         if self.rejections >= self.config.lifecycle.reinit_after_rejections and self._restart():

@@ -253,3 +253,13 @@ def test_restart_never_starts_from_an_outlier() -> None:
     assert outcomes == ["rejected"] * 4 + ["reinitialised", "primary"]
     assert all(abs(p[2] - 0.7) < 0.003 for p in positions)  # never pulled to z = 0.75
     assert abs(positions[-1][0] - 0.1) < 0.002
+
+
+def test_a_tentative_track_follows_new_evidence() -> None:
+    tracker = MarkerTracker()
+    tracker.update(0.0, [_still(0.0)])
+    moved = tracker.update(0.1, [_still(0.5)])[0]  # the first sighting was wrong
+    assert moved.outcome is Outcome.REINITIALISED and moved.state is TrackState.TENTATIVE
+    assert abs(moved.T_frame_object[0, 3] - 0.5) < 1e-6
+    states = [tracker.update(0.1 * i, [_still(0.5)])[0].state for i in (2, 3)]
+    assert states == ["tentative", "confirmed"]
