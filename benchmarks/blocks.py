@@ -39,6 +39,7 @@ from roboeye.sim.block_scenes import (
 from roboeye.sim.render import Effects, render
 from roboeye.vision.blocks import BlockDetector, visarm_offset_correction
 from roboeye.vision.blocks_profile import load_colour_profile
+from roboeye.vision.blocks_shape import SHAPE_SYMMETRY
 from roboeye.vision.blocks_tune import tune_by_clustering
 
 ACCEPTANCE_SHAPES = ("cube", "triangle", "cylinder")
@@ -60,6 +61,17 @@ class Match:
     blob_px: np.ndarray | None  # blob centroid (pixels) and the top-face height, for peers
     top_z_m: float
     truth_xy_m: np.ndarray
+    yaw_error_deg: float  # within the shape's symmetry; nan when missed, wrong or round
+
+
+def _yaw_error_deg(block, truth) -> float:
+    symmetry = SHAPE_SYMMETRY[truth.shape]
+    if block is None or block.shape != truth.shape or symmetry == 0:
+        return float("nan")
+    period = 2 * np.pi / symmetry
+    return float(
+        np.degrees(abs((block.yaw_rad - truth.yaw_rad + period / 2) % period - period / 2))
+    )
 
 
 def _match(truths, blocks):
@@ -99,6 +111,7 @@ def run_scene(camera, T_cam_world, profile, kinds, condition, seed) -> list[Matc
                 None if block is None else block.centroid_px,
                 truth.height_m,
                 truth.centroid_world[:2],
+                _yaw_error_deg(block, truth),
             )
         )
     return matches
@@ -172,11 +185,12 @@ def main() -> int:
             "median_mm": float(np.nanmedian(errors)),
             "p95_mm": float(np.nanpercentile(errors, 95)),
             "colour_no_wb": float(np.mean([m.colour_ok_without_wb for m in rows])),
+            "yaw_deg": float(np.nanmedian([m.yaw_error_deg for m in rows])),
         }
 
     header = (
         f"{'condition':18} {'blocks':>6} {'colour':>7} {'shape':>7} {'size':>7} "
-        f"{'med mm':>7} {'p95 mm':>7} {'colour w/o WB':>14}"
+        f"{'med mm':>7} {'p95 mm':>7} {'yaw deg':>7} {'colour w/o WB':>14}"
     )
     print(f"{len(ACCEPTANCE_SHAPES)} shapes x 2 sizes x 6 colours, {len(seeds)} seed(s):")
     print(header)
@@ -185,7 +199,8 @@ def main() -> int:
         s = summary(rows)
         print(
             f"{condition:18} {s['n']:6d} {s['colour']:7.1%} {s['shape']:7.1%} {s['size']:7.1%}"
-            f" {s['median_mm']:7.2f} {s['p95_mm']:7.2f} {s['colour_no_wb']:14.1%}"
+            f" {s['median_mm']:7.2f} {s['p95_mm']:7.2f} {s['yaw_deg']:7.2f}"
+            f" {s['colour_no_wb']:14.1%}"
         )
     total = summary(matches)
     raw_peer, eq16_peer = peer_centroids(camera, T_cam_world, matches)
@@ -199,6 +214,7 @@ def main() -> int:
         "size_accuracy": round(total["size"], 4),
         "centroid_error_mm_median": round(total["median_mm"], 3),
         "centroid_error_mm_p95": round(total["p95_mm"], 3),
+        "yaw_error_deg_median": round(total["yaw_deg"], 3),
         "blocks_scored": total["n"],
         "colour_accuracy_without_white_balance": round(total["colour_no_wb"], 4),
         "peer_blob_centroid_error_mm_median": round(raw_peer, 3),
@@ -209,13 +225,15 @@ def main() -> int:
         e = summary(extended)
         print(
             f"all 5 shapes (with arch, cuboid): {e['n']} blocks, colour {e['colour']:.1%}, "
-            f"shape {e['shape']:.1%}, size {e['size']:.1%}, median {e['median_mm']:.2f} mm"
+            f"shape {e['shape']:.1%}, size {e['size']:.1%}, median {e['median_mm']:.2f} mm, "
+            f"yaw {e['yaw_deg']:.2f} deg"
         )
         result |= {
             "all_shapes_colour_accuracy": round(e["colour"], 4),
             "all_shapes_shape_accuracy": round(e["shape"], 4),
             "all_shapes_size_accuracy": round(e["size"], 4),
             "all_shapes_centroid_error_mm_median": round(e["median_mm"], 3),
+            "all_shapes_yaw_error_deg_median": round(e["yaw_deg"], 3),
         }
     print(f"time {time.perf_counter() - start:.1f} s")
     print(json.dumps(result))

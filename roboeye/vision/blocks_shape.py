@@ -103,8 +103,23 @@ def classify_top_face(polygon_xy_m: Array, occluded: bool = False) -> TopFace:
         shape = "triangle"
     else:
         shape = None
-    yaw = 0.0 if shape is None else _yaw_within_symmetry(long_side_yaw, SHAPE_SYMMETRY[shape])
+    yaw = long_side_yaw
+    if shape == "triangle":  # an edge only fixes it modulo 60 degrees: use a corner
+        yaw = _triangle_yaw(points, centroid * _MM)
+    elif shape == "arch":  # the notch side (-y of the block) has less area than the other
+        towards_plus_y = centroid * _MM - np.asarray(centre)
+        across = np.array([-np.sin(long_side_yaw), np.cos(long_side_yaw)])
+        yaw = long_side_yaw + (np.pi if towards_plus_y @ across < 0 else 0.0)
+    yaw = 0.0 if shape is None else _yaw_within_symmetry(yaw, SHAPE_SYMMETRY[shape])
     return TopFace(shape, centroid, area_mm2 / _MM**2, yaw, vertices)
+
+
+def _triangle_yaw(points_mm: NDArray, centroid_mm: Array) -> float:
+    """Yaw of a triangle whose corner at yaw 0 points along +y (as the block set's): the
+    direction to its farthest outline point, which is a corner."""
+    offsets = points_mm.reshape(-1, 2) - centroid_mm
+    corner = offsets[np.argmax(np.einsum("ij,ij->i", offsets, offsets))]
+    return float(np.arctan2(corner[1], corner[0]) - np.pi / 2)
 
 
 def size_class(shape: str, area_m2: float, sizes_m: dict[str, float]) -> tuple[str, float]:

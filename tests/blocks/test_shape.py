@@ -7,7 +7,12 @@ from hypothesis import strategies as st
 
 from roboeye.geometry import rot_z
 from roboeye.sim.block_scenes import BLOCK_SIZES_M, SHAPES, footprint_polygon
-from roboeye.vision.blocks_shape import SHAPE_AREA_FACTORS, classify_top_face, size_class
+from roboeye.vision.blocks_shape import (
+    SHAPE_AREA_FACTORS,
+    SHAPE_SYMMETRY,
+    classify_top_face,
+    size_class,
+)
 
 
 def _area(polygon: np.ndarray) -> float:
@@ -50,6 +55,11 @@ def test_shape_size_and_centroid_of_noisy_rotated_outlines(
     assert face.shape == shape
     assert size_class(shape, face.area_m2, BLOCK_SIZES_M)[0] == size
     assert np.linalg.norm(face.centroid_xy_m - offset) < 5e-4
+    symmetry = SHAPE_SYMMETRY[shape]
+    if symmetry:  # the yaw is right within the shape's symmetry (a cylinder has none)
+        period = 2 * np.pi / symmetry
+        error = (face.yaw_rad - yaw + period / 2) % period - period / 2
+        assert abs(error) < np.radians(4.0)
 
 
 def test_degenerate_outline_is_not_a_shape() -> None:
