@@ -11,12 +11,13 @@ from functools import lru_cache
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.stats import chi2
 
 
 @lru_cache(maxsize=32)
 def chi2_gate(dof: int, probability: float) -> float:
     """The NIS below which a correct measurement falls with `probability`."""
+    from scipy.stats import chi2  # slow to import; only needed once per (dof, probability)
+
     return float(chi2.ppf(probability, dof))
 
 
