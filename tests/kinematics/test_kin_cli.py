@@ -92,7 +92,7 @@ def test_bad_input_one_line_exit_2(capsys, argv: list[str], message: str) -> Non
 
 
 def test_demo_prints_a_safe_braccio_plan(capsys) -> None:
-    assert main(["demo"]) == 0
+    assert main(["demo", "--plan-only"]) == 0
     out = capsys.readouterr().out
     assert "braccio: pick-and-place of aruco-cube-40" in out
     assert "safety: ok" in out and "target (open)" in out
