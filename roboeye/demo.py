@@ -137,7 +137,7 @@ async def _simulate(args: argparse.Namespace) -> int:
                                        object_yaw_rad=found.yaw_rad,
                                        current_servo_deg=current, delta_t_ms=step_ms)
                 plan.safety.require_ok()
-                keypoints = [[int(round(v)) for v in k] for k in plan.servo_keypoints[1:]]
+                keypoints = [[int(v) for v in np.rint(k)] for k in plan.servo_keypoints[1:]]
                 # The arm in the simulated world: the gripper closes and opens at keypoints.
                 labels = plan.labels[1:]
                 closed = keypoints[labels.index("object (closed)")]

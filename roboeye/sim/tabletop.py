@@ -129,7 +129,7 @@ def firmware_config(profile: RobotProfile) -> FirmwareConfig:
     upper = [int(j.servo_limits_deg[1]) for j in profile.joints]
     g_lo, g_hi = sorted(int(v) for v in profile.gripper.servo_limits_deg)
     return FirmwareConfig(
-        home=tuple(int(round(v)) for v in profile.home_servo_deg),
+        home=tuple(int(v) for v in np.rint(profile.home_servo_deg)),
         limit_min=(*lower, g_lo),
         limit_max=(*upper, g_hi),
         max_points=profile.max_keypoints,
