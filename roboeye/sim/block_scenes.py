@@ -17,9 +17,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from roboeye.camera_model import CameraModel
-from roboeye.geometry import make_transform, rot_z
+from roboeye.geometry import look_at, make_transform, rot_z
 from roboeye.sim.render import Lighting, Prism, Scene
-from roboeye.sim.scenes import look_at
 
 Array = NDArray[np.float64]
 

@@ -29,20 +29,12 @@ from roboeye.geometry import (
 from roboeye.profiles import profiles_dir
 from roboeye.sim import render as R
 from roboeye.sim import textures
+from roboeye.sim.block_scenes import BLOCK_COLOURS_BGR
 
 #: Thickness of a printed sheet lying on the table or on a block (as in rendered-sample).
 PAPER_THICKNESS_M = 0.0005
 #: Seeds of the tables used by the generators: a small pool, so tables stay cached.
 TABLE_SEEDS = 8
-#: Six block colours (BGR) that HSV segmentation can tell apart.
-BLOCK_COLOURS_BGR: dict[str, tuple[int, int, int]] = {
-    "red": (40, 40, 200),
-    "orange": (30, 130, 235),
-    "yellow": (40, 210, 225),
-    "green": (60, 170, 50),
-    "blue": (190, 90, 30),
-    "violet": (160, 50, 120),
-}
 
 
 @functools.lru_cache(maxsize=1)
