@@ -43,6 +43,7 @@ class ReadyArm:
     soft_start: Path
     init_start_ms: int
     ready_ms: int
+    held_until_ms: int  # the home pose is held, untouched by any test, until then
 
 
 @pytest.fixture(scope="module")
@@ -52,7 +53,9 @@ def arm(tmp_path_factory: pytest.TempPathFactory) -> Iterator[ReadyArm]:
     with running(BRACCIO_ELF, pulses, soft_start=soft_start) as sim:
         start = sim.status().uptime_ms
         sim.initialize()
-        yield ReadyArm(sim, pulses, soft_start, start, sim.status().uptime_ms)
+        ready_ms = sim.status().uptime_ms
+        time.sleep(HOLD_S)
+        yield ReadyArm(sim, pulses, soft_start, start, ready_ms, sim.status().uptime_ms)
 
 
 @dataclass
@@ -93,7 +96,10 @@ def test_initialize_soft_start_then_home(arm: ReadyArm) -> None:
     assert all(deviation(f, RELEASE_POSE) <= 1.0 for f in soft)
     after = frames_between(frames, arm.init_start_ms, arm.ready_ms)
     assert match_path(after, keypoint_path(RELEASE_POSE, [HOME])) <= 1.0
-    assert deviation(after[-1], HOME) <= 1.0  # exactness: the trajectory tests' held poses
+    # Exactness (no stop-one-short): the pose held after READY, as in the trajectory tests.
+    # The last frame before READY may still show the step before the last one.
+    held = held_position(frames_between(frames, arm.ready_ms, arm.held_until_ms))
+    assert max(abs(h - t) for h, t in zip(held, HOME, strict=True)) <= 0.5
 
 
 def test_soft_start_waveform_on_pin_12(arm: ReadyArm) -> None:
