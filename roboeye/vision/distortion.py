@@ -23,8 +23,9 @@ def _rational(xy: Array, dist: Array, with_jacobian: bool) -> tuple[Array, Array
     x, y = xy[..., 0], xy[..., 1]
     r2 = x * x + y * y
     num = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
-    den = 1 + r2 * (k4 + r2 * (k5 + r2 * k6))
-    radial = num / den
+    rational = bool(k4 or k5 or k6)  # plumb_bob has no denominator
+    den = 1 + r2 * (k4 + r2 * (k5 + r2 * k6)) if rational else 1.0
+    radial = num / den if rational else num
     xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
     yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
     out = np.stack([xd, yd], axis=-1)
@@ -32,7 +33,7 @@ def _rational(xy: Array, dist: Array, with_jacobian: bool) -> tuple[Array, Array
         return out, None
     dnum = k1 + r2 * (2 * k2 + 3 * k3 * r2)
     dden = k4 + r2 * (2 * k5 + 3 * k6 * r2)
-    dradial = (dnum * den - num * dden) / (den * den)  # d radial / d r2
+    dradial = (dnum * den - num * dden) / (den * den) if rational else dnum  # d radial / d r2
     J = np.empty((*xy.shape[:-1], 2, 2))
     J[..., 0, 0] = radial + 2 * x * x * dradial + 2 * p1 * y + 6 * p2 * x
     J[..., 0, 1] = 2 * x * y * dradial + 2 * p1 * x + 2 * p2 * y

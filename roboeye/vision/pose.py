@@ -103,22 +103,17 @@ def project(
     uv = normalized_to_pixels(camera, distorted)
     if not with_jacobian:
         return uv, None
-    inv_z = 1.0 / z
-    J_norm = np.zeros((*z.shape, 2, 3))  # d(x/z, y/z) / d pc
-    J_norm[..., 0, 0] = inv_z
-    J_norm[..., 1, 1] = inv_z
-    J_norm[..., 0, 2] = -xy[..., 0] * inv_z
-    J_norm[..., 1, 2] = -xy[..., 1] * inv_z
-    J_pose = np.zeros((*z.shape, 3, 6))  # d pc / d (w, t)
-    rx, ry, rz = rotated[..., 0], rotated[..., 1], rotated[..., 2]
-    # -[R X]x
-    J_pose[..., 0, 1], J_pose[..., 0, 2] = rz, -ry
-    J_pose[..., 1, 0], J_pose[..., 1, 2] = -rz, rx
-    J_pose[..., 2, 0], J_pose[..., 2, 1] = ry, -rx
-    J_pose[..., 0, 3] = J_pose[..., 1, 4] = J_pose[..., 2, 5] = 1.0
-    focal = np.diag([camera.K[0, 0], camera.K[1, 1]])  # no skew, as OpenCV
-    J = focal @ J_dist @ J_norm @ J_pose
-    return uv, J
+    # d uv / d pc = diag(fx, fy) J_dist d(x/z, y/z)/d pc, with d(x/z, y/z)/d pc =
+    # [[1, 0, -x], [0, 1, -y]] / z (x, y normalised).
+    A = J_dist * np.array([camera.K[0, 0], camera.K[1, 1]])[:, None]  # no skew, as OpenCV
+    inv_z = (1.0 / z)[..., None]
+    J_pc = np.empty((*z.shape, 2, 3))
+    J_pc[..., 0] = A[..., 0] * inv_z
+    J_pc[..., 1] = A[..., 1] * inv_z
+    J_pc[..., 2] = -(A[..., 0] * xy[..., None, 0] + A[..., 1] * xy[..., None, 1]) * inv_z
+    # d pc / d w = -[R X]x, and a row a times -[v]x is v x a.
+    J_rot = np.cross(rotated[..., None, :], J_pc)
+    return uv, np.concatenate([J_rot, J_pc], axis=-1)
 
 
 def rotation_exp(w: Array) -> Array:
@@ -178,7 +173,9 @@ def refine_lm(
         gain = cost - cost_new
         cost = np.where(better, cost_new, cost)
         mu = np.where(better, mu / 3.0, mu * 4.0)
-        done |= (better & (gain <= 1e-8 * cost + 1e-16)) | (mu > 1e6)
+        # Converged: a step that changes the cost by under 1e-4 of it either way (1e-4 px
+        # on a 1 px error; at the minimum rounding makes steps "fail"), or damping run up.
+        done |= (np.abs(gain) <= 1e-4 * cost + 1e-16) | (mu > 1e3)
         if done.all():
             break
     return R, t, np.sqrt(cost / points.shape[1])

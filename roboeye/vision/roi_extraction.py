@@ -12,6 +12,8 @@ coordinates (float, OpenCV convention).
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
+
 import cv2
 import numpy as np
 from numpy.typing import NDArray
@@ -80,22 +82,26 @@ def _to_full(points_search: NDArray, scale: int) -> NDArray[np.float64]:
 def extract_adaptth_moore(
     gray_search: NDArray[np.uint8], params: RoboEyeParams, scale: int
 ) -> list[NDArray[np.float64]]:
-    """Ordered boundaries (N, 2) of the dark regions with at least roi_size_th points."""
-    ratios = [1.0]
-    if params.adaptth_small_window_ratio > 0:
-        ratios.append(params.adaptth_small_window_ratio)
+    """Ordered boundaries (N, 2) of the dark regions with at least roi_size_th points,
+    traced under the large window and (if set) the small one. The two run in parallel
+    threads: OpenCV releases the GIL, as its own detector uses both cores."""
     min_points = max(8, params.roi_size_th // scale)
     max_points = max_boundary_points(params, gray_search.shape)
-    rois = []
-    for ratio in ratios:
+
+    def trace(ratio: float) -> list[NDArray[np.float64]]:
         binary = adaptive_threshold(gray_search, params, ratio)
         contours, _ = cv2.findContours(binary, cv2.RETR_LIST, cv2.CHAIN_APPROX_NONE)
-        rois += [
+        return [
             _to_full(c.reshape(-1, 2), scale)
             for c in contours
             if min_points <= len(c) <= max_points
         ]
-    return rois
+
+    if params.adaptth_small_window_ratio <= 0:
+        return trace(1.0)
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        small = pool.submit(trace, params.adaptth_small_window_ratio)
+        return trace(1.0) + small.result()
 
 
 def max_boundary_points(params: RoboEyeParams, shape: tuple[int, int]) -> int:

@@ -21,12 +21,13 @@ from roboeye.vision.distortion import ideal_pixels_to_distorted
 
 Array = NDArray[np.float64]
 
-_T = np.linspace(0.15, 0.85, 12)  # positions along a side, away from the blurred corners
-_D = np.linspace(-1.0, 1.0, 15)  # profile offsets, in units of the half window
-#: Half window per pass, in cells: a wide first pass finds the edge from contour corners a
-#: few pixels off (and is enough to read the cells); narrower ones then settle on it.
-COARSE_PASSES = (1.0,)
-FINE_PASSES = (0.5, 0.5)
+#: One pass: (half window in cells, profiles per side, samples per profile). Profiles lie
+#: at 15-85 % of a side, away from the blurred corners. A wide, sparse first pass finds the
+#: edge from contour corners a few pixels off (and is enough to read the cells); narrower,
+#: denser ones then settle on it.
+Pass = tuple[float, int, int]
+COARSE_PASSES: tuple[Pass, ...] = ((1.0, 8, 11),)
+FINE_PASSES: tuple[Pass, ...] = ((0.5, 12, 15), (0.5, 12, 15))
 _MIN_CONTRAST = 8.0
 _MIN_POINTS = 5
 
@@ -80,9 +81,12 @@ def _intersect(n_a: Array, c_a: Array, n_b: Array, c_b: Array) -> Array:
 
 
 def _edge_points(
-    gray: NDArray[np.uint8], ideal: Array, cells: int, window_cells: float, lens: Undistorter
+    gray: NDArray[np.uint8], ideal: Array, cells: int, one_pass: Pass, lens: Undistorter
 ) -> tuple[Array, NDArray[np.bool_]]:
     """Edge points (M, 4, S, 2) in ideal pixels, and which were found."""
+    window_cells, n_along, n_across = one_pass
+    along = np.linspace(0.15, 0.85, n_along)
+    across = np.linspace(-1.0, 1.0, n_across)  # offsets in units of the half window
     a = ideal
     b = np.roll(ideal, -1, axis=1)
     edge = b - a
@@ -93,8 +97,8 @@ def _edge_points(
     flip = np.sign(np.einsum("mki,mki->mk", (a + b) / 2 - centre, outward))[..., None]
     outward = outward * np.where(flip == 0, 1.0, flip)
     half = np.clip(window_cells * length / cells, 1.2, 10.0)  # (M, 4, 1)
-    base = a[:, :, None, :] + _T[None, None, :, None] * edge[:, :, None, :]  # (M, 4, S, 2)
-    offsets = half[..., None] * _D  # (M, 4, 1, D)
+    base = a[:, :, None, :] + along[None, None, :, None] * edge[:, :, None, :]  # (M, 4, S, 2)
+    offsets = half[..., None] * across  # (M, 4, 1, D)
     samples = base[:, :, :, None, :] + offsets[..., None] * outward[:, :, None, None, :]
     pixels = lens.distort(samples).astype(np.float32)
     flat = pixels.reshape(len(ideal), -1, 2)  # remap wants both sides < 32767
@@ -102,7 +106,7 @@ def _edge_points(
         gray, flat[..., 0], flat[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
     ).astype(np.float64)
     profile = values.reshape(samples.shape[:-1])  # (M, 4, S, D), inside -> outside
-    mid = len(_D) // 2
+    mid = n_across // 2
     dark = profile[..., : mid + 1].min(axis=-1, keepdims=True)
     light = profile[..., mid:].max(axis=-1, keepdims=True)
     level = (dark + light) / 2
@@ -111,12 +115,12 @@ def _edge_points(
     reversed_below = below[..., ::-1]
     first = np.argmax(reversed_below, axis=-1)
     found = reversed_below.any(axis=-1) & (first > 0) & ((light - dark)[..., 0] >= _MIN_CONTRAST)
-    j_below = len(_D) - 1 - first
-    j_above = np.minimum(j_below + 1, len(_D) - 1)
+    j_below = n_across - 1 - first
+    j_above = np.minimum(j_below + 1, n_across - 1)
     take = lambda j: np.take_along_axis(profile, j[..., None], axis=-1)[..., 0]  # noqa: E731
     i_below, i_above = take(j_below), take(j_above)
     fraction = (level[..., 0] - i_below) / np.where(i_above > i_below, i_above - i_below, 1.0)
-    d = _D[j_below] + np.clip(fraction, 0.0, 1.0) * (_D[1] - _D[0])
+    d = across[j_below] + np.clip(fraction, 0.0, 1.0) * (across[1] - across[0])
     points = base + (d * half)[..., None] * outward[:, :, None, :]
     return points, found
 
@@ -126,10 +130,10 @@ def refine_corners(
     corners_px: Array,
     cells: int,
     camera: CameraModel | None = None,
-    passes: tuple[float, ...] = COARSE_PASSES + FINE_PASSES,
+    passes: tuple[Pass, ...] = COARSE_PASSES + FINE_PASSES,
 ) -> tuple[Array, Array, NDArray[np.bool_]]:
     """Refined corners of (M, 4, 2) quads whose sides span `cells` cells (border included),
-    with one pass per half window in `passes` (in cells).
+    with the given passes.
 
     Returns the corners in distorted pixels, in ideal (undistorted) pixels, and which markers
     were refined (the others keep their input corners). A pass that fails for a marker (an
@@ -142,14 +146,14 @@ def refine_corners(
     ok = np.zeros(len(ideal), dtype=bool)
     if len(ideal) == 0:
         return corners_px, ideal, ok
-    for window in passes:
-        points, found = _edge_points(gray, ideal, cells, window, lens)
+    for one_pass in passes:
+        points, found = _edge_points(gray, ideal, cells, one_pass, lens)
         normal, c, enough = _fit_lines(points, found)
         new = _intersect(np.roll(normal, 1, axis=1), np.roll(c, 1, axis=1), normal, c)
         side = np.linalg.norm(ideal - np.roll(ideal, -1, axis=1), axis=-1).mean(axis=1)
         moved = np.linalg.norm(new - ideal, axis=-1).max(axis=1)
         good = enough.all(axis=1) & np.isfinite(new).all(axis=(1, 2))
-        good &= moved < window * side / cells + 1.0
+        good &= moved < one_pass[0] * side / cells + 1.0
         ideal = np.where(good[:, None, None], new, ideal)
         ok |= good
     refined = np.where(ok[:, None, None], lens.distort(ideal), corners_px)
