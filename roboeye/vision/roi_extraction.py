@@ -90,11 +90,16 @@ def extract_adaptth_moore(
 
     def trace(ratio: float) -> list[NDArray[np.float64]]:
         binary = adaptive_threshold(gray_search, params, ratio)
-        contours, _ = cv2.findContours(binary, cv2.RETR_LIST, cv2.CHAIN_APPROX_NONE)
+        # Outer boundaries of the dark regions only: a hole's boundary (a white region) is
+        # never a marker's black border.
+        contours, hierarchy = cv2.findContours(binary, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_NONE)
+        if hierarchy is None:
+            return []
+        outer = hierarchy[0, :, 3] < 0
         return [
             _to_full(c.reshape(-1, 2), scale)
-            for c in contours
-            if min_points <= len(c) <= max_points
+            for c, is_outer in zip(contours, outer, strict=True)
+            if is_outer and min_points <= len(c) <= max_points
         ]
 
     if params.adaptth_small_window_ratio <= 0:
