@@ -2,9 +2,10 @@
 
 A webcam frame of a simulated table is rendered; the RoboEye pipeline finds the marker cubes
 and their poses; each cube is planned (IK, RoboEye interpolation, safety) to a bin and the
-keypoints go through the FSM mirror over a real pseudo-terminal to the firmware emulator,
-which runs them as the Uno would. The emulated arm moves the simulated cubes, and a last
-frame checks by vision where they landed. `--plan-only` prints one plan and stops.
+keypoints go through the FSM mirror over a real pseudo-terminal to the firmware emulator
+(or, with `--port`, to any firmware: the real one in simavr or on an Uno), which runs them.
+The simulated cubes follow the gripper, and a last frame checks by vision where they landed.
+`--plan-only` prints one plan and stops.
 """
 
 from __future__ import annotations
@@ -34,6 +35,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     demo.add_argument("--seed", type=int, default=7, help="seed of the simulated table")
     demo.add_argument("--step-ms", type=int, default=None,
                       help="firmware step delay per degree (default: the profile's minimum)")
+    demo.add_argument("--port", metavar="URL",
+                      help="drive this firmware instead of the built-in emulator: a serial "
+                           "port, a pty of `firmware/sim/run` (the real firmware in simavr) "
+                           "or socket://host:port")
     demo.add_argument("--plan-only", action="store_true",
                       help="only plan and print one pick-and-place, no simulation")
     demo.set_defaults(handler=run_demo)
@@ -121,11 +126,16 @@ async def _simulate(args: argparse.Namespace) -> int:
         print(f"   {cube.obj.marker_id:2d}  {_mm(found.marker_centre_world_m)}  {_mm(truth)}"
               f"  {error_mm:8.2f}  {yaw_err:11.2f}")
 
-    firmware = PtyFirmware(lambda send: FirmwareEmulator(send, firmware_config(profile)))
-    print(f"\n2. firmware emulator on {firmware.pty_name}; FSM mirror connects over it")
+    emulated = None
+    if args.port is None:
+        emulated = PtyFirmware(lambda send: FirmwareEmulator(send, firmware_config(profile)))
+        print(f"\n2. firmware emulator on {emulated.pty_name}; FSM mirror connects over it")
+    else:
+        print(f"\n2. firmware on {args.port}; FSM mirror connects over it")
+    port = args.port or emulated.path
     failures = 0
     try:
-        async with FirmwareMirror(serial_factory(firmware.path)) as mirror:
+        async with FirmwareMirror(serial_factory(port)) as mirror:
             status = await mirror.initialize()
             print(f"   initialize -> {State(status.state).name}, servos {list(status.joints)}")
             current = np.array(status.joints, dtype=float)
@@ -156,7 +166,8 @@ async def _simulate(args: argparse.Namespace) -> int:
             status = await mirror.home()
             print(f"   home -> {State(status.state).name}, servos {list(status.joints)}")
     finally:
-        firmware.close()
+        if emulated is not None:
+            emulated.close()
 
     final = await asyncio.to_thread(_locate_cubes, world, detector)
     print("\n3. final frame: where the camera sees the cubes")

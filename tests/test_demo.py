@@ -5,10 +5,13 @@ from __future__ import annotations
 import re
 
 import numpy as np
+import pytest
 
 from roboeye.cli import main
 from roboeye.profiles import find_object, load_object_profiles, load_robot_profile
 from roboeye.sim.tabletop import SimCube, Tabletop
+
+from .control.conftest import start_backend
 
 
 def test_demo_sorts_every_cube_into_its_bin(capsys) -> None:
@@ -47,3 +50,17 @@ def test_a_held_cube_keeps_its_offset_and_turns_with_the_base() -> None:
     assert np.isclose(np.degrees(cube.yaw_rad - yaw_before), 30.0)
     radius_before = np.hypot(jaws[0, 3] + 0.002, jaws[1, 3])
     assert np.isclose(np.hypot(*cube.position_world_m[:2]), radius_before, atol=1e-9)
+
+
+@pytest.mark.firmware
+def test_demo_drives_the_real_firmware_in_simavr(capsys, tmp_path) -> None:
+    """`--port`: the same job through the real Braccio ELF in simavr instead of the emulator."""
+    simavr = start_backend("simavr", tmp_path)
+    try:
+        assert main(["demo", "--seed", "3", "--port", simavr.path]) == 0
+    finally:
+        simavr.stop()
+    out = capsys.readouterr().out
+    assert f"firmware on {simavr.path}" in out
+    assert len(re.findall(r"trajectory \d+ confirmed; grasped", out)) == 3
+    assert out.rstrip().endswith("all cubes sorted")
