@@ -72,7 +72,7 @@ void Controller::begin(uint32_t nowMs) {
   hal_.setPower(POWER_OFF);
   hal_.enableServos(false);
   hal_.setLed(false);
-  sendBanner();
+  sendBanner(eventSeq_++);  // the first frame after boot: SEQ 0
   setState(NOP, E_NONE);
 }
 
@@ -131,7 +131,7 @@ void Controller::handleRealtime(uint8_t seq, uint8_t type, uint8_t len) {
   cmdSeq_ = seq;
   cmdType_ = type;
   storeReply_ = false;
-  if (type != T_ESTOP && type != T_STATUS && type != T_HEARTBEAT) {
+  if (type != T_ESTOP && type != T_STATUS && type != T_HEARTBEAT && type != T_BANNER_REQUEST) {
     nak(E_BAD_TYPE);
     return;
   }
@@ -141,6 +141,8 @@ void Controller::handleRealtime(uint8_t seq, uint8_t type, uint8_t len) {
   }
   if (type == T_STATUS) {
     sendStatus(seq);
+  } else if (type == T_BANNER_REQUEST) {
+    sendBanner(seq);  // the reply: the request's SEQ, no ACK
   } else if (type == T_HEARTBEAT) {
     ack(state_);
   } else if (state_ == END) {
@@ -416,7 +418,8 @@ void Controller::setState(State next, Error error) {
   sendEvent(T_STATE, p, 3);
 }
 
-void Controller::sendBanner() {
+// At boot an event (SEQ from the firmware's counter), else the reply to BANNER_REQUEST.
+void Controller::sendBanner(uint8_t seq) {
   uint8_t p[kBannerSize];
   uint8_t* q = p;
   *q++ = kVersion;
@@ -432,7 +435,7 @@ void Controller::sendBanner() {
   q = wr16(q, ROBOEYE_WATCHDOG_MS);
   q = wr16(q, ROBOEYE_MIN_DELTA_T_MS);
   wr16(q, ROBOEYE_MAX_DELTA_T_MS);
-  sendEvent(T_BANNER, p, sizeof(p));
+  sendFrame(seq, T_BANNER, p, sizeof(p));
 }
 
 void Controller::sendStatus(uint8_t seq) {

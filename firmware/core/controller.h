@@ -70,7 +70,7 @@ class Controller : public FrameSink {
   }
   void sendFrame(uint8_t seq, uint8_t type, const uint8_t* payload, uint8_t len);
   void sendEvent(uint8_t type, const uint8_t* payload, uint8_t len) { sendFrame(eventSeq_++, type, payload, len); }
-  void sendBanner();
+  void sendBanner(uint8_t seq);
   void sendStatus(uint8_t seq);
   void setState(proto::State next, proto::Error error);
 

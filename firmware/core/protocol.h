@@ -39,6 +39,7 @@ enum Type : uint8_t {
   T_ESTOP = 0x20,
   T_STATUS = 0x21,
   T_HEARTBEAT = 0x22,
+  T_BANNER_REQUEST = 0x23,  // (added) the BANNER again, as the reply
   T_ACK = 0x80,
   T_NAK = 0x81,
   T_BANNER = 0x82,

@@ -6,7 +6,8 @@
 //  - every frame the parser accepts re-encodes, with an independent table-driven CRC, to
 //    bytes that occur in the input as they are (no bad frame accepted, none invented);
 //  - in record mode every frame sent is accepted, in order (nothing valid is lost);
-//  - every command frame gets exactly one reply (ACK, NAK or STATUS), framing errors a NAK;
+//  - every command frame gets exactly one reply (ACK, NAK, STATUS, or BANNER for
+//    BANNER_REQUEST), framing errors a NAK; the banner is the same every time;
 //  - every frame the firmware sends is well formed; joints stay within the limits;
 //    interpolated motion moves at most 1 degree per joint per step; nothing moves in
 //    ERROR_STATE; a trajectory never runs twice in a row with the same traj_id.
@@ -94,6 +95,8 @@ struct OracleSink : FrameSink {
 struct OutSink : FrameSink {
   int replies = 0;
   std::vector<uint16_t> executed;
+  uint8_t banner[kBannerSize];
+  bool bannerSeen = false;
   void onFrame(uint8_t, uint8_t type, const uint8_t* p, uint8_t len) override {
     switch (type) {
       case T_ACK:
@@ -111,8 +114,12 @@ struct OutSink : FrameSink {
       case T_TRAJ_DONE:
         REQUIRE(len == 9);
         break;
-      case T_BANNER:
+      case T_BANNER:  // at boot (before any input) and as the reply to BANNER_REQUEST
         REQUIRE(len == kBannerSize);
+        if (bannerSeen) REQUIRE(memcmp(banner, p, kBannerSize) == 0);
+        memcpy(banner, p, kBannerSize);
+        bannerSeen = true;
+        ++replies;
         break;
       default:
         REQUIRE(false);
@@ -253,6 +260,7 @@ void runRecords(Link& link, const uint8_t* d, size_t n) {
       case 8: type = T_ESTOP; break;
       case 9: type = T_STATUS; break;
       case 10: type = T_HEARTBEAT; break;
+      case 12: type = T_BANNER_REQUEST; break;
       case 11: {  // raw bytes: noise on the line
         for (uint8_t q = 0; q < arg % 16; ++q) link.byte(next());
         link.advance(wait);

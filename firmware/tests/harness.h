@@ -115,10 +115,11 @@ struct Rig {
     for (uint32_t i = 0; i < maxMs && ctl.state() != s; ++i) advance(1);
     return ctl.state() == s;
   }
-  // The last reply (ACK/NAK/STATUS) with this seq.
+  // The last reply (ACK/NAK/STATUS/BANNER) with this seq.
   const Frame* replyTo(uint8_t s) {
     for (auto it = frames().rbegin(); it != frames().rend(); ++it) {
-      if (it->seq == s && (it->type == proto::T_ACK || it->type == proto::T_NAK || it->type == proto::T_STATUS_REPLY)) return &*it;
+      const uint8_t t = it->type;
+      if (it->seq == s && (t == proto::T_ACK || t == proto::T_NAK || t == proto::T_STATUS_REPLY || t == proto::T_BANNER)) return &*it;
     }
     return nullptr;
   }

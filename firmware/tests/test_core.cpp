@@ -185,6 +185,51 @@ TEST(boot_banner_then_nop) {
   CHECK(!r.hal.servosOn);
 }
 
+// BANNER_REQUEST (added): the boot banner again, in any state, with the request's SEQ.
+TEST(banner_request_repeats_the_boot_banner_in_any_state) {
+  Rig r;
+  const std::vector<uint8_t> boot = r.frames()[0].payload;
+  auto banner = [&r](uint8_t s) {
+    const Frame* f = r.replyTo(s);
+    return f && f->type == T_BANNER ? f->payload : std::vector<uint8_t>();
+  };
+  CHECK(banner(r.send(T_BANNER_REQUEST)) == boot);  // NOP
+  r.send(T_INITIALIZE);
+  r.advance(100);
+  CHECK(banner(r.send(T_BANNER_REQUEST)) == boot);  // INITIALIZE (soft start)
+  CHECK(r.runUntil(READY, 10000));
+  r.send(T_TRAJ_BEGIN, beginPayload(TRAJ_KEYPOINTS, 1, 20, 61));
+  CHECK(banner(r.send(T_BANNER_REQUEST)) == boot);  // LOAD_TRAJECTORY
+  CHECK_EQ(r.ctl.state(), LOAD_TRAJECTORY);
+  r.send(T_CANCEL);
+  r.load(TRAJ_KEYPOINTS, {{150, 60, 90, 90, 90, 40}}, 20, 62);
+  r.advance(300);
+  const size_t writes = r.hal.writes.size();
+  r.clear();
+  const uint8_t s = r.send(T_BANNER_REQUEST);  // mid-trajectory: answered, motion goes on
+  CHECK(banner(s) == boot);
+  CHECK_EQ(r.frames().size(), 1);  // the BANNER alone: no ACK, no event
+  CHECK_EQ(r.ctl.state(), KEYPOINTS_TRAJECTORY);
+  r.resend(s, T_BANNER_REQUEST);  // never deduplicated: answered again, the same
+  CHECK_EQ(r.count(T_BANNER), 2);
+  r.advance(100);
+  CHECK(r.hal.writes.size() > writes);
+  r.send(T_ESTOP);
+  CHECK(banner(r.send(T_BANNER_REQUEST)) == boot);  // ERROR_STATE
+  CHECK_EQ(r.ctl.lastError(), E_ESTOP);             // last_error untouched
+}
+
+TEST(banner_request_leaves_the_dedup_memory_alone) {
+  Rig r;
+  const uint8_t s = r.send(T_HOME);  // NAK BAD_STATE in NOP, stored
+  r.resend(s, T_BANNER_REQUEST);     // same SEQ, real time: the banner, not the stored NAK
+  CHECK_EQ(r.replyTo(s)->type, T_BANNER);
+  r.clear();
+  r.resend(s, T_HOME);  // the HOME retransmission still gets its stored reply
+  CHECK_EQ(r.frames().size(), 1);
+  CHECK(isNak(r.replyTo(s), E_BAD_STATE));
+}
+
 TEST(pca9685_build_has_no_soft_start) {
   ArmConfig c = defaultArmConfig();
   c.softStart = false;
@@ -255,7 +300,8 @@ TEST(bad_length_and_bad_type) {
   CHECK(isNak(r.replyTo(r.send(T_ESTOP, {1, 2})), E_BAD_LENGTH));
   CHECK_EQ(r.ctl.state(), NOP);  // a malformed e-stop does nothing
   CHECK(isNak(r.replyTo(r.send(0x18)), E_BAD_TYPE));
-  CHECK(isNak(r.replyTo(r.send(0x23)), E_BAD_TYPE));
+  CHECK(isNak(r.replyTo(r.send(0x24)), E_BAD_TYPE));
+  CHECK(isNak(r.replyTo(r.send(T_BANNER_REQUEST, {0})), E_BAD_LENGTH));
   CHECK(isNak(r.replyTo(r.send(0x80, {0, 0})), E_BAD_TYPE));
   r.ready();
   CHECK(isNak(r.replyTo(r.send(T_TRAJ_BEGIN, {2, 1, 0, 20, 0, 1})), E_BAD_LENGTH));
