@@ -209,7 +209,7 @@ def machine() -> str:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="6 + 2 frames, under a minute")
+    parser.add_argument("--quick", action="store_true", help="20 + 5 frames, under a minute")
     parser.add_argument("--frames", type=int, default=100)
     parser.add_argument("--distractor-frames", type=int, default=20)
     parser.add_argument("--repeats", type=int, default=3)
@@ -217,7 +217,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--workers", type=int, default=2, help="render processes")
     parser.add_argument("--cache", metavar="DIR", help="keep rendered frames here for reruns")
     args = parser.parse_args(argv)
-    n_frames, n_free = (6, 2) if args.quick else (args.frames, args.distractor_frames)
+    n_frames, n_free = (20, 5) if args.quick else (args.frames, args.distractor_frames)
     start = time.perf_counter()
     jobs = [(args.seed + i, False, args.cache) for i in range(n_frames)]
     jobs += [(args.seed + 100_000 + i, True, args.cache) for i in range(n_free)]
