@@ -17,7 +17,6 @@ from numpy.typing import NDArray
 
 from roboeye.camera_model import CameraModel
 from roboeye.geometry import (
-    invert_transform,
     matrix_to_rvec,
     project_to_so3,
     rotation_angle_between,
@@ -251,8 +250,3 @@ def choose_with_previous(
 def marker_pose_world(T_world_cam: Array, rvec: Array, tvec: Array) -> Array:
     """T_world_marker from a marker -> camera pose and the camera extrinsics T_world_cam."""
     return np.asarray(T_world_cam, dtype=float) @ transform_from_rvec_tvec(rvec, tvec)
-
-
-def camera_pose_from_extrinsics(T_cam_world: Array) -> Array:
-    """T_world_cam from extrinsics given as T_cam_world (what calibration usually stores)."""
-    return invert_transform(T_cam_world)
