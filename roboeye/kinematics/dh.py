@@ -3,12 +3,17 @@
 Frame i is the DH frame after joint i (frame 0 = robot base, frame n = tool tip). With
 theta_i = q_i + theta_offset_i the link transform is
 `T_{i-1}_i = Rz(theta_i) Tz(d_i) Tx(a_i) Rx(alpha_i)`. Every function accepts q of shape
-(n,) or (N, n) and returns arrays with the same leading batch shape.
+(n,) or (N, n) and returns arrays with the same leading batch shape, except `tip_position`:
+one configuration in plain floats, for the per-call IK checks (numpy costs more than the
+arithmetic on a 5-joint chain).
 """
 
 from __future__ import annotations
 
+import math
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
+from functools import cached_property
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -40,6 +45,13 @@ class DHChain:
     @property
     def n(self) -> int:
         return len(self.a_m)
+
+    @cached_property
+    def rows(self) -> tuple[tuple[float, float, float, float, float], ...]:
+        """(a, d, cos alpha, sin alpha, theta offset) per link, as floats."""
+        return tuple((float(a), float(d), math.cos(al), math.sin(al), float(off))
+                     for a, d, al, off in zip(self.a_m, self.d_m, self.alpha_rad,
+                                              self.theta_offset_rad, strict=True))
 
     def with_tool_offset(self, tool_offset_m: float) -> DHChain:
         """The chain whose tip sits `tool_offset_m` behind the original tip along the last z
@@ -86,6 +98,19 @@ def joint_frames(chain: DHChain, q_rad: ArrayLike) -> Array:
 def fk(chain: DHChain, q_rad: ArrayLike) -> Array:
     """T_base_tip: shape (..., 4, 4)."""
     return joint_frames(chain, q_rad)[..., -1, :, :]
+
+
+def tip_position(chain: DHChain, q_rad: Sequence[float]) -> tuple[float, float, float]:
+    """The tip origin in the base frame for one configuration: the tip point carried back
+    through each link transform, last link first."""
+    x = y = z = 0.0
+    for (a, d, ca, sa, off), q in zip(reversed(chain.rows), reversed(q_rad), strict=True):
+        y, z = ca * y - sa * z, sa * y + ca * z + d
+        x += a
+        t = q + off
+        ct, st = math.cos(t), math.sin(t)
+        x, y = ct * x - st * y, st * x + ct * y
+    return x, y, z
 
 
 def joint_origins(chain: DHChain, q_rad: ArrayLike) -> Array:

@@ -6,7 +6,8 @@ turns the jaws to the block's yaw with the smallest wrist turn, modulo the block
 symmetry (for a vertical grasp, Armlab's +-90 deg rule when the base passes +-45 deg).
 Armlab solved the planar part with fsolve and retried with slightly different targets; here
 it is closed form, and when psi is not reachable the nearest reachable pitch is used (searched
-outward in PSI_STEP steps) and the result says so.
+outward in PSI_STEP steps) and the result says so. One target per call at the requested
+pitch runs on floats (planar_one); the batch does the pitch fallback and explains a failure.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from roboeye.kinematics import planar as pl
+from roboeye.kinematics import planar_one as one
 from roboeye.kinematics.ik_common import (
     IKResult,
     IKTarget,
@@ -71,6 +73,11 @@ def solve_armlab(profile: RobotProfile, target: IKTarget) -> IKResult:
     pitch = -math.pi / 2 if target.pitch_rad is None else target.pitch_rad
     yaw = 0.0 if target.block_yaw_rad is None else target.block_yaw_rad
     arm = pl.planar_arm(profile, target.tool_offset_m)
+    xyz = target.xyz
+    roll = one.jaw_roll(arm, xyz, pitch, yaw, BLOCK_SYMMETRY_RAD)
+    valid = one.pitch_roll(arm, xyz, pitch, roll, JAW_SYMMETRY_RAD)
+    if valid:
+        return finish(profile, target, one.elbow_up(valid), "armlab", arm=arm)
     q, found, reason, used = armlab_batch(arm, target.position_m[None], [-pitch], [yaw])
     if not found[0]:
         raise unreachable(profile, target, "armlab", reason_name(reason[0]),
@@ -79,4 +86,4 @@ def solve_armlab(profile: RobotProfile, target: IKTarget) -> IKResult:
     if abs(used[0] - pitch) > 1e-12:
         notes = (f"pitch fallback: requested {math.degrees(pitch):.1f} deg, "
                  f"used {math.degrees(used[0]):.1f} deg",)
-    return finish(profile, target, q[0], "armlab", notes)
+    return finish(profile, target, q[0], "armlab", notes, arm)

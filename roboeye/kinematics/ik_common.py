@@ -9,8 +9,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from roboeye.errors import UnreachableError
-from roboeye.kinematics.dh import DHChain, fk
-from roboeye.kinematics.planar import REASONS
+from roboeye.kinematics.dh import DHChain, tip_position
+from roboeye.kinematics.planar import REASONS, PlanarArm
 from roboeye.profiles import RobotProfile
 
 Array = NDArray[np.float64]
@@ -47,6 +47,11 @@ class IKTarget:
             return target
         return cls(position_m=np.asarray(target, dtype=float).reshape(3))
 
+    @property
+    def xyz(self) -> list[float]:
+        """The position as three floats (the per-call paths' input)."""
+        return np.asarray(self.position_m, dtype=float).reshape(3).tolist()
+
 
 @dataclass(frozen=True)
 class IKResult:
@@ -81,13 +86,20 @@ def check_z_min(profile: RobotProfile, target: IKTarget, method: str) -> None:
                           f"z_min is {profile.z_min_m * 1000:.1f} mm")
 
 
-def finish(profile: RobotProfile, target: IKTarget, q_rad: Array, method: str,
-           notes: tuple[str, ...] = ()) -> IKResult:
-    """The result after the checks every method shares: limits and FK position error."""
-    q = np.clip(q_rad, profile.lower_limits_rad, profile.upper_limits_rad)
-    chain = DHChain.from_profile(profile, target.tool_offset_m)
-    error = float(np.linalg.norm(fk(chain, q)[:3, 3] - target.position_m))
+def finish(profile: RobotProfile, target: IKTarget, q_rad: ArrayLike, method: str,
+           notes: tuple[str, ...] = (), arm: PlanarArm | None = None) -> IKResult:
+    """The result after the checks every method shares: limits and FK position error. `arm`:
+    the profile's planar model for this target's tool offset, when the method has it (its
+    chain and limits are already built). Plain floats: this runs on every per-call solve."""
+    if arm is None:
+        chain = DHChain.from_profile(profile, target.tool_offset_m)
+        lo, hi = profile.lower_limits_rad.tolist(), profile.upper_limits_rad.tolist()
+    else:
+        chain, lo, hi = arm.chain, arm.lower.tolist(), arm.upper.tolist()
+    q = [min(max(v, a), b) for v, a, b in zip(np.asarray(q_rad, dtype=float).tolist(), lo, hi,
+                                              strict=True)]
+    error = math.dist(tip_position(chain, q), target.xyz)
     if not math.isfinite(error) or error > POSITION_TOL_M:
         raise unreachable(profile, target, method, "out_of_reach",
                           f"best solution misses by {error * 1000:.3f} mm")
-    return IKResult(joints_rad=q, method=method, position_error_m=error, notes=notes)
+    return IKResult(joints_rad=np.array(q), method=method, position_error_m=error, notes=notes)

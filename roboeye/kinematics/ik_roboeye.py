@@ -9,6 +9,8 @@
    first q4 with a solution wins (elbow highest). Given a previous configuration, the whole
    scan is searched for the configuration closest to it in joint space.
 The batch functions take (N, 3) positions and return (q (N, 5), found (N,), reason (N,)).
+`method2`/`method3` solve one target on floats (planar_one) with the same scan order, and run
+the batch functions only to explain a failure (and for the full closest-configuration scan).
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from roboeye.kinematics import planar as pl
+from roboeye.kinematics import planar_one as one
 from roboeye.kinematics.ik_common import (
     IKResult,
     IKTarget,
@@ -55,11 +58,12 @@ def method2(profile: RobotProfile, target: IKTarget) -> IKResult:
     pitch = -math.pi / 2 if target.pitch_rad is None else target.pitch_rad
     roll = 0.0 if target.roll_rad is None else target.roll_rad
     arm = pl.planar_arm(profile, target.tool_offset_m)
-    q, found, reason = method2_batch(arm, target.position_m[None], [pitch], [roll])
-    if not found[0]:
+    valid = one.pitch_roll(arm, target.xyz, pitch, roll)
+    if not valid:
+        _, _, reason = method2_batch(arm, target.position_m[None], [pitch], [roll])
         raise unreachable(profile, target, "2", reason_name(reason[0]),
                           f"at pitch {math.degrees(pitch):.1f} deg")
-    return finish(profile, target, q[0], "2")
+    return finish(profile, target, one.elbow_up(valid), "2", arm=arm)
 
 
 def _scan_deltas(arm: pl.PlanarArm, step_rad: float) -> Array:
@@ -130,16 +134,22 @@ def _refine(arm: pl.PlanarArm, P: Array, roll: Array, deltas: Array, lo: Array, 
     return new_lo, new_hi, cand, first
 
 
+def _coarse_indices(n_deltas: int) -> Array:
+    """Scan-order indices of the coarse pass: every COARSE_STRIDES[0] steps on each side of
+    q4 = 0, and both ends."""
+    k = (n_deltas - 1) // 2
+    s0 = COARSE_STRIDES[0]
+    return np.unique(np.concatenate([
+        np.arange(0, k + 1, s0), [k], np.arange(k + s0, 2 * k + 1, s0), [2 * k]]))
+
+
 def _coarse_to_fine(arm: pl.PlanarArm, P: Array, roll: Array, deltas: Array
                     ) -> tuple[Array, Array]:
     """First delta in scan order with a solution, found by strides of COARSE_STRIDES then
     single steps (exact unless a solution band is narrower than a coarse stride, in which case
     a later one may be taken; targets the coarse scan misses entirely are not found)."""
     n = len(P)
-    k = (len(deltas) - 1) // 2
-    s0 = COARSE_STRIDES[0]
-    coarse_idx = np.unique(np.concatenate([
-        np.arange(0, k + 1, s0), [k], np.arange(k + s0, 2 * k + 1, s0), [2 * k]]))
+    coarse_idx = _coarse_indices(len(deltas))
     cand = _at_deltas(arm, P, roll, np.broadcast_to(deltas[coarse_idx], (n, len(coarse_idx))))
     any_valid = cand.valid.any(axis=-1)
     hit = any_valid.any(axis=1)
@@ -187,9 +197,58 @@ def method3(profile: RobotProfile, target: IKTarget, q_prev_rad: Array | None = 
     check_z_min(profile, target, "3")
     roll = 0.0 if target.roll_rad is None else target.roll_rad
     arm = pl.planar_arm(profile, target.tool_offset_m)
-    q, found, reason = method3_batch(arm, target.position_m[None], [roll], q_prev_rad)
-    if not found[0]:
-        raise unreachable(profile, target, "3", reason_name(reason[0]),
-                          "at every wrist angle")
-    pitch, _ = pl.tool_pitch_roll(arm, q[0])
-    return finish(profile, target, q[0], "3", (f"pitch {math.degrees(float(pitch)):.1f} deg",))
+    xyz = target.xyz
+    q = None if q_prev_rad is not None else _scan_one(arm, xyz, roll)
+    if q is None:
+        qs, found, reason = method3_batch(arm, target.position_m[None], [roll], q_prev_rad)
+        if not found[0]:
+            raise unreachable(profile, target, "3", reason_name(reason[0]),
+                              "at every wrist angle")
+        q = qs[0].tolist()
+    pitch = one.tool_pitch(arm, q, xyz)
+    return finish(profile, target, q, "3", (f"pitch {math.degrees(pitch):.1f} deg",), arm)
+
+
+_SCANS: dict[int, tuple[pl.PlanarArm, list[float], list[int]]] = {}
+
+
+def _scan_plan(arm: pl.PlanarArm) -> tuple[list[float], list[int]]:
+    """The scan deltas and coarse indices of method3_batch, as Python lists, per arm."""
+    hit = _SCANS.get(id(arm))
+    if hit is None or hit[0] is not arm:
+        deltas = _scan_deltas(arm, SCAN_STEP_RAD)
+        hit = (arm, deltas.tolist(), _coarse_indices(len(deltas)).tolist())
+        if len(_SCANS) >= 256:
+            _SCANS.clear()
+        _SCANS[id(arm)] = hit
+    return hit[1], hit[2]
+
+
+def _scan_one(arm: pl.PlanarArm, xyz: list[float], roll: float) -> list[float] | None:
+    """method3_batch's search without q_prev for one target, on floats, stopping at the first
+    hit of each pass: q4 = 0, the coarse pass, then strides COARSE_STRIDES[1:] and 1 between
+    the last coarse miss and the first coarse hit. None where the coarse pass finds nothing
+    (the batch's full scan decides those)."""
+    br = one.branches(arm, xyz, roll)
+    valid = one.wrist_roll(arm, br, 0.0)
+    if valid:
+        return one.elbow_up(valid)
+    deltas, coarse = _scan_plan(arm)
+    lo = hi = -1
+    for j, i in enumerate(coarse):
+        if one.wrist_roll(arm, br, deltas[i]):
+            hi, lo = i, (coarse[j - 1] + 1 if j > 0 else i)
+            break
+    if hi < 0:
+        return None
+    for stride in (*COARSE_STRIDES[1:], 1):
+        prev = lo - 1
+        i = lo + stride - 1
+        while True:
+            i = min(i, hi)
+            valid = one.wrist_roll(arm, br, deltas[i])
+            if valid:
+                lo, hi = prev + 1, i
+                break
+            prev, i = i, i + stride
+    return one.elbow_up(valid)

@@ -3,7 +3,8 @@
 Base from atan2 (facing the target, or reversed), the planar 2R sub-problem for both elbows,
 the wrist from the pitch. Every candidate is checked by forward kinematics and the joint
 limits, as Visarm does; the first valid one in candidate order is used, or the one closest to
-a previous configuration.
+a previous configuration. One target per call runs on floats (planar_one); the batch here
+explains a failure.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from roboeye.kinematics import planar as pl
+from roboeye.kinematics import planar_one as one
 from roboeye.kinematics.dh import fk
 from roboeye.kinematics.ik_common import (
     POSITION_TOL_M,
@@ -57,9 +59,11 @@ def solve_visarm(profile: RobotProfile, target: IKTarget, q_prev_rad: Array | No
     pitch = -math.pi / 2 if target.pitch_rad is None else target.pitch_rad
     roll = 0.0 if target.roll_rad is None else target.roll_rad
     arm = pl.planar_arm(profile, target.tool_offset_m)
-    q, found, reason = visarm_batch(arm, target.position_m[None], [pitch], [roll],
-                                    None if q_prev_rad is None else q_prev_rad[None])
-    if not found[0]:
+    xyz = target.xyz
+    valid = one.confirmed(arm, one.pitch_roll(arm, xyz, pitch, roll), xyz, POSITION_TOL_M)
+    if not valid:
+        _, _, reason = visarm_batch(arm, target.position_m[None], [pitch], [roll])
         raise unreachable(profile, target, "visarm", reason_name(reason[0]),
                           f"at pitch {math.degrees(pitch):.1f} deg")
-    return finish(profile, target, q[0], "visarm")
+    q = valid[0].q if q_prev_rad is None else one.closest(valid, q_prev_rad.tolist())
+    return finish(profile, target, q, "visarm", arm=arm)

@@ -38,7 +38,10 @@ Array = NDArray[np.float64]
 OK, OUT_OF_REACH, JOINT_LIMITS, BELOW_Z_MIN = 0, 1, 2, 3
 REASONS = {OUT_OF_REACH: "out_of_reach", JOINT_LIMITS: "joint_limits", BELOW_Z_MIN: "below_z_min"}
 
-_LIMIT_TOL = 1e-9
+LIMIT_TOL = 1e-9  # joint limits, radians
+REACH_TOL = 1e-12  # |cos(elbow)| beyond 1 still taken as reached
+Z_TOL = 1e-9  # tip height below z_min still taken as above it, metres
+TIE_TOL = 1e-12  # candidate scores (elbow height, joint distance) this close are a tie
 _MIRROR = np.array([1.0, -1.0])  # radial direction of the planar u axis per base branch
 
 
@@ -65,9 +68,27 @@ def _close(value: float, target: float) -> bool:
     return abs(value - target) < 1e-9
 
 
-@lru_cache(maxsize=64)
+_BY_IDENTITY: dict[tuple[int, float], tuple[RobotProfile, PlanarArm]] = {}
+
+
 def planar_arm(profile: RobotProfile, tool_offset_m: float = 0.0) -> PlanarArm:
-    """The planar model of `profile`; ProfileError if its DH table lacks the structure."""
+    """The planar model of `profile`; ProfileError if its DH table lacks the structure.
+
+    Cached by the profile's identity first (hashing a profile hashes its whole table, which
+    costs more than a per-call IK solve), then by value."""
+    key = (id(profile), tool_offset_m)
+    hit = _BY_IDENTITY.get(key)
+    if hit is not None and hit[0] is profile:
+        return hit[1]
+    arm = _planar_arm(profile, tool_offset_m)
+    if len(_BY_IDENTITY) >= 256:
+        _BY_IDENTITY.clear()
+    _BY_IDENTITY[key] = (profile, arm)
+    return arm
+
+
+@lru_cache(maxsize=64)
+def _planar_arm(profile: RobotProfile, tool_offset_m: float) -> PlanarArm:
     j = profile.joints
 
     def need(ok: bool, key: str, expected: str) -> None:
@@ -112,7 +133,7 @@ def _two_link(wu: Array, wv: Array, l1: float, l2: Array | float) -> tuple[Array
     """Both elbow solutions of a planar 2R arm reaching (wu, wv): angles with a new last axis
     of size 2, and the reach mask."""
     c = (wu**2 + wv**2 - l1**2 - l2**2) / (2.0 * l1 * l2)
-    reach = np.abs(c) <= 1.0 + 1e-12
+    reach = np.abs(c) <= 1.0 + REACH_TOL
     c = np.clip(c, -1.0, 1.0)
     s = np.sqrt(1.0 - c**2)
     t2 = np.stack([np.arctan2(s, c), np.arctan2(-s, c)], axis=-1)
@@ -144,9 +165,9 @@ def _base(arm: PlanarArm, P: Array) -> tuple[Array, Array, Array, Array]:
 def _wrap(x: Array, lo: float) -> Array:
     """Angles moved by whole turns to the representative at or above `lo` (within a small
     tolerance); validity is then `x <= upper`."""
-    y = x - (lo - _LIMIT_TOL)
+    y = x - (lo - LIMIT_TOL)
     y -= (2.0 * math.pi) * np.floor(y * (0.5 / math.pi))
-    return y + (lo - _LIMIT_TOL)
+    return y + (lo - LIMIT_TOL)
 
 
 def _assemble(
@@ -165,14 +186,14 @@ def _assemble(
         half = roll_symmetry_rad / 2.0
         q5 = np.mod(q5 + half, roll_symmetry_rad) - half
     q5 = _wrap(q5, lo[4])
-    ok15 = (q1 <= up[0] + _LIMIT_TOL) & (q5 <= up[4] + _LIMIT_TOL)
+    ok15 = (q1 <= up[0] + LIMIT_TOL) & (q5 <= up[4] + LIMIT_TOL)
     q2 = _wrap(t2 - off[1], lo[1])
     q3 = _wrap(t3 - off[2], lo[2])
     q4 = _wrap(t4 - off[3], lo[3])
-    in_limits = (ok15[..., None] & (q2 <= up[1] + _LIMIT_TOL) & (q3 <= up[2] + _LIMIT_TOL)
-                 & (q4 <= up[3] + _LIMIT_TOL))
+    in_limits = (ok15[..., None] & (q2 <= up[1] + LIMIT_TOL) & (q3 <= up[2] + LIMIT_TOL)
+                 & (q4 <= up[3] + LIMIT_TOL))
     reach4 = reach[..., None]
-    above = tip_z >= arm.z_min_m - 1e-9
+    above = tip_z >= arm.z_min_m - Z_TOL
     reason = np.where(~reach4, OUT_OF_REACH,
                       np.where(~in_limits, JOINT_LIMITS, np.where(~above, BELOW_Z_MIN, OK)))
     reason = np.broadcast_to(reason, shape)
@@ -253,7 +274,8 @@ def failure_reason(reason: Array) -> Array:
 
 def select(cand: Candidates, policy: str, q_prev: Array | None = None) -> tuple[Array, Array]:
     """One candidate per target over the last candidate axis: 'elbow_up' (highest elbow),
-    'first' (candidate order) or 'closest' (to q_prev). Returns (q (..., 5), found (...))."""
+    'first' (candidate order) or 'closest' (to q_prev); of scores within TIE_TOL, the first.
+    Returns (q (..., 5), found (...))."""
     if policy == "closest" and q_prev is not None:
         score = np.linalg.norm(cand.q - q_prev, axis=-1)
     elif policy == "elbow_up":
@@ -261,7 +283,8 @@ def select(cand: Candidates, policy: str, q_prev: Array | None = None) -> tuple[
     else:
         score = np.broadcast_to(np.arange(cand.valid.shape[-1], dtype=float), cand.valid.shape)
     score = np.where(cand.valid, score, np.inf)
-    best = np.argmin(score, axis=-1)
+    # Scores equal to rounding (mirror-image configurations) count as equal: the first wins.
+    best = np.argmax(score <= np.min(score, axis=-1, keepdims=True) + TIE_TOL, axis=-1)
     q = np.take_along_axis(cand.q, best[..., None, None], axis=-2)[..., 0, :]
     return q, np.any(cand.valid, axis=-1)
 
