@@ -32,6 +32,12 @@ from roboeye.vision.subpixel import COARSE_PASSES, FINE_PASSES, Undistorter, ref
 
 METHODS = ("roboeye", "opencv")
 
+#: What a method hands to the pose stage: corners (M, 4, 2), (id, Hamming distance) pairs,
+#: the corners undistorted (or None to compute them) and the ROI counts.
+_Stage = tuple[
+    NDArray[np.float64], list[tuple[int, int | None]], NDArray[np.float64] | None, dict[str, int]
+]
+
 
 @dataclass(frozen=True)
 class MarkerDetection:
@@ -130,13 +136,13 @@ class MarkerDetector:
         counts["detected"] = len(markers)
         return DetectionResult(markers, timing, counts)
 
-    def _detect_opencv(self, gray, timing):
+    def _detect_opencv(self, gray: NDArray[np.uint8], timing: dict[str, float]) -> _Stage:
         t0 = time.perf_counter()
         corners, ids = self._backend.detect(gray)
         timing["detection"] = (time.perf_counter() - t0) * 1e3
         return corners, [(int(i), None) for i in ids], None, {}
 
-    def _detect_roboeye(self, gray, timing):
+    def _detect_roboeye(self, gray: NDArray[np.uint8], timing: dict[str, float]) -> _Stage:
         p = self.params
         t0 = time.perf_counter()
         rois = extract_rois(gray, p)
