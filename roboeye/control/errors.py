@@ -61,6 +61,15 @@ class MotionFailed(ArmError):
         super().__init__(message)
 
 
+class TrajectoryRejected(ArmError, ValueError):
+    """Refused by the host before sending: the firmware's banner says it would NAK it.
+    `code` is the ErrorCode the firmware would send (LIMITS, CAPACITY, BAD_PAYLOAD)."""
+
+    def __init__(self, message: str, code: int) -> None:
+        self.code = code
+        super().__init__(message)
+
+
 class NotSupported(ArmError):
     """The driver's firmware has no such command."""
 

@@ -22,8 +22,10 @@ CRC_SIZE = 2
 FRAME_TIMEOUT_S = 0.050  # a frame not completed within 50 ms of its SOF is dropped
 PROTOCOL_VERSION = 1
 N_JOINTS = 6
+JOINT_NAMES = ("base", "shoulder", "elbow", "wrist pitch", "wrist roll", "gripper")
 MAX_POINTS_PER_DATA = 10
 ACK_DUPLICATE = 0x01
+BOOT_BANNER_SEQ = 0  # the boot banner is the firmware's first frame; host SEQs are 1..255
 
 
 class MsgType(IntEnum):
@@ -40,6 +42,7 @@ class MsgType(IntEnum):
     ESTOP = 0x20
     STATUS = 0x21
     HEARTBEAT = 0x22
+    BANNER_REQUEST = 0x23  # (added to version 1) replied with the BANNER, request's SEQ
     ACK = 0x80
     NAK = 0x81
     BANNER = 0x82
@@ -311,6 +314,8 @@ class Nak:
 
 @dataclass(frozen=True)
 class Banner:
+    """At boot with SEQ 0 (`BOOT_BANNER_SEQ`); as the reply to BANNER_REQUEST with its SEQ."""
+
     FORMAT: ClassVar[str] = "<BBBH6s6s6sHHH"
     protocol_version: int
     capabilities: int
@@ -496,6 +501,7 @@ EMPTY_PAYLOAD_TYPES = frozenset(
         MsgType.ESTOP,
         MsgType.STATUS,
         MsgType.HEARTBEAT,
+        MsgType.BANNER_REQUEST,
     }
 )
 

@@ -8,8 +8,11 @@ commands as coroutines that return only once the firmware confirmed the outcome:
 - a trajectory is chunked into TRAJ_DATA frames, checked by a CRC in TRAJ_EXEC, and reported
   successful only on its TRAJ_DONE or a STATUS showing it as the last one done (polled when
   an event may have been lost); heartbeats flow while the firmware moves;
-- a reset (banner, a STATE event out of START, or uptime going backwards) fails whatever
-  was pending with FirmwareReset; nothing is resent after it, so nothing runs twice;
+- a reset (the boot banner, a STATE event out of START, or uptime going backwards) fails
+  whatever was pending with FirmwareReset; nothing is resent after it, so nothing runs twice;
+- the banner (limits, home, capacity, step-delay bounds) is asked for with BANNER_REQUEST
+  when the boot banner was missed, and trajectories the firmware would refuse by it are
+  refused before anything is sent;
 - a lost link fails pending commands with LinkLost and is reopened with backoff;
 - state changes, trajectory ends, resets and link changes are published to subscribers.
 """
@@ -29,9 +32,12 @@ from roboeye.control.errors import (
     LinkTimeout,
     MotionFailed,
     ProtocolError,
+    TrajectoryRejected,
     describe_error,
 )
 from roboeye.control.frames import (
+    BOOT_BANNER_SEQ,
+    JOINT_NAMES,
     MAX_POINTS_PER_DATA,
     MOVING_STATES,
     N_JOINTS,
@@ -186,6 +192,32 @@ def _check_points(points: Sequence[Sequence[int]]) -> tuple[Joints, ...]:
     return tuple(checked)
 
 
+def _check_against_banner(banner: Banner, points: tuple[Joints, ...], delta_t_ms: int) -> None:
+    """What the firmware would NAK, in its order of checks (TRAJ_BEGIN, then the points)."""
+    if len(points) > banner.max_points:
+        raise TrajectoryRejected(
+            f"trajectory of {len(points)} points: the firmware holds at most"
+            f" {banner.max_points} (banner max_points)",
+            ErrorCode.CAPACITY,
+        )
+    if not banner.min_delta_t_ms <= delta_t_ms <= banner.max_delta_t_ms:
+        raise TrajectoryRejected(
+            f"delta_t_ms {delta_t_ms}: the firmware accepts"
+            f" {banner.min_delta_t_ms}..{banner.max_delta_t_ms} ms (banner)",
+            ErrorCode.BAD_PAYLOAD,
+        )
+    for i, point in enumerate(points):
+        for j, (value, lo, hi) in enumerate(
+            zip(point, banner.limit_min, banner.limit_max, strict=True)
+        ):
+            if not lo <= value <= hi:
+                raise TrajectoryRejected(
+                    f"trajectory point {i}, joint {j + 1} ({JOINT_NAMES[j]}): {value} servo"
+                    f" degrees is outside the firmware's limits {lo}..{hi} (banner)",
+                    ErrorCode.LIMITS,
+                )
+
+
 class FirmwareMirror:
     def __init__(self, factory: LinkFactory, config: MirrorConfig | None = None) -> None:
         self._factory = factory
@@ -260,10 +292,13 @@ class FirmwareMirror:
         self._reader = self._spawn(self._read_loop(link))
 
     async def _sync(self, deadline: float) -> Status:
-        """After (re)opening: STATUS until it answers (a real Uno reboots on port open)."""
+        """After (re)opening: STATUS until it answers (a real Uno reboots on port open), then
+        the banner if the boot banner was missed (opened after boot, or flushed on open)."""
         while True:
             try:
                 status = await self.status()
+                if self.banner is None:
+                    await self._learn_banner()
                 break
             except (LinkTimeout, FirmwareReset):
                 if self._clock() > deadline:
@@ -282,6 +317,14 @@ class FirmwareMirror:
             with contextlib.suppress(FirmwareNak):
                 await self._command(MsgType.CANCEL)
         return status
+
+    async def _learn_banner(self) -> None:
+        try:
+            await self.request_banner()
+        except FirmwareNak as nak:
+            if nak.code != ErrorCode.BAD_TYPE:
+                raise
+            # A firmware from before BANNER_REQUEST: no banner until it resets.
 
     async def close(self) -> None:
         self._closed = True
@@ -368,7 +411,7 @@ class FirmwareMirror:
             message = decode_payload(frame)
         except PayloadError:
             return  # an intact frame we cannot use: its command will time out and retry
-        if isinstance(message, Banner):
+        if isinstance(message, Banner) and frame.seq == BOOT_BANNER_SEQ:
             self._on_reset("boot banner", message)
         elif isinstance(message, StateEvent):
             if message.previous == State.START and self.state is not State.START:
@@ -389,6 +432,8 @@ class FirmwareMirror:
                 self._on_status(message)
             elif isinstance(message, Ack | Nak):
                 self._set_state(message.state)
+            elif isinstance(message, Banner):
+                self.banner = message
 
     def _on_status(self, status: Status) -> None:
         previous = self.last_status
@@ -447,11 +492,8 @@ class FirmwareMirror:
         """Send one command and return its reply, retransmitting with the same SEQ."""
         seq = self._next_seq()
         wire = encode_frame(seq, msg_type, payload)
-        expect = frozenset(
-            {MsgType.STATUS_REPLY, MsgType.NAK}
-            if msg_type == MsgType.STATUS
-            else {MsgType.ACK, MsgType.NAK}
-        )
+        reply = {MsgType.STATUS: MsgType.STATUS_REPLY, MsgType.BANNER_REQUEST: MsgType.BANNER}
+        expect = frozenset({reply.get(msg_type, MsgType.ACK), MsgType.NAK})
         future: asyncio.Future[Frame] = asyncio.get_running_loop().create_future()
         self._pending[seq] = _Pending(expect, future)
         epoch = self._epoch
@@ -588,12 +630,20 @@ class FirmwareMirror:
         return await self.status()
 
     # ------------------------------------------------------------------ commands
-    async def status(self) -> Status:
-        frame = await self._request(MsgType.STATUS)
+    async def _query(self, msg_type: int) -> Frame:
+        """A real-time request answered with a frame of its own (STATUS, BANNER)."""
+        frame = await self._request(msg_type)
         if frame.msg_type == MsgType.NAK:
             nak = Nak.decode(frame.payload)
-            raise FirmwareNak(MsgType.STATUS, nak.error, nak.state)
-        return Status.decode(frame.payload)
+            raise FirmwareNak(msg_type, nak.error, nak.state)
+        return frame
+
+    async def status(self) -> Status:
+        return Status.decode((await self._query(MsgType.STATUS)).payload)
+
+    async def request_banner(self) -> Banner:
+        """BANNER_REQUEST, in any state: the boot banner again; also kept as `banner`."""
+        return Banner.decode((await self._query(MsgType.BANNER_REQUEST)).payload)
 
     async def initialize(self) -> Status:
         """NOP -> INITIALIZE (soft start, move home) -> READY."""
@@ -662,6 +712,8 @@ class FirmwareMirror:
         self, traj_type: TrajType, points_servo_deg: Sequence[Sequence[int]], delta_t_ms: int
     ) -> TrajectoryResult:
         points = _check_points(points_servo_deg)
+        if self.banner is not None:
+            _check_against_banner(self.banner, points, delta_t_ms)
         traj_id = self._next_traj_id()
         what = f"trajectory {traj_id}"
         epoch = self._epoch

@@ -16,6 +16,7 @@ Choices where PROTOCOL.md is silent (the real firmware may differ; tests accept 
 - ESTOP in END keeps END (it already holds); an aborted trajectory still becomes
   `last_done_traj_id` and gets a TRAJ_DONE with the error as result.
 - At boot the servos are taken to be at the release pose.
+- BANNER_REQUEST (added to PROTOCOL.md) is answered with the boot banner, the request's SEQ.
 """
 
 from __future__ import annotations
@@ -290,6 +291,9 @@ class FirmwareEmulator:
     def _handle_realtime(self, frame: Frame) -> None:
         if frame.msg_type == MsgType.STATUS:
             self._send_frame(frame.seq, MsgType.STATUS_REPLY, self.status().encode())
+            return
+        if frame.msg_type == MsgType.BANNER_REQUEST:
+            self._send_frame(frame.seq, MsgType.BANNER, self.config.banner().encode())
             return
         if frame.msg_type == MsgType.ESTOP and self.state is not State.END:
             self._abort(ErrorCode.ESTOP)

@@ -5,8 +5,13 @@ path it prints first."""
 from __future__ import annotations
 
 import asyncio
+import os
+import select
 import subprocess
 import sys
+import termios
+import time
+import tty
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,7 +31,7 @@ BRIDGE = PROJECT_DIR / "firmware" / "build" / "sim" / "bridge"
 
 @dataclass(frozen=True)
 class Build:
-    """What the banner of a firmware build reports (the host cannot ask for the banner)."""
+    """What the banner of a firmware build reports (config.h), to check the banner against."""
 
     home: tuple[int, ...]
     limit_min: tuple[int, ...]
@@ -117,6 +122,25 @@ def fresh_backend(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[Ba
     started = start_backend(request.param, tmp_path)
     yield started
     started.stop()
+
+
+def read_boot_banner(path: str, timeout_s: float) -> Frame | None:
+    """The BANNER frame queued since boot, read without flushing the port (pyserial's open
+    and TCSAFLUSH would drop it). Blocking: run it in a thread."""
+    fd = os.open(path, os.O_RDWR | os.O_NOCTTY)
+    try:
+        tty.setraw(fd, termios.TCSANOW)
+        decoder = FrameDecoder()
+        deadline = time.monotonic() + timeout_s
+        while (left := deadline - time.monotonic()) > 0:
+            ready, _, _ = select.select([fd], [], [], left)
+            if ready:
+                for frame in decoder.feed(os.read(fd, 4096)):
+                    if frame.msg_type == MsgType.BANNER:
+                        return frame
+    finally:
+        os.close(fd)
+    return None
 
 
 class RawClient:

@@ -12,12 +12,14 @@ import asyncio
 
 import pytest
 
-from roboeye.control.errors import FirmwareNak, MotionFailed
+from roboeye.control.errors import FirmwareNak, MotionFailed, TrajectoryRejected
 from roboeye.control.frames import (
     ACK_DUPLICATE,
+    BOOT_BANNER_SEQ,
     MOVING_STATES,
     SOF,
     Ack,
+    Banner,
     ErrorCode,
     MsgType,
     Nak,
@@ -34,7 +36,7 @@ from roboeye.control.frames import (
 )
 from roboeye.control.mirror import FirmwareMirror, StateChanged
 
-from .conftest import Backend, RawClient
+from .conftest import Backend, RawClient, read_boot_banner
 
 NEAR = [(100, 85, 95, 90, 90, 60), (95, 88, 92, 90, 90, 70)]
 FAR = (170, 30, 150, 20, 170, 20)  # several seconds at 30 ms per degree
@@ -136,30 +138,65 @@ async def test_pointwise_writes_every_point_and_home_returns(backend: Backend) -
         await mirror.close()
 
 
-@pytest.mark.parametrize(
-    ("points", "delta_t_ms", "code"),
-    [
-        ([(90, 5, 90, 90, 90, 50)], 20, ErrorCode.LIMITS),  # shoulder below 15
-        ([(90, 90, 90, 90, 90, 80)], 20, ErrorCode.LIMITS),  # gripper outside 10..73, 155..180
-        ([(90, 90, 90, 90, 90, 50)] * 171, 20, ErrorCode.CAPACITY),  # 170 (140 with PCA9685)
-        ([(90, 90, 90, 90, 90, 50)], 5, ErrorCode.BAD_PAYLOAD),  # below the step-delay bounds
-        ([(90, 90, 90, 90, 90, 50)], 500, ErrorCode.BAD_PAYLOAD),
-    ],
-)
-async def test_bad_trajectories_are_naked_and_change_nothing(
-    backend: Backend, points, delta_t_ms: int, code: ErrorCode
+BAD_TRAJECTORIES = [
+    ([(90, 5, 90, 90, 90, 50)], 20, ErrorCode.LIMITS, "point 0, joint 2 (shoulder): 5"),
+    # gripper outside 10..73 (Braccio) and 155..180 (PCA9685), in the second point
+    ([(90, 90, 90, 90, 90, 60), (90, 90, 90, 90, 90, 80)], 20, ErrorCode.LIMITS,
+     "point 1, joint 6 (gripper): 80"),
+    ([(90, 90, 90, 90, 90, 50)] * 171, 20, ErrorCode.CAPACITY, "171 points"),  # 170 / 140
+    ([(90, 90, 90, 90, 90, 50)], 5, ErrorCode.BAD_PAYLOAD, "delta_t_ms 5"),
+    ([(90, 90, 90, 90, 90, 50)], 500, ErrorCode.BAD_PAYLOAD, "delta_t_ms 500"),
+]
+
+
+@pytest.mark.parametrize(("points", "delta_t_ms", "code", "named"), BAD_TRAJECTORIES)
+async def test_the_mirror_refuses_what_the_banner_forbids_before_sending(
+    backend: Backend, points, delta_t_ms: int, code: ErrorCode, named: str
 ) -> None:
     mirror = await with_mirror(backend, State.READY)
     try:
+        assert mirror.banner is not None  # asked for at connect: the boot banner was flushed
+        points = [backend.build.fit(p) for p in points[:-1]] + points[-1:]  # the last is bad
         before = await mirror.status()
-        with pytest.raises(FirmwareNak) as nak:
+        sent = mirror.stats.frames_sent
+        with pytest.raises(TrajectoryRejected) as rejected:
             await mirror.execute_pointwise(points, delta_t_ms)
-        assert nak.value.code == code
+        assert rejected.value.code == code
+        assert named in str(rejected.value)
+        assert mirror.stats.frames_sent == sent  # nothing went to the firmware
         after = await mirror.status()
-        assert after.joints == before.joints
+        assert (after.state, after.joints) == (State.READY, before.joints)
         assert after.last_done_traj_id == before.last_done_traj_id
     finally:
         await mirror.close()
+
+
+@pytest.mark.parametrize(("points", "delta_t_ms", "code", "named"), BAD_TRAJECTORIES)
+async def test_the_firmware_naks_bad_trajectories_itself(
+    backend: Backend, points, delta_t_ms: int, code: ErrorCode, named: str
+) -> None:
+    raw = await raw_at(backend, State.READY)
+    try:
+        await raw.frame(150, MsgType.STATUS)
+        before = Status.decode((await raw.reply(150, 3 * backend.slack)).payload)
+        begin = TrajBegin(TrajType.POINTWISE, len(points), delta_t_ms, 6000).encode()
+        await raw.frame(151, MsgType.TRAJ_BEGIN, begin)
+        reply = await raw.reply(151, 3 * backend.slack)
+        if code == ErrorCode.LIMITS:  # the points are checked as they arrive
+            assert Ack.decode(reply.payload).state == State.LOAD_TRAJECTORY
+            await raw.frame(152, MsgType.TRAJ_DATA, TrajData(0, tuple(points)).encode())
+            reply = await raw.reply(152, 3 * backend.slack)
+            assert Nak.decode(reply.payload) == Nak(code, State.LOAD_TRAJECTORY)
+            await raw.frame(153, MsgType.CANCEL)
+            assert Ack.decode((await raw.reply(153)).payload).state == State.READY
+        else:
+            assert Nak.decode(reply.payload) == Nak(code, State.READY)
+        await raw.frame(154, MsgType.STATUS)
+        after = Status.decode((await raw.reply(154, 3 * backend.slack)).payload)
+        assert (after.state, after.joints) == (State.READY, before.joints)
+        assert after.last_done_traj_id == before.last_done_traj_id
+    finally:
+        await raw.close()
 
 
 async def test_estop_mid_trajectory_holds_and_fails_the_trajectory(backend: Backend) -> None:
@@ -236,6 +273,7 @@ async def test_framing_errors_do_not_disturb_the_next_frame(backend: Backend) ->
         (0x2E, b"", ErrorCode.BAD_TYPE),
         (MsgType.HOME, b"\x01", ErrorCode.BAD_LENGTH),
         (MsgType.STATUS, b"\x01", ErrorCode.BAD_LENGTH),
+        (MsgType.BANNER_REQUEST, b"\x01", ErrorCode.BAD_LENGTH),
         (MsgType.TRAJ_BEGIN, b"\x01\x02", ErrorCode.BAD_LENGTH),
     ],
 )
@@ -374,5 +412,79 @@ async def test_end_holds_until_a_reset(fresh_backend: Backend) -> None:
             assert nak.value.code == ErrorCode.BAD_STATE
         await mirror.estop()  # END is final: the e-stop is acknowledged, END stays
         assert (await mirror.status()).state == State.END
+    finally:
+        await mirror.close()
+
+
+# ------------------------------------------------------------------------ BANNER_REQUEST
+async def test_banner_request_is_answered_with_its_seq_and_never_deduplicated(
+    backend: Backend,
+) -> None:
+    raw = await raw_at(backend, State.NOP)
+    try:
+
+        def banner_for(seq: int):
+            return lambda f: f.seq == seq and f.msg_type == MsgType.BANNER
+
+        await raw.frame(250, MsgType.HOME)  # NAKed in NOP: stored for SEQ 250
+        first = await raw.reply(250, 3 * backend.slack)
+        assert Nak.decode(first.payload).error == ErrorCode.BAD_STATE
+        replies = []
+        for _ in range(2):  # same SEQ, real time: answered each time, not the stored NAK
+            await raw.frame(250, MsgType.BANNER_REQUEST)
+            replies.append(await raw.wait_for(banner_for(250), 3 * backend.slack))
+        assert all(r is not None for r in replies)
+        assert replies[0].payload == replies[1].payload
+        assert not any(f.msg_type == MsgType.ACK for f in raw.received)  # the BANNER only
+        await raw.frame(250, MsgType.HOME)  # the HOME retransmission: its stored reply
+        assert (await raw.reply(250, 3 * backend.slack)).payload == first.payload
+    finally:
+        await raw.close()
+
+
+async def test_banner_request_returns_the_boot_banner_in_every_state(
+    fresh_backend: Backend,
+) -> None:
+    backend = fresh_backend
+    boot_frame = await asyncio.to_thread(read_boot_banner, backend.path, 10 * backend.slack)
+    assert boot_frame is not None and boot_frame.seq == BOOT_BANNER_SEQ
+    boot = Banner.decode(boot_frame.payload)
+    build = backend.build
+    assert (boot.home, boot.limit_min, boot.limit_max) == (build.home, build.limit_min,
+                                                           build.limit_max)
+    assert boot.max_points == build.max_points
+    mirror = backend.mirror()
+    await mirror.connect()  # pyserial flushes the port on open: the mirror has to ask
+    try:
+        assert mirror.banner == boot
+        seen = {State.NOP: await mirror.request_banner()}
+        with mirror.subscribe() as events:
+
+            async def entered(state: State) -> None:
+                async for event in events:
+                    if isinstance(event, StateChanged) and event.state is state:
+                        return
+
+            init = asyncio.ensure_future(mirror.initialize())
+            await asyncio.wait_for(entered(State.INITIALIZE), 10 * backend.slack)
+            seen[State.INITIALIZE] = await mirror.request_banner()
+            await init
+            seen[State.READY] = await mirror.request_banner()
+            target = build.fit((150, 60, 120, 60, 120, 40))
+            move = asyncio.ensure_future(mirror.execute_keypoints([target], 10))
+            await asyncio.wait_for(entered(State.KEYPOINTS_TRAJECTORY), 10 * backend.slack)
+            seen[State.KEYPOINTS_TRAJECTORY] = await mirror.request_banner()
+            running = await mirror.status()
+            result = await move  # mid-trajectory requests do not disturb the motion
+        assert running.state == State.KEYPOINTS_TRAJECTORY
+        assert running.running_traj_id == result.traj_id
+        assert result.joints == target and not result.duplicate
+        await mirror.estop()
+        seen[State.ERROR_STATE] = await mirror.request_banner()
+        status = await mirror.status()
+        assert (status.state, status.last_error) == (State.ERROR_STATE, ErrorCode.ESTOP)
+        assert seen == {state: boot for state in seen}
+        assert mirror.stats.resets == 0  # no banner reply was taken for a reboot
+        await mirror.release()
     finally:
         await mirror.close()

@@ -7,10 +7,11 @@ import asyncio
 
 import pytest
 
-from roboeye.control.errors import FirmwareNak
+from roboeye.control.errors import FirmwareNak, TrajectoryRejected
 from roboeye.control.frames import (
     Ack,
     ErrorCode,
+    Frame,
     MsgType,
     State,
     encode_frame,
@@ -27,12 +28,13 @@ def firmware(cls=FirmwareEmulator) -> InProcessFirmware:
     return InProcessFirmware(lambda send: cls(send, CONFIG))
 
 
-@pytest.mark.parametrize("stale_seq", [2, 3])
+@pytest.mark.parametrize("stale_seq", [3, 4])
 def test_a_new_session_is_not_swallowed_by_the_old_dedup_memory(stale_seq: int) -> None:
     async def scenario():
         fw = firmware()
         # The previous session's last command: an INITIALIZE whose SEQ this session would
-        # give its own (STATUS 1, then INITIALIZE 2 without the connect-time CANCEL, 3 with).
+        # give its own (STATUS 1, BANNER_REQUEST 2 (real time: never deduplicated), then
+        # INITIALIZE 3 without the connect-time CANCEL, 4 with).
         stale = encode_frame(stale_seq, MsgType.ACK, Ack(State.INITIALIZE).encode())
         fw.emulator._memory = (stale_seq, MsgType.INITIALIZE, stale)
         mirror = FirmwareMirror(fw.factory, MirrorConfig(first_seq=1))
@@ -160,7 +162,7 @@ def test_sequence_numbers_wrap_and_never_use_zero() -> None:
     seqs = run_virtual(scenario())
     assert 0 not in seqs
     assert seqs[:8] == [250, 251, 252, 253, 254, 255, 1, 2]
-    assert len(seqs) == 302
+    assert len(seqs) == 303  # STATUS, BANNER_REQUEST, CANCEL at connect, 300 STATUS
 
 
 def test_nak_carries_code_and_state_in_its_message() -> None:
@@ -189,3 +191,74 @@ def test_virtual_time_runs_long_waits_at_once() -> None:
         return loop.time() - start
 
     assert run_virtual(scenario()) == pytest.approx(3600, abs=0.01)
+
+
+# ------------------------------------------------------------------------ the banner
+def test_connect_asks_for_the_banner_it_missed_and_checks_points_by_it() -> None:
+    async def scenario():
+        fw = firmware()  # booted before the host opened the port: its banner went nowhere
+        mirror = FirmwareMirror(fw.factory)
+        await mirror.connect()
+        await mirror.initialize()
+        sent = mirror.stats.frames_sent
+        with pytest.raises(TrajectoryRejected) as rejected:
+            await mirror.execute_keypoints(
+                [(100, 90, 90, 90, 90, 50), (100, 170, 90, 90, 90, 50)], 10
+            )
+        unsent = mirror.stats.frames_sent == sent
+        status = await mirror.status()
+        await mirror.close()
+        return mirror, rejected.value, unsent, status, fw
+
+    mirror, rejected, unsent, status, fw = run_virtual(scenario())
+    assert mirror.banner == CONFIG.banner()
+    assert mirror.stats.resets == 0
+    assert rejected.code == ErrorCode.LIMITS
+    assert str(rejected) == (
+        "trajectory point 1, joint 2 (shoulder): 170 servo degrees is outside the firmware's"
+        " limits 15..165 (banner)"
+    )
+    assert unsent and status.state == State.READY and not fw.emulator.executions
+
+
+class OldFirmware(FirmwareEmulator):
+    """A firmware from before BANNER_REQUEST: an unknown type to it."""
+
+    def _handle_realtime(self, frame: Frame) -> None:
+        if frame.msg_type == MsgType.BANNER_REQUEST:
+            self._send_frame(frame.seq, *self._nak(ErrorCode.BAD_TYPE))
+        else:
+            super()._handle_realtime(frame)
+
+
+def test_without_banner_request_the_firmware_checks_alone() -> None:
+    async def scenario():
+        fw = firmware(OldFirmware)
+        mirror = FirmwareMirror(fw.factory)
+        await mirror.connect()
+        await mirror.initialize()
+        with pytest.raises(FirmwareNak) as nak:
+            await mirror.execute_keypoints([(100, 170, 90, 90, 90, 50)], 10)
+        await mirror.close()
+        return mirror, nak.value
+
+    mirror, nak = run_virtual(scenario())
+    assert mirror.banner is None
+    assert (nak.command, nak.code) == (MsgType.TRAJ_DATA, ErrorCode.LIMITS)
+
+
+def test_a_banner_is_a_reset_only_with_the_boot_seq() -> None:
+    async def scenario():
+        fw = firmware()
+        mirror = FirmwareMirror(fw.factory)
+        await mirror.connect()
+        banner = CONFIG.banner().encode()
+        fw.emulator._send_frame(77, MsgType.BANNER, banner)  # a reply whose request is gone
+        await asyncio.sleep(0.1)
+        after_late_reply = mirror.stats.resets
+        fw.emulator._send_frame(0, MsgType.BANNER, banner)  # SEQ 0: a boot banner
+        await asyncio.sleep(0.1)
+        await mirror.close()
+        return after_late_reply, mirror.stats.resets
+
+    assert run_virtual(scenario()) == (0, 1)
