@@ -43,7 +43,6 @@ from roboeye.calibration.patterns import (
     PatternView,
     detect_markers,
     square_corners,
-    to_gray,
 )
 from roboeye.calibration.robot_camera import PoseObservation, calibrate_robot_camera, closed_form
 from roboeye.calibration.synthetic import (
@@ -71,6 +70,7 @@ from roboeye.sim.render import (
     marker_plane,
     render,
 )
+from roboeye.vision.images import to_gray
 
 DIST = np.array([0.09, -0.15, 0.001, -0.0005, 0.04])
 EFFECTS = Effects(noise_std=2.0, blur_sigma_px=0.8)

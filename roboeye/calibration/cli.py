@@ -178,7 +178,7 @@ def _intrinsics(args: argparse.Namespace) -> int:
 
 
 def _detect_in_images(paths: list[Path], pattern) -> tuple[list, tuple[int, int]]:
-    from roboeye.calibration.patterns import to_gray
+    from roboeye.vision.images import to_gray
 
     views, size = [], None
     unique = len({path.name for path in paths}) == len(paths)  # views are named in reports
@@ -202,7 +202,7 @@ def _capture_views(device: str, pattern, n_views: int) -> tuple[list, tuple[int,
     """Grab frames until `n_views` views with the pattern in distinct places are kept."""
     import cv2
 
-    from roboeye.calibration.patterns import to_gray
+    from roboeye.vision.images import to_gray
 
     source: int | str = int(device) if device.isdigit() else device
     capture = cv2.VideoCapture(source)
@@ -267,7 +267,8 @@ def _extrinsics(args: argparse.Namespace) -> int:
         load_marker_layout,
         solve_pnp_refined,
     )
-    from roboeye.calibration.patterns import detect_markers, to_gray
+    from roboeye.calibration.patterns import detect_markers
+    from roboeye.vision.images import to_gray
 
     if (args.pattern is None) == (args.markers is None):
         raise UserError("give exactly one of --pattern ... or --markers LAYOUT.toml")

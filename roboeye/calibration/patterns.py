@@ -135,10 +135,6 @@ def square_corners(length_m: float) -> Array:
     return np.array([[-h, h, 0.0], [h, h, 0.0], [h, -h, 0.0], [-h, -h, 0.0]])
 
 
-def to_gray(image: np.ndarray) -> np.ndarray:
-    return image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
-
-
 def detect_markers(
     image: np.ndarray, dictionary: str, method: str = "opencv",
     camera: CameraModel | None = None,

@@ -15,13 +15,13 @@ import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 
-import cv2
 import numpy as np
 from numpy.typing import NDArray
 
 from roboeye.camera_model import CameraModel
 from roboeye.errors import UserError
 from roboeye.vision.dictionary import Dictionary, load_dictionary
+from roboeye.vision.images import to_gray
 from roboeye.vision.opencv_backend import OpenCVBackend, ippe_square_pose
 from roboeye.vision.params import RoboEyeParams
 from roboeye.vision.pose import MarkerPose, choose_with_previous, estimate_poses
@@ -71,20 +71,6 @@ def marker_lengths_from_profiles(
     }
 
 
-def to_gray(image: NDArray) -> NDArray[np.uint8]:
-    image = np.asarray(image)
-    if image.ndim == 3 and image.shape[2] == 1:
-        image = image[:, :, 0]
-    if image.ndim == 3:
-        code = cv2.COLOR_BGRA2GRAY if image.shape[2] == 4 else cv2.COLOR_BGR2GRAY
-        image = cv2.cvtColor(image, code)
-    if image.ndim != 2:
-        raise UserError(f"image of shape {image.shape}: expected a grey or BGR image")
-    if image.dtype != np.uint8:
-        raise UserError(f"image of dtype {image.dtype}: expected 8-bit pixels")
-    return image
-
-
 class MarkerDetector:
     """Detect markers of one dictionary; poses when a camera and lengths are given."""
 
@@ -125,6 +111,11 @@ class MarkerDetector:
         start = time.perf_counter()
         timing: dict[str, float] = {}
         gray = to_gray(image)
+        if self.camera is not None and gray.shape != (self.camera.height, self.camera.width):
+            raise UserError(
+                f"image of {gray.shape[1]}x{gray.shape[0]} pixels, but the camera is "
+                f"{self.camera.width}x{self.camera.height}: wrong camera file or resolution?"
+            )
         if self._backend is not None:
             corners, ids, ideal, counts = self._detect_opencv(gray, timing)
         else:

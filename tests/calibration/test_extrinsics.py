@@ -12,7 +12,7 @@ from roboeye.calibration.extrinsics import (
     load_marker_layout,
     solve_pnp_refined,
 )
-from roboeye.calibration.patterns import detect_markers, to_gray
+from roboeye.calibration.patterns import detect_markers
 from roboeye.errors import CalibrationFileError, UserError
 from roboeye.geometry import invert_transform, look_at, make_transform, rotation_angle_between
 from roboeye.sim.render import (
@@ -23,6 +23,7 @@ from roboeye.sim.render import (
     marker_plane,
     render,
 )
+from roboeye.vision.images import to_gray
 
 from .rendered import CHARUCO, CHECKERBOARD, make_camera
 

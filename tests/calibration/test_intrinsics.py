@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 
 from roboeye.calibration.intrinsics import calibrate_intrinsics, coverage_counts
-from roboeye.calibration.patterns import PatternView, to_gray
+from roboeye.calibration.patterns import PatternView
 from roboeye.errors import UserError
+from roboeye.vision.images import to_gray
 
 from .rendered import CHARUCO, CHECKERBOARD, rendered_views
 
