@@ -15,7 +15,10 @@ the batch functions only to explain a failure (and for the full closest-configur
 
 from __future__ import annotations
 
+import heapq
 import math
+from collections.abc import Iterator
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -38,6 +41,7 @@ Array = NDArray[np.float64]
 SCAN_STEP_RAD = math.radians(1.0)
 COARSE_STRIDES = (24, 5)  # coarse-to-fine scan strides, in steps, before single steps
 _CHUNK_ELEMENTS = 400_000  # bounds the memory of a full scan
+CLOSEST_BUDGET = 48  # per-call pairs tried before the vectorised full scan is cheaper
 
 
 def method1(profile: RobotProfile, target: IKTarget, q_prev_rad: Array | None = None
@@ -198,7 +202,8 @@ def method3(profile: RobotProfile, target: IKTarget, q_prev_rad: Array | None = 
     roll = 0.0 if target.roll_rad is None else target.roll_rad
     arm = pl.planar_arm(profile, target.tool_offset_m)
     xyz = target.xyz
-    q = None if q_prev_rad is not None else _scan_one(arm, xyz, roll)
+    q = (_scan_one(arm, xyz, roll) if q_prev_rad is None
+         else _closest_one(arm, xyz, roll, q_prev_rad.tolist()))
     if q is None:
         qs, found, reason = method3_batch(arm, target.position_m[None], [roll], q_prev_rad)
         if not found[0]:
@@ -209,19 +214,78 @@ def method3(profile: RobotProfile, target: IKTarget, q_prev_rad: Array | None = 
     return finish(profile, target, q, "3", (f"pitch {math.degrees(pitch):.1f} deg",), arm)
 
 
-_SCANS: dict[int, tuple[pl.PlanarArm, list[float], list[int]]] = {}
+class _ScanPlan(NamedTuple):
+    links: list[tuple[one.WristLink | None, one.WristLink | None]]  # per scan delta:
+    # method3_batch's deltas, 0, +1, ..., +k, -1, ..., -k steps
+    coarse: list[int]  # its coarse-pass indices into them
+    k: int
+    wrist_steps: tuple[int, int]  # the range of q4 in steps, a little wider than its limits
+    signs: tuple[int, int]  # q4 = sign * delta per base branch (planar.wrist_down_sign)
 
 
-def _scan_plan(arm: pl.PlanarArm) -> tuple[list[float], list[int]]:
-    """The scan deltas and coarse indices of method3_batch, as Python lists, per arm."""
+_SCANS: dict[int, tuple[pl.PlanarArm, _ScanPlan]] = {}
+
+
+def _scan_plan(arm: pl.PlanarArm) -> _ScanPlan:
+    """method3_batch's scan for the per-call paths, once per arm."""
     hit = _SCANS.get(id(arm))
     if hit is None or hit[0] is not arm:
         deltas = _scan_deltas(arm, SCAN_STEP_RAD)
-        hit = (arm, deltas.tolist(), _coarse_indices(len(deltas)).tolist())
+        k = (len(deltas) - 1) // 2
+        steps = (max(-k, math.ceil((arm.lower[3] - 1e-6) / SCAN_STEP_RAD)),
+                 min(k, math.floor((arm.upper[3] + 1e-6) / SCAN_STEP_RAD)))
+        signs = tuple(int(s) for s in pl.wrist_down_sign(arm))
+        links = [one.wrist_links(arm, d) for d in deltas.tolist()]
+        hit = (arm, _ScanPlan(links, _coarse_indices(len(deltas)).tolist(), k,
+                              steps, (signs[0], signs[1])))
         if len(_SCANS) >= 256:
             _SCANS.clear()
         _SCANS[id(arm)] = hit
-    return hit[1], hit[2]
+    return hit[1]
+
+
+def _by_bound(plan: _ScanPlan, branch: int, fixed: float, q4_prev: float
+              ) -> Iterator[tuple[float, int, int]]:
+    """(lower bound of the distance to q_prev, scan index, branch) of one branch's scan
+    pairs, bound ascending: outward from the wrist step nearest q_prev's. The bound is the
+    distance in q1, q5 (`fixed`, squared) and q4, which a pair fixes."""
+    lo, hi = plan.wrist_steps
+    right = min(max(round(q4_prev / SCAN_STEP_RAD), lo), hi)
+    left = right - 1
+    while left >= lo or right <= hi:
+        d_left = abs(q4_prev - left * SCAN_STEP_RAD) if left >= lo else math.inf
+        d_right = abs(right * SCAN_STEP_RAD - q4_prev) if right <= hi else math.inf
+        if d_right <= d_left:
+            m, d, right = right, d_right, right + 1
+        else:
+            m, d, left = left, d_left, left - 1
+        step = m * plan.signs[branch]
+        yield math.sqrt(fixed + d * d), (step if step >= 0 else plan.k - step), branch
+
+
+def _closest_one(arm: pl.PlanarArm, xyz: list[float], roll: float, q_prev: list[float]
+                 ) -> list[float] | None:
+    """method3_batch's closest configuration to q_prev for one target: the scan's (delta,
+    base branch) pairs in ascending order of a lower bound of their distance, stopping once
+    the bound passes the best found. None when that takes more than CLOSEST_BUDGET pairs or
+    finds nothing: the batch's one vectorised scan decides those."""
+    br = one.branches(arm, xyz, roll)
+    plan = _scan_plan(arm)
+    walks = [_by_bound(plan, b, (e[0] - q_prev[0]) ** 2 + (e[1] - q_prev[4]) ** 2, q_prev[3])
+             for b, e in enumerate(br.ends) if e is not None]
+    found: list[tuple[float, int, int, list[float]]] = []  # distance, pair, elbow, q
+    best = math.inf
+    for tried, (bound, index, b) in enumerate(heapq.merge(*walks)):
+        if bound > best + pl.TIE_TOL:
+            break
+        if tried == CLOSEST_BUDGET:
+            return None
+        for e, s in enumerate(one.wrist_roll(arm, br, plan.links[index], (b,))):
+            found.append((math.dist(s.q, q_prev), 2 * index + b, e, s.q))
+            best = min(best, found[-1][0])
+    if not found:
+        return None
+    return min((pair, e, q) for d, pair, e, q in found if d <= best + pl.TIE_TOL)[2]
 
 
 def _scan_one(arm: pl.PlanarArm, xyz: list[float], roll: float) -> list[float] | None:
@@ -230,13 +294,13 @@ def _scan_one(arm: pl.PlanarArm, xyz: list[float], roll: float) -> list[float] |
     the last coarse miss and the first coarse hit. None where the coarse pass finds nothing
     (the batch's full scan decides those)."""
     br = one.branches(arm, xyz, roll)
-    valid = one.wrist_roll(arm, br, 0.0)
+    links, coarse = _scan_plan(arm)[:2]
+    valid = one.wrist_roll(arm, br, links[0])  # q4 = 0
     if valid:
         return one.elbow_up(valid)
-    deltas, coarse = _scan_plan(arm)
     lo = hi = -1
     for j, i in enumerate(coarse):
-        if one.wrist_roll(arm, br, deltas[i]):
+        if one.wrist_roll(arm, br, links[i]):
             hi, lo = i, (coarse[j - 1] + 1 if j > 0 else i)
             break
     if hi < 0:
@@ -246,7 +310,7 @@ def _scan_one(arm: pl.PlanarArm, xyz: list[float], roll: float) -> list[float] |
         i = lo + stride - 1
         while True:
             i = min(i, hi)
-            valid = one.wrist_roll(arm, br, deltas[i])
+            valid = one.wrist_roll(arm, br, links[i])
             if valid:
                 lo, hi = prev + 1, i
                 break

@@ -119,14 +119,12 @@ def branches(arm: PlanarArm, position_m: Sequence[float], roll_rad: float,
                     f.s1 * (z - f.d1), z)
 
 
-def _emit(f: _Floats, ends: tuple[float, float], t2: float, t3: float, t4: float,
+def _emit(f: _Floats, ends: tuple[float, float], t2: float, t3: float, q4: float,
           out: list[Solution]) -> None:
-    """Appends the candidate if its pitch joints are within their limits."""
+    """Appends the candidate if its shoulder and elbow are within their limits (q4 is)."""
     q2 = _wrap(t2 - f.offsets[1], f.lower[1])
     q3 = _wrap(t3 - f.offsets[2], f.lower[2])
-    q4 = _wrap(t4 - f.offsets[3], f.lower[3])
-    if (q2 <= f.upper[1] + LIMIT_TOL and q3 <= f.upper[2] + LIMIT_TOL
-            and q4 <= f.upper[3] + LIMIT_TOL):
+    if q2 <= f.upper[1] + LIMIT_TOL and q3 <= f.upper[2] + LIMIT_TOL:
         out.append(Solution([ends[0], q2, q3, q4, ends[1]], f.d1 + f.s1 * f.a2 * math.sin(t2)))
 
 
@@ -149,35 +147,59 @@ def pitch_roll(arm: PlanarArm, position_m: Sequence[float], pitch_rad: float, ro
         wu = br.u[b] - (cphi * f.w0 - sphi * f.w1)
         wv = br.v - (sphi * f.w0 + cphi * f.w1)
         for t2, t3 in _two_link(wu, wv, f.a2, f.a3):
-            _emit(f, ends, t2, t3, phi - t2 - t3, out)
+            q4 = _wrap(phi - t2 - t3 - f.offsets[3], f.lower[3])
+            if q4 <= f.upper[3] + LIMIT_TOL:
+                _emit(f, ends, t2, t3, q4, out)
     return out
 
 
-def wrist_roll(arm: PlanarArm, br: Branches, delta_rad: float) -> list[Solution]:
-    """planar.candidates_wrist_roll for one target at one scan delta of method 3 (the wrist
-    bent by `delta_rad` towards the ground): its valid candidates, in order."""
+class WristLink(NamedTuple):
+    """Method 3's elbow-to-tip as one rigid link, for one wrist angle on one base branch."""
+
+    t4: float  # the wrist's DH angle
+    q4: float  # its joint variable (within its limits)
+    length: float
+    angle: float  # of the link from the forearm axis
+
+
+def wrist_links(arm: PlanarArm, delta_rad: float) -> tuple[WristLink | None, WristLink | None]:
+    """Per base branch, the link with the wrist bent by `delta_rad` towards the ground (see
+    planar.wrist_down_sign); None where q4 is outside its limits. It depends on the arm
+    only, so a scan computes it once per delta."""
     f = _floats(arm)
-    out: list[Solution] = []
+    out: list[WristLink | None] = []
     for b in (0, 1):
-        ends = br.ends[b]
-        if ends is None:
-            continue
-        t4 = delta_rad * (-f.s1 * _MIRROR[b]) + f.offsets[3]  # planar.wrist_down_sign
-        if not _wrap(t4 - f.offsets[3], f.lower[3]) <= f.upper[3] + LIMIT_TOL:
-            continue
+        t4 = delta_rad * (-f.s1 * _MIRROR[b]) + f.offsets[3]
+        q4 = _wrap(t4 - f.offsets[3], f.lower[3])
         c4, s4 = math.cos(t4), math.sin(t4)
         lu = f.a3 + c4 * f.w0 - s4 * f.w1
         lv = s4 * f.w0 + c4 * f.w1
-        gamma = math.atan2(lv, lu)
-        for t2, t3p in _two_link(br.u[b], br.v, f.a2, math.hypot(lu, lv)):
-            t3 = t3p - gamma
+        ok = q4 <= f.upper[3] + LIMIT_TOL
+        out.append(WristLink(t4, q4, math.hypot(lu, lv), math.atan2(lv, lu)) if ok else None)
+    return out[0], out[1]
+
+
+def wrist_roll(arm: PlanarArm, br: Branches,
+               links: tuple[WristLink | None, WristLink | None],
+               base_branches: tuple[int, ...] = (0, 1)) -> list[Solution]:
+    """planar.candidates_wrist_roll for one target at one wrist angle of method 3 (`links`
+    from wrist_links): its valid candidates on the given base branches (0 facing, 1
+    reversed), in order."""
+    f = _floats(arm)
+    out: list[Solution] = []
+    for b in base_branches:
+        ends, link = br.ends[b], links[b]
+        if ends is None or link is None:
+            continue
+        for t2, t3p in _two_link(br.u[b], br.v, f.a2, link.length):
+            t3 = t3p - link.angle
             if f.tool:
-                phi_z = t2 + t3 + t4 - f.s4 * math.pi / 2  # approach axis angle in the plane
+                phi_z = t2 + t3 + link.t4 - f.s4 * math.pi / 2  # approach axis in the plane
                 if not br.z + f.tool * f.s1 * math.sin(phi_z) >= f.z_min - Z_TOL:
                     continue
             elif not br.z >= f.z_min - Z_TOL:
                 continue
-            _emit(f, ends, t2, t3, t4, out)
+            _emit(f, ends, t2, t3, link.q4, out)
     return out
 
 

@@ -118,6 +118,26 @@ def test_method3_per_call_equals_batch(data: st.DataObject, roll: float) -> None
         assert got.notes == (f"pitch {math.degrees(float(pitch)):.1f} deg",)
 
 
+@settings(max_examples=40, deadline=None)
+@given(data=st.data(), roll=ANGLE, near=st.booleans())
+def test_method3_closest_per_call_equals_batch(data: st.DataObject, roll: float,
+                                               near: bool) -> None:
+    """With a previous configuration: near the target's own (a planner's next keypoint, the
+    pruned per-call search) or anywhere (mostly the vectorised scan)."""
+    profile = PROFILES[data.draw(st.sampled_from(ROBOTS))]
+    offset = data.draw(st.sampled_from([0.0, 0.015]))
+    arm = pl.planar_arm(profile, offset)
+    q0 = _config(data, profile)
+    P = fk(arm.chain, q0)[:3, 3]
+    if P[2] < profile.z_min_m:
+        P = _position(data, profile, offset)
+    noise = np.array([data.draw(st.floats(-0.2, 0.2)) for _ in range(5)])
+    prev = q0 + noise if near else _config(data, profile)
+    q, found, reason = method3_batch(arm, P[None], [roll], prev[None])
+    got = _outcome(profile, IKTarget(P, roll_rad=roll, tool_offset_m=offset), "3", prev)
+    _agree(got, q[0], found[0], reason[0])
+
+
 @pytest.mark.parametrize("name", ROBOTS)
 @SETTINGS
 @given(data=st.data())
