@@ -8,8 +8,11 @@ methods 1, 2, visarm, ikine_LM and ikpy; the roll for method 3; position for arm
 
 Analytic methods are timed twice: batched (one vectorised call for all targets, what a
 planner sampling many targets uses) and per call through `solve_ik` (one target at a time, as
-the CLI and the pick planner call it). The numeric methods run on the first NUMERIC_TARGETS
-targets and ikpy on the first IKPY_TARGETS (they take tens of ms each); ikine_LM on all.
+the CLI and the pick planner call it). "3 per call, q_prev" is the pick planner's own call:
+method 3 asked for the configuration closest to a previous one, here the target's sampled
+configuration moved by N(0, PREV_NOISE_RAD) per joint (a nearby keypoint). The numeric
+methods run on the first NUMERIC_TARGETS targets and ikpy on the first IKPY_TARGETS (they take
+tens of ms each); ikine_LM on all.
 Usage: python benchmarks/kinematics.py [--quick]
 """
 
@@ -41,6 +44,9 @@ POS_TOL_M = 1e-5
 ROT_TOL_RAD = 1e-4
 NUMERIC_TARGETS = 1000
 IKPY_TARGETS = 2000
+PREV_NOISE_RAD = 0.05
+ANALYTIC_PER_CALL = ("2 per call", "3 per call", "3 per call, q_prev", "visarm per call",
+                     "armlab per call")
 
 
 def sample_targets(profile: RobotProfile, n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
@@ -80,13 +86,13 @@ def timed(fn: Callable[[], Any]) -> tuple[Any, float]:
     return out, time.perf_counter() - start
 
 
-def per_call(profile: RobotProfile, targets: list[IKTarget], method: str
-             ) -> tuple[np.ndarray, np.ndarray]:
+def per_call(profile: RobotProfile, targets: list[IKTarget], method: str,
+             q_prev: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     q = np.zeros((len(targets), 5))
     found = np.zeros(len(targets), bool)
     for i, t in enumerate(targets):
         try:
-            q[i] = solve_ik(profile, t, method).joints_rad
+            q[i] = solve_ik(profile, t, method, None if q_prev is None else q_prev[i]).joints_rad
             found[i] = True
         except UnreachableError:
             pass
@@ -178,17 +184,25 @@ def bench_profile(profile: RobotProfile, n: int, n_numeric: int, n_ikpy: int, se
         fn()  # warm-up (planar model cache, numpy)
         out, seconds = timed(fn)
         record(name, out, seconds, n, check)
+    rng = np.random.default_rng(seed + 1)
+    q_prev = np.clip(q_true + rng.normal(0.0, PREV_NOISE_RAD, q_true.shape),
+                     profile.lower_limits_rad, profile.upper_limits_rad)
+    pitch_roll = [IKTarget(P[i], pitch_rad=pitch[i], roll_rad=roll[i]) for i in range(n)]
+    roll_only = [IKTarget(P[i], roll_rad=roll[i]) for i in range(n)]
     calls = {
-        "2 per call": ("2", [IKTarget(P[i], pitch_rad=pitch[i], roll_rad=roll[i])
-                             for i in range(n)], "rotation", n),
-        "3 per call": ("3", [IKTarget(P[i], roll_rad=roll[i]) for i in range(n)], "roll", n),
+        "2 per call": ("2", pitch_roll, None, "rotation", n),
+        "3 per call": ("3", roll_only, None, "roll", n),
+        "3 per call, q_prev": ("3", roll_only, q_prev, "roll", n),
+        "visarm per call": ("visarm", pitch_roll, None, "rotation", n),
+        "armlab per call": ("armlab", [IKTarget(P[i], pitch_rad=pitch[i]) for i in range(n)],
+                            None, "position", n),
         "1 numeric": ("1", [IKTarget(P[i], rotation=T[i, :3, :3]) for i in range(n_numeric)],
-                      "rotation", n_numeric),
-        "numeric position": ("numeric", [IKTarget(P[i]) for i in range(n_numeric)],
+                      None, "rotation", n_numeric),
+        "numeric position": ("numeric", [IKTarget(P[i]) for i in range(n_numeric)], None,
                              "position", n_numeric),
     }
-    for name, (method, targets, check, count) in calls.items():
-        out, seconds = timed(lambda m=method, t=targets: per_call(profile, t, m))
+    for name, (method, targets, prev, check, count) in calls.items():
+        out, seconds = timed(lambda m=method, t=targets, qp=prev: per_call(profile, t, m, qp))
         record(name, out, seconds, count, check)
     out, seconds = timed(lambda: run_ikine_lm(profile, T))
     record("ikine_LM", out, seconds, n, "rotation")
@@ -227,13 +241,15 @@ def main() -> None:
                               "cpu": cpu_model(), "profiles": {}}
     print(f"kinematics: {n} reachable targets per profile (numeric methods: first "
           f"{n_numeric}, ikpy: first {n_ikpy})")
-    print(f"{'profile':<8} {'method':<17} {'targets':>7} {'solves/s':>11} {'x ikine_LM':>10} "
+    print(f"{'profile':<8} {'method':<19} {'targets':>7} {'solves/s':>11} {'x ikine_LM':>10} "
           f"{'success':>8} {'outside':>7}")
     for name in args.profiles:
         results = bench_profile(load_robot_profile(name), n, n_numeric, n_ikpy, args.seed)
         report["profiles"][name] = results
+        report.setdefault("min_per_call_speedup_vs_ikine_LM", {})[name] = min(
+            results[m]["speedup_vs_ikine_LM"] for m in ANALYTIC_PER_CALL)
         for method, s in results.items():
-            print(f"{name:<8} {method:<17} {s['targets']:>7} {s['solves_per_s']:>11.0f} "
+            print(f"{name:<8} {method:<19} {s['targets']:>7} {s['solves_per_s']:>11.0f} "
                   f"{s['speedup_vs_ikine_LM']:>10.2f} {100 * s['success_rate']:>7.2f}% "
                   f"{s['outside_limits']:>7}")
     print(json.dumps(report))
