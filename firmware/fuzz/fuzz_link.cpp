@@ -128,11 +128,20 @@ struct OutSink : FrameSink {
   void onFrameError(uint8_t, uint8_t) override { REQUIRE(false); }
 };
 
+// The build's arm without the 6 s soft start (the unit tests cover it): within the tick
+// budget INITIALIZE reaches READY (1.3 s home move), so trajectories load and run.
+ArmConfig fuzzConfig() {
+  ArmConfig c = defaultArmConfig();
+  c.softStart = false;
+  c.capabilities = static_cast<uint8_t>(c.capabilities & ~CAP_SOFT_START);
+  return c;
+}
+
 struct CheckingHal : Hal {
   FrameParser parser;
   OutSink out;
   const Controller* ctl = nullptr;
-  ArmConfig config = defaultArmConfig();
+  ArmConfig config = fuzzConfig();
   uint8_t last[kJoints];
   bool haveLast = false;
   uint16_t lastStarted = 0;
@@ -163,7 +172,7 @@ struct Link {
   OracleSink oracle;
   std::vector<uint8_t> stream;
   uint32_t now = 0;
-  uint32_t tickBudget = 600;  // ticks per input: keeps the fuzzer fast
+  uint32_t tickBudget = 1000;  // ticks per input (5 s of firmware time): keeps it fast
   Link() : ctl(hal, hal.config) {
     hal.ctl = &ctl;
     oracle.stream = &stream;
