@@ -223,25 +223,16 @@ class _ScanPlan(NamedTuple):
     signs: tuple[int, int]  # q4 = sign * delta per base branch (planar.wrist_down_sign)
 
 
-_SCANS: dict[int, tuple[pl.PlanarArm, _ScanPlan]] = {}
-
-
+@pl.cached_by_identity
 def _scan_plan(arm: pl.PlanarArm) -> _ScanPlan:
     """method3_batch's scan for the per-call paths, once per arm."""
-    hit = _SCANS.get(id(arm))
-    if hit is None or hit[0] is not arm:
-        deltas = _scan_deltas(arm, SCAN_STEP_RAD)
-        k = (len(deltas) - 1) // 2
-        steps = (max(-k, math.ceil((arm.lower[3] - 1e-6) / SCAN_STEP_RAD)),
-                 min(k, math.floor((arm.upper[3] + 1e-6) / SCAN_STEP_RAD)))
-        signs = tuple(int(s) for s in pl.wrist_down_sign(arm))
-        links = [one.wrist_links(arm, d) for d in deltas.tolist()]
-        hit = (arm, _ScanPlan(links, _coarse_indices(len(deltas)).tolist(), k,
-                              steps, (signs[0], signs[1])))
-        if len(_SCANS) >= 256:
-            _SCANS.clear()
-        _SCANS[id(arm)] = hit
-    return hit[1]
+    deltas = _scan_deltas(arm, SCAN_STEP_RAD)
+    k = (len(deltas) - 1) // 2
+    steps = (max(-k, math.ceil((arm.lower[3] - 1e-6) / SCAN_STEP_RAD)),
+             min(k, math.floor((arm.upper[3] + 1e-6) / SCAN_STEP_RAD)))
+    signs = [int(s) for s in pl.wrist_down_sign(arm)]
+    return _ScanPlan([one.wrist_links(arm, d) for d in deltas.tolist()],
+                     _coarse_indices(len(deltas)).tolist(), k, steps, (signs[0], signs[1]))
 
 
 def _by_bound(plan: _ScanPlan, branch: int, fixed: float, q4_prev: float

@@ -21,8 +21,10 @@ elbow B).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import wraps
+from typing import Any, TypeVar
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -68,27 +70,33 @@ def _close(value: float, target: float) -> bool:
     return abs(value - target) < 1e-9
 
 
-_BY_IDENTITY: dict[tuple[int, float], tuple[RobotProfile, PlanarArm]] = {}
+V = TypeVar("V")
 
 
+def cached_by_identity(build: Callable[..., V]) -> Callable[..., V]:
+    """Memoises build(obj, *args) on the identity of obj (which the cache keeps alive) and the
+    args: for objects that are costly to hash (a profile hashes its whole table, a share of a
+    per-call IK solve) or cannot be hashed (PlanarArm holds arrays)."""
+    cache: dict[tuple[Any, ...], tuple[object, V]] = {}
+
+    @wraps(build)
+    def get(obj: object, *args: Any) -> V:
+        key = (id(obj), *args)
+        hit = cache.get(key)
+        if hit is not None and hit[0] is obj:
+            return hit[1]
+        value = build(obj, *args)
+        if len(cache) >= 256:
+            cache.clear()
+        cache[key] = (obj, value)
+        return value
+
+    return get
+
+
+@cached_by_identity
 def planar_arm(profile: RobotProfile, tool_offset_m: float = 0.0) -> PlanarArm:
-    """The planar model of `profile`; ProfileError if its DH table lacks the structure.
-
-    Cached by the profile's identity first (hashing a profile hashes its whole table, which
-    costs more than a per-call IK solve), then by value."""
-    key = (id(profile), tool_offset_m)
-    hit = _BY_IDENTITY.get(key)
-    if hit is not None and hit[0] is profile:
-        return hit[1]
-    arm = _planar_arm(profile, tool_offset_m)
-    if len(_BY_IDENTITY) >= 256:
-        _BY_IDENTITY.clear()
-    _BY_IDENTITY[key] = (profile, arm)
-    return arm
-
-
-@lru_cache(maxsize=64)
-def _planar_arm(profile: RobotProfile, tool_offset_m: float) -> PlanarArm:
+    """The planar model of `profile`; ProfileError if its DH table lacks the structure."""
     j = profile.joints
 
     def need(ok: bool, key: str, expected: str) -> None:

@@ -15,7 +15,14 @@ from collections.abc import Sequence
 from typing import NamedTuple
 
 from roboeye.kinematics.dh import tip_position
-from roboeye.kinematics.planar import LIMIT_TOL, REACH_TOL, TIE_TOL, Z_TOL, PlanarArm
+from roboeye.kinematics.planar import (
+    LIMIT_TOL,
+    REACH_TOL,
+    TIE_TOL,
+    Z_TOL,
+    PlanarArm,
+    cached_by_identity,
+)
 
 _HALF_PI = math.pi / 2
 _TWO_PI = 2.0 * math.pi
@@ -46,20 +53,11 @@ class _Floats(NamedTuple):
     tool: float
 
 
-_FLOATS: dict[int, tuple[PlanarArm, _Floats]] = {}
-
-
+@cached_by_identity
 def _floats(arm: PlanarArm) -> _Floats:
-    hit = _FLOATS.get(id(arm))
-    if hit is not None and hit[0] is arm:
-        return hit[1]
-    f = _Floats(arm.d1, arm.a1, arm.s1, arm.s4, arm.a2, arm.a3, float(arm.w[0]),
-                float(arm.w[1]), arm.offsets.tolist(), arm.lower.tolist(), arm.upper.tolist(),
-                arm.z_min_m, arm.tool_offset_m)
-    if len(_FLOATS) >= 256:
-        _FLOATS.clear()
-    _FLOATS[id(arm)] = (arm, f)
-    return f
+    return _Floats(arm.d1, arm.a1, arm.s1, arm.s4, arm.a2, arm.a3, float(arm.w[0]),
+                   float(arm.w[1]), arm.offsets.tolist(), arm.lower.tolist(),
+                   arm.upper.tolist(), arm.z_min_m, arm.tool_offset_m)
 
 
 def _wrap(x: float, lo: float) -> float:
