@@ -12,7 +12,7 @@ the CLI and the pick planner call it). "3 per call, q_prev" is the pick planner'
 method 3 asked for the configuration closest to a previous one, here the target's sampled
 configuration moved by N(0, PREV_NOISE_RAD) per joint (a nearby keypoint). The numeric
 methods run on the first NUMERIC_TARGETS targets and ikpy on the first IKPY_TARGETS (they take
-tens of ms each); ikine_LM on all.
+tens of ms each); ikine_LM on all. Rates are per second of this process's CPU time.
 Usage: python benchmarks/kinematics.py [--quick]
 """
 
@@ -81,9 +81,11 @@ def evaluate(profile: RobotProfile, q: np.ndarray, found: np.ndarray, T_target: 
 
 
 def timed(fn: Callable[[], Any]) -> tuple[Any, float]:
-    start = time.perf_counter()
+    """fn's result and the CPU time this process spent on it: on a machine shared with other
+    jobs, wall time measures the neighbours as much as the code."""
+    start = time.process_time()
     out = fn()
-    return out, time.perf_counter() - start
+    return out, time.process_time() - start
 
 
 def per_call(profile: RobotProfile, targets: list[IKTarget], method: str,

@@ -11,6 +11,7 @@ from numpy.typing import ArrayLike, NDArray
 from roboeye.errors import UnreachableError
 from roboeye.kinematics.dh import DHChain, tip_position
 from roboeye.kinematics.planar import REASONS, PlanarArm
+from roboeye.kinematics.planar_one import limits
 from roboeye.profiles import RobotProfile
 
 Array = NDArray[np.float64]
@@ -95,9 +96,9 @@ def finish(profile: RobotProfile, target: IKTarget, q_rad: ArrayLike, method: st
         chain = DHChain.from_profile(profile, target.tool_offset_m)
         lo, hi = profile.lower_limits_rad.tolist(), profile.upper_limits_rad.tolist()
     else:
-        chain, lo, hi = arm.chain, arm.lower.tolist(), arm.upper.tolist()
-    q = [min(max(v, a), b) for v, a, b in zip(np.asarray(q_rad, dtype=float).tolist(), lo, hi,
-                                              strict=True)]
+        chain, (lo, hi) = arm.chain, limits(arm)
+    q_in = q_rad if isinstance(q_rad, list) else np.asarray(q_rad, dtype=float).tolist()
+    q = [a if v < a else b if v > b else v for v, a, b in zip(q_in, lo, hi, strict=True)]
     error = math.dist(tip_position(chain, q), target.xyz)
     if not math.isfinite(error) or error > POSITION_TOL_M:
         raise unreachable(profile, target, method, "out_of_reach",

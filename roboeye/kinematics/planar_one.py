@@ -60,6 +60,12 @@ def _floats(arm: PlanarArm) -> _Floats:
                    arm.upper.tolist(), arm.z_min_m, arm.tool_offset_m)
 
 
+def limits(arm: PlanarArm) -> tuple[list[float], list[float]]:
+    """The joint limits (lower, upper) as floats."""
+    f = _floats(arm)
+    return f.lower, f.upper
+
+
 def _wrap(x: float, lo: float) -> float:
     """planar._wrap on a float: the representative at or above `lo` (within LIMIT_TOL)."""
     base = lo - LIMIT_TOL
@@ -73,28 +79,31 @@ def _wrap_pi(x: float) -> float:
     return (x + math.pi) % _TWO_PI - math.pi
 
 
-def _two_link(wu: float, wv: float, l1: float, l2: float) -> tuple[tuple[float, float], ...]:
-    """(shoulder, elbow) angles of both elbow solutions of a planar 2R arm, () if unreached."""
-    c = (wu**2 + wv**2 - l1**2 - l2**2) / (2.0 * l1 * l2)
+def _two_link(r2: float, toward: float, l1: float, l2: float, l2_sq: float
+              ) -> tuple[tuple[float, float], ...]:
+    """(shoulder, elbow) angles of both elbow solutions of a planar 2R arm reaching the point
+    at squared distance r2 and angle `toward`, () if unreached (planar._two_link)."""
+    c = (r2 - l1 * l1 - l2_sq) / (2.0 * l1 * l2)
     if not abs(c) <= 1.0 + REACH_TOL:
         return ()
     c = min(max(c, -1.0), 1.0)
-    s = math.sqrt(1.0 - c**2)
-    toward = math.atan2(wv, wu)
-    out = []
-    for t2 in (math.atan2(s, c), math.atan2(-s, c)):
-        out.append((toward - math.atan2(l2 * math.sin(t2), l1 + l2 * math.cos(t2)), t2))
-    return tuple(out)
+    s = math.sqrt(1.0 - c * c)
+    e1, e2 = math.atan2(s, c), math.atan2(-s, c)
+    return ((toward - math.atan2(l2 * math.sin(e1), l1 + l2 * math.cos(e1)), e1),
+            (toward - math.atan2(l2 * math.sin(e2), l1 + l2 * math.cos(e2)), e2))
 
 
 class Branches(NamedTuple):
     """One target seen from both base branches: q1 and q5 where both are within their limits
-    (None where not), the planar coordinates u per branch, v, and the target height."""
+    (None where not), the planar coordinates u per branch, v, the target height, and per
+    branch the squared distance and angle of (u, v) from the shoulder."""
 
     ends: tuple[tuple[float, float] | None, tuple[float, float] | None]
     u: tuple[float, float]
     v: float
     z: float
+    r2: tuple[float, float]
+    toward: tuple[float, float]
 
 
 def branches(arm: PlanarArm, position_m: Sequence[float], roll_rad: float,
@@ -113,8 +122,10 @@ def branches(arm: PlanarArm, position_m: Sequence[float], roll_rad: float,
         q5 = _wrap(q5, f.lower[4])
         ok = q1 <= f.upper[0] + LIMIT_TOL and q5 <= f.upper[4] + LIMIT_TOL
         ends.append((q1, q5) if ok else None)
-    return Branches((ends[0], ends[1]), (rho * _MIRROR[0] - f.a1, rho * _MIRROR[1] - f.a1),
-                    f.s1 * (z - f.d1), z)
+    u = (rho * _MIRROR[0] - f.a1, rho * _MIRROR[1] - f.a1)
+    v = f.s1 * (z - f.d1)
+    return Branches((ends[0], ends[1]), u, v, z, (u[0] * u[0] + v * v, u[1] * u[1] + v * v),
+                    (math.atan2(v, u[0]), math.atan2(v, u[1])))
 
 
 def _emit(f: _Floats, ends: tuple[float, float], t2: float, t3: float, q4: float,
@@ -144,7 +155,8 @@ def pitch_roll(arm: PlanarArm, position_m: Sequence[float], pitch_rad: float, ro
         cphi, sphi = math.cos(phi), math.sin(phi)
         wu = br.u[b] - (cphi * f.w0 - sphi * f.w1)
         wv = br.v - (sphi * f.w0 + cphi * f.w1)
-        for t2, t3 in _two_link(wu, wv, f.a2, f.a3):
+        for t2, t3 in _two_link(wu * wu + wv * wv, math.atan2(wv, wu), f.a2, f.a3,
+                                f.a3 * f.a3):
             q4 = _wrap(phi - t2 - t3 - f.offsets[3], f.lower[3])
             if q4 <= f.upper[3] + LIMIT_TOL:
                 _emit(f, ends, t2, t3, q4, out)
@@ -157,6 +169,7 @@ class WristLink(NamedTuple):
     t4: float  # the wrist's DH angle
     q4: float  # its joint variable (within its limits)
     length: float
+    length_sq: float
     angle: float  # of the link from the forearm axis
 
 
@@ -173,7 +186,9 @@ def wrist_links(arm: PlanarArm, delta_rad: float) -> tuple[WristLink | None, Wri
         lu = f.a3 + c4 * f.w0 - s4 * f.w1
         lv = s4 * f.w0 + c4 * f.w1
         ok = q4 <= f.upper[3] + LIMIT_TOL
-        out.append(WristLink(t4, q4, math.hypot(lu, lv), math.atan2(lv, lu)) if ok else None)
+        length = math.hypot(lu, lv)
+        out.append(WristLink(t4, q4, length, length * length, math.atan2(lv, lu)) if ok
+                   else None)
     return out[0], out[1]
 
 
@@ -189,7 +204,7 @@ def wrist_roll(arm: PlanarArm, br: Branches,
         ends, link = br.ends[b], links[b]
         if ends is None or link is None:
             continue
-        for t2, t3p in _two_link(br.u[b], br.v, f.a2, link.length):
+        for t2, t3p in _two_link(br.r2[b], br.toward[b], f.a2, link.length, link.length_sq):
             t3 = t3p - link.angle
             if f.tool:
                 phi_z = t2 + t3 + link.t4 - f.s4 * math.pi / 2  # approach axis in the plane
