@@ -15,7 +15,6 @@ the batch functions only to explain a failure (and for the full closest-configur
 
 from __future__ import annotations
 
-import heapq
 import math
 from collections.abc import Iterator
 from typing import NamedTuple
@@ -236,9 +235,9 @@ def _scan_plan(arm: pl.PlanarArm) -> _ScanPlan:
 
 
 def _by_bound(plan: _ScanPlan, branch: int, fixed: float, q4_prev: float
-              ) -> Iterator[tuple[float, int, int]]:
-    """(lower bound of the distance to q_prev, scan index, branch) of one branch's scan
-    pairs, bound ascending: outward from the wrist step nearest q_prev's. The bound is the
+              ) -> Iterator[tuple[float, int]]:
+    """(lower bound of the distance to q_prev, scan index) of one branch's scan pairs, bound
+    ascending: outward from the wrist step nearest q_prev's. The bound is the
     distance in q1, q5 (`fixed`, squared) and q4, which a pair fixes."""
     lo, hi = plan.wrist_steps
     right = min(max(round(q4_prev / SCAN_STEP_RAD), lo), hi)
@@ -251,29 +250,31 @@ def _by_bound(plan: _ScanPlan, branch: int, fixed: float, q4_prev: float
         else:
             m, d, left = left, d_left, left - 1
         step = m * plan.signs[branch]
-        yield math.sqrt(fixed + d * d), (step if step >= 0 else plan.k - step), branch
+        yield math.sqrt(fixed + d * d), (step if step >= 0 else plan.k - step)
 
 
 def _closest_one(arm: pl.PlanarArm, xyz: list[float], roll: float, q_prev: list[float]
                  ) -> list[float] | None:
-    """method3_batch's closest configuration to q_prev for one target: the scan's (delta,
-    base branch) pairs in ascending order of a lower bound of their distance, stopping once
-    the bound passes the best found. None when that takes more than CLOSEST_BUDGET pairs or
-    finds nothing: the batch's one vectorised scan decides those."""
+    """method3_batch's closest configuration to q_prev for one target: per base branch (the
+    nearer first), the scan's wrist angles in ascending order of a lower bound of their
+    distance, up to the first whose bound passes the best found. None when that takes more
+    than CLOSEST_BUDGET pairs or finds nothing: the batch's one vectorised scan decides."""
     br = one.branches(arm, xyz, roll)
     plan = _scan_plan(arm)
-    walks = [_by_bound(plan, b, (e[0] - q_prev[0]) ** 2 + (e[1] - q_prev[4]) ** 2, q_prev[3])
-             for b, e in enumerate(br.ends) if e is not None]
+    fixed = sorted(((e[0] - q_prev[0]) ** 2 + (e[1] - q_prev[4]) ** 2, b)
+                   for b, e in enumerate(br.ends) if e is not None)
     found: list[tuple[float, int, int, list[float]]] = []  # distance, pair, elbow, q
-    best = math.inf
-    for tried, (bound, index, b) in enumerate(heapq.merge(*walks)):
-        if bound > best + pl.TIE_TOL:
-            break
-        if tried == CLOSEST_BUDGET:
-            return None
-        for e, s in enumerate(one.wrist_roll(arm, br, plan.links[index], (b,))):
-            found.append((math.dist(s.q, q_prev), 2 * index + b, e, s.q))
-            best = min(best, found[-1][0])
+    best, tried = math.inf, 0
+    for f, b in fixed:
+        for bound, index in _by_bound(plan, b, f, q_prev[3]):
+            if bound > best + pl.TIE_TOL:
+                break
+            tried += 1
+            if tried > CLOSEST_BUDGET:
+                return None
+            for e, s in enumerate(one.wrist_roll(arm, br, plan.links[index], (b,))):
+                found.append((math.dist(s.q, q_prev), 2 * index + b, e, s.q))
+                best = min(best, found[-1][0])
     if not found:
         return None
     return min((pair, e, q) for d, pair, e, q in found if d <= best + pl.TIE_TOL)[2]
