@@ -12,13 +12,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 from numpy.typing import NDArray
 
 from roboeye.camera_model import CameraModel
 from roboeye.geometry import (
-    matrix_to_rvec,
-    project_to_so3,
     rotation_angle_between,
     transform_from_rvec_tvec,
 )
@@ -44,7 +43,8 @@ class PoseSolution:
 
     @property
     def rvec(self) -> Array:
-        return matrix_to_rvec(self.R)
+        # cv2.Rodrigues: the same vector as geometry.matrix_to_rvec, at a tenth of the cost.
+        return cv2.Rodrigues(self.R)[0].reshape(3)
 
 
 @dataclass(frozen=True)
@@ -86,7 +86,15 @@ def linear_pose(normalized: Array, model_xy: Array) -> tuple[Array, Array]:
     r2 = H[:, :, 1] * lam[:, None]
     t = H[:, :, 2] * lam[:, None]
     R = np.stack([r1, r2, np.cross(r1, r2)], axis=2)
-    return np.stack([project_to_so3(r) for r in R]), t
+    return nearest_rotations(R), t
+
+
+def nearest_rotations(matrices: Array) -> Array:
+    """`project_to_so3` for a (B, 3, 3) batch in one SVD call."""
+    U, _, Vt = np.linalg.svd(matrices)
+    Vt = Vt.copy()
+    Vt[:, 2, :] *= np.sign(np.linalg.det(U @ Vt))[:, None]
+    return U @ Vt
 
 
 def project(
@@ -165,6 +173,8 @@ def refine_lm(
         res_new = (uv_new - observed_px).reshape(len(R), -1)
         cost_new = np.sum(res_new**2, axis=1)
         better = (cost_new < cost) & (t_new[:, 2] > 0) & ~done
+        # An accepted step that moved no corner by 1e-3 px: the next would move it less.
+        settled = better & (np.abs(res_new - residual).max(axis=1) < 1e-3)
         R = np.where(better[:, None, None], R_new, R)
         t = np.where(better[:, None], t_new, t)
         J = np.where(better[:, None, None, None], J_new, J)
@@ -174,7 +184,7 @@ def refine_lm(
         mu = np.where(better, mu / 3.0, mu * 4.0)
         # Converged: a step that changes the cost by under 1e-4 of it either way (1e-4 px
         # on a 1 px error; at the minimum rounding makes steps "fail"), or damping run up.
-        done |= (np.abs(gain) <= 1e-4 * cost + 1e-16) | (mu > 1e3)
+        done |= (np.abs(gain) <= 1e-4 * cost + 1e-16) | (mu > 1e3) | settled
         if done.all():
             break
     return R, t, np.sqrt(cost / points.shape[1])
@@ -218,16 +228,22 @@ def estimate_poses(
         np.concatenate([corners_px, corners_px]),
         iterations,
     )
+    # The angle between the two solutions (rotation_angle_between, batched).
+    cos_angle = (np.einsum("bij,bij->b", R[:B], R[B:]) - 1.0) / 2.0
+    same = np.arccos(np.clip(cos_angle, -1.0, 1.0)) < SAME_SOLUTION_RAD
+    # A planar twin sits where the first solution is; anything else is a spurious minimum.
+    t_best = np.where((rms[B:] < rms[:B])[:, None], t[B:], t[:B])
+    twin = np.linalg.norm(t[:B] - t[B:], axis=1) < TWIN_DISTANCE_RATIO * np.linalg.norm(
+        t_best, axis=1
+    )
+    keep_other = (twin & ~same).tolist()
     poses = []
     for i in range(B):
         a = PoseSolution(R[i], t[i], float(rms[i]))
         b = PoseSolution(R[B + i], t[B + i], float(rms[B + i]))
         if b.rms_px < a.rms_px:
             a, b = b, a
-        same = rotation_angle_between(a.R, b.R) < SAME_SOLUTION_RAD
-        # A planar twin sits where the first solution is; anything else is a spurious minimum.
-        twin = np.linalg.norm(a.t - b.t) < TWIN_DISTANCE_RATIO * np.linalg.norm(a.t)
-        poses.append(MarkerPose(a, b if twin and not same else None, float(linear_rms[i])))
+        poses.append(MarkerPose(a, b if keep_other[i] else None, float(linear_rms[i])))
     return poses
 
 

@@ -39,9 +39,13 @@ def default_neighborhood(shape: tuple[int, int]) -> tuple[int, int]:
 def local_statistic(gray: NDArray[np.uint8], statistic: str, neighborhood: tuple[int, int]):
     """Local mean / Gaussian-weighted mean / median of `gray` over `neighborhood` (rows, cols)."""
     h, w = gray.shape
-    reduce = max(1, min(neighborhood) // _STAT_SAMPLES_PER_WINDOW)
-    size = (max(1, w // reduce), max(1, h // reduce))
-    small = cv2.resize(gray, size, interpolation=cv2.INTER_AREA)
+    reduce = max(1, min(min(neighborhood) // _STAT_SAMPLES_PER_WINDOW, h, w))
+    # INTER_AREA is several times faster by an integer factor: reduce the largest part of
+    # the image that is a whole number of blocks, and replicate the last rows and columns.
+    size = (w // reduce, h // reduce)
+    small = cv2.resize(
+        gray[: size[1] * reduce, : size[0] * reduce], size, interpolation=cv2.INTER_AREA
+    )
     rows = max(1, neighborhood[0] // reduce) | 1
     cols = max(1, neighborhood[1] // reduce) | 1
     if statistic == "mean":
@@ -58,7 +62,11 @@ def local_statistic(gray: NDArray[np.uint8], statistic: str, neighborhood: tuple
         stat = cv2.medianBlur(small, max(3, min(rows, cols, 255) | 1))
     if reduce == 1:
         return stat
-    return cv2.resize(stat, (w, h), interpolation=cv2.INTER_LINEAR)
+    stat = cv2.resize(stat, (size[0] * reduce, size[1] * reduce), interpolation=cv2.INTER_LINEAR)
+    right, bottom = w - stat.shape[1], h - stat.shape[0]
+    if right or bottom:
+        stat = cv2.copyMakeBorder(stat, 0, bottom, 0, right, cv2.BORDER_REPLICATE)
+    return stat
 
 
 def adaptive_threshold(
@@ -95,18 +103,25 @@ def extract_adaptth_moore(
         contours, hierarchy = cv2.findContours(binary, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_NONE)
         if hierarchy is None:
             return []
-        outer = hierarchy[0, :, 3] < 0
-        return [
-            _to_full(c.reshape(-1, 2), scale)
-            for c, is_outer in zip(contours, outer, strict=True)
-            if is_outer and min_points <= len(c) <= max_points
-        ]
+        points = np.fromiter(map(len, contours), dtype=np.intp, count=len(contours))
+        keep = (hierarchy[0, :, 3] < 0) & (points >= min_points) & (points <= max_points)
+        return [_to_full(contours[i].reshape(-1, 2), scale) for i in np.flatnonzero(keep)]
 
     if params.adaptth_small_window_ratio <= 0:
         return trace(1.0)
-    with ThreadPoolExecutor(max_workers=1) as pool:
-        small = pool.submit(trace, params.adaptth_small_window_ratio)
-        return trace(1.0) + small.result()
+    small = _second_thread().submit(trace, params.adaptth_small_window_ratio)
+    return trace(1.0) + small.result()
+
+
+_POOL: list[ThreadPoolExecutor] = []
+
+
+def _second_thread() -> ThreadPoolExecutor:
+    """One worker thread kept for the process: starting a thread per frame costs more than
+    the small window's trace saves."""
+    if not _POOL:
+        _POOL.append(ThreadPoolExecutor(max_workers=1, thread_name_prefix="roi-extraction"))
+    return _POOL[0]
 
 
 def max_boundary_points(params: RoboEyeParams, shape: tuple[int, int]) -> int:

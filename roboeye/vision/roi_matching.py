@@ -131,14 +131,17 @@ def match_rois(
 def deduplicate(matches: list[Match]) -> list[Match]:
     """One match per physical marker: of overlapping matches keep the lowest Hamming
     distance, then the larger quad."""
-
-    def key(m: Match) -> tuple[int, float]:
-        return m.hamming, -float(np.ptp(m.corners_px[:, 0]) * np.ptp(m.corners_px[:, 1]))
-
-    kept: list[Match] = []
-    for match in sorted(matches, key=key):
-        centre = match.corners_px.mean(axis=0)
-        size = float(np.linalg.norm(match.corners_px[0] - match.corners_px[2]))
-        if all(np.linalg.norm(centre - k.corners_px.mean(axis=0)) > 0.3 * size for k in kept):
-            kept.append(match)
-    return kept
+    if len(matches) < 2:
+        return matches
+    corners = np.stack([m.corners_px for m in matches])
+    box_area = np.ptp(corners[:, :, 0], axis=1) * np.ptp(corners[:, :, 1], axis=1)
+    order = np.lexsort((-box_area, [m.hamming for m in matches]))
+    centres = corners.mean(axis=1)
+    size = np.linalg.norm(corners[:, 0] - corners[:, 2], axis=1)
+    # near[i, j]: the centre of j is within 0.3 x the size of i of the centre of i.
+    near = np.linalg.norm(centres[:, None] - centres[None], axis=-1) <= 0.3 * size[:, None]
+    kept: list[int] = []
+    for i in order.tolist():
+        if not near[i, kept].any():
+            kept.append(i)
+    return [matches[i] for i in kept]
