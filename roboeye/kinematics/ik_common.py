@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -48,9 +49,9 @@ class IKTarget:
             return target
         return cls(position_m=np.asarray(target, dtype=float).reshape(3))
 
-    @property
+    @cached_property
     def xyz(self) -> list[float]:
-        """The position as three floats (the per-call paths' input)."""
+        """The position as three floats (the per-call paths' input; do not modify)."""
         return np.asarray(self.position_m, dtype=float).reshape(3).tolist()
 
 

@@ -265,9 +265,9 @@ def jaw_roll(arm: PlanarArm, position_m: Sequence[float], pitch_rad: float, yaw_
     for m in range(max(1, min(8, round(2 * math.pi / symmetry_rad)))):
         d = yaw_rad + m * symmetry_rad
         sd, cd = math.sin(d), math.cos(d)
-        t = math.atan2(-(x4[0] * sd - x4[1] * cd), y40 * sd - y41 * cd)
-        for k in (-1.0, 0.0, 1.0):
-            r = _wrap_pi(t - f.offsets[4] + k * math.pi)
+        t = math.atan2(-(x4[0] * sd - x4[1] * cd), y40 * sd - y41 * cd) - f.offsets[4]
+        for k in (-math.pi, 0.0, math.pi):
+            r = _wrap_pi(t + k)
             if best is None or abs(r) < abs(best):
                 best = r
     assert best is not None
