@@ -173,8 +173,9 @@ def refine_lm(
         res_new = (uv_new - observed_px).reshape(len(R), -1)
         cost_new = np.sum(res_new**2, axis=1)
         better = (cost_new < cost) & (t_new[:, 2] > 0) & ~done
-        # An accepted step that moved no corner by 1e-3 px: the next would move it less.
-        settled = better & (np.abs(res_new - residual).max(axis=1) < 1e-3)
+        # An accepted step that moved no corner by 0.01 px: Gauss-Newton near the minimum
+        # converges quadratically, so the next step would move them by ~1e-4 px.
+        settled = better & (np.abs(res_new - residual).max(axis=1) < 1e-2)
         R = np.where(better[:, None, None], R_new, R)
         t = np.where(better[:, None], t_new, t)
         J = np.where(better[:, None, None, None], J_new, J)
