@@ -61,10 +61,7 @@ def read_cells(
     thresholds = otsu_thresholds(gray, quads, params)
     side = float(params.roi_h_side)
     cell = side / cells
-    # Samples across a cell's central half: round(cell / 2) warped pixels, at most 4 (a cell
-    # of the image is a few pixels wide at most distances; more samples re-read the same
-    # pixels and cost time).
-    k = min(4, max(2, round(cell / 2)))
+    k = max(2, round(cell / 2))  # warped pixels across a cell's central half
     offsets = cell / 4 + (np.arange(k) + 0.5) * (cell / 2) / k
     ticks = (np.arange(cells)[:, None] * cell + offsets[None]).reshape(-1) - 0.5
     gx, gy = np.meshgrid(ticks, ticks)  # warped-square pixel centres, rows = y
