@@ -70,8 +70,8 @@ def armlab_batch(arm: pl.PlanarArm, positions_m: ArrayLike, psi_rad: ArrayLike,
 def solve_armlab(profile: RobotProfile, target: IKTarget) -> IKResult:
     """target.pitch_rad (default -90 deg, i.e. psi = 90 deg) and target.block_yaw_rad."""
     check_z_min(profile, target, "armlab")
-    pitch = -math.pi / 2 if target.pitch_rad is None else target.pitch_rad
-    yaw = 0.0 if target.block_yaw_rad is None else target.block_yaw_rad
+    pitch = -math.pi / 2 if target.pitch_rad is None else float(target.pitch_rad)
+    yaw = 0.0 if target.block_yaw_rad is None else float(target.block_yaw_rad)
     arm = pl.planar_arm(profile, target.tool_offset_m)
     xyz = target.xyz
     roll = one.jaw_roll(arm, xyz, pitch, yaw, BLOCK_SYMMETRY_RAD)

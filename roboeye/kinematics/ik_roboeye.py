@@ -58,8 +58,8 @@ def method2_batch(arm: pl.PlanarArm, positions_m: ArrayLike, pitch_rad: ArrayLik
 
 def method2(profile: RobotProfile, target: IKTarget) -> IKResult:
     check_z_min(profile, target, "2")
-    pitch = -math.pi / 2 if target.pitch_rad is None else target.pitch_rad
-    roll = 0.0 if target.roll_rad is None else target.roll_rad
+    pitch = -math.pi / 2 if target.pitch_rad is None else float(target.pitch_rad)
+    roll = 0.0 if target.roll_rad is None else float(target.roll_rad)
     arm = pl.planar_arm(profile, target.tool_offset_m)
     valid = one.pitch_roll(arm, target.xyz, pitch, roll)
     if not valid:
@@ -198,7 +198,7 @@ def method3_batch(
 def method3(profile: RobotProfile, target: IKTarget, q_prev_rad: Array | None = None
             ) -> IKResult:
     check_z_min(profile, target, "3")
-    roll = 0.0 if target.roll_rad is None else target.roll_rad
+    roll = 0.0 if target.roll_rad is None else float(target.roll_rad)
     arm = pl.planar_arm(profile, target.tool_offset_m)
     xyz = target.xyz
     q = (_scan_one(arm, xyz, roll) if q_prev_rad is None
@@ -283,8 +283,8 @@ def _closest_one(arm: pl.PlanarArm, xyz: list[float], roll: float, q_prev: list[
 def _scan_one(arm: pl.PlanarArm, xyz: list[float], roll: float) -> list[float] | None:
     """method3_batch's search without q_prev for one target, on floats, stopping at the first
     hit of each pass: q4 = 0, the coarse pass, then strides COARSE_STRIDES[1:] and 1 between
-    the last coarse miss and the first coarse hit. None where the coarse pass finds nothing
-    (the batch's full scan decides those)."""
+    the last coarse miss and the first coarse hit; without a coarse hit, every delta in scan
+    order. None where no delta has a solution (the batch explains why)."""
     br = one.branches(arm, xyz, roll)
     links, coarse = _scan_plan(arm)[:2]
     valid = one.wrist_roll(arm, br, links[0])  # q4 = 0
@@ -295,7 +295,11 @@ def _scan_one(arm: pl.PlanarArm, xyz: list[float], roll: float) -> list[float] |
         if one.wrist_roll(arm, br, links[i]):
             hi, lo = i, (coarse[j - 1] + 1 if j > 0 else i)
             break
-    if hi < 0:
+    if hi < 0:  # the coarse pass missed: method3_batch's full scan, first hit in scan order
+        for wrist in links[1:]:
+            valid = one.wrist_roll(arm, br, wrist)
+            if valid:
+                return one.elbow_up(valid)
         return None
     for stride in (*COARSE_STRIDES[1:], 1):
         prev = lo - 1

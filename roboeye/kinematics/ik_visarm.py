@@ -56,8 +56,8 @@ def visarm_batch(arm: pl.PlanarArm, positions_m: ArrayLike, pitch_rad: ArrayLike
 def solve_visarm(profile: RobotProfile, target: IKTarget, q_prev_rad: Array | None = None
                  ) -> IKResult:
     check_z_min(profile, target, "visarm")
-    pitch = -math.pi / 2 if target.pitch_rad is None else target.pitch_rad
-    roll = 0.0 if target.roll_rad is None else target.roll_rad
+    pitch = -math.pi / 2 if target.pitch_rad is None else float(target.pitch_rad)
+    roll = 0.0 if target.roll_rad is None else float(target.roll_rad)
     arm = pl.planar_arm(profile, target.tool_offset_m)
     xyz = target.xyz
     valid = one.confirmed(arm, one.pitch_roll(arm, xyz, pitch, roll), xyz, POSITION_TOL_M)

@@ -19,7 +19,13 @@ from roboeye.kinematics.dh import DHChain, fk, tip_position
 from roboeye.kinematics.ik import solve_ik
 from roboeye.kinematics.ik_armlab import armlab_batch
 from roboeye.kinematics.ik_common import IKResult, IKTarget, reason_name
-from roboeye.kinematics.ik_roboeye import method2_batch, method3_batch
+from roboeye.kinematics.ik_roboeye import (
+    SCAN_STEP_RAD,
+    _coarse_to_fine,
+    _scan_deltas,
+    method2_batch,
+    method3_batch,
+)
 from roboeye.kinematics.ik_visarm import visarm_batch
 from roboeye.profiles import RobotProfile, load_robot_profile
 
@@ -158,3 +164,27 @@ def test_float_helpers_equal_their_numpy_versions(name: str, data: st.DataObject
     expected = float(pl.roll_for_jaw_yaw(arm, T[:3, 3], pitch_t, yaw, symmetry))
     assert one.jaw_roll(arm, T[:3, 3].tolist(), pitch_t, yaw, symmetry) == pytest.approx(
         expected, abs=1e-9)
+
+
+@pytest.mark.parametrize("name", ROBOTS)
+def test_method3_per_call_equals_batch_on_many_reachable_targets(name: str) -> None:
+    """3000 reachable targets: besides q4 = 0 and the coarse-to-fine search, these include
+    wrist bands narrower than a coarse stride (on the Visarm, ~1 %), found by the full scan."""
+    profile = PROFILES[name]
+    arm = pl.planar_arm(profile)
+    rng = np.random.default_rng(7)
+    q = rng.uniform(profile.lower_limits_rad, profile.upper_limits_rad, (6000, 5))
+    P = fk(arm.chain, q)[:, :3, 3]
+    keep = (P[:, 2] >= profile.z_min_m) & (np.hypot(P[:, 0], P[:, 1]) > 0.01)
+    P, q = P[keep][:3000], q[keep][:3000]
+    _, roll = pl.tool_pitch_roll(arm, q)
+    q_batch, found, _ = method3_batch(arm, P, roll)
+    assert found.all()
+    got = np.array([solve_ik(profile, IKTarget(P[i], roll_rad=float(roll[i])), "3").joints_rad
+                    for i in range(len(P))])
+    assert np.max(np.abs(got - q_batch)) <= 1e-9
+    if name == "visarm":
+        rest = np.flatnonzero(np.abs(q_batch[:, 3]) > 1e-12)
+        _, coarse_hit = _coarse_to_fine(arm, P[rest], roll[rest],
+                                        _scan_deltas(arm, SCAN_STEP_RAD))
+        assert (~coarse_hit).any()  # the sample covers the full-scan case
