@@ -175,7 +175,7 @@ def refine_lm(
         better = (cost_new < cost) & (t_new[:, 2] > 0) & ~done
         # An accepted step that moved no corner by 0.01 px: Gauss-Newton near the minimum
         # converges quadratically, so the next step would move them by ~1e-4 px.
-        settled = better & (np.abs(res_new - residual).max(axis=1) < 1e-2)
+        settled = better & (mu <= 1e-3) & (np.abs(res_new - residual).max(axis=1) < 1e-2)
         R = np.where(better[:, None, None], R_new, R)
         t = np.where(better[:, None], t_new, t)
         J = np.where(better[:, None, None, None], J_new, J)
