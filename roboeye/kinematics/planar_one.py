@@ -74,11 +74,6 @@ def _wrap(x: float, lo: float) -> float:
     return y + base
 
 
-def _wrap_pi(x: float) -> float:
-    """geometry.wrap_angle on a float: into [-pi, pi)."""
-    return (x + math.pi) % _TWO_PI - math.pi
-
-
 def _two_link(r2: float, toward: float, l1: float, l2: float, l2_sq: float
               ) -> tuple[tuple[float, float], ...]:
     """(shoulder, elbow) angles of both elbow solutions of a planar 2R arm reaching the point
@@ -108,7 +103,11 @@ class Branches(NamedTuple):
 
 def branches(arm: PlanarArm, position_m: Sequence[float], roll_rad: float,
              roll_symmetry_rad: float | None = None) -> Branches:
-    f = _floats(arm)
+    return _branches(_floats(arm), position_m, roll_rad, roll_symmetry_rad)
+
+
+def _branches(f: _Floats, position_m: Sequence[float], roll_rad: float,
+              roll_symmetry_rad: float | None) -> Branches:
     x, y, z = position_m
     psi = math.atan2(y, x)
     rho = math.hypot(x, y)
@@ -141,7 +140,7 @@ def pitch_roll(arm: PlanarArm, position_m: Sequence[float], pitch_rad: float, ro
                roll_symmetry_rad: float | None = None) -> list[Solution]:
     """planar.candidates_pitch_roll for one target: its valid candidates, in order."""
     f = _floats(arm)
-    br = branches(arm, position_m, roll_rad, roll_symmetry_rad)
+    br = _branches(f, position_m, roll_rad, roll_symmetry_rad)
     cp, sp = math.cos(pitch_rad), math.sin(pitch_rad)
     out: list[Solution] = []
     if not br.z + f.tool * sp >= f.z_min - Z_TOL:
@@ -261,14 +260,13 @@ def jaw_roll(arm: PlanarArm, position_m: Sequence[float], pitch_rad: float, yaw_
     x4 = (cphi * cpsi, cphi * spsi, f.s1 * sphi)  # R_base_4's columns x4, z4; y4 = z4 x x4
     z4 = (cp * cpsi, cp * spsi, sp)
     y40, y41 = z4[1] * x4[2] - z4[2] * x4[1], z4[2] * x4[0] - z4[0] * x4[2]
-    best: float | None = None
+    best, best_abs = math.nan, math.inf
     for m in range(max(1, min(8, round(2 * math.pi / symmetry_rad)))):
         d = yaw_rad + m * symmetry_rad
         sd, cd = math.sin(d), math.cos(d)
         t = math.atan2(-(x4[0] * sd - x4[1] * cd), y40 * sd - y41 * cd) - f.offsets[4]
         for k in (-math.pi, 0.0, math.pi):
-            r = _wrap_pi(t + k)
-            if best is None or abs(r) < abs(best):
-                best = r
-    assert best is not None
+            r = (t + k + math.pi) % _TWO_PI - math.pi  # geometry.wrap_angle
+            if abs(r) < best_abs:
+                best, best_abs = r, abs(r)
     return best
