@@ -43,28 +43,18 @@ def _check(profile: RobotProfile, q_result: np.ndarray, T_target: np.ndarray) ->
     return T
 
 
+@pytest.mark.parametrize("method", ["2", "visarm"])  # RoboEye method 2, Visarm closed form
 @pytest.mark.parametrize("name", ROBOTS)
 @SETTINGS
 @given(data=st.data())
-def test_method2_round_trip_full_orientation(name: str, data: st.DataObject) -> None:
+def test_pitch_roll_methods_round_trip_full_orientation(
+    name: str, method: str, data: st.DataObject
+) -> None:
     p = PROFILES[name]
     q = _config(data, p)
     T0 = fk(DHChain.from_profile(p), q)
     pitch, roll = pl.tool_pitch_roll(pl.planar_arm(p), q)
-    r = solve_ik(p, IKTarget(T0[:3, 3], pitch_rad=float(pitch), roll_rad=float(roll)), "2")
-    T = _check(p, r.joints_rad, T0)
-    assert rotation_angle_between(T[:3, :3], T0[:3, :3]) < 1e-6
-
-
-@pytest.mark.parametrize("name", ROBOTS)
-@SETTINGS
-@given(data=st.data())
-def test_visarm_closed_form_round_trip(name: str, data: st.DataObject) -> None:
-    p = PROFILES[name]
-    q = _config(data, p)
-    T0 = fk(DHChain.from_profile(p), q)
-    pitch, roll = pl.tool_pitch_roll(pl.planar_arm(p), q)
-    r = solve_ik(p, IKTarget(T0[:3, 3], pitch_rad=float(pitch), roll_rad=float(roll)), "visarm")
+    r = solve_ik(p, IKTarget(T0[:3, 3], pitch_rad=float(pitch), roll_rad=float(roll)), method)
     T = _check(p, r.joints_rad, T0)
     assert rotation_angle_between(T[:3, :3], T0[:3, :3]) < 1e-6
 
