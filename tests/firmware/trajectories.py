@@ -37,18 +37,23 @@ def keypoint_path(
 
 
 def match_path(frames: Sequence[PulseFrame], path: Sequence[Joints], tol_deg: float = 1.0) -> float:
-    """Checks that the frames walk along the path in order, each within tol_deg of a path
-    point at or after the previous frame's; returns the largest deviation seen."""
+    """Checks that the frames walk along the path in order: each within tol_deg of a path
+    point, the points in non-decreasing order; returns the largest deviation seen.
+
+    Each frame takes the earliest point at or after the previous frame's that is within
+    tol_deg: if any ordered match exists, this one does, and a single jittered pulse (a
+    compare meeting another interrupt, about 0.7 degrees) cannot push the match ahead of
+    the frames that follow. The deviation reported is to the closest point of the run
+    within tol_deg that starts there."""
     index, worst = 0, 0.0
     for frame in frames:
         while index < len(path) and deviation(frame, path[index]) > tol_deg:
             index += 1
         assert index < len(path), f"frame at {frame.t_us} us {frame.rounded()} is off the path"
-        while index + 1 < len(path) and deviation(frame, path[index + 1]) < deviation(
-            frame, path[index]
-        ):
-            index += 1  # the closest point ahead, not just the first within tolerance
-        worst = max(worst, deviation(frame, path[index]))
+        closest, ahead = deviation(frame, path[index]), index + 1
+        while ahead < len(path) and (dev := deviation(frame, path[ahead])) <= tol_deg:
+            closest, ahead = min(closest, dev), ahead + 1
+        worst = max(worst, closest)
     return worst
 
 
