@@ -2,9 +2,17 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
+from hypothesis import settings
+
+# On CI (CI=true, as .ci/run sets) property tests replay the same examples every run, so a
+# red run is reproducible and never a new draw; locally each run explores new ones.
+settings.register_profile("ci", derandomize=True, print_blob=True)
+settings.register_profile("dev", print_blob=True)
+settings.load_profile("ci" if os.environ.get("CI") else "dev")
 
 DATA_DIR = Path(__file__).parent / "data"
 PROJECT_DIR = Path(__file__).parent.parent

@@ -244,6 +244,18 @@ class SimFirmware:
         assert frame.msg_type == MsgType.STATUS_REPLY
         return Status.decode(frame.payload)
 
+    def wait_sim_ms(self, ms: int, timeout: float = 60.0) -> int:
+        """Lets `ms` of firmware time pass (by its own clock) and returns the uptime reached:
+        a wall-clock sleep gives a simulation that falls behind on a loaded machine less."""
+        target = self.status().uptime_ms + ms
+        deadline = time.monotonic() + timeout
+        while (uptime := self.status().uptime_ms) < target:
+            if time.monotonic() > deadline:
+                raise AssertionError(f"firmware clock at {uptime} ms, {target} ms not reached "
+                                     f"within {timeout} s")
+            time.sleep(0.05)
+        return uptime
+
     # ----------------------------------------------------------------------------- events
     def clear_events(self) -> None:
         """Forgets the events seen so far, before a command whose events we wait for."""

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import itertools
 import statistics
-import time
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -33,7 +32,7 @@ HOME = (90, 90, 90, 90, 90, 73)
 RELEASE_POSE = (90, 90, 90, 90, 90, 10)
 SOFT_START_MS = 6000
 MOVE_STEP_MS = 20
-HOLD_S = 0.4  # wall seconds of holding the end pose (>= 5 frames even when slow)
+HOLD_MS = 300  # firmware time holding the end pose: 15 frames
 
 
 @dataclass
@@ -54,8 +53,7 @@ def arm(tmp_path_factory: pytest.TempPathFactory) -> Iterator[ReadyArm]:
         start = sim.status().uptime_ms
         sim.initialize()
         ready_ms = sim.status().uptime_ms
-        time.sleep(HOLD_S)
-        yield ReadyArm(sim, pulses, soft_start, start, ready_ms, sim.status().uptime_ms)
+        yield ReadyArm(sim, pulses, soft_start, start, ready_ms, sim.wait_sim_ms(HOLD_MS))
 
 
 @dataclass
@@ -77,8 +75,7 @@ def run_trajectory(arm: ReadyArm, traj_type: int, points, delta_t_ms: int, traj_
     assert ack.flags == 0 and ack.state in (State.POINTWISE_TRAJECTORY, State.KEYPOINTS_TRAJECTORY)
     done = sim.wait_traj_done(traj_id)
     done_ms = sim.status().uptime_ms
-    time.sleep(HOLD_S)
-    hold_end_ms = sim.status().uptime_ms
+    hold_end_ms = sim.wait_sim_ms(HOLD_MS)
     assert sim.status().state == State.READY
     sim.home()
     frames = read_pulse_frames(arm.pulses)
@@ -169,7 +166,7 @@ def test_retransmitted_or_repeated_trajectory_never_runs_twice(arm: ReadyArm) ->
     sim.clear_events()
     repeated = sim.ack(MsgType.TRAJ_EXEC, payload)  # new seq, same traj_id
     assert repeated.flags & ACK_DUPLICATE and repeated.state == State.READY
-    time.sleep(0.5)  # room for a wrongful second run to show itself
+    sim.wait_sim_ms(500)  # room for a wrongful second run to show itself
     after = sim.status()
     assert after.state == State.READY and after.running_traj_id == 0
     assert after.last_done_traj_id == 103 and after.joints == keypoints[0]

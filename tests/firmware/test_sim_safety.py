@@ -45,7 +45,7 @@ def test_estop_mid_trajectory_stops_within_one_step(tmp_path) -> None:
         event = sim.wait_state(State.ERROR_STATE)
         assert (event.previous, event.error) == (State.KEYPOINTS_TRAJECTORY, ErrorCode.ESTOP)
 
-        time.sleep(1.0)  # the arm must stay where it stopped
+        sim.wait_sim_ms(1000)  # the arm must stay where it stopped
         later = sim.status()
         assert later.joints == held and later.state == State.ERROR_STATE
         frames = read_pulse_frames(pulses)
