@@ -72,13 +72,13 @@ def solve_armlab(profile: RobotProfile, target: IKTarget) -> IKResult:
     check_z_min(profile, target, "armlab")
     pitch = -math.pi / 2 if target.pitch_rad is None else float(target.pitch_rad)
     yaw = 0.0 if target.block_yaw_rad is None else float(target.block_yaw_rad)
-    arm = pl.planar_arm(profile, target.tool_offset_m)
+    f = one.of_profile(profile, target.tool_offset_m)
     xyz = target.xyz
-    roll = one.jaw_roll(arm, xyz, pitch, yaw, BLOCK_SYMMETRY_RAD)
-    valid = one.pitch_roll(arm, xyz, pitch, roll, JAW_SYMMETRY_RAD)
+    roll = one.jaw_roll(f, xyz, pitch, yaw, BLOCK_SYMMETRY_RAD)
+    valid = one.pitch_roll(f, xyz, pitch, roll, JAW_SYMMETRY_RAD)
     if valid:
-        return finish(profile, target, one.elbow_up(valid), "armlab", arm=arm)
-    q, found, reason, used = armlab_batch(arm, target.position_m[None], [-pitch], [yaw])
+        return finish(profile, target, one.elbow_up(valid), "armlab", arm=f)
+    q, found, reason, used = armlab_batch(f.arm, target.position_m[None], [-pitch], [yaw])
     if not found[0]:
         raise unreachable(profile, target, "armlab", reason_name(reason[0]),
                           "at every pitch")
@@ -86,4 +86,4 @@ def solve_armlab(profile: RobotProfile, target: IKTarget) -> IKResult:
     if abs(used[0] - pitch) > 1e-12:
         notes = (f"pitch fallback: requested {math.degrees(pitch):.1f} deg, "
                  f"used {math.degrees(used[0]):.1f} deg",)
-    return finish(profile, target, q[0], "armlab", notes, arm)
+    return finish(profile, target, q[0], "armlab", notes, f)

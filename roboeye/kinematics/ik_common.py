@@ -3,16 +3,17 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from functools import cached_property
+from typing import Any, Generic, TypeVar
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from roboeye.errors import UnreachableError
 from roboeye.kinematics.dh import DHChain, tip_position
-from roboeye.kinematics.planar import REASONS, PlanarArm
-from roboeye.kinematics.planar_one import limits
+from roboeye.kinematics.planar import REASONS
+from roboeye.kinematics.planar_one import Floats
 from roboeye.profiles import RobotProfile
 
 Array = NDArray[np.float64]
@@ -25,6 +26,27 @@ _EXPLAIN = {
     "joint_limits": "the arm reaches it only outside its joint limits",
     "below_z_min": "the tip would go below z_min",
 }
+
+
+V = TypeVar("V")
+
+
+class _cached(Generic[V]):
+    """functools.cached_property without its lock (Python 3.11 takes one on each first read,
+    a share of a per-call solve): the value goes into the instance's __dict__, which then
+    shadows this non-data descriptor."""
+
+    def __init__(self, build: Callable[[Any], V]) -> None:
+        self.build = build
+        self.name = build.__name__
+        self.__doc__ = build.__doc__
+
+    def __get__(self, obj: object, owner: type | None = None) -> V:
+        if obj is None:  # looked up on the class
+            return self  # type: ignore[return-value]
+        value = self.build(obj)
+        obj.__dict__[self.name] = value
+        return value
 
 
 @dataclass(frozen=True)
@@ -49,7 +71,7 @@ class IKTarget:
             return target
         return cls(position_m=np.asarray(target, dtype=float).reshape(3))
 
-    @cached_property
+    @_cached
     def xyz(self) -> list[float]:
         """The position as three floats (the per-call paths' input; do not modify)."""
         return np.asarray(self.position_m, dtype=float).reshape(3).tolist()
@@ -83,13 +105,13 @@ def reason_name(code: int) -> str:
 
 
 def check_z_min(profile: RobotProfile, target: IKTarget, method: str) -> None:
-    if target.position_m[2] < profile.z_min_m - 1e-12:
+    if target.xyz[2] < profile.z_min_m - 1e-12:
         raise unreachable(profile, target, method, "below_z_min",
                           f"z_min is {profile.z_min_m * 1000:.1f} mm")
 
 
 def finish(profile: RobotProfile, target: IKTarget, q_rad: ArrayLike, method: str,
-           notes: tuple[str, ...] = (), arm: PlanarArm | None = None) -> IKResult:
+           notes: tuple[str, ...] = (), arm: Floats | None = None) -> IKResult:
     """The result after the checks every method shares: limits and FK position error. `arm`:
     the profile's planar model for this target's tool offset, when the method has it (its
     chain and limits are already built). Plain floats: this runs on every per-call solve."""
@@ -97,11 +119,11 @@ def finish(profile: RobotProfile, target: IKTarget, q_rad: ArrayLike, method: st
         chain = DHChain.from_profile(profile, target.tool_offset_m)
         lo, hi = profile.lower_limits_rad.tolist(), profile.upper_limits_rad.tolist()
     else:
-        chain, (lo, hi) = arm.chain, limits(arm)
+        chain, lo, hi = arm.chain, arm.lower, arm.upper
     q_in = q_rad if isinstance(q_rad, list) else np.asarray(q_rad, dtype=float).tolist()
     q = [a if v < a else b if v > b else v for v, a, b in zip(q_in, lo, hi, strict=True)]
     error = math.dist(tip_position(chain, q), target.xyz)
-    if not math.isfinite(error) or error > POSITION_TOL_M:
+    if not error <= POSITION_TOL_M:  # also catches NaN
         raise unreachable(profile, target, method, "out_of_reach",
                           f"best solution misses by {error * 1000:.3f} mm")
     return IKResult(joints_rad=np.array(q), method=method, position_error_m=error, notes=notes)

@@ -60,13 +60,13 @@ def method2(profile: RobotProfile, target: IKTarget) -> IKResult:
     check_z_min(profile, target, "2")
     pitch = -math.pi / 2 if target.pitch_rad is None else float(target.pitch_rad)
     roll = 0.0 if target.roll_rad is None else float(target.roll_rad)
-    arm = pl.planar_arm(profile, target.tool_offset_m)
-    valid = one.pitch_roll(arm, target.xyz, pitch, roll)
+    f = one.of_profile(profile, target.tool_offset_m)
+    valid = one.pitch_roll(f, target.xyz, pitch, roll)
     if not valid:
-        _, _, reason = method2_batch(arm, target.position_m[None], [pitch], [roll])
+        _, _, reason = method2_batch(f.arm, target.position_m[None], [pitch], [roll])
         raise unreachable(profile, target, "2", reason_name(reason[0]),
                           f"at pitch {math.degrees(pitch):.1f} deg")
-    return finish(profile, target, one.elbow_up(valid), "2", arm=arm)
+    return finish(profile, target, one.elbow_up(valid), "2", arm=f)
 
 
 def _scan_deltas(arm: pl.PlanarArm, step_rad: float) -> Array:
@@ -199,23 +199,27 @@ def method3(profile: RobotProfile, target: IKTarget, q_prev_rad: Array | None = 
             ) -> IKResult:
     check_z_min(profile, target, "3")
     roll = 0.0 if target.roll_rad is None else float(target.roll_rad)
-    arm = pl.planar_arm(profile, target.tool_offset_m)
+    f = one.of_profile(profile, target.tool_offset_m)
     xyz = target.xyz
-    q = (_scan_one(arm, xyz, roll) if q_prev_rad is None
-         else _closest_one(arm, xyz, roll, q_prev_rad.tolist()))
+    br = one.branches(f, xyz, roll)
+    plan = _scan_plan(f)
+    q = (_scan_one(f, plan, br) if q_prev_rad is None
+         else _closest_one(f, plan, br, q_prev_rad.tolist()))
     if q is None:
-        qs, found, reason = method3_batch(arm, target.position_m[None], [roll], q_prev_rad)
+        qs, found, reason = method3_batch(f.arm, target.position_m[None], [roll], q_prev_rad)
         if not found[0]:
             raise unreachable(profile, target, "3", reason_name(reason[0]),
                               "at every wrist angle")
         q = qs[0].tolist()
-    pitch = one.tool_pitch(arm, q, xyz)
-    return finish(profile, target, q, "3", (f"pitch {math.degrees(pitch):.1f} deg",), arm)
+    pitch = round(math.degrees(one.tool_pitch(f, q, xyz)), 1) + 0.0  # + 0.0: no "-0.0"
+    return finish(profile, target, q, "3", (f"pitch {pitch:.1f} deg",), f)
+
+
+Links = tuple[one.WristLink | None, one.WristLink | None]
 
 
 class _ScanPlan(NamedTuple):
-    links: list[tuple[one.WristLink | None, one.WristLink | None]]  # per scan delta:
-    # method3_batch's deltas, 0, +1, ..., +k, -1, ..., -k steps
+    links: list[Links]  # per scan delta (method3_batch's: 0, +1, ..., +k, -1, ..., -k steps)
     coarse: list[int]  # its coarse-pass indices into them
     k: int
     wrist_steps: tuple[int, int]  # the range of q4 in steps, a little wider than its limits
@@ -223,14 +227,15 @@ class _ScanPlan(NamedTuple):
 
 
 @pl.cached_by_identity
-def _scan_plan(arm: pl.PlanarArm) -> _ScanPlan:
+def _scan_plan(f: one.Floats) -> _ScanPlan:
     """method3_batch's scan for the per-call paths, once per arm."""
+    arm = f.arm
     deltas = _scan_deltas(arm, SCAN_STEP_RAD)
     k = (len(deltas) - 1) // 2
     steps = (max(-k, math.ceil((arm.lower[3] - 1e-6) / SCAN_STEP_RAD)),
              min(k, math.floor((arm.upper[3] + 1e-6) / SCAN_STEP_RAD)))
     signs = [int(s) for s in pl.wrist_down_sign(arm)]
-    return _ScanPlan([one.wrist_links(arm, d) for d in deltas.tolist()],
+    return _ScanPlan([one.wrist_links(f, d) for d in deltas.tolist()],
                      _coarse_indices(len(deltas)).tolist(), k, steps, (signs[0], signs[1]))
 
 
@@ -253,51 +258,48 @@ def _by_bound(plan: _ScanPlan, branch: int, fixed: float, q4_prev: float
         yield math.sqrt(fixed + d * d), (step if step >= 0 else plan.k - step)
 
 
-def _closest_one(arm: pl.PlanarArm, xyz: list[float], roll: float, q_prev: list[float]
+def _closest_one(f: one.Floats, plan: _ScanPlan, br: one.Branches, q_prev: list[float]
                  ) -> list[float] | None:
     """method3_batch's closest configuration to q_prev for one target: per base branch (the
     nearer first), the scan's wrist angles in ascending order of a lower bound of their
     distance, up to the first whose bound passes the best found. None when that takes more
     than CLOSEST_BUDGET pairs or finds nothing: the batch's one vectorised scan decides."""
-    br = one.branches(arm, xyz, roll)
-    plan = _scan_plan(arm)
     fixed = sorted(((e[0] - q_prev[0]) ** 2 + (e[1] - q_prev[4]) ** 2, b)
                    for b, e in enumerate(br.ends) if e is not None)
     found: list[tuple[float, int, int, list[float]]] = []  # distance, pair, elbow, q
     best, tried = math.inf, 0
-    for f, b in fixed:
-        for bound, index in _by_bound(plan, b, f, q_prev[3]):
+    for fx, b in fixed:
+        for bound, index in _by_bound(plan, b, fx, q_prev[3]):
             if bound > best + pl.TIE_TOL:
                 break
             tried += 1
             if tried > CLOSEST_BUDGET:
                 return None
-            for e, s in enumerate(one.wrist_roll(arm, br, plan.links[index], (b,))):
-                found.append((math.dist(s.q, q_prev), 2 * index + b, e, s.q))
+            for e, s in enumerate(one.wrist_roll(f, br, b, plan.links[index][b])):
+                found.append((math.dist(s[0], q_prev), 2 * index + b, e, s[0]))
                 best = min(best, found[-1][0])
     if not found:
         return None
     return min((pair, e, q) for d, pair, e, q in found if d <= best + pl.TIE_TOL)[2]
 
 
-def _scan_one(arm: pl.PlanarArm, xyz: list[float], roll: float) -> list[float] | None:
+def _scan_one(f: one.Floats, plan: _ScanPlan, br: one.Branches) -> list[float] | None:
     """method3_batch's search without q_prev for one target, on floats, stopping at the first
     hit of each pass: q4 = 0, the coarse pass, then strides COARSE_STRIDES[1:] and 1 between
     the last coarse miss and the first coarse hit; without a coarse hit, every delta in scan
     order. None where no delta has a solution (the batch explains why)."""
-    br = one.branches(arm, xyz, roll)
-    links, coarse = _scan_plan(arm)[:2]
-    valid = one.wrist_roll(arm, br, links[0])  # q4 = 0
+    links, coarse = plan.links, plan.coarse
+    valid = one.wrist_roll_both(f, br, links[0])  # q4 = 0
     if valid:
         return one.elbow_up(valid)
     lo = hi = -1
     for j, i in enumerate(coarse):
-        if one.wrist_roll(arm, br, links[i]):
+        if one.wrist_roll_both(f, br, links[i]):
             hi, lo = i, (coarse[j - 1] + 1 if j > 0 else i)
             break
     if hi < 0:  # the coarse pass missed: method3_batch's full scan, first hit in scan order
         for wrist in links[1:]:
-            valid = one.wrist_roll(arm, br, wrist)
+            valid = one.wrist_roll_both(f, br, wrist)
             if valid:
                 return one.elbow_up(valid)
         return None
@@ -306,7 +308,7 @@ def _scan_one(arm: pl.PlanarArm, xyz: list[float], roll: float) -> list[float] |
         i = lo + stride - 1
         while True:
             i = min(i, hi)
-            valid = one.wrist_roll(arm, br, links[i])
+            valid = one.wrist_roll_both(f, br, links[i])
             if valid:
                 lo, hi = prev + 1, i
                 break

@@ -58,12 +58,17 @@ def solve_visarm(profile: RobotProfile, target: IKTarget, q_prev_rad: Array | No
     check_z_min(profile, target, "visarm")
     pitch = -math.pi / 2 if target.pitch_rad is None else float(target.pitch_rad)
     roll = 0.0 if target.roll_rad is None else float(target.roll_rad)
-    arm = pl.planar_arm(profile, target.tool_offset_m)
+    f = one.of_profile(profile, target.tool_offset_m)
     xyz = target.xyz
-    valid = one.confirmed(arm, one.pitch_roll(arm, xyz, pitch, roll), xyz, POSITION_TOL_M)
-    if not valid:
-        _, _, reason = visarm_batch(arm, target.position_m[None], [pitch], [roll])
+    candidates = one.pitch_roll(f, xyz, pitch, roll)
+    if q_prev_rad is None:
+        first = one.first_confirmed(f, candidates, xyz, POSITION_TOL_M)
+        q = None if first is None else first[0]
+    else:
+        valid = one.confirmed(f, candidates, xyz, POSITION_TOL_M)
+        q = one.closest(valid, q_prev_rad.tolist()) if valid else None
+    if q is None:
+        _, _, reason = visarm_batch(f.arm, target.position_m[None], [pitch], [roll])
         raise unreachable(profile, target, "visarm", reason_name(reason[0]),
                           f"at pitch {math.degrees(pitch):.1f} deg")
-    q = valid[0].q if q_prev_rad is None else one.closest(valid, q_prev_rad.tolist())
-    return finish(profile, target, q, "visarm", arm=arm)
+    return finish(profile, target, q, "visarm", arm=f)

@@ -360,9 +360,8 @@ def roll_for_jaw_yaw(arm: PlanarArm, positions_m: ArrayLike, pitch_rad: ArrayLik
         d = yaw + m * symmetry_rad
         A = a[..., 0] * np.sin(d) - a[..., 1] * np.cos(d)
         B = b[..., 0] * np.sin(d) - b[..., 1] * np.cos(d)
-        t = np.arctan2(-A, B)
-        for k in (-1.0, 0.0, 1.0):
-            r = wrap_angle(t - arm.offsets[4] + k * math.pi)
-            best = r if best is None else np.where(np.abs(r) < np.abs(best), r, best)
+        t = np.arctan2(-A, B) - arm.offsets[4]
+        r = np.mod(t + math.pi / 2, math.pi) - math.pi / 2  # the jaw's half-turn symmetry
+        best = r if best is None else np.where(np.abs(r) < np.abs(best), r, best)
     assert best is not None
     return best

@@ -121,7 +121,10 @@ def test_method3_per_call_equals_batch(data: st.DataObject, roll: float) -> None
     _agree(got, q[0], found[0], reason[0])
     if isinstance(got, IKResult) and math.hypot(P[0], P[1]) > 1e-6:  # pitch defined
         pitch, _ = pl.tool_pitch_roll(arm, got.joints_rad)
-        assert got.notes == (f"pitch {math.degrees(float(pitch)):.1f} deg",)
+        (note,) = got.notes
+        value = note.removeprefix("pitch ").removesuffix(" deg")
+        assert note == f"pitch {value} deg" and value != "-0.0"
+        assert abs(float(value) - math.degrees(float(pitch))) <= 0.05 + 1e-9  # to rounding
 
 
 @settings(max_examples=40, deadline=None)
@@ -157,13 +160,13 @@ def test_float_helpers_equal_their_numpy_versions(name: str, data: st.DataObject
                        fk(DHChain.from_profile(profile), q)[:3, 3], rtol=0, atol=1e-12)
     pitch, _ = pl.tool_pitch_roll(arm, q)
     if np.hypot(T[0, 3], T[1, 3]) > 1e-6:  # the radial direction is defined
-        got = one.tool_pitch(arm, q.tolist(), T[:3, 3].tolist())
+        got = one.tool_pitch(one.floats(arm), q.tolist(), T[:3, 3].tolist())
         assert abs(math.remainder(got - float(pitch), 2 * math.pi)) <= 1e-9
     yaw, pitch_t = data.draw(ANGLE), data.draw(ANGLE)
     symmetry = data.draw(st.sampled_from([math.pi / 2, math.pi, 2 * math.pi / 3, 2 * math.pi]))
     expected = float(pl.roll_for_jaw_yaw(arm, T[:3, 3], pitch_t, yaw, symmetry))
-    assert one.jaw_roll(arm, T[:3, 3].tolist(), pitch_t, yaw, symmetry) == pytest.approx(
-        expected, abs=1e-9)
+    got_roll = one.jaw_roll(one.floats(arm), T[:3, 3].tolist(), pitch_t, yaw, symmetry)
+    assert got_roll == pytest.approx(expected, abs=1e-9)
 
 
 @pytest.mark.parametrize("name", ROBOTS)
