@@ -77,7 +77,7 @@ def solve_armlab(profile: RobotProfile, target: IKTarget) -> IKResult:
     roll = one.jaw_roll(f, xyz, pitch, yaw, BLOCK_SYMMETRY_RAD)
     valid = one.pitch_roll(f, xyz, pitch, roll, JAW_SYMMETRY_RAD)
     if valid:
-        return finish(profile, target, one.elbow_up(valid), "armlab", arm=f)
+        return finish(profile, target, one.elbow_up(f, valid), "armlab", arm=f)
     q, found, reason, used = armlab_batch(f.arm, target.position_m[None], [-pitch], [yaw])
     if not found[0]:
         raise unreachable(profile, target, "armlab", reason_name(reason[0]),

@@ -121,7 +121,7 @@ def finish(profile: RobotProfile, target: IKTarget, q_rad: ArrayLike, method: st
     else:
         chain, lo, hi = arm.chain, arm.lower, arm.upper
     q_in = q_rad if isinstance(q_rad, list) else np.asarray(q_rad, dtype=float).tolist()
-    q = [a if v < a else b if v > b else v for v, a, b in zip(q_in, lo, hi, strict=True)]
+    q = [a if v < a else b if v > b else v for v, a, b in zip(q_in, lo, hi, strict=False)]
     error = math.dist(tip_position(chain, q), target.xyz)
     if not error <= POSITION_TOL_M:  # also catches NaN
         raise unreachable(profile, target, method, "out_of_reach",

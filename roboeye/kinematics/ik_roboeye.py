@@ -15,9 +15,9 @@ the batch functions only to explain a failure (and for the full closest-configur
 
 from __future__ import annotations
 
+import bisect
 import math
-from collections.abc import Iterator
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -66,7 +66,7 @@ def method2(profile: RobotProfile, target: IKTarget) -> IKResult:
         _, _, reason = method2_batch(f.arm, target.position_m[None], [pitch], [roll])
         raise unreachable(profile, target, "2", reason_name(reason[0]),
                           f"at pitch {math.degrees(pitch):.1f} deg")
-    return finish(profile, target, one.elbow_up(valid), "2", arm=f)
+    return finish(profile, target, one.elbow_up(f, valid), "2", arm=f)
 
 
 def _scan_deltas(arm: pl.PlanarArm, step_rad: float) -> Array:
@@ -221,66 +221,81 @@ Links = tuple[one.WristLink | None, one.WristLink | None]
 class _ScanPlan(NamedTuple):
     links: list[Links]  # per scan delta (method3_batch's: 0, +1, ..., +k, -1, ..., -k steps)
     coarse: list[int]  # its coarse-pass indices into them
-    k: int
-    wrist_steps: tuple[int, int]  # the range of q4 in steps, a little wider than its limits
-    signs: tuple[int, int]  # q4 = sign * delta per base branch (planar.wrist_down_sign)
+    by_q4: tuple[list[tuple[Any, ...]], ...]  # per base branch, its links in ascending q4:
+    # (q4, 2 * scan index, link, and the link's lu, lv, length, length_sq) for _closest_one
+    q4s: tuple[list[float], ...]  # per base branch, by_q4's q4
 
 
 @pl.cached_by_identity
 def _scan_plan(f: one.Floats) -> _ScanPlan:
     """method3_batch's scan for the per-call paths, once per arm."""
-    arm = f.arm
-    deltas = _scan_deltas(arm, SCAN_STEP_RAD)
-    k = (len(deltas) - 1) // 2
-    steps = (max(-k, math.ceil((arm.lower[3] - 1e-6) / SCAN_STEP_RAD)),
-             min(k, math.floor((arm.upper[3] + 1e-6) / SCAN_STEP_RAD)))
-    signs = [int(s) for s in pl.wrist_down_sign(arm)]
-    return _ScanPlan([one.wrist_links(f, d) for d in deltas.tolist()],
-                     _coarse_indices(len(deltas)).tolist(), k, steps, (signs[0], signs[1]))
+    deltas = _scan_deltas(f.arm, SCAN_STEP_RAD)
+    links = [one.wrist_links(f, d) for d in deltas.tolist()]
+    by_q4 = tuple(sorted((w.q4, 2 * i, w, w.lu, w.lv, w.length, w.length_sq)
+                         for i, w in ((i, ws[b]) for i, ws in enumerate(links))
+                         if w is not None)
+                  for b in (0, 1))
+    return _ScanPlan(links, _coarse_indices(len(deltas)).tolist(), by_q4,
+                     tuple([entry[0] for entry in row] for row in by_q4))
 
 
-def _by_bound(plan: _ScanPlan, branch: int, fixed: float, q4_prev: float
-              ) -> Iterator[tuple[float, int]]:
-    """(lower bound of the distance to q_prev, scan index) of one branch's scan pairs, bound
-    ascending: outward from the wrist step nearest q_prev's. The bound is the
-    distance in q1, q5 (`fixed`, squared) and q4, which a pair fixes."""
-    lo, hi = plan.wrist_steps
-    right = min(max(round(q4_prev / SCAN_STEP_RAD), lo), hi)
-    left = right - 1
-    while left >= lo or right <= hi:
-        d_left = abs(q4_prev - left * SCAN_STEP_RAD) if left >= lo else math.inf
-        d_right = abs(right * SCAN_STEP_RAD - q4_prev) if right <= hi else math.inf
-        if d_right <= d_left:
-            m, d, right = right, d_right, right + 1
-        else:
-            m, d, left = left, d_left, left - 1
-        step = m * plan.signs[branch]
-        yield math.sqrt(fixed + d * d), (step if step >= 0 else plan.k - step)
+_SLACK = 2 * pl.TIE_TOL  # on the bounds, for their rounding
 
 
 def _closest_one(f: one.Floats, plan: _ScanPlan, br: one.Branches, q_prev: list[float]
                  ) -> list[float] | None:
-    """method3_batch's closest configuration to q_prev for one target: per base branch (the
-    nearer first), the scan's wrist angles in ascending order of a lower bound of their
-    distance, up to the first whose bound passes the best found. None when that takes more
-    than CLOSEST_BUDGET pairs or finds nothing: the batch's one vectorised scan decides."""
+    """method3_batch's closest configuration to q_prev for one target, by branch and bound:
+    per base branch (the nearer first), the wrist links in ascending distance of q4 from
+    q_prev's, up to the first whose distance in q1, q4, q5 alone passes the best found; of
+    those, only the ones one.wrist_bound_sq does not rule out are solved. None when that
+    visits more than CLOSEST_BUDGET links or finds nothing: the batch's one vectorised scan
+    decides."""
     fixed = sorted(((e[0] - q_prev[0]) ** 2 + (e[1] - q_prev[4]) ** 2, b)
                    for b, e in enumerate(br.ends) if e is not None)
     found: list[tuple[float, int, int, list[float]]] = []  # distance, pair, elbow, q
-    best, tried = math.inf, 0
+    limit, budget, p4 = math.inf, CLOSEST_BUDGET, q_prev[3]
     for fx, b in fixed:
-        for bound, index in _by_bound(plan, b, fx, q_prev[3]):
-            if bound > best + pl.TIE_TOL:
+        row, q4s = plan.by_q4[b], plan.q4s[b]
+        du, dv, elbow_distance, r2, a2 = one.reference(f, br, b, q_prev)
+        right, n = bisect.bisect_left(q4s, p4), len(row)
+        left = right - 1
+        while left >= 0 or right < n:
+            if left < 0 or (right < n and q4s[right] - p4 <= p4 - q4s[left]):  # the nearer
+                q4, pair, link, lu, lv, length, length_sq = row[right]
+                right += 1
+            else:
+                q4, pair, link, lu, lv, length, length_sq = row[left]
+                left -= 1
+            rest = limit - fx - (q4 - p4) ** 2
+            if rest < 0.0:
                 break
-            tried += 1
-            if tried > CLOSEST_BUDGET:
+            budget -= 1
+            if budget < 0:
                 return None
-            for e, s in enumerate(one.wrist_roll(f, br, b, plan.links[index][b])):
-                found.append((math.dist(s[0], q_prev), 2 * index + b, e, s[0]))
-                best = min(best, found[-1][0])
+            # one.wrist_bound_sq, inline: this runs for every visited link
+            x = (length - elbow_distance) / a2
+            if x * x > rest:
+                continue
+            x, y = du - lu, dv - lv
+            if x * x + y * y <= rest * (length_sq + r2):
+                limit = _closest_at(f, br, b, link, pair + b, q_prev, rest, limit, found)
     if not found:
         return None
-    return min((pair, e, q) for d, pair, e, q in found if d <= best + pl.TIE_TOL)[2]
+    top = math.sqrt(limit) - _SLACK + pl.TIE_TOL
+    return min((pair, e, q) for d, pair, e, q in found if d <= top)[2]
+
+
+def _closest_at(f: one.Floats, br: one.Branches, b: int, link: one.WristLink, pair: int,
+                q_prev: list[float], rest: float, limit: float,
+                found: list[tuple[float, int, int, list[float]]]) -> float:
+    """Adds to `found` the candidates at one wrist link whose (q2, q3) distance from
+    q_prev's, squared, is within `rest` of the limit (those of one.wrist_roll that may be
+    within TIE_TOL of the best); returns the new limit."""
+    for e, s in enumerate(one.wrist_roll(f, br, b, link, (q_prev[1], q_prev[2], rest))):
+        d = math.dist(s[0], q_prev)
+        found.append((d, pair, e, s[0]))
+        limit = min(limit, (d + _SLACK) ** 2)
+    return limit
 
 
 def _scan_one(f: one.Floats, plan: _ScanPlan, br: one.Branches) -> list[float] | None:
@@ -291,7 +306,7 @@ def _scan_one(f: one.Floats, plan: _ScanPlan, br: one.Branches) -> list[float] |
     links, coarse = plan.links, plan.coarse
     valid = one.wrist_roll_both(f, br, links[0])  # q4 = 0
     if valid:
-        return one.elbow_up(valid)
+        return one.elbow_up(f, valid)
     lo = hi = -1
     for j, i in enumerate(coarse):
         if one.wrist_roll_both(f, br, links[i]):
@@ -301,7 +316,7 @@ def _scan_one(f: one.Floats, plan: _ScanPlan, br: one.Branches) -> list[float] |
         for wrist in links[1:]:
             valid = one.wrist_roll_both(f, br, wrist)
             if valid:
-                return one.elbow_up(valid)
+                return one.elbow_up(f, valid)
         return None
     for stride in (*COARSE_STRIDES[1:], 1):
         prev = lo - 1
@@ -313,4 +328,4 @@ def _scan_one(f: one.Floats, plan: _ScanPlan, br: one.Branches) -> list[float] |
                 lo, hi = prev + 1, i
                 break
             prev, i = i, i + stride
-    return one.elbow_up(valid)
+    return one.elbow_up(f, valid)

@@ -35,8 +35,9 @@ _TWO_PI = 2.0 * math.pi
 _INV_TWO_PI = 0.5 / math.pi
 _MIRROR = (1.0, -1.0)  # radial direction of the planar u axis per base branch
 
-#: A valid candidate: joint variables (within the limits up to LIMIT_TOL) and the height of
-#: its elbow (the elbow-up preference). Plain tuples: thousands are built per second.
+#: A valid candidate: joint variables (within the limits up to LIMIT_TOL) and its shoulder's
+#: DH angle t2, which gives its elbow's height d1 + s1 a2 sin(t2) (the elbow-up preference)
+#: when a choice needs it. Plain tuples: thousands are built per second.
 Solution = tuple[list[float], float]
 #: Per base branch, (q1, q5) where both are within their limits, else None.
 Ends = tuple[tuple[float, float] | None, tuple[float, float] | None]
@@ -63,20 +64,33 @@ class Floats(NamedTuple):
     z_floor: float  # z_min - Z_TOL
     tool: float
     tool_s1: float  # tool * s1, the tool's height per sine of the approach angle
+    s4_half_pi: float  # s4 * pi / 2, the approach axis's angle from x4
     s1_a2: float  # s1 * a2, the elbow's height per sine of the shoulder angle
     a2_sq: float
     a3_sq: float
     two_a2_a3: float
+    elbow: tuple[float, ...]  # what _emit reads, unpacked at once: offset, wrap origin and
+    # validity bound of q2, the same of q3
+    wrist: tuple[float, ...]  # offset, wrap origin and validity bound of q4
+    ends: tuple[float, ...]  # _ends's: offset, wrap origin and validity bound of q1, and the
+    # wrap origin and validity bound of q5
+    links: tuple[float, ...]  # pitch_roll's: a1, a2, a2^2, a3, a3^2, 2 a2 a3, w0, w1
 
 
 @cached_by_identity
 def floats(arm: PlanarArm) -> Floats:
-    lower, upper = arm.lower.tolist(), arm.upper.tolist()
+    off, lower, upper = arm.offsets.tolist(), arm.lower.tolist(), arm.upper.tolist()
+    base, top = [lo - LIMIT_TOL for lo in lower], [up + LIMIT_TOL for up in upper]
+    s1_a2 = arm.s1 * arm.a2
     return Floats(arm, arm.chain, arm.d1, arm.a1, arm.s1, arm.s4, arm.a2, arm.a3,
-                  float(arm.w[0]), float(arm.w[1]), arm.offsets.tolist(), lower, upper,
-                  [lo - LIMIT_TOL for lo in lower], [up + LIMIT_TOL for up in upper],
+                  float(arm.w[0]), float(arm.w[1]), off, lower, upper, base, top,
                   arm.z_min_m - Z_TOL, arm.tool_offset_m, arm.tool_offset_m * arm.s1,
-                  arm.s1 * arm.a2, arm.a2 * arm.a2, arm.a3 * arm.a3, 2.0 * arm.a2 * arm.a3)
+                  arm.s4 * math.pi / 2, s1_a2, arm.a2 * arm.a2, arm.a3 * arm.a3,
+                  2.0 * arm.a2 * arm.a3,
+                  (off[1], base[1], top[1], off[2], base[2], top[2]),
+                  (off[3], base[3], top[3]), (off[0], base[0], top[0], base[4], top[4]),
+                  (arm.a1, arm.a2, arm.a2 * arm.a2, arm.a3, arm.a3 * arm.a3,
+                   2.0 * arm.a2 * arm.a3, float(arm.w[0]), float(arm.w[1])))
 
 
 @cached_by_identity
@@ -100,33 +114,36 @@ def _elbows(r2: float, l1: float, l1_sq: float, l2: float, l2_sq: float, two_l1_
     c = (r2 - l1_sq - l2_sq) / two_l1_l2
     if not abs(c) <= 1.0 + REACH_TOL:
         return None
-    c = min(max(c, -1.0), 1.0)
+    c = 1.0 if c > 1.0 else -1.0 if c < -1.0 else c
     s = math.sqrt(1.0 - c * c)
     return math.atan2(s, c), math.atan2(l2 * s, l1 + l2 * c)
 
 
 def _ends(f: Floats, psi: float, roll_rad: float, roll_symmetry_rad: float | None) -> Ends:
     """Per base branch, q1 (facing the target's azimuth psi, or reversed) and q5."""
-    out: list[tuple[float, float] | None] = []
-    for b in (0, 1):
-        q1 = _wrap(psi + math.pi * b - f.offsets[0], f.base[0])
-        q5 = roll_rad + math.pi * b
-        if roll_symmetry_rad is not None:
-            half = roll_symmetry_rad / 2.0
-            q5 = (q5 + half) % roll_symmetry_rad - half
-        q5 = _wrap(q5, f.base[4])
-        out.append((q1, q5) if q1 <= f.top[0] and q5 <= f.top[4] else None)
-    return out[0], out[1]
+    off1, base1, top1, base5, top5 = f.ends
+    q1a, q1b = _wrap(psi - off1, base1), _wrap(psi + math.pi - off1, base1)
+    q5a, q5b = roll_rad, roll_rad + math.pi
+    if roll_symmetry_rad is not None:
+        half = roll_symmetry_rad / 2.0
+        q5a, q5b = (q5a + half) % roll_symmetry_rad - half, (q5b + half) % roll_symmetry_rad - half
+    q5a, q5b = _wrap(q5a, base5), _wrap(q5b, base5)
+    return ((q1a, q5a) if q1a <= top1 and q5a <= top5 else None,
+            (q1b, q5b) if q1b <= top1 and q5b <= top5 else None)
 
 
-def _emit(f: Floats, ends: tuple[float, float], t2: float, t3: float, q4: float,
-          out: list[Solution]) -> None:
-    """Appends the candidate if its shoulder and elbow are within their limits (q4 is)."""
-    q2 = _wrap(t2 - f.offsets[1], f.base[1])
-    if q2 <= f.top[1]:
-        q3 = _wrap(t3 - f.offsets[2], f.base[2])
-        if q3 <= f.top[2]:
-            out.append(([ends[0], q2, q3, q4, ends[1]], f.d1 + f.s1_a2 * math.sin(t2)))
+def _emit(elbow: tuple[float, ...], ends: tuple[float, float], t2: float, t3: float,
+          q4: float, out: list[Solution]) -> None:
+    """Appends the candidate if its shoulder and elbow are within their limits (q4 is);
+    `elbow` is Floats.elbow."""
+    off2, base2, top2, off3, base3, top3 = elbow
+    y = t2 - off2 - base2  # _wrap, inline: this runs for every candidate
+    q2 = y - _TWO_PI * math.floor(y * _INV_TWO_PI) + base2
+    if q2 <= top2:
+        y = t3 - off3 - base3
+        q3 = y - _TWO_PI * math.floor(y * _INV_TWO_PI) + base3
+        if q3 <= top3:
+            out.append(([ends[0], q2, q3, q4, ends[1]], t2))
 
 
 def pitch_roll(f: Floats, position_m: Sequence[float], pitch_rad: float, roll_rad: float,
@@ -139,35 +156,39 @@ def pitch_roll(f: Floats, position_m: Sequence[float], pitch_rad: float, roll_ra
         return out
     ends = _ends(f, math.atan2(y, x), roll_rad, roll_symmetry_rad)
     rho = math.hypot(x, y)
+    a1, a2, a2_sq, a3, a3_sq, two_a2_a3, w0, w1 = f.links
     v = f.s1 * (z - f.d1)
     dv = f.s1 * sp
+    off4, base4, top4 = f.wrist
     for b in (0, 1):
         end = ends[b]
         if end is None:
             continue
-        phi = math.atan2(dv, cp * _MIRROR[b]) + f.s4 * math.pi / 2  # angle of x4 in the plane
+        phi = math.atan2(dv, cp * _MIRROR[b]) + f.s4_half_pi  # angle of x4 in the plane
         cphi, sphi = math.cos(phi), math.sin(phi)
-        wu = rho * _MIRROR[b] - f.a1 - (cphi * f.w0 - sphi * f.w1)
-        wv = v - (sphi * f.w0 + cphi * f.w1)
-        elbows = _elbows(wu * wu + wv * wv, f.a2, f.a2_sq, f.a3, f.a3_sq, f.two_a2_a3)
+        wu = rho * _MIRROR[b] - a1 - (cphi * w0 - sphi * w1)
+        wv = v - (sphi * w0 + cphi * w1)
+        elbows = _elbows(wu * wu + wv * wv, a2, a2_sq, a3, a3_sq, two_a2_a3)
         if elbows is None:
             continue
         e, g = elbows
         toward = math.atan2(wv, wu)
         for t2, t3 in ((toward - g, e), (toward + g, -e)):
-            q4 = _wrap(phi - t2 - t3 - f.offsets[3], f.base[3])
-            if q4 <= f.top[3]:
-                _emit(f, end, t2, t3, q4, out)
+            q4 = _wrap(phi - t2 - t3 - off4, base4)
+            if q4 <= top4:
+                _emit(f.elbow, end, t2, t3, q4, out)
     return out
 
 
 class Branches(NamedTuple):
     """Method 3's target seen from both base branches: their (q1, q5), the target height,
-    and per branch the squared distance and angle of the target from the shoulder in the
-    arm's plane."""
+    and per branch its coordinates (u, v) in the arm's plane from the shoulder, their
+    squared length and their angle."""
 
     ends: Ends
     z: float
+    u: tuple[float, float]
+    v: float
     r2: tuple[float, float]
     toward: tuple[float, float]
 
@@ -177,7 +198,7 @@ def branches(f: Floats, position_m: Sequence[float], roll_rad: float) -> Branche
     rho = math.hypot(x, y)
     u0, u1 = rho * _MIRROR[0] - f.a1, rho * _MIRROR[1] - f.a1
     v = f.s1 * (z - f.d1)
-    return Branches(_ends(f, math.atan2(y, x), roll_rad, None), z,
+    return Branches(_ends(f, math.atan2(y, x), roll_rad, None), z, (u0, u1), v,
                     (u0 * u0 + v * v, u1 * u1 + v * v), (math.atan2(v, u0), math.atan2(v, u1)))
 
 
@@ -186,6 +207,8 @@ class WristLink(NamedTuple):
 
     t4: float  # the wrist's DH angle
     q4: float  # its joint variable (within its limits)
+    lu: float  # the link in the forearm's frame (u along it)
+    lv: float
     length: float
     length_sq: float
     two_a2_length: float  # planar._two_link's denominator
@@ -204,33 +227,39 @@ def wrist_links(f: Floats, delta_rad: float) -> tuple[WristLink | None, WristLin
         lu = f.a3 + c4 * f.w0 - s4 * f.w1
         lv = s4 * f.w0 + c4 * f.w1
         length = math.hypot(lu, lv)
-        out.append(WristLink(t4, q4, length, length * length, 2.0 * f.a2 * length,
+        out.append(WristLink(t4, q4, lu, lv, length, length * length, 2.0 * f.a2 * length,
                              math.atan2(lv, lu)) if q4 <= f.top[3] else None)
     return out[0], out[1]
 
 
-def wrist_roll(f: Floats, br: Branches, b: int, link: WristLink | None) -> list[Solution]:
+def wrist_roll(f: Floats, br: Branches, b: int, link: WristLink | None,
+               near: tuple[float, float, float] | None = None) -> list[Solution]:
     """planar.candidates_wrist_roll for one target at one wrist angle of method 3 (`link`
     from wrist_links) on base branch b (0 facing, 1 reversed): its valid candidates, in
-    order."""
-    ends = br.ends[b]
+    order. near = (p2, p3, rest): only those with (q2 - p2)^2 + (q3 - p3)^2 <= rest (the
+    ones a closest-configuration search can still use)."""
     out: list[Solution] = []
-    if ends is None or link is None:
+    ends = br.ends[b]
+    if ends is None or link is None or not (f.tool or br.z >= f.z_floor):
         return out
-    elbows = _elbows(br.r2[b], f.a2, f.a2_sq, link.length, link.length_sq, link.two_a2_length)
+    t4, q4, _, _, length, length_sq, two_a2_length, angle = link
+    elbows = _elbows(br.r2[b], f.a2, f.a2_sq, length, length_sq, two_a2_length)
     if elbows is None:
         return out
     e, g = elbows
     toward = br.toward[b]
-    for t2, t3p in ((toward - g, e), (toward + g, -e)):
-        t3 = t3p - link.angle
-        if f.tool:
-            phi_z = t2 + t3 + link.t4 - f.s4 * math.pi / 2  # approach axis in the plane
-            if not br.z + f.tool_s1 * math.sin(phi_z) >= f.z_floor:
-                continue
-        elif not br.z >= f.z_floor:
+    off2, base2, top2, off3, base3, top3 = f.elbow
+    p2, p3, rest = (0.0, 0.0, math.inf) if near is None else near
+    for t2, t3 in ((toward - g, e - angle), (toward + g, -e - angle)):
+        # With a tool, the tip's height depends on the approach axis's angle.
+        if f.tool and not br.z + f.tool_s1 * math.sin(t2 + t3 + t4 - f.s4_half_pi) >= f.z_floor:
             continue
-        _emit(f, ends, t2, t3, link.q4, out)
+        y = t2 - off2 - base2  # _emit, inline: this is method 3's inner loop
+        q2 = y - _TWO_PI * math.floor(y * _INV_TWO_PI) + base2
+        y = t3 - off3 - base3
+        q3 = y - _TWO_PI * math.floor(y * _INV_TWO_PI) + base3
+        if q2 <= top2 and q3 <= top3 and (q2 - p2) ** 2 + (q3 - p3) ** 2 <= rest:
+            out.append(([ends[0], q2, q3, q4, ends[1]], t2))
     return out
 
 
@@ -240,17 +269,51 @@ def wrist_roll_both(f: Floats, br: Branches,
     return wrist_roll(f, br, 0, links[0]) + wrist_roll(f, br, 1, links[1])
 
 
+class Reference(NamedTuple):
+    """A previous configuration's shoulder and elbow, seen from a target on one base branch:
+    what bounds how far they must turn for the arm to reach the target (wrist_bound_sq)."""
+
+    du: float  # the target from the previous elbow, in the previous forearm's frame
+    dv: float
+    elbow_distance: float  # |du, dv|
+    r2: float  # the target's squared distance from the shoulder
+    a2: float
+
+
+def reference(f: Floats, br: Branches, b: int, q_prev_rad: Sequence[float]) -> Reference:
+    t2 = q_prev_rad[1] + f.offsets[1]
+    t23 = t2 + (q_prev_rad[2] + f.offsets[2])
+    du, dv = br.u[b] - f.a2 * math.cos(t2), br.v - f.a2 * math.sin(t2)
+    c, s = math.cos(t23), math.sin(t23)
+    return Reference(c * du + s * dv, c * dv - s * du, math.hypot(du, dv), br.r2[b], f.a2)
+
+
+def wrist_bound_sq(ref: Reference, link: WristLink) -> float:
+    """A lower bound of (q2 - p2)^2 + (q3 - p3)^2 over the candidates with this wrist link
+    (p: ref's configuration). The elbow moves at most a2 per radian of q2, and its distance
+    from the target must become the link's length; and the tip of p's shoulder and elbow
+    with this link moves at most r |dq2| + length |dq3| (r = |target - shoulder|) on its way
+    to the target."""
+    du, dv, elbow_distance, r2, a2 = ref
+    _, _, lu, lv, length, length_sq, _, _ = link
+    radial = (length - elbow_distance) / a2
+    x, y = du - lu, dv - lv
+    tip = (x * x + y * y) / (length_sq + r2)
+    radial *= radial
+    return radial if radial > tip else tip
+
+
 def _best(solutions: Sequence[Solution], scores: list[float]) -> list[float]:
     """planar.select on floats: the lowest score, the first of those within TIE_TOL of it."""
     top = min(scores)
     return next(s[0] for s, v in zip(solutions, scores, strict=True) if v <= top + TIE_TOL)
 
 
-def elbow_up(solutions: Sequence[Solution]) -> list[float]:
+def elbow_up(f: Floats, solutions: Sequence[Solution]) -> list[float]:
     """planar.select's 'elbow_up': the highest elbow."""
     if len(solutions) == 1:
         return solutions[0][0]
-    return _best(solutions, [-s[1] for s in solutions])
+    return _best(solutions, [-(f.d1 + f.s1_a2 * math.sin(s[1])) for s in solutions])
 
 
 def closest(solutions: Sequence[Solution], q_prev_rad: Sequence[float]) -> list[float]:
@@ -278,7 +341,7 @@ def tool_pitch(f: Floats, q_rad: Sequence[float], position_m: Sequence[float]) -
     """planar.tool_pitch_roll's pitch for a configuration whose tip is at `position_m`: the
     approach axis's angle in the arm's plane, seen from the side facing the tip."""
     off = f.offsets
-    phi_z = (q_rad[1] + off[1]) + (q_rad[2] + off[2]) + (q_rad[3] + off[3]) - f.s4 * _HALF_PI
+    phi_z = (q_rad[1] + off[1]) + (q_rad[2] + off[2]) + (q_rad[3] + off[3]) - f.s4_half_pi
     psi = math.atan2(position_m[1], position_m[0])
     facing = math.cos(q_rad[0] + off[0] - psi) >= 0
     return math.atan2(f.s1 * math.sin(phi_z), math.cos(phi_z) * (1.0 if facing else -1.0))
@@ -291,7 +354,7 @@ def jaw_roll(f: Floats, position_m: Sequence[float], pitch_rad: float, yaw_rad: 
     psi = math.atan2(position_m[1], position_m[0])
     cpsi, spsi = math.cos(psi), math.sin(psi)
     cp, sp = math.cos(pitch_rad), math.sin(pitch_rad)
-    phi = math.atan2(f.s1 * sp, cp) + f.s4 * math.pi / 2
+    phi = math.atan2(f.s1 * sp, cp) + f.s4_half_pi
     cphi, sphi = math.cos(phi), math.sin(phi)
     x40, x41, x42 = cphi * cpsi, cphi * spsi, f.s1 * sphi  # R_base_4's x4, z4; y4 = z4 x x4
     z40, z41 = cp * cpsi, cp * spsi
