@@ -222,7 +222,8 @@ class _ScanPlan(NamedTuple):
     links: list[Links]  # per scan delta (method3_batch's: 0, +1, ..., +k, -1, ..., -k steps)
     coarse: list[int]  # its coarse-pass indices into them
     by_q4: tuple[list[tuple[Any, ...]], ...]  # per base branch, its links in ascending q4:
-    # (q4, 2 * scan index, link, and the link's lu, lv, length, length_sq) for _closest_one
+    # (q4, 2 * scan index, link, its lu, lv, length, length^2, 1 / (2 a2 length), and the
+    # cosine and sine of its angle), what _closest_one reads
     q4s: tuple[list[float], ...]  # per base branch, by_q4's q4
 
 
@@ -231,7 +232,8 @@ def _scan_plan(f: one.Floats) -> _ScanPlan:
     """method3_batch's scan for the per-call paths, once per arm."""
     deltas = _scan_deltas(f.arm, SCAN_STEP_RAD)
     links = [one.wrist_links(f, d) for d in deltas.tolist()]
-    by_q4 = tuple(sorted((w.q4, 2 * i, w, w.lu, w.lv, w.length, w.length_sq)
+    by_q4 = tuple(sorted((w.q4, 2 * i, w, w.lu, w.lv, w.length, w.length_sq,
+                          1.0 / w.two_a2_length, math.cos(w.angle), math.sin(w.angle))
                          for i, w in ((i, ws[b]) for i, ws in enumerate(links))
                          if w is not None)
                   for b in (0, 1))
@@ -240,6 +242,7 @@ def _scan_plan(f: one.Floats) -> _ScanPlan:
 
 
 _SLACK = 2 * pl.TIE_TOL  # on the bounds, for their rounding
+_REACHED = 1.0 + 1e-9  # |cos(elbow)| beyond which a link is skipped (wider than REACH_TOL)
 
 
 def _closest_one(f: one.Floats, plan: _ScanPlan, br: one.Branches, q_prev: list[float]
@@ -247,24 +250,24 @@ def _closest_one(f: one.Floats, plan: _ScanPlan, br: one.Branches, q_prev: list[
     """method3_batch's closest configuration to q_prev for one target, by branch and bound:
     per base branch (the nearer first), the wrist links in ascending distance of q4 from
     q_prev's, up to the first whose distance in q1, q4, q5 alone passes the best found; of
-    those, only the ones one.wrist_bound_sq does not rule out are solved. None when that
-    visits more than CLOSEST_BUDGET links or finds nothing: the batch's one vectorised scan
-    decides."""
+    those, only the ones that one.Reference's bounds on q2, q3 leave are solved. None when
+    that visits more than CLOSEST_BUDGET links or finds nothing: the batch's one vectorised
+    scan decides."""
     fixed = sorted(((e[0] - q_prev[0]) ** 2 + (e[1] - q_prev[4]) ** 2, b)
                    for b, e in enumerate(br.ends) if e is not None)
     found: list[tuple[float, int, int, list[float]]] = []  # distance, pair, elbow, q
     limit, budget, p4 = math.inf, CLOSEST_BUDGET, q_prev[3]
     for fx, b in fixed:
         row, q4s = plan.by_q4[b], plan.q4s[b]
-        du, dv, elbow_distance, r2, a2 = one.reference(f, br, b, q_prev)
+        du, dv, elbow_distance, r2, a2, c3, s3, cos_num = one.reference(f, br, b, q_prev)
         right, n = bisect.bisect_left(q4s, p4), len(row)
         left = right - 1
         while left >= 0 or right < n:
             if left < 0 or (right < n and q4s[right] - p4 <= p4 - q4s[left]):  # the nearer
-                q4, pair, link, lu, lv, length, length_sq = row[right]
+                q4, pair, link, lu, lv, length, length_sq, inv_den, cos_a, sin_a = row[right]
                 right += 1
             else:
-                q4, pair, link, lu, lv, length, length_sq = row[left]
+                q4, pair, link, lu, lv, length, length_sq, inv_den, cos_a, sin_a = row[left]
                 left -= 1
             rest = limit - fx - (q4 - p4) ** 2
             if rest < 0.0:
@@ -272,17 +275,23 @@ def _closest_one(f: one.Floats, plan: _ScanPlan, br: one.Branches, q_prev: list[
             budget -= 1
             if budget < 0:
                 return None
-            # one.wrist_bound_sq, inline: this runs for every visited link
-            x = (length - elbow_distance) / a2
-            if x * x > rest:
+            # one.Reference's bounds, inline: this runs for every visited link
+            bound = (length - elbow_distance) / a2
+            bound *= bound
+            if bound > rest:
                 continue
+            c = (cos_num - length_sq) * inv_den
+            if not abs(c) <= _REACHED:
+                continue
+            c = 1.0 if c > 1.0 else -1.0 if c < -1.0 else c
+            c -= c3 * cos_a - s3 * sin_a
             x, y = du - lu, dv - lv
-            if x * x + y * y <= rest * (length_sq + r2):
+            if (bound + c * c <= rest and x * x + y * y <= rest * (length_sq + r2)):
                 limit = _closest_at(f, br, b, link, pair + b, q_prev, rest, limit, found)
     if not found:
         return None
-    top = math.sqrt(limit) - _SLACK + pl.TIE_TOL
-    return min((pair, e, q) for d, pair, e, q in found if d <= top)[2]
+    best = min(d for d, _, _, _ in found)
+    return min((pair, e, q) for d, pair, e, q in found if d <= best + pl.TIE_TOL)[2]
 
 
 def _closest_at(f: one.Floats, br: one.Branches, b: int, link: one.WristLink, pair: int,
@@ -302,30 +311,31 @@ def _scan_one(f: one.Floats, plan: _ScanPlan, br: one.Branches) -> list[float] |
     """method3_batch's search without q_prev for one target, on floats, stopping at the first
     hit of each pass: q4 = 0, the coarse pass, then strides COARSE_STRIDES[1:] and 1 between
     the last coarse miss and the first coarse hit; without a coarse hit, every delta in scan
-    order. None where no delta has a solution (the batch explains why)."""
-    links, coarse = plan.links, plan.coarse
+    order. None where no delta has a solution (the batch explains why). What the passes
+    already know (q4 = 0 misses, `hi` hits) is not solved again."""
+    links = plan.links
     valid = one.wrist_roll_both(f, br, links[0])  # q4 = 0
     if valid:
         return one.elbow_up(f, valid)
-    lo = hi = -1
-    for j, i in enumerate(coarse):
-        if one.wrist_roll_both(f, br, links[i]):
-            hi, lo = i, (coarse[j - 1] + 1 if j > 0 else i)
+    lo, hi = 1, -1
+    for i in plan.coarse[1:]:
+        if one.wrist_hit(f, br, links[i]):
+            hi = i
             break
+        lo = i + 1
     if hi < 0:  # the coarse pass missed: method3_batch's full scan, first hit in scan order
         for wrist in links[1:]:
             valid = one.wrist_roll_both(f, br, wrist)
             if valid:
                 return one.elbow_up(f, valid)
         return None
-    for stride in (*COARSE_STRIDES[1:], 1):
-        prev = lo - 1
+    for stride in COARSE_STRIDES[1:]:
         i = lo + stride - 1
-        while True:
-            i = min(i, hi)
-            valid = one.wrist_roll_both(f, br, links[i])
-            if valid:
-                lo, hi = prev + 1, i
-                break
-            prev, i = i, i + stride
+        while i < hi and not one.wrist_hit(f, br, links[i]):
+            lo, i = i + 1, i + stride
+        hi = min(i, hi)
+    for i in range(lo, hi + 1):
+        valid = one.wrist_roll_both(f, br, links[i])
+        if valid:
+            break
     return one.elbow_up(f, valid)

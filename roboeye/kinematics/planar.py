@@ -362,6 +362,7 @@ def roll_for_jaw_yaw(arm: PlanarArm, positions_m: ArrayLike, pitch_rad: ArrayLik
         B = b[..., 0] * np.sin(d) - b[..., 1] * np.cos(d)
         t = np.arctan2(-A, B) - arm.offsets[4]
         r = np.mod(t + math.pi / 2, math.pi) - math.pi / 2  # the jaw's half-turn symmetry
-        best = r if best is None else np.where(np.abs(r) < np.abs(best), r, best)
+        # Equal magnitudes (to rounding, e.g. a vertical approach): the first turn wins.
+        best = r if best is None else np.where(np.abs(r) < np.abs(best) - TIE_TOL, r, best)
     assert best is not None
     return best

@@ -269,38 +269,42 @@ def wrist_roll_both(f: Floats, br: Branches,
     return wrist_roll(f, br, 0, links[0]) + wrist_roll(f, br, 1, links[1])
 
 
-class Reference(NamedTuple):
-    """A previous configuration's shoulder and elbow, seen from a target on one base branch:
-    what bounds how far they must turn for the arm to reach the target (wrist_bound_sq)."""
+def wrist_hit(f: Floats, br: Branches,
+              links: tuple[WristLink | None, WristLink | None]) -> bool:
+    """Whether wrist_roll_both has a candidate (the reversed base is solved only if needed)."""
+    return bool(wrist_roll(f, br, 0, links[0])) or bool(wrist_roll(f, br, 1, links[1]))
 
-    du: float  # the target from the previous elbow, in the previous forearm's frame
+
+class Reference(NamedTuple):
+    """A previous configuration p seen from a target on one base branch, for lower bounds of
+    (q2 - p2)^2 + (q3 - p3)^2 over the candidates with a given wrist link (method 3's
+    closest-configuration search). With the link fixed, the shoulder S, elbow E and target
+    T form a triangle with sides a2, the link's length and r = |T - S|, so:
+    - the elbow moves at most a2 per radian of q2, and |T - E| must become the link's
+      length: |dq2| >= | length - |T - E_p| | / a2;
+    - the elbow's angle is +-e with cos e fixed by the three sides (planar._two_link), and
+      |dq3| >= |cos(t3_p + link angle) - cos e| (acos is at least 1-Lipschitz);
+    - the tip of p's shoulder and elbow with this link moves at most r |dq2| + length |dq3|
+      on the way to T: |dq2, dq3|^2 >= |T - that tip|^2 / (r^2 + length^2)."""
+
+    du: float  # T - E_p in p's forearm frame
     dv: float
-    elbow_distance: float  # |du, dv|
-    r2: float  # the target's squared distance from the shoulder
+    elbow_distance: float  # |T - E_p|
+    r2: float  # r^2
     a2: float
+    c3: float  # cos, sin of p's elbow DH angle
+    s3: float
+    cos_num: float  # r^2 - a2^2, the elbow cosine's numerator less the link's length^2
 
 
 def reference(f: Floats, br: Branches, b: int, q_prev_rad: Sequence[float]) -> Reference:
     t2 = q_prev_rad[1] + f.offsets[1]
-    t23 = t2 + (q_prev_rad[2] + f.offsets[2])
+    t3 = q_prev_rad[2] + f.offsets[2]
     du, dv = br.u[b] - f.a2 * math.cos(t2), br.v - f.a2 * math.sin(t2)
-    c, s = math.cos(t23), math.sin(t23)
-    return Reference(c * du + s * dv, c * dv - s * du, math.hypot(du, dv), br.r2[b], f.a2)
-
-
-def wrist_bound_sq(ref: Reference, link: WristLink) -> float:
-    """A lower bound of (q2 - p2)^2 + (q3 - p3)^2 over the candidates with this wrist link
-    (p: ref's configuration). The elbow moves at most a2 per radian of q2, and its distance
-    from the target must become the link's length; and the tip of p's shoulder and elbow
-    with this link moves at most r |dq2| + length |dq3| (r = |target - shoulder|) on its way
-    to the target."""
-    du, dv, elbow_distance, r2, a2 = ref
-    _, _, lu, lv, length, length_sq, _, _ = link
-    radial = (length - elbow_distance) / a2
-    x, y = du - lu, dv - lv
-    tip = (x * x + y * y) / (length_sq + r2)
-    radial *= radial
-    return radial if radial > tip else tip
+    c, s = math.cos(t2 + t3), math.sin(t2 + t3)
+    r2 = br.r2[b]
+    return Reference(c * du + s * dv, c * dv - s * du, math.hypot(du, dv), r2, f.a2,
+                     math.cos(t3), math.sin(t3), r2 - f.a2_sq)
 
 
 def _best(solutions: Sequence[Solution], scores: list[float]) -> list[float]:
@@ -365,6 +369,6 @@ def jaw_roll(f: Floats, position_m: Sequence[float], pitch_rad: float, yaw_rad: 
         sd, cd = math.sin(d), math.cos(d)
         t = math.atan2(-(x40 * sd - x41 * cd), y40 * sd - y41 * cd) - f.offsets[4]
         r = (t + _HALF_PI) % math.pi - _HALF_PI  # the jaw's half-turn symmetry
-        if abs(r) < best_abs:
+        if abs(r) < best_abs - TIE_TOL:  # planar.roll_for_jaw_yaw's tie rule
             best, best_abs = r, abs(r)
     return best
