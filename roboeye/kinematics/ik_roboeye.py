@@ -40,7 +40,7 @@ Array = NDArray[np.float64]
 SCAN_STEP_RAD = math.radians(1.0)
 COARSE_STRIDES = (24, 5)  # coarse-to-fine scan strides, in steps, before single steps
 _CHUNK_ELEMENTS = 400_000  # bounds the memory of a full scan
-CLOSEST_BUDGET = 48  # per-call pairs tried before the vectorised full scan is cheaper
+CLOSEST_BUDGET = 48  # wrist links a per-call search visits before the vectorised scan is cheaper
 
 
 def method1(profile: RobotProfile, target: IKTarget, q_prev_rad: Array | None = None

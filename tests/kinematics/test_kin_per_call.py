@@ -191,3 +191,24 @@ def test_method3_per_call_equals_batch_on_many_reachable_targets(name: str) -> N
         _, coarse_hit = _coarse_to_fine(arm, P[rest], roll[rest],
                                         _scan_deltas(arm, SCAN_STEP_RAD))
         assert (~coarse_hit).any()  # the sample covers the full-scan case
+
+
+@pytest.mark.parametrize("name", ROBOTS)
+def test_method3_closest_per_call_equals_batch_on_many_targets(name: str) -> None:
+    """The pruned closest-configuration search (bounds on q2, q3 per wrist link) against the
+    batch's full scan, for previous configurations near the target's own (the pick
+    planner's case) on 1000 reachable targets, with and without a tool offset."""
+    profile = PROFILES[name]
+    rng = np.random.default_rng(11)
+    for offset in (0.0, 0.015):
+        arm = pl.planar_arm(profile, offset)
+        q = rng.uniform(profile.lower_limits_rad, profile.upper_limits_rad, (2000, 5))
+        P = fk(arm.chain, q)[:, :3, 3]
+        keep = P[:, 2] >= profile.z_min_m  # below it, both stop at solve_ik's z check
+        P, q = P[keep][:1000], q[keep][:1000]
+        _, roll = pl.tool_pitch_roll(arm, q)
+        prev = q + rng.normal(0.0, 0.05, q.shape)
+        q_batch, found, _ = method3_batch(arm, P, roll, prev)
+        for i in np.flatnonzero(found):
+            target = IKTarget(P[i], roll_rad=float(roll[i]), tool_offset_m=offset)
+            _agree(_outcome(profile, target, "3", prev[i]), q_batch[i], True, 0)
