@@ -286,25 +286,16 @@ def _closest_one(f: one.Floats, plan: _ScanPlan, br: one.Branches, q_prev: list[
             c = 1.0 if c > 1.0 else -1.0 if c < -1.0 else c
             c -= c3 * cos_a - s3 * sin_a
             x, y = du - lu, dv - lv
-            if (bound + c * c <= rest and x * x + y * y <= rest * (length_sq + r2)):
-                limit = _closest_at(f, br, b, link, pair + b, q_prev, rest, limit, found)
+            if bound + c * c > rest or x * x + y * y > rest * (length_sq + r2):
+                continue
+            for e, s in enumerate(one.wrist_roll(f, br, b, link, (q_prev[1], q_prev[2], rest))):
+                d = math.dist(s[0], q_prev)
+                found.append((d, pair + b, e, s[0]))
+                limit = min(limit, (d + _SLACK) ** 2)
     if not found:
         return None
     best = min(d for d, _, _, _ in found)
     return min((pair, e, q) for d, pair, e, q in found if d <= best + pl.TIE_TOL)[2]
-
-
-def _closest_at(f: one.Floats, br: one.Branches, b: int, link: one.WristLink, pair: int,
-                q_prev: list[float], rest: float, limit: float,
-                found: list[tuple[float, int, int, list[float]]]) -> float:
-    """Adds to `found` the candidates at one wrist link whose (q2, q3) distance from
-    q_prev's, squared, is within `rest` of the limit (those of one.wrist_roll that may be
-    within TIE_TOL of the best); returns the new limit."""
-    for e, s in enumerate(one.wrist_roll(f, br, b, link, (q_prev[1], q_prev[2], rest))):
-        d = math.dist(s[0], q_prev)
-        found.append((d, pair, e, s[0]))
-        limit = min(limit, (d + _SLACK) ** 2)
-    return limit
 
 
 def _scan_one(f: one.Floats, plan: _ScanPlan, br: one.Branches) -> list[float] | None:

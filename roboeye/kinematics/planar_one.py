@@ -67,8 +67,6 @@ class Floats(NamedTuple):
     s4_half_pi: float  # s4 * pi / 2, the approach axis's angle from x4
     s1_a2: float  # s1 * a2, the elbow's height per sine of the shoulder angle
     a2_sq: float
-    a3_sq: float
-    two_a2_a3: float
     elbow: tuple[float, ...]  # what _emit reads, unpacked at once: offset, wrap origin and
     # validity bound of q2, the same of q3
     wrist: tuple[float, ...]  # offset, wrap origin and validity bound of q4
@@ -79,14 +77,14 @@ class Floats(NamedTuple):
 
 @cached_by_identity
 def floats(arm: PlanarArm) -> Floats:
+    """The arm's Floats, built once per PlanarArm."""
     off, lower, upper = arm.offsets.tolist(), arm.lower.tolist(), arm.upper.tolist()
     base, top = [lo - LIMIT_TOL for lo in lower], [up + LIMIT_TOL for up in upper]
     s1_a2 = arm.s1 * arm.a2
     return Floats(arm, arm.chain, arm.d1, arm.a1, arm.s1, arm.s4, arm.a2, arm.a3,
                   float(arm.w[0]), float(arm.w[1]), off, lower, upper, base, top,
                   arm.z_min_m - Z_TOL, arm.tool_offset_m, arm.tool_offset_m * arm.s1,
-                  arm.s4 * math.pi / 2, s1_a2, arm.a2 * arm.a2, arm.a3 * arm.a3,
-                  2.0 * arm.a2 * arm.a3,
+                  arm.s4 * math.pi / 2, s1_a2, arm.a2 * arm.a2,
                   (off[1], base[1], top[1], off[2], base[2], top[2]),
                   (off[3], base[3], top[3]), (off[0], base[0], top[0], base[4], top[4]),
                   (arm.a1, arm.a2, arm.a2 * arm.a2, arm.a3, arm.a3 * arm.a3,
@@ -194,6 +192,7 @@ class Branches(NamedTuple):
 
 
 def branches(f: Floats, position_m: Sequence[float], roll_rad: float) -> Branches:
+    """Method 3's view of one target: what every wrist link's solve shares."""
     x, y, z = position_m
     rho = math.hypot(x, y)
     u0, u1 = rho * _MIRROR[0] - f.a1, rho * _MIRROR[1] - f.a1
@@ -243,10 +242,12 @@ def wrist_roll(f: Floats, br: Branches, b: int, link: WristLink | None,
     if ends is None or link is None or not (f.tool or br.z >= f.z_floor):
         return out
     t4, q4, _, _, length, length_sq, two_a2_length, angle = link
-    elbows = _elbows(br.r2[b], f.a2, f.a2_sq, length, length_sq, two_a2_length)
-    if elbows is None:
+    c = (br.r2[b] - f.a2_sq - length_sq) / two_a2_length  # _elbows, inline: the inner loop
+    if not abs(c) <= 1.0 + REACH_TOL:
         return out
-    e, g = elbows
+    c = 1.0 if c > 1.0 else -1.0 if c < -1.0 else c
+    s = math.sqrt(1.0 - c * c)
+    e, g = math.atan2(s, c), math.atan2(length * s, f.a2 + length * c)
     toward = br.toward[b]
     off2, base2, top2, off3, base3, top3 = f.elbow
     p2, p3, rest = (0.0, 0.0, math.inf) if near is None else near
@@ -298,6 +299,7 @@ class Reference(NamedTuple):
 
 
 def reference(f: Floats, br: Branches, b: int, q_prev_rad: Sequence[float]) -> Reference:
+    """q_prev_rad's Reference for the target `br` on base branch b."""
     t2 = q_prev_rad[1] + f.offsets[1]
     t3 = q_prev_rad[2] + f.offsets[2]
     du, dv = br.u[b] - f.a2 * math.cos(t2), br.v - f.a2 * math.sin(t2)
