@@ -126,4 +126,4 @@ def finish(profile: RobotProfile, target: IKTarget, q_rad: ArrayLike, method: st
     if not error <= POSITION_TOL_M:  # also catches NaN
         raise unreachable(profile, target, method, "out_of_reach",
                           f"best solution misses by {error * 1000:.3f} mm")
-    return IKResult(joints_rad=np.array(q), method=method, position_error_m=error, notes=notes)
+    return IKResult(np.array(q), method, error, notes)

@@ -253,10 +253,11 @@ def _closest_one(f: one.Floats, plan: _ScanPlan, br: one.Branches, q_prev: list[
     those, only the ones that one.Reference's bounds on q2, q3 leave are solved. None when
     that visits more than CLOSEST_BUDGET links or finds nothing: the batch's one vectorised
     scan decides."""
-    fixed = sorted(((e[0] - q_prev[0]) ** 2 + (e[1] - q_prev[4]) ** 2, b)
-                   for b, e in enumerate(br.ends) if e is not None)
+    fixed = [((e[0] - q_prev[0]) ** 2 + (e[1] - q_prev[4]) ** 2, b)
+             for b, e in enumerate(br.ends) if e is not None]
+    fixed.sort()
     found: list[tuple[float, int, int, list[float]]] = []  # distance, pair, elbow, q
-    limit, budget, p4 = math.inf, CLOSEST_BUDGET, q_prev[3]
+    best, limit, budget, p4 = math.inf, math.inf, CLOSEST_BUDGET, q_prev[3]
     for fx, b in fixed:
         row, q4s = plan.by_q4[b], plan.q4s[b]
         du, dv, elbow_distance, r2, a2, c3, s3, cos_num = one.reference(f, br, b, q_prev)
@@ -291,10 +292,10 @@ def _closest_one(f: one.Floats, plan: _ScanPlan, br: one.Branches, q_prev: list[
             for e, s in enumerate(one.wrist_roll(f, br, b, link, (q_prev[1], q_prev[2], rest))):
                 d = math.dist(s[0], q_prev)
                 found.append((d, pair + b, e, s[0]))
-                limit = min(limit, (d + _SLACK) ** 2)
+                if d < best:
+                    best, limit = d, (d + _SLACK) ** 2
     if not found:
         return None
-    best = min(d for d, _, _, _ in found)
     return min((pair, e, q) for d, pair, e, q in found if d <= best + pl.TIE_TOL)[2]
 
 
