@@ -74,7 +74,10 @@ class IKTarget:
     @_cached
     def xyz(self) -> list[float]:
         """The position as three floats (the per-call paths' input; do not modify)."""
-        return np.asarray(self.position_m, dtype=float).reshape(3).tolist()
+        p = self.position_m
+        if type(p) is np.ndarray and p.shape == (3,) and p.dtype == np.float64:
+            return p.tolist()  # the common case, without asarray's and reshape's copies
+        return np.asarray(p, dtype=float).reshape(3).tolist()
 
 
 @dataclass(frozen=True)

@@ -340,6 +340,16 @@ def tool_rotation(arm: PlanarArm, positions_m: ArrayLike, pitch_rad: ArrayLike,
     return R4 @ R45
 
 
+def yaw_turns(symmetry_rad: float) -> int:
+    """How many yaws roll_for_jaw_yaw tries: yaw + m * symmetry for m below this. Turns a
+    half turn apart give the same roll (the jaws' own symmetry), so of a symmetry that
+    divides a full turn an even number of times only the first half is tried."""
+    turns = max(1, min(8, round(2 * math.pi / symmetry_rad)))
+    if turns % 2 == 0 and abs(turns * symmetry_rad - 2 * math.pi) < 1e-9:
+        return turns // 2
+    return turns
+
+
 def roll_for_jaw_yaw(arm: PlanarArm, positions_m: ArrayLike, pitch_rad: ArrayLike,
                      yaw_rad: ArrayLike, symmetry_rad: float) -> Array:
     """The smallest roll that makes the jaw axis (tip frame x), seen from above, parallel to
@@ -354,7 +364,7 @@ def roll_for_jaw_yaw(arm: PlanarArm, positions_m: ArrayLike, pitch_rad: ArrayLik
     # Jaw axis at roll r: cos(t) x4 + sin(t) y4 with t = r + theta_offset_5 (R45's first column).
     a, b = R4[..., :, 0], R4[..., :, 1]
     yaw = np.asarray(yaw_rad, dtype=float)
-    turns = max(1, min(8, round(2 * math.pi / symmetry_rad)))
+    turns = yaw_turns(symmetry_rad)
     best = None
     for m in range(turns):
         d = yaw + m * symmetry_rad

@@ -27,6 +27,7 @@ from roboeye.kinematics.planar import (
     PlanarArm,
     cached_by_identity,
     planar_arm,
+    yaw_turns,
 )
 from roboeye.profiles import RobotProfile
 
@@ -311,8 +312,11 @@ def reference(f: Floats, br: Branches, b: int, q_prev_rad: Sequence[float]) -> R
 
 def _best(solutions: Sequence[Solution], scores: list[float]) -> list[float]:
     """planar.select on floats: the lowest score, the first of those within TIE_TOL of it."""
-    top = min(scores)
-    return next(s[0] for s, v in zip(solutions, scores, strict=True) if v <= top + TIE_TOL)
+    top = min(scores) + TIE_TOL
+    for s, v in zip(solutions, scores, strict=True):
+        if v <= top:
+            return s[0]
+    raise ValueError("no candidate scores")  # unreachable: min(scores) is among them
 
 
 def elbow_up(f: Floats, solutions: Sequence[Solution]) -> list[float]:
@@ -366,7 +370,7 @@ def jaw_roll(f: Floats, position_m: Sequence[float], pitch_rad: float, yaw_rad: 
     z40, z41 = cp * cpsi, cp * spsi
     y40, y41 = z41 * x42 - sp * x41, sp * x40 - z40 * x42
     best, best_abs = math.nan, math.inf
-    for m in range(max(1, min(8, round(2 * math.pi / symmetry_rad)))):
+    for m in range(yaw_turns(symmetry_rad)):
         d = yaw_rad + m * symmetry_rad
         sd, cd = math.sin(d), math.cos(d)
         t = math.atan2(-(x40 * sd - x41 * cd), y40 * sd - y41 * cd) - f.offsets[4]
