@@ -136,11 +136,9 @@ def _emit(elbow: tuple[float, ...], ends: tuple[float, float], t2: float, t3: fl
     """Appends the candidate if its shoulder and elbow are within their limits (q4 is);
     `elbow` is Floats.elbow."""
     off2, base2, top2, off3, base3, top3 = elbow
-    y = t2 - off2 - base2  # _wrap, inline: this runs for every candidate
-    q2 = y - _TWO_PI * math.floor(y * _INV_TWO_PI) + base2
+    q2 = _wrap(t2 - off2, base2)
     if q2 <= top2:
-        y = t3 - off3 - base3
-        q3 = y - _TWO_PI * math.floor(y * _INV_TWO_PI) + base3
+        q3 = _wrap(t3 - off3, base3)
         if q3 <= top3:
             out.append(([ends[0], q2, q3, q4, ends[1]], t2))
 
