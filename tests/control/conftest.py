@@ -18,7 +18,7 @@ from pathlib import Path
 
 import pytest
 
-from roboeye.control.frames import Frame, FrameDecoder, MsgType, encode_frame
+from roboeye.control.frames import Frame, FrameDecoder, MsgType, State, StateEvent, encode_frame
 from roboeye.control.mirror import FirmwareMirror, MirrorConfig
 from roboeye.control.transport import SerialLink, serial_factory
 
@@ -126,18 +126,24 @@ def fresh_backend(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[Ba
 
 def read_boot_banner(path: str, timeout_s: float) -> Frame | None:
     """The BANNER frame queued since boot, read without flushing the port (pyserial's open
-    and TCSAFLUSH would drop it). Blocking: run it in a thread."""
+    and TCSAFLUSH would drop it), once the boot has ended with its STATE START -> NOP: a
+    mirror opening the port before that event would rightly take it for a reset.
+    Blocking: run it in a thread."""
     fd = os.open(path, os.O_RDWR | os.O_NOCTTY)
     try:
         tty.setraw(fd, termios.TCSANOW)
         decoder = FrameDecoder()
+        banner = None
         deadline = time.monotonic() + timeout_s
         while (left := deadline - time.monotonic()) > 0:
             ready, _, _ = select.select([fd], [], [], left)
             if ready:
                 for frame in decoder.feed(os.read(fd, 4096)):
                     if frame.msg_type == MsgType.BANNER:
-                        return frame
+                        banner = frame
+                    elif (frame.msg_type == MsgType.STATE and banner is not None
+                          and StateEvent.decode(frame.payload).previous == State.START):
+                        return banner
     finally:
         os.close(fd)
     return None
