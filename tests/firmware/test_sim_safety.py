@@ -50,7 +50,9 @@ def test_estop_mid_trajectory_stops_within_one_step(tmp_path) -> None:
         assert later.joints == held and later.state == State.ERROR_STATE
         frames = read_pulse_frames(pulses)
         before = [f for f in frames if f.t_us < at_stop.uptime_ms * 1000 - 1000]
-        after = [f for f in frames if f.t_us > at_stop.uptime_ms * 1000]
+        # uptime (millis()) lags the pulses' clock by up to a millisecond: +2 ms is surely
+        # after the stop
+        after = [f for f in frames if f.t_us > (at_stop.uptime_ms + 2) * 1000]
         assert len(after) >= 40
         # Before the stop the servos were on the commanded path ...
         match_path(before[-60:], keypoint_path(HOME, [target]))
