@@ -24,3 +24,7 @@ class UnreachableError(UserError):
     def __init__(self, message: str, reason: str) -> None:
         super().__init__(message)
         self.reason = reason
+
+
+class SourceLost(Exception):
+    """A camera source stopped delivering frames (unplugged, end of a replay, device error)."""
