@@ -53,10 +53,11 @@ class _cached(Generic[V]):
 class IKTarget:
     """A tip target in the robot frame (metres, radians).
 
-    pitch/roll follow roboeye.kinematics.planar's convention; `rotation` (R_base_tip) is a full
-    orientation for the general methods; `tool_offset_m` moves the point that must reach the
-    target back along the approach axis (RoboEye's offset_ef); `block_yaw_rad` asks for the
-    roll that aligns the jaws with an object's yaw (Armlab)."""
+    pitch/roll follow roboeye.kinematics.planar's convention (no roll: free, every base branch
+    tried with a wrist roll within its limits; no pitch: method 3 scans it); `rotation`
+    (R_base_tip) is a full orientation for the general methods; `tool_offset_m` moves the
+    point that must reach the target back along the approach axis (RoboEye's offset_ef);
+    `block_yaw_rad` asks for the roll that aligns the jaws with an object's yaw (Armlab)."""
 
     position_m: Array
     pitch_rad: float | None = None

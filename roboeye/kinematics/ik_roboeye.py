@@ -8,6 +8,8 @@
    forearm) towards the ground, then the other way; at each q4 the rest is closed form; the
    first q4 with a solution wins (elbow highest). Given a previous configuration, the whole
    scan is searched for the configuration closest to it in joint space.
+A target without a roll leaves it free (planar.py's docstring): both base branches are tried
+with a wrist roll within its limits, so a target the arm reaches only over its back is found.
 The batch functions take (N, 3) positions and return (q (N, 5), found (N,), reason (N,)).
 `method2`/`method3` solve one target on floats (planar_one) with the same scan order, and run
 the batch functions only to explain a failure (and for the full closest-configuration scan).
@@ -50,7 +52,8 @@ def method1(profile: RobotProfile, target: IKTarget, q_prev_rad: Array | None = 
 
 
 def method2_batch(arm: pl.PlanarArm, positions_m: ArrayLike, pitch_rad: ArrayLike,
-                  roll_rad: ArrayLike) -> tuple[Array, Array, Array]:
+                  roll_rad: ArrayLike | None) -> tuple[Array, Array, Array]:
+    """Method 2 for N targets; a roll of None is free."""
     cand = pl.candidates_pitch_roll(arm, positions_m, pitch_rad, roll_rad)
     q, found = pl.select(cand, "elbow_up")
     return np.clip(q, arm.lower, arm.upper), found, pl.failure_reason(cand.reason)
@@ -59,11 +62,12 @@ def method2_batch(arm: pl.PlanarArm, positions_m: ArrayLike, pitch_rad: ArrayLik
 def method2(profile: RobotProfile, target: IKTarget) -> IKResult:
     check_z_min(profile, target, "2")
     pitch = -math.pi / 2 if target.pitch_rad is None else float(target.pitch_rad)
-    roll = 0.0 if target.roll_rad is None else float(target.roll_rad)
+    roll = None if target.roll_rad is None else float(target.roll_rad)
     f = one.of_profile(profile, target.tool_offset_m)
     valid = one.pitch_roll(f, target.xyz, pitch, roll)
     if not valid:
-        _, _, reason = method2_batch(f.arm, target.position_m[None], [pitch], [roll])
+        _, _, reason = method2_batch(f.arm, target.position_m[None], [pitch],
+                                     None if roll is None else [roll])
         raise unreachable(profile, target, "2", reason_name(reason[0]),
                           f"at pitch {math.degrees(pitch):.1f} deg")
     return finish(profile, target, one.elbow_up(f, valid), "2", arm=f)
@@ -77,10 +81,11 @@ def _scan_deltas(arm: pl.PlanarArm, step_rad: float) -> Array:
     return steps * step_rad
 
 
-def _at_deltas(arm: pl.PlanarArm, P: Array, roll: Array, deltas: Array) -> pl.Candidates:
-    """Candidates for targets (n,) at per-target deltas (n, M): q (n, M, 4, 5)."""
+def _at_deltas(arm: pl.PlanarArm, P: Array, q5: Array, deltas: Array) -> pl.Candidates:
+    """Candidates for targets (n,) with q5 per branch (n, 2) at per-target deltas (n, M):
+    q (n, M, 4, 5)."""
     q4 = deltas[..., None] * pl.wrist_down_sign(arm)
-    return pl.candidates_wrist_roll(arm, P[:, None, :], q4, roll[:, None])
+    return pl.candidates_wrist(arm, P[:, None, :], q4, q5[:, None, :])
 
 
 def _pick(cand: pl.Candidates, rows: Array, cols: Array) -> pl.Candidates:
@@ -88,7 +93,7 @@ def _pick(cand: pl.Candidates, rows: Array, cols: Array) -> pl.Candidates:
                          reason=cand.reason[rows, cols], elbow_z=cand.elbow_z[rows, cols])
 
 
-def _first_in_order(arm: pl.PlanarArm, P: Array, roll: Array, deltas: Array
+def _first_in_order(arm: pl.PlanarArm, P: Array, q5: Array, deltas: Array
                     ) -> tuple[Array, Array, Array]:
     """Full fine scan (chunked): first delta with a solution, elbow highest."""
     n = len(P)
@@ -97,7 +102,7 @@ def _first_in_order(arm: pl.PlanarArm, P: Array, roll: Array, deltas: Array
     for start in range(0, n, chunk):
         sl = slice(start, min(n, start + chunk))
         m = sl.stop - sl.start
-        cand = _at_deltas(arm, P[sl], roll[sl], np.broadcast_to(deltas, (m, len(deltas))))
+        cand = _at_deltas(arm, P[sl], q5[sl], np.broadcast_to(deltas, (m, len(deltas))))
         any_valid = cand.valid.any(axis=-1)
         first = np.argmax(any_valid, axis=1)
         q, ok = pl.select(_pick(cand, np.arange(m), first), "elbow_up")
@@ -106,7 +111,7 @@ def _first_in_order(arm: pl.PlanarArm, P: Array, roll: Array, deltas: Array
     return q_out, found, reason
 
 
-def _closest(arm: pl.PlanarArm, P: Array, roll: Array, deltas: Array, q_prev: Array
+def _closest(arm: pl.PlanarArm, P: Array, q5: Array, deltas: Array, q_prev: Array
              ) -> tuple[Array, Array, Array]:
     n = len(P)
     q_out, found, reason = np.zeros((n, 5)), np.zeros(n, bool), np.zeros(n, int)
@@ -114,7 +119,7 @@ def _closest(arm: pl.PlanarArm, P: Array, roll: Array, deltas: Array, q_prev: Ar
     for start in range(0, n, chunk):
         sl = slice(start, min(n, start + chunk))
         m = sl.stop - sl.start
-        cand = _at_deltas(arm, P[sl], roll[sl], np.broadcast_to(deltas, (m, len(deltas))))
+        cand = _at_deltas(arm, P[sl], q5[sl], np.broadcast_to(deltas, (m, len(deltas))))
         flat = pl.Candidates(q=cand.q.reshape(m, -1, 5), valid=cand.valid.reshape(m, -1),
                              reason=cand.reason.reshape(m, -1),
                              elbow_z=cand.elbow_z.reshape(m, -1))
@@ -123,13 +128,13 @@ def _closest(arm: pl.PlanarArm, P: Array, roll: Array, deltas: Array, q_prev: Ar
     return q_out, found, reason
 
 
-def _refine(arm: pl.PlanarArm, P: Array, roll: Array, deltas: Array, lo: Array, hi: Array,
+def _refine(arm: pl.PlanarArm, P: Array, q5: Array, deltas: Array, lo: Array, hi: Array,
             stride: int) -> tuple[Array, Array, pl.Candidates, Array]:
     """Scan-order indices lo..hi (hi known to have a solution) every `stride` steps, ending on
     hi: the first with a solution narrows the interval to at most `stride` indices."""
     width = int(np.max((hi - lo) // stride + 1))
     idx = np.minimum(lo[:, None] + stride * (np.arange(width) + 1) - 1, hi[:, None])
-    cand = _at_deltas(arm, P, roll, deltas[idx])
+    cand = _at_deltas(arm, P, q5, deltas[idx])
     first = np.argmax(cand.valid.any(axis=-1), axis=1)
     rows = np.arange(len(P))
     new_hi = idx[rows, first]
@@ -146,21 +151,21 @@ def _coarse_indices(n_deltas: int) -> Array:
         np.arange(0, k + 1, s0), [k], np.arange(k + s0, 2 * k + 1, s0), [2 * k]]))
 
 
-def _coarse_to_fine(arm: pl.PlanarArm, P: Array, roll: Array, deltas: Array
+def _coarse_to_fine(arm: pl.PlanarArm, P: Array, q5: Array, deltas: Array
                     ) -> tuple[Array, Array]:
     """First delta in scan order with a solution, found by strides of COARSE_STRIDES then
     single steps (exact unless a solution band is narrower than a coarse stride, in which case
     a later one may be taken; targets the coarse scan misses entirely are not found)."""
     n = len(P)
     coarse_idx = _coarse_indices(len(deltas))
-    cand = _at_deltas(arm, P, roll, np.broadcast_to(deltas[coarse_idx], (n, len(coarse_idx))))
+    cand = _at_deltas(arm, P, q5, np.broadcast_to(deltas[coarse_idx], (n, len(coarse_idx))))
     any_valid = cand.valid.any(axis=-1)
     hit = any_valid.any(axis=1)
     j = np.argmax(any_valid, axis=1)
     hi = coarse_idx[j]
     lo = np.where(j > 0, coarse_idx[np.maximum(j - 1, 0)] + 1, hi)
     for stride in (*COARSE_STRIDES[1:], 1):
-        lo, hi, cand, first = _refine(arm, P, roll, deltas, lo, hi, stride)
+        lo, hi, cand, first = _refine(arm, P, q5, deltas, lo, hi, stride)
     q, found = pl.select(_pick(cand, np.arange(n), first), "elbow_up")
     return q, found & hit
 
@@ -168,51 +173,58 @@ def _coarse_to_fine(arm: pl.PlanarArm, P: Array, roll: Array, deltas: Array
 def method3_batch(
     arm: pl.PlanarArm,
     positions_m: ArrayLike,
-    roll_rad: ArrayLike,
+    roll_rad: ArrayLike | None,
     q_prev_rad: ArrayLike | None = None,
     step_rad: float = SCAN_STEP_RAD,
 ) -> tuple[Array, Array, Array]:
-    """Method 3 for N targets. Without q_prev: q4 = 0 first, then a coarse-to-fine search for
-    the first wrist angle in scan order; targets it misses get the full single-step scan.
-    With q_prev: the full scan, closest configuration."""
+    """Method 3 for N targets (a roll of None is free). Without q_prev: q4 = 0 first, then a
+    coarse-to-fine search for the first wrist angle in scan order; targets it misses get the
+    full single-step scan. With q_prev: the full scan, closest configuration."""
     P = np.atleast_2d(np.asarray(positions_m, dtype=float))
     n = len(P)
-    roll = np.broadcast_to(np.asarray(roll_rad, dtype=float), (n,)).copy()
     deltas = _scan_deltas(arm, step_rad)
-    if q_prev_rad is not None:
-        q_prev = np.broadcast_to(np.asarray(q_prev_rad, dtype=float), (n, 5))
-        q, found, reason = _closest(arm, P, roll, deltas, q_prev)
+    q_prev = (None if q_prev_rad is None
+              else np.broadcast_to(np.asarray(q_prev_rad, dtype=float), (n, 5)))
+    roll = None if roll_rad is None else np.broadcast_to(np.asarray(roll_rad, dtype=float), (n,))
+    q5 = np.broadcast_to(pl.branch_q5(arm, roll, None if q_prev is None else q_prev[:, 4]),
+                         (n, 2))
+    if q_prev is not None:
+        q, found, reason = _closest(arm, P, q5, deltas, q_prev)
         return np.clip(q, arm.lower, arm.upper), found, reason
-    at_zero = _at_deltas(arm, P, roll, np.zeros((n, 1)))
+    at_zero = _at_deltas(arm, P, q5, np.zeros((n, 1)))
     q, found = pl.select(_pick(at_zero, np.arange(n), np.zeros(n, int)), "elbow_up")
     rest = np.flatnonzero(~found)
     if len(rest):
-        q[rest], found[rest] = _coarse_to_fine(arm, P[rest], roll[rest], deltas)
+        q[rest], found[rest] = _coarse_to_fine(arm, P[rest], q5[rest], deltas)
     reason = np.zeros(n, int)
     miss = np.flatnonzero(~found)
     if len(miss):
-        q[miss], found[miss], reason[miss] = _first_in_order(arm, P[miss], roll[miss], deltas)
+        q[miss], found[miss], reason[miss] = _first_in_order(arm, P[miss], q5[miss], deltas)
     return np.clip(q, arm.lower, arm.upper), found, reason
 
 
 def method3(profile: RobotProfile, target: IKTarget, q_prev_rad: Array | None = None
             ) -> IKResult:
     check_z_min(profile, target, "3")
-    roll = 0.0 if target.roll_rad is None else float(target.roll_rad)
+    roll = None if target.roll_rad is None else float(target.roll_rad)
     f = one.of_profile(profile, target.tool_offset_m)
     xyz = target.xyz
-    br = one.branches(f, xyz, roll)
+    prev = None if q_prev_rad is None else q_prev_rad.tolist()
+    br = one.branches(f, xyz, roll, None if roll is not None else one.free_q5(f, prev))
     plan = _scan_plan(f)
-    q = (_scan_one(f, plan, br) if q_prev_rad is None
-         else _closest_one(f, plan, br, q_prev_rad.tolist()))
+    q = _scan_one(f, plan, br) if prev is None else _closest_one(f, plan, br, prev)
     if q is None:
-        qs, found, reason = method3_batch(f.arm, target.position_m[None], [roll], q_prev_rad)
+        qs, found, reason = method3_batch(f.arm, target.position_m[None],
+                                          None if roll is None else [roll], q_prev_rad)
         if not found[0]:
             raise unreachable(profile, target, "3", reason_name(reason[0]),
                               "at every wrist angle")
         q = qs[0].tolist()
     pitch = round(math.degrees(one.tool_pitch(f, q, xyz)), 1) + 0.0  # + 0.0: no "-0.0"
-    return finish(profile, target, q, "3", (f"pitch {pitch:.1f} deg",), f)
+    notes = (f"pitch {pitch:.1f} deg",)
+    if roll is None:
+        notes += (f"roll free, wrist roll at {round(math.degrees(q[4]), 1) + 0.0:.1f} deg",)
+    return finish(profile, target, q, "3", notes, f)
 
 
 Links = tuple[one.WristLink | None, one.WristLink | None]

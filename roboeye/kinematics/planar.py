@@ -12,6 +12,10 @@ Tool orientation convention (world referenced, independent of the chosen branch)
 - roll: the wrist-roll joint variable q5 of the configuration whose base faces the target; a
   configuration reaching over its back (base turned by 180 deg) uses q5 = roll + 180 deg, which
   gives the same tool rotation.
+- free roll (roll None, a target that asks for none): the roll does not constrain the solve,
+  so every base branch is tried with a wrist roll within its limits: `PlanarArm.free_q5`
+  (the jaws at roll 0 up to their half-turn symmetry, of the smallest magnitude: 0 on every
+  shipped profile), or the previous configuration's q5 for a closest-configuration search.
 
 Every solver here works on batches: positions (N, 3) and per-target angles (N,), and returns
 candidates with validity masks. Candidate axis order: (base facing, base reversed) x (elbow A,
@@ -64,6 +68,7 @@ class PlanarArm:
     upper: Array
     z_min_m: float
     tool_offset_m: float
+    free_q5: float  # the wrist roll of a free-roll solve (module docstring)
 
 
 def _close(value: float, target: float) -> bool:
@@ -126,7 +131,30 @@ def planar_arm(profile: RobotProfile, tool_offset_m: float = 0.0) -> PlanarArm:
         upper=profile.upper_limits_rad,
         z_min_m=profile.z_min_m,
         tool_offset_m=tool_offset_m,
+        free_q5=_free_q5(*j[4].limits_rad),
     )
+
+
+def _free_q5(lo: float, hi: float) -> float:
+    """The wrist roll of a free-roll solve: of the multiples of a half turn (roll 0's jaws,
+    which look the same after a half turn) within [lo, hi], the smallest; else the limit
+    nearer to one."""
+    options = [k * math.pi for k in range(-2, 3) if lo - LIMIT_TOL <= k * math.pi <= hi + LIMIT_TOL]
+    if options:
+        return min(max(min(options, key=abs), lo), hi)
+    return min((lo, hi), key=lambda x: abs(math.remainder(x, math.pi)))
+
+
+def branch_q5(arm: PlanarArm, roll_rad: ArrayLike | None,
+              free_q5_rad: ArrayLike | None = None) -> Array:
+    """q5 per base branch, shape (..., 2): roll and roll + 180 deg; for a free roll (None)
+    the same on both, `free_q5_rad` (a previous configuration's, moved into the limits) or
+    arm.free_q5."""
+    if roll_rad is not None:
+        return np.asarray(roll_rad, dtype=float)[..., None] + math.pi * np.array([0.0, 1.0])
+    q5 = (np.float64(arm.free_q5) if free_q5_rad is None
+          else np.clip(np.asarray(free_q5_rad, dtype=float), arm.lower[4], arm.upper[4]))
+    return np.stack([q5, q5], axis=-1)
 
 
 def is_planar(profile: RobotProfile) -> bool:
@@ -179,17 +207,16 @@ def _wrap(x: Array, lo: float) -> Array:
 
 
 def _assemble(
-    arm: PlanarArm, theta1: Array, t2: Array, t3: Array, t4: Array, roll: Array,
+    arm: PlanarArm, theta1: Array, t2: Array, t3: Array, t4: Array, q5: Array,
     reach: Array, tip_z: Array, roll_symmetry_rad: float | None = None,
 ) -> Candidates:
     """Joint vectors from DH angles (branch axis 2, elbow axis 2) with validity and reasons.
-    `theta1` and `reach` have the branch axis last; `roll` has neither; `tip_z` (the full
+    `theta1`, `q5` (branch_q5) and `reach` have the branch axis last; `tip_z` (the full
     tool's tip height) broadcasts to the (..., 2, 2) candidate shape. With a roll symmetry
     (a symmetric object), q5 is the equivalent roll of smallest magnitude."""
     lo, up, off = arm.lower, arm.upper, arm.offsets
     shape = np.broadcast_shapes(t2.shape, t4.shape)
     q1 = _wrap(theta1 - off[0], lo[0])
-    q5 = np.asarray(roll)[..., None] + math.pi * np.array([0.0, 1.0])
     if roll_symmetry_rad is not None:
         half = roll_symmetry_rad / 2.0
         q5 = np.mod(q5 + half, roll_symmetry_rad) - half
@@ -219,11 +246,12 @@ def _assemble(
 
 
 def candidates_pitch_roll(
-    arm: PlanarArm, positions_m: ArrayLike, pitch_rad: ArrayLike, roll_rad: ArrayLike,
-    roll_symmetry_rad: float | None = None,
+    arm: PlanarArm, positions_m: ArrayLike, pitch_rad: ArrayLike, roll_rad: ArrayLike | None,
+    roll_symmetry_rad: float | None = None, free_q5_rad: ArrayLike | None = None,
 ) -> Candidates:
     """Every base/elbow solution for tip positions with a given pitch and roll: q (..., 4, 5).
-    `roll_symmetry_rad`: the roll only matters modulo this (a symmetric object's yaw)."""
+    `roll_symmetry_rad`: the roll only matters modulo this (a symmetric object's yaw); a roll
+    of None is free (branch_q5)."""
     P = np.asarray(positions_m, dtype=float)
     pitch = np.asarray(pitch_rad, dtype=float)
     theta1, u, v, z = _base(arm, P)
@@ -236,15 +264,16 @@ def candidates_pitch_roll(
     t2, t3, reach = _two_link(wu, wv, arm.a2, arm.a3)
     t4 = phi[..., None] - t2 - t3
     tip_z = z + arm.tool_offset_m * np.sin(pitch)
-    return _assemble(arm, theta1, t2, t3, t4, np.asarray(roll_rad, dtype=float), reach,
+    return _assemble(arm, theta1, t2, t3, t4, branch_q5(arm, roll_rad, free_q5_rad), reach,
                      tip_z[..., None, None], roll_symmetry_rad)
 
 
-def candidates_wrist_roll(
-    arm: PlanarArm, positions_m: ArrayLike, wrist_rad: ArrayLike, roll_rad: ArrayLike
+def candidates_wrist(
+    arm: PlanarArm, positions_m: ArrayLike, wrist_rad: ArrayLike, q5_rad: ArrayLike
 ) -> Candidates:
     """Every base/elbow solution with the wrist-pitch joint variable fixed per base branch:
-    `wrist_rad` has shape (..., 2) (one q4 per branch). Used by RoboEye's method 3."""
+    `wrist_rad` and `q5_rad` (branch_q5) have shape (..., 2), one per branch. Used by
+    RoboEye's method 3."""
     P = np.asarray(positions_m, dtype=float)
     theta1, u, v, z = _base(arm, P)
     t4 = np.asarray(wrist_rad, dtype=float) + arm.offsets[3]
@@ -261,7 +290,7 @@ def candidates_wrist_roll(
         tip_z = z[..., None, None] + arm.tool_offset_m * arm.s1 * np.sin(phi_z)
     else:
         tip_z = z[..., None, None]
-    return _assemble(arm, theta1, t2, t3, t4e, np.asarray(roll_rad, dtype=float), reach, tip_z)
+    return _assemble(arm, theta1, t2, t3, t4e, np.asarray(q5_rad, dtype=float), reach, tip_z)
 
 
 def wrist_down_sign(arm: PlanarArm) -> Array:

@@ -74,6 +74,7 @@ class Floats(NamedTuple):
     ends: tuple[float, ...]  # _ends's: offset, wrap origin and validity bound of q1, and the
     # wrap origin and validity bound of q5
     links: tuple[float, ...]  # pitch_roll's: a1, a2, a2^2, a3, a3^2, 2 a2 a3, w0, w1
+    free_q5: float  # PlanarArm.free_q5
 
 
 @cached_by_identity
@@ -89,7 +90,7 @@ def floats(arm: PlanarArm) -> Floats:
                   (off[1], base[1], top[1], off[2], base[2], top[2]),
                   (off[3], base[3], top[3]), (off[0], base[0], top[0], base[4], top[4]),
                   (arm.a1, arm.a2, arm.a2 * arm.a2, arm.a3, arm.a3 * arm.a3,
-                   2.0 * arm.a2 * arm.a3, float(arm.w[0]), float(arm.w[1])))
+                   2.0 * arm.a2 * arm.a3, float(arm.w[0]), float(arm.w[1])), arm.free_q5)
 
 
 @cached_by_identity
@@ -118,11 +119,24 @@ def _elbows(r2: float, l1: float, l1_sq: float, l2: float, l2_sq: float, two_l1_
     return math.atan2(s, c), math.atan2(l2 * s, l1 + l2 * c)
 
 
-def _ends(f: Floats, psi: float, roll_rad: float, roll_symmetry_rad: float | None) -> Ends:
-    """Per base branch, q1 (facing the target's azimuth psi, or reversed) and q5."""
+def free_q5(f: Floats, q_prev_rad: Sequence[float] | None) -> float:
+    """planar.branch_q5's q5 of a free roll: the previous configuration's, moved into the
+    limits, or the arm's."""
+    if q_prev_rad is None:
+        return f.free_q5
+    return min(max(q_prev_rad[4], f.lower[4]), f.upper[4])
+
+
+def _ends(f: Floats, psi: float, roll_rad: float | None, roll_symmetry_rad: float | None,
+          free_q5_rad: float | None = None) -> Ends:
+    """Per base branch, q1 (facing the target's azimuth psi, or reversed) and q5 (planar.
+    branch_q5: a roll of None is free, q5 = free_q5_rad or the arm's on both)."""
     off1, base1, top1, base5, top5 = f.ends
     q1a, q1b = _wrap(psi - off1, base1), _wrap(psi + math.pi - off1, base1)
-    q5a, q5b = roll_rad, roll_rad + math.pi
+    if roll_rad is None:
+        q5a = q5b = f.free_q5 if free_q5_rad is None else free_q5_rad
+    else:
+        q5a, q5b = roll_rad, roll_rad + math.pi
     if roll_symmetry_rad is not None:
         half = roll_symmetry_rad / 2.0
         q5a, q5b = (q5a + half) % roll_symmetry_rad - half, (q5b + half) % roll_symmetry_rad - half
@@ -143,15 +157,17 @@ def _emit(elbow: tuple[float, ...], ends: tuple[float, float], t2: float, t3: fl
             out.append(([ends[0], q2, q3, q4, ends[1]], t2))
 
 
-def pitch_roll(f: Floats, position_m: Sequence[float], pitch_rad: float, roll_rad: float,
-               roll_symmetry_rad: float | None = None) -> list[Solution]:
-    """planar.candidates_pitch_roll for one target: its valid candidates, in order."""
+def pitch_roll(f: Floats, position_m: Sequence[float], pitch_rad: float,
+               roll_rad: float | None, roll_symmetry_rad: float | None = None,
+               free_q5_rad: float | None = None) -> list[Solution]:
+    """planar.candidates_pitch_roll for one target: its valid candidates, in order (a roll of
+    None is free, see _ends)."""
     x, y, z = position_m
     cp, sp = math.cos(pitch_rad), math.sin(pitch_rad)
     out: list[Solution] = []
     if not z + f.tool * sp >= f.z_floor:
         return out
-    ends = _ends(f, math.atan2(y, x), roll_rad, roll_symmetry_rad)
+    ends = _ends(f, math.atan2(y, x), roll_rad, roll_symmetry_rad, free_q5_rad)
     rho = math.hypot(x, y)
     a1, a2, a2_sq, a3, a3_sq, two_a2_a3, w0, w1 = f.links
     v = f.s1 * (z - f.d1)
@@ -190,13 +206,15 @@ class Branches(NamedTuple):
     toward: tuple[float, float]
 
 
-def branches(f: Floats, position_m: Sequence[float], roll_rad: float) -> Branches:
-    """Method 3's view of one target: what every wrist link's solve shares."""
+def branches(f: Floats, position_m: Sequence[float], roll_rad: float | None,
+             free_q5_rad: float | None = None) -> Branches:
+    """Method 3's view of one target: what every wrist link's solve shares (a roll of None
+    is free, see _ends)."""
     x, y, z = position_m
     rho = math.hypot(x, y)
     u0, u1 = rho * _MIRROR[0] - f.a1, rho * _MIRROR[1] - f.a1
     v = f.s1 * (z - f.d1)
-    return Branches(_ends(f, math.atan2(y, x), roll_rad, None), z, (u0, u1), v,
+    return Branches(_ends(f, math.atan2(y, x), roll_rad, None, free_q5_rad), z, (u0, u1), v,
                     (u0 * u0 + v * v, u1 * u1 + v * v), (math.atan2(v, u0), math.atan2(v, u1)))
 
 

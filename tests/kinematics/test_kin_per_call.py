@@ -188,7 +188,7 @@ def test_method3_per_call_equals_batch_on_many_reachable_targets(name: str) -> N
     assert np.max(np.abs(got - q_batch)) <= 1e-9
     if name == "visarm":
         rest = np.flatnonzero(np.abs(q_batch[:, 3]) > 1e-12)
-        _, coarse_hit = _coarse_to_fine(arm, P[rest], roll[rest],
+        _, coarse_hit = _coarse_to_fine(arm, P[rest], pl.branch_q5(arm, roll[rest]),
                                         _scan_deltas(arm, SCAN_STEP_RAD))
         assert (~coarse_hit).any()  # the sample covers the full-scan case
 
