@@ -33,6 +33,7 @@ ROBOTS = ["braccio", "visarm", "rx200"]
 PROFILES = {name: load_robot_profile(name) for name in ROBOTS}
 SETTINGS = settings(max_examples=60, deadline=None)
 ANGLE = st.floats(-math.pi, math.pi)
+ROLL = st.one_of(st.none(), ANGLE)  # None: a free roll, every base branch
 
 
 def _config(data: st.DataObject, profile: RobotProfile) -> np.ndarray:
@@ -68,6 +69,10 @@ def _agree(got: IKResult | str, q: np.ndarray, found: bool, reason: int) -> None
         assert np.max(np.abs(got.joints_rad - q)) <= 1e-9
 
 
+def _batch_roll(roll: float | None) -> list[float] | None:
+    return None if roll is None else [roll]
+
+
 def _draw(data: st.DataObject) -> tuple[RobotProfile, float, np.ndarray]:
     profile = PROFILES[data.draw(st.sampled_from(ROBOTS))]
     offset = data.draw(st.sampled_from([0.0, 0.015]))
@@ -75,24 +80,25 @@ def _draw(data: st.DataObject) -> tuple[RobotProfile, float, np.ndarray]:
 
 
 @SETTINGS
-@given(data=st.data(), pitch=ANGLE, roll=ANGLE)
-def test_method2_per_call_equals_batch(data: st.DataObject, pitch: float, roll: float) -> None:
+@given(data=st.data(), pitch=ANGLE, roll=ROLL)
+def test_method2_per_call_equals_batch(data: st.DataObject, pitch: float,
+                                       roll: float | None) -> None:
     profile, offset, P = _draw(data)
     arm = pl.planar_arm(profile, offset)
-    q, found, reason = method2_batch(arm, P[None], [pitch], [roll])
+    q, found, reason = method2_batch(arm, P[None], [pitch], _batch_roll(roll))
     got = _outcome(profile, IKTarget(P, pitch_rad=pitch, roll_rad=roll, tool_offset_m=offset),
                    "2")
     _agree(got, q[0], found[0], reason[0])
 
 
 @SETTINGS
-@given(data=st.data(), pitch=ANGLE, roll=ANGLE, with_prev=st.booleans())
-def test_visarm_per_call_equals_batch(data: st.DataObject, pitch: float, roll: float,
+@given(data=st.data(), pitch=ANGLE, roll=ROLL, with_prev=st.booleans())
+def test_visarm_per_call_equals_batch(data: st.DataObject, pitch: float, roll: float | None,
                                       with_prev: bool) -> None:
     profile, offset, P = _draw(data)
     arm = pl.planar_arm(profile, offset)
     prev = _config(data, profile) if with_prev else None
-    q, found, reason = visarm_batch(arm, P[None], [pitch], [roll],
+    q, found, reason = visarm_batch(arm, P[None], [pitch], _batch_roll(roll),
                                     None if prev is None else prev[None])
     target = IKTarget(P, pitch_rad=pitch, roll_rad=roll, tool_offset_m=offset)
     _agree(_outcome(profile, target, "visarm", prev), q[0], found[0], reason[0])
@@ -112,24 +118,27 @@ def test_armlab_per_call_equals_batch(data: st.DataObject, pitch: float, yaw: fl
 
 
 @settings(max_examples=40, deadline=None)
-@given(data=st.data(), roll=ANGLE)
-def test_method3_per_call_equals_batch(data: st.DataObject, roll: float) -> None:
+@given(data=st.data(), roll=ROLL)
+def test_method3_per_call_equals_batch(data: st.DataObject, roll: float | None) -> None:
     profile, offset, P = _draw(data)
     arm = pl.planar_arm(profile, offset)
-    q, found, reason = method3_batch(arm, P[None], [roll])
+    q, found, reason = method3_batch(arm, P[None], _batch_roll(roll))
     got = _outcome(profile, IKTarget(P, roll_rad=roll, tool_offset_m=offset), "3")
     _agree(got, q[0], found[0], reason[0])
+    if isinstance(got, IKResult) and roll is None:
+        assert got.joints_rad[4] == arm.free_q5
+        assert got.notes[1] == f"roll free, wrist roll at {math.degrees(arm.free_q5):.1f} deg"
     if isinstance(got, IKResult) and math.hypot(P[0], P[1]) > 1e-6:  # pitch defined
         pitch, _ = pl.tool_pitch_roll(arm, got.joints_rad)
-        (note,) = got.notes
+        note = got.notes[0]
         value = note.removeprefix("pitch ").removesuffix(" deg")
         assert note == f"pitch {value} deg" and value != "-0.0"
         assert abs(float(value) - math.degrees(float(pitch))) <= 0.05 + 1e-9  # to rounding
 
 
 @settings(max_examples=40, deadline=None)
-@given(data=st.data(), roll=ANGLE, near=st.booleans())
-def test_method3_closest_per_call_equals_batch(data: st.DataObject, roll: float,
+@given(data=st.data(), roll=ROLL, near=st.booleans())
+def test_method3_closest_per_call_equals_batch(data: st.DataObject, roll: float | None,
                                                near: bool) -> None:
     """With a previous configuration: near the target's own (a planner's next keypoint, the
     pruned per-call search) or anywhere (mostly the vectorised scan)."""
@@ -142,7 +151,7 @@ def test_method3_closest_per_call_equals_batch(data: st.DataObject, roll: float,
         P = _position(data, profile, offset)
     noise = np.array([data.draw(st.floats(-0.2, 0.2)) for _ in range(5)])
     prev = q0 + noise if near else _config(data, profile)
-    q, found, reason = method3_batch(arm, P[None], [roll], prev[None])
+    q, found, reason = method3_batch(arm, P[None], _batch_roll(roll), prev[None])
     got = _outcome(profile, IKTarget(P, roll_rad=roll, tool_offset_m=offset), "3", prev)
     _agree(got, q[0], found[0], reason[0])
 
@@ -169,10 +178,13 @@ def test_float_helpers_equal_their_numpy_versions(name: str, data: st.DataObject
     assert got_roll == pytest.approx(expected, abs=1e-9)
 
 
+@pytest.mark.parametrize("free", [False, True])
 @pytest.mark.parametrize("name", ROBOTS)
-def test_method3_per_call_equals_batch_on_many_reachable_targets(name: str) -> None:
-    """3000 reachable targets: besides q4 = 0 and the coarse-to-fine search, these include
-    wrist bands narrower than a coarse stride (on the Visarm, ~1 %), found by the full scan."""
+def test_method3_per_call_equals_batch_on_many_reachable_targets(name: str, free: bool
+                                                                 ) -> None:
+    """3000 reachable targets, at their own roll or with the roll free: besides q4 = 0 and
+    the coarse-to-fine search, these include wrist bands narrower than a coarse stride (on
+    the Visarm, ~1 % at their roll), found by the full scan."""
     profile = PROFILES[name]
     arm = pl.planar_arm(profile)
     rng = np.random.default_rng(7)
@@ -181,23 +193,26 @@ def test_method3_per_call_equals_batch_on_many_reachable_targets(name: str) -> N
     keep = (P[:, 2] >= profile.z_min_m) & (np.hypot(P[:, 0], P[:, 1]) > 0.01)
     P, q = P[keep][:3000], q[keep][:3000]
     _, roll = pl.tool_pitch_roll(arm, q)
-    q_batch, found, _ = method3_batch(arm, P, roll)
+    rolls = [None] * len(P) if free else roll.tolist()
+    q_batch, found, _ = method3_batch(arm, P, None if free else roll)
     assert found.all()
-    got = np.array([solve_ik(profile, IKTarget(P[i], roll_rad=float(roll[i])), "3").joints_rad
+    got = np.array([solve_ik(profile, IKTarget(P[i], roll_rad=rolls[i]), "3").joints_rad
                     for i in range(len(P))])
     assert np.max(np.abs(got - q_batch)) <= 1e-9
-    if name == "visarm":
+    if name == "visarm" and not free:
         rest = np.flatnonzero(np.abs(q_batch[:, 3]) > 1e-12)
         _, coarse_hit = _coarse_to_fine(arm, P[rest], pl.branch_q5(arm, roll[rest]),
                                         _scan_deltas(arm, SCAN_STEP_RAD))
         assert (~coarse_hit).any()  # the sample covers the full-scan case
 
 
+@pytest.mark.parametrize("free", [False, True])
 @pytest.mark.parametrize("name", ROBOTS)
-def test_method3_closest_per_call_equals_batch_on_many_targets(name: str) -> None:
+def test_method3_closest_per_call_equals_batch_on_many_targets(name: str, free: bool) -> None:
     """The pruned closest-configuration search (bounds on q2, q3 per wrist link) against the
     batch's full scan, for previous configurations near the target's own (the pick
-    planner's case) on 1000 reachable targets, with and without a tool offset."""
+    planner's case) on 1000 reachable targets, with and without a tool offset, at their own
+    roll or with the roll free."""
     profile = PROFILES[name]
     rng = np.random.default_rng(11)
     for offset in (0.0, 0.015):
@@ -208,7 +223,8 @@ def test_method3_closest_per_call_equals_batch_on_many_targets(name: str) -> Non
         P, q = P[keep][:1000], q[keep][:1000]
         _, roll = pl.tool_pitch_roll(arm, q)
         prev = q + rng.normal(0.0, 0.05, q.shape)
-        q_batch, found, _ = method3_batch(arm, P, roll, prev)
+        q_batch, found, _ = method3_batch(arm, P, None if free else roll, prev)
         for i in np.flatnonzero(found):
-            target = IKTarget(P[i], roll_rad=float(roll[i]), tool_offset_m=offset)
+            target = IKTarget(P[i], roll_rad=None if free else float(roll[i]),
+                              tool_offset_m=offset)
             _agree(_outcome(profile, target, "3", prev[i]), q_batch[i], True, 0)
