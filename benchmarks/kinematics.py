@@ -5,6 +5,10 @@ profile's z_min and more than 10 mm from the base axis. Every method gets the sa
 solve succeeds when the FK of its answer is within 0.01 mm of the target, inside the joint
 limits, and matches the orientation the method is asked for (full rotation within 1e-4 rad for
 methods 1, 2, visarm, ikine_LM and ikpy; the roll for method 3; position for armlab, numeric).
+"Position only" rows ask for the position alone (no pitch, no roll: the roll is free, every base
+branch is tried), what `roboeye ik --xyz-mm` asks: per call through `solve_ik`'s default method
+(3), batched, and closest to q_prev (the pick planner's call); "ikine_LM position" is the peer
+on the same task (mask 1 1 1 0 0 0), on the first IKPY_TARGETS targets.
 
 Analytic methods are timed twice: batched (one vectorised call for all targets, what a
 planner sampling many targets uses) and per call through `solve_ik` (one target at a time, as
@@ -46,7 +50,8 @@ NUMERIC_TARGETS = 1000
 IKPY_TARGETS = 2000
 PREV_NOISE_RAD = 0.05
 ANALYTIC_PER_CALL = ("2 per call", "3 per call", "3 per call, q_prev", "visarm per call",
-                     "armlab per call")
+                     "armlab per call", "position only per call", "position only, q_prev")
+POSITION_MASK = [1, 1, 1, 0, 0, 0]
 
 
 def sample_targets(profile: RobotProfile, n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
@@ -109,14 +114,17 @@ def rtb_robot(profile: RobotProfile) -> Any:
                         for j in profile.joints])
 
 
-def run_ikine_lm(profile: RobotProfile, T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def run_ikine_lm(profile: RobotProfile, T: np.ndarray, mask: list[int] | None = None
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """ikine_LM on each pose; `mask` (its own argument) weighs the pose's 6 components."""
     robot = rtb_robot(profile)
     q0 = np.clip(profile.home_joints_rad + 0.1, profile.lower_limits_rad,
                  profile.upper_limits_rad)  # off the Braccio's straight-up singularity
     q = np.zeros((len(T), 5))
     found = np.zeros(len(T), bool)
     for i, Ti in enumerate(T):
-        sol = robot.ikine_LM(Ti, q0=q0, joint_limits=True, tol=1e-12)  # default 1e-6 ~ 1 mm
+        sol = robot.ikine_LM(Ti, q0=q0, joint_limits=True, tol=1e-12,  # default 1e-6 ~ 1 mm
+                             mask=mask)
         q[i], found[i] = sol.q, bool(sol.success)
     return q, found
 
@@ -179,6 +187,7 @@ def bench_profile(profile: RobotProfile, n: int, n_numeric: int, n_ikpy: int, se
     batch = {
         "2 batch": (lambda: method2_batch(arm, P, pitch, roll)[:2], "rotation"),
         "3 batch": (lambda: method3_batch(arm, P, roll)[:2], "roll"),
+        "position only batch": (lambda: method3_batch(arm, P, None)[:2], "position"),
         "visarm batch": (lambda: visarm_batch(arm, P, pitch, roll)[:2], "rotation"),
         "armlab batch": (lambda: armlab_batch(arm, P, -pitch, 0.0)[:2], "position"),
     }
@@ -191,6 +200,7 @@ def bench_profile(profile: RobotProfile, n: int, n_numeric: int, n_ikpy: int, se
                      profile.lower_limits_rad, profile.upper_limits_rad)
     pitch_roll = [IKTarget(P[i], pitch_rad=pitch[i], roll_rad=roll[i]) for i in range(n)]
     roll_only = [IKTarget(P[i], roll_rad=roll[i]) for i in range(n)]
+    position_only = [IKTarget(P[i]) for i in range(n)]
     calls = {
         "2 per call": ("2", pitch_roll, None, "rotation", n),
         "3 per call": ("3", roll_only, None, "roll", n),
@@ -198,9 +208,11 @@ def bench_profile(profile: RobotProfile, n: int, n_numeric: int, n_ikpy: int, se
         "visarm per call": ("visarm", pitch_roll, None, "rotation", n),
         "armlab per call": ("armlab", [IKTarget(P[i], pitch_rad=pitch[i]) for i in range(n)],
                             None, "position", n),
+        "position only per call": ("auto", position_only, None, "position", n),
+        "position only, q_prev": ("3", position_only, q_prev, "position", n),
         "1 numeric": ("1", [IKTarget(P[i], rotation=T[i, :3, :3]) for i in range(n_numeric)],
                       None, "rotation", n_numeric),
-        "numeric position": ("numeric", [IKTarget(P[i]) for i in range(n_numeric)], None,
+        "numeric position": ("numeric", position_only[:n_numeric], None,
                              "position", n_numeric),
     }
     for name, (method, targets, prev, check, count) in calls.items():
@@ -208,6 +220,8 @@ def bench_profile(profile: RobotProfile, n: int, n_numeric: int, n_ikpy: int, se
         record(name, out, seconds, count, check)
     out, seconds = timed(lambda: run_ikine_lm(profile, T))
     record("ikine_LM", out, seconds, n, "rotation")
+    out, seconds = timed(lambda: run_ikine_lm(profile, T[:n_ikpy], POSITION_MASK))
+    record("ikine_LM position", out, seconds, n_ikpy, "position")
     out, seconds = timed(lambda: run_ikpy(profile, T[:n_ikpy]))
     record("ikpy", out, seconds, n_ikpy, "rotation")
     reference = results["ikine_LM"]["solves_per_s"]
@@ -243,7 +257,7 @@ def main() -> None:
                               "cpu": cpu_model(), "profiles": {}}
     print(f"kinematics: {n} reachable targets per profile (numeric methods: first "
           f"{n_numeric}, ikpy: first {n_ikpy})")
-    print(f"{'profile':<8} {'method':<19} {'targets':>7} {'solves/s':>11} {'x ikine_LM':>10} "
+    print(f"{'profile':<8} {'method':<23} {'targets':>7} {'solves/s':>11} {'x ikine_LM':>10} "
           f"{'success':>8} {'outside':>7}")
     for name in args.profiles:
         results = bench_profile(load_robot_profile(name), n, n_numeric, n_ikpy, args.seed)
@@ -251,7 +265,7 @@ def main() -> None:
         report.setdefault("min_per_call_speedup_vs_ikine_LM", {})[name] = min(
             results[m]["speedup_vs_ikine_LM"] for m in ANALYTIC_PER_CALL)
         for method, s in results.items():
-            print(f"{name:<8} {method:<19} {s['targets']:>7} {s['solves_per_s']:>11.0f} "
+            print(f"{name:<8} {method:<23} {s['targets']:>7} {s['solves_per_s']:>11.0f} "
                   f"{s['speedup_vs_ikine_LM']:>10.2f} {100 * s['success_rate']:>7.2f}% "
                   f"{s['outside_limits']:>7}")
     print(json.dumps(report))
