@@ -190,6 +190,7 @@ def method3_batch(
                          (n, 2))
     if q_prev is not None:
         q, found, reason = _closest(arm, P, q5, deltas, q_prev)
+        _at_limits(arm, P, q5, q, found, q_prev)
         return np.clip(q, arm.lower, arm.upper), found, reason
     at_zero = _at_deltas(arm, P, q5, np.zeros((n, 1)))
     q, found = pl.select(_pick(at_zero, np.arange(n), np.zeros(n, int)), "elbow_up")
@@ -200,7 +201,23 @@ def method3_batch(
     miss = np.flatnonzero(~found)
     if len(miss):
         q[miss], found[miss], reason[miss] = _first_in_order(arm, P[miss], q5[miss], deltas)
+        _at_limits(arm, P, q5, q, found)
     return np.clip(q, arm.lower, arm.upper), found, reason
+
+
+def _at_limits(arm: pl.PlanarArm, P: Array, q5: Array, q: Array, found: Array,
+               q_prev: Array | None = None) -> None:
+    """Fills in (q, found) the targets no wrist angle of the scan reaches, from
+    planar.candidates_at_limits: those whose solutions lie within less than a scan step of a
+    joint limit or of the arm's full reach."""
+    rest = np.flatnonzero(~found)
+    if not len(rest):
+        return
+    cand = pl.candidates_at_limits(arm, P[rest], q5[rest])
+    if q_prev is None:
+        q[rest], found[rest] = pl.select(cand, "elbow_up")
+    else:
+        q[rest], found[rest] = pl.select(cand, "closest", q_prev[rest, None, :])
 
 
 def method3(profile: RobotProfile, target: IKTarget, q_prev_rad: Array | None = None

@@ -293,6 +293,49 @@ def candidates_wrist(
     return _assemble(arm, theta1, t2, t3, t4e, np.asarray(q5_rad, dtype=float), reach, tip_z)
 
 
+def candidates_at_limits(arm: PlanarArm, positions_m: ArrayLike, q5_rad: ArrayLike
+                         ) -> Candidates:
+    """The solutions a wrist scan on a grid can miss, for targets (n, 3) with q5 per branch
+    (n, 2): q (n, 32, 5). With the wrist free, a target's solutions form curves in (q2, q3,
+    q4); a piece of curve within the limits narrower than a grid step ends where q2, q3 or q4
+    meets a limit, or (a piece bounded by the reach alone) spans the wrist angle where the
+    elbow-to-tip link is longest or shortest. So: q4 at each limit and at those two angles,
+    and q2 or q3 at each limit with the other two joints solved as a planar 2R arm. (A piece
+    ended by a tool's tip meeting z_min is not covered.)"""
+    P = np.asarray(positions_m, dtype=float)
+    q5 = np.asarray(q5_rad, dtype=float)
+    theta1, u, v, z = _base(arm, P)
+    off, lo, up = arm.offsets, arm.lower, arm.upper
+    w_len, omega = math.hypot(*arm.w), math.atan2(arm.w[1], arm.w[0])
+    q4 = np.array([lo[3], up[3], -omega - off[3], math.pi - omega - off[3]])
+    parts = [candidates_wrist(arm, P[:, None, :], np.stack([q4, q4], axis=-1)[None],
+                              q5[:, None, :])]
+    for t2 in (lo[1] + off[1], up[1] + off[1]):  # the elbow fixed: elbow to tip is a 2R arm
+        t23, rel, reach = _two_link(u - arm.a2 * math.cos(t2), v - arm.a2 * math.sin(t2),
+                                    arm.a3, w_len)
+        parts.append(_pinned(arm, theta1, z, np.full_like(t23, t2), t23 - t2, rel - omega,
+                             q5, reach))
+    for t3 in (lo[2] + off[2], up[2] + off[2]):  # shoulder to wrist rigid: a 2R arm again
+        mu = math.atan2(arm.a3 * math.sin(t3), arm.a2 + arm.a3 * math.cos(t3))
+        m_len = math.hypot(arm.a2 + arm.a3 * math.cos(t3), arm.a3 * math.sin(t3))
+        alpha, beta, reach = _two_link(u, v, m_len, w_len)
+        parts.append(_pinned(arm, theta1, z, alpha - mu, np.full_like(alpha, t3),
+                             beta + mu - t3 - omega, q5, reach))
+    n = len(P)
+    return Candidates(q=np.concatenate([c.q.reshape(n, -1, 5) for c in parts], axis=1),
+                      valid=np.concatenate([c.valid.reshape(n, -1) for c in parts], axis=1),
+                      reason=np.concatenate([c.reason.reshape(n, -1) for c in parts], axis=1),
+                      elbow_z=np.concatenate([c.elbow_z.reshape(n, -1) for c in parts], axis=1))
+
+
+def _pinned(arm: PlanarArm, theta1: Array, z: Array, t2: Array, t3: Array, t4: Array,
+            q5: Array, reach: Array) -> Candidates:
+    """_assemble for DH angles (n, 2, 2) of candidates_at_limits, with the tool's tip height."""
+    tip_z = z[..., None, None] + arm.tool_offset_m * arm.s1 * np.sin(
+        t2 + t3 + t4 - arm.s4 * math.pi / 2)
+    return _assemble(arm, theta1, t2, t3, t4, q5, reach, tip_z)
+
+
 def wrist_down_sign(arm: PlanarArm) -> Array:
     """Per base branch, the sign of q4 that turns the approach axis towards the ground."""
     return -arm.s1 * _MIRROR

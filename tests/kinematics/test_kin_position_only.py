@@ -17,10 +17,12 @@ from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 from roboeye.errors import UnreachableError
+from roboeye.kinematics import planar as pl
 from roboeye.kinematics.dh import DHChain, fk
 from roboeye.kinematics.grasp import plan_pick_place
 from roboeye.kinematics.ik import solve_ik
 from roboeye.kinematics.ik_common import IKTarget
+from roboeye.kinematics.ik_roboeye import SCAN_STEP_RAD, _first_in_order, _scan_deltas
 from roboeye.profiles import RobotProfile, joints_to_servo_deg, load_robot_profile
 
 ROBOTS = ["braccio", "visarm", "rx200"]
@@ -78,6 +80,45 @@ def test_position_only_round_trip_by_the_default_method(name: str, data: st.Data
     r = solve_ik(p, IKTarget(target, tool_offset_m=offset))
     assert r.method == "3"
     _check(p, chain, r.joints_rad, target)
+
+
+@pytest.mark.parametrize("name", ROBOTS)
+@SETTINGS
+@given(data=st.data(), with_roll=st.booleans(), with_prev=st.booleans())
+def test_targets_on_the_edge_of_the_limits(name: str, data: st.DataObject, with_roll: bool,
+                                           with_prev: bool) -> None:
+    """Configurations with joints often exactly at a limit, where the wrist angles that reach
+    a target can form a band narrower than the scan's step: still solved (by the solutions
+    with a joint at its limit), free roll or the configuration's own roll."""
+    p = PROFILES[name]
+    chain = DHChain.from_profile(p)
+    q = np.array([data.draw(st.one_of(st.sampled_from(j.limits_rad), st.floats(*j.limits_rad)))
+                  for j in p.joints])
+    target = fk(chain, q)[:3, 3]
+    assume(target[2] >= p.z_min_m and math.hypot(target[0], target[1]) > 0.01)
+    roll = float(pl.tool_pitch_roll(pl.planar_arm(p), q)[1]) if with_roll else None
+    prev = q + 0.05 if with_prev else None
+    r = solve_ik(p, IKTarget(target, roll_rad=roll), "3", prev)
+    _check(p, chain, r.joints_rad, target)
+
+
+def test_bands_narrower_than_a_step_are_found() -> None:
+    """Visarm configurations with the shoulder and elbow at their upper limits: the wrist
+    angles that reach some of these targets span less than the scan's 1-degree step, so the
+    scan alone misses them (checked here); the solutions at the limits find them all."""
+    p = PROFILES["visarm"]
+    arm = pl.planar_arm(p)
+    rng = np.random.default_rng(23)
+    q = rng.uniform(p.lower_limits_rad, p.upper_limits_rad, (600, 5))
+    q[:, 1:3] = p.upper_limits_rad[1:3]
+    P = fk(arm.chain, q)[:, :3, 3]
+    keep = (P[:, 2] >= p.z_min_m) & (np.hypot(P[:, 0], P[:, 1]) > 0.01)
+    P = P[keep]
+    q5 = pl.branch_q5(arm, None) + np.zeros((len(P), 2))
+    _, on_grid, _ = _first_in_order(arm, P, q5, _scan_deltas(arm, SCAN_STEP_RAD))
+    assert (~on_grid).sum() >= 3
+    for Pi in P[~on_grid]:
+        _check(p, arm.chain, solve_ik(p, Pi).joints_rad, Pi)
 
 
 @pytest.mark.parametrize("name", ROBOTS)
