@@ -82,6 +82,26 @@ def test_position_only_round_trip_by_the_default_method(name: str, data: st.Data
     _check(p, chain, r.joints_rad, target)
 
 
+@pytest.mark.parametrize("method", ["2", "visarm"])
+@pytest.mark.parametrize("name", ROBOTS)
+@SETTINGS
+@given(data=st.data())
+def test_pitch_without_roll_round_trip(name: str, method: str, data: st.DataObject) -> None:
+    """A pitch but no roll: the roll is free for methods 2 and visarm too, and the pitch is
+    the one asked for."""
+    p = PROFILES[name]
+    chain = DHChain.from_profile(p)
+    q = _config(data, p, chain)
+    target = fk(chain, q)[:3, 3]
+    arm = pl.planar_arm(p)
+    pitch = float(pl.tool_pitch_roll(arm, q)[0])
+    r = solve_ik(p, IKTarget(target, pitch_rad=pitch), method)
+    _check(p, chain, r.joints_rad, target)
+    assert abs(math.remainder(float(pl.tool_pitch_roll(arm, r.joints_rad)[0]) - pitch,
+                              2 * math.pi)) < 1e-9
+    assert r.joints_rad[4] == arm.free_q5
+
+
 @pytest.mark.parametrize("name", ROBOTS)
 @SETTINGS
 @given(data=st.data(), with_roll=st.booleans(), with_prev=st.booleans())
