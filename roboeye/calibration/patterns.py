@@ -9,6 +9,12 @@ A checkerboard has no marked corner: its corners are ordered so that the board i
 its face and its x axis runs left to right in the image (a 180-degree turn of the board
 moves the origin).
 Use ChArUco (or markers) when the world origin must not depend on how the board is seen.
+
+Corners are refined by a blurred-saddle model fit (roboeye.calibration.saddles) after
+OpenCV's cornerSubPix: on webcam-like views (blur, noise, JPEG, tilted boards) cornerSubPix
+alone is off by about 0.05 px median, enough to move the principal point by a pixel and the
+focal length by 0.1 %; the saddle fit brings that to about 0.01 px
+(benchmarks/calibration.py, docs/BENCHMARKS.md).
 """
 
 from __future__ import annotations
@@ -19,6 +25,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from roboeye.calibration.saddles import refine_saddles
 from roboeye.camera_model import CameraModel
 from roboeye.errors import UserError
 
@@ -26,6 +33,13 @@ Array = NDArray[np.float64]
 
 #: Fewest ChArUco corners that make a view usable (calibrateCamera needs >= 4 non-collinear).
 MIN_CHARUCO_CORNERS = 6
+#: Corner refinements: OpenCV's cornerSubPix alone, or followed by the saddle-model fit.
+REFINEMENTS = ("saddle", "cornersubpix")
+
+
+def _check_refinement(refinement: str) -> None:
+    if refinement not in REFINEMENTS:
+        raise ValueError(f"refinement {refinement!r}: expected one of {', '.join(REFINEMENTS)}")
 
 
 @dataclass(frozen=True)
@@ -52,9 +66,10 @@ class CheckerboardPattern:
         y = (self.inner_rows - 1 - i.reshape(-1)) * self.square_m
         return np.column_stack([x, y, np.zeros_like(x)])
 
-    def detect(self, gray: np.ndarray) -> PatternView | None:
-        """The classic detector first (a millisecond, and after cornerSubPix as precise as
-        the sector-based one on renders: 0.043 px RMS), the slower SB detector if it fails."""
+    def detect(self, gray: np.ndarray, refinement: str = "saddle") -> PatternView | None:
+        """The classic detector first (a millisecond), the slower SB detector if it fails;
+        then cornerSubPix, then (by default) the saddle-model fit."""
+        _check_refinement(refinement)
         size = (self.inner_cols, self.inner_rows)
         found, corners = cv2.findChessboardCorners(
             gray, size, flags=cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
@@ -67,7 +82,11 @@ class CheckerboardPattern:
         criteria = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 50, 1e-4)
         corners = cv2.cornerSubPix(gray, corners.astype(np.float32), (4, 4), (-1, -1), criteria)
         grid = corners.reshape(self.inner_rows, self.inner_cols, 2).astype(float)
-        return PatternView(self.board_points_m(), _canonical_order(grid).reshape(-1, 2))
+        points_m = self.board_points_m()
+        pixels = _canonical_order(grid).reshape(-1, 2)
+        if refinement == "saddle":
+            pixels, _ = refine_saddles(gray, pixels, points_m[:, :2] / self.square_m)
+        return PatternView(points_m, pixels)
 
 
 def _canonical_order(grid: Array) -> Array:
@@ -103,19 +122,27 @@ class CharucoPattern:
             opencv_dictionary(self.dictionary),
         )
 
-    def detect(self, gray: np.ndarray) -> PatternView | None:
+    def detect(self, gray: np.ndarray, refinement: str = "saddle") -> PatternView | None:
+        """OpenCV's ChArUco detector (corners by marker homography and cornerSubPix), then
+        (by default) the saddle-model fit, which leaves out the markers' pixels."""
+        _check_refinement(refinement)
         board = self.board()
         corners, ids, _, _ = cv2.aruco.CharucoDetector(board).detectBoard(gray)
         if ids is None or len(ids) < MIN_CHARUCO_CORNERS:
             return None
         ids = np.asarray(ids).reshape(-1)
         opencv_points = np.asarray(board.getChessboardCorners(), dtype=float)[ids]
+        pixels = np.asarray(corners, dtype=float).reshape(-1, 2)
+        if refinement == "saddle":
+            gap_squares = (self.square_m - self.marker_m) / (2.0 * self.square_m)
+            pixels, _ = refine_saddles(gray, pixels, opencv_points[:, :2] / self.square_m,
+                                       gap_squares)
         # OpenCV's ChArUco frame has y down from the top edge and z into the board.
         height_m = self.squares_y * self.square_m
         points = np.column_stack([
             opencv_points[:, 0], height_m - opencv_points[:, 1], np.zeros(len(ids))
         ])
-        return PatternView(points, np.asarray(corners, dtype=float).reshape(-1, 2))
+        return PatternView(points, pixels)
 
 
 Pattern = CheckerboardPattern | CharucoPattern
