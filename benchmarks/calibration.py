@@ -4,6 +4,14 @@
    and of a ChArUco board (8x6 squares, 35/26 mm) from a known 1920x1080 camera with
    distortion; focal length error (%) and principal point error (px). Peer: the same pipeline
    with OpenCV's sector-based detector (findChessboardCornersSB) instead of ours.
+1b. Degraded sessions (issue 9): 15 views as a webcam gives them (1280x720, blur 0.8-1.3 px,
+   noise 2-5 levels, JPEG 87-93, levels, vignetting; boards 0.3-0.6 m away, tilted up to 40
+   degrees, anywhere in the image: roboeye.sim.calibration_views.session_views) of a 9x6
+   checkerboard of 20 mm and an 8x6 ChArUco of 25/18 mm. Corner sources in the same run:
+   ours (cornerSubPix then the saddle fit), cornerSubPix alone, findChessboardCornersSB with
+   ACCURACY (checkerboard). Corner error median / p90 against the true corners, principal
+   point and focal errors after calibrating with each, and time per view as a ratio to
+   cornerSubPix (whole detection, and the refinement step alone).
 2. Extrinsics at 0.7 m: a checkerboard on the table, and four 60 mm markers at known places;
    camera position (mm) and rotation (degrees) errors. Peer: IPPE without LM refinement.
 3. Robot-camera: a Braccio carrying a 40 mm marker through 20 poses, corners projected with
@@ -45,6 +53,7 @@ from roboeye.calibration.patterns import (
     square_corners,
 )
 from roboeye.calibration.robot_camera import PoseObservation, calibrate_robot_camera, closed_form
+from roboeye.calibration.saddles import refine_saddles
 from roboeye.calibration.synthetic import (
     ArmRig,
     noisy_observations,
@@ -62,7 +71,11 @@ from roboeye.geometry import (
 )
 from roboeye.kinematics.dh import DHChain, fk
 from roboeye.profiles import load_robot_profile
-from roboeye.sim.calibration_views import board_plane_and_points, render_board_views
+from roboeye.sim.calibration_views import (
+    board_plane_and_points,
+    render_board_views,
+    session_views,
+)
 from roboeye.sim.render import (
     Effects,
     Scene,
@@ -76,6 +89,8 @@ DIST = np.array([0.09, -0.15, 0.001, -0.0005, 0.04])
 EFFECTS = Effects(noise_std=2.0, blur_sigma_px=0.8)
 CHECKERBOARD = CheckerboardPattern(9, 6, 0.03)
 CHARUCO = CharucoPattern(8, 6, 0.035, 0.026, "DICT_4X4_50")
+SESSION_CHECKERBOARD = CheckerboardPattern(9, 6, 0.02)
+SESSION_CHARUCO = CharucoPattern(8, 6, 0.025, 0.018, "DICT_4X4_50")
 
 
 def make_camera(width: int, height: int) -> CameraModel:
@@ -128,6 +143,121 @@ def intrinsics_case(pattern, camera: CameraModel, seed: int, supersample: int) -
             "detect_s": detect_s,
         }
     return row
+
+
+# ----------------------------------------------------------------------------- sessions
+def corner_errors(view: PatternView | None, truth_px: np.ndarray) -> np.ndarray:
+    """Distance (px) of each found corner to the nearest true corner (the board's 180-degree
+    ambiguity makes index matching unreliable; corners are a square apart)."""
+    if view is None:
+        return np.zeros(0)
+    d = np.linalg.norm(view.image_points_px[:, None] - truth_px[None], axis=2)
+    return d.min(axis=1)
+
+
+def refinement_step_times(pattern: CheckerboardPattern, gray: np.ndarray
+                          ) -> tuple[float, float] | None:
+    """Seconds of cornerSubPix alone and of the saddle fit alone on one view."""
+    found, raw = cv2.findChessboardCorners(
+        gray, (pattern.inner_cols, pattern.inner_rows),
+        flags=cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE)
+    if not found:
+        return None
+    criteria = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 50, 1e-4)
+    start = time.perf_counter()
+    corners = cv2.cornerSubPix(gray, raw.astype(np.float32), (4, 4), (-1, -1), criteria)
+    middle = time.perf_counter()
+    uv = np.stack(np.meshgrid(np.arange(pattern.inner_cols), np.arange(pattern.inner_rows)),
+                  axis=-1).reshape(-1, 2)
+    refine_saddles(gray, corners.reshape(-1, 2), uv)
+    return middle - start, time.perf_counter() - middle
+
+
+def session_case(pattern, camera: CameraModel, seed: int, n_views: int, supersample: int
+                 ) -> dict:
+    """One degraded session: every corner source on the same images, timed view by view."""
+    rng = np.random.default_rng(seed)
+    views = session_views(pattern, camera, n_views, rng, supersample=supersample)
+    sources = {"ours": lambda gray: pattern.detect(gray),
+               "cornersubpix": lambda gray: pattern.detect(gray, "cornersubpix")}
+    if isinstance(pattern, CheckerboardPattern):
+        sources["opencv_sb"] = lambda gray: sb_detect(pattern, gray)
+    found: dict[str, list] = {name: [] for name in sources}
+    seconds = dict.fromkeys(sources, 0.0)
+    steps = np.zeros(2)
+    for i, view in enumerate(views):
+        gray = to_gray(view.image)
+        for name, detect in sources.items():  # interleaved: the machine's load hits all alike
+            start = time.perf_counter()
+            found[name].append((f"v{i:02d}", detect(gray)))
+            seconds[name] += time.perf_counter() - start
+        if isinstance(pattern, CheckerboardPattern):
+            step = refinement_step_times(pattern, gray)
+            steps += step if step is not None else 0.0
+    row: dict = {"pattern": type(pattern).__name__, "seed": seed, "views": n_views}
+    for name in sources:
+        errors = np.concatenate([corner_errors(v, view.corners_px)
+                                 for (_, v), view in zip(found[name], views, strict=True)])
+        result = calibrate_intrinsics(found[name], camera.width, camera.height)
+        K = result.camera.K
+        row[name] = {
+            "corner_median_px": float(np.median(errors)),
+            "corner_p90_px": float(np.percentile(errors, 90)),
+            "corners": int(errors.size),
+            "pp_error_px": float(np.hypot(*(K[:2, 2] - camera.K[:2, 2]))),
+            "f_error_pct": float(max(abs(K[0, 0] / camera.K[0, 0] - 1),
+                                     abs(K[1, 1] / camera.K[1, 1] - 1)) * 100),
+            "rms_px": result.rms_px,
+            "views_used": n_views - len(result.rejected),
+            "seconds_per_view": seconds[name] / n_views,
+        }
+    if steps[0] > 0:
+        row["step_seconds_per_view"] = {"cornersubpix": steps[0] / n_views,
+                                        "saddle": steps[1] / n_views}
+    return row
+
+
+def print_sessions(rows: list[dict], camera: CameraModel) -> None:
+    print(f"\nDegraded sessions, {rows[0]['views']} views, {camera.width}x{camera.height} "
+          "(corner error px; pp px; f %; detection s per view):")
+    print(f"{'pattern':<20}{'seed':>5}{'source':>14}{'median':>8}{'p90':>8}{'pp err':>8}"
+          f"{'f err %':>9}{'RMS':>7}{'s/view':>8}")
+    for row in rows:
+        for name in ("ours", "cornersubpix", "opencv_sb"):
+            if name in row:
+                r = row[name]
+                print(f"{row['pattern']:<20}{row['seed']:>5}{name:>14}"
+                      f"{r['corner_median_px']:>8.4f}{r['corner_p90_px']:>8.4f}"
+                      f"{r['pp_error_px']:>8.3f}{r['f_error_pct']:>9.4f}{r['rms_px']:>7.3f}"
+                      f"{r['seconds_per_view']:>8.3f}")
+
+
+def session_figures(rows: list[dict]) -> dict:
+    """Worst figures over the sessions, per pattern and corner source, and time ratios."""
+    figures: dict = {}
+    for pattern in sorted({row["pattern"] for row in rows}):
+        mine = [row for row in rows if row["pattern"] == pattern]
+        for name in ("ours", "cornersubpix", "opencv_sb"):
+            if name not in mine[0]:
+                continue
+            key = f"session_{pattern}_{name}"
+            figures[f"{key}_worst_pp_error_px"] = max(r[name]["pp_error_px"] for r in mine)
+            figures[f"{key}_worst_f_error_pct"] = max(r[name]["f_error_pct"] for r in mine)
+            figures[f"{key}_corner_median_px"] = float(np.median(
+                [r[name]["corner_median_px"] for r in mine]))
+            figures[f"{key}_corner_p90_px"] = float(np.median(
+                [r[name]["corner_p90_px"] for r in mine]))
+            if name != "cornersubpix":
+                figures[f"{key}_time_ratio_to_cornersubpix"] = sum(
+                    r[name]["seconds_per_view"] for r in mine) / sum(
+                    r["cornersubpix"]["seconds_per_view"] for r in mine)
+        steps = [r["step_seconds_per_view"] for r in mine if "step_seconds_per_view" in r]
+        if steps:
+            figures[f"session_{pattern}_refinement_step_ratio_saddle_to_cornersubpix"] = sum(
+                s["saddle"] for s in steps) / sum(s["cornersubpix"] for s in steps)
+            figures[f"session_{pattern}_saddle_step_ms_per_view"] = 1e3 * float(np.mean(
+                [s["saddle"] for s in steps]))
+    return figures
 
 
 # ----------------------------------------------------------------------------- extrinsics
@@ -242,10 +372,13 @@ def main() -> None:
     if args.quick:
         intr_camera, extr_camera = make_camera(960, 540), make_camera(1280, 720)
         intr_seeds, extr_seeds, robot_seeds, supersample = [1], [1, 2], range(20), 3
+        session_seeds = [11]
     else:
         intr_camera = extr_camera = make_camera(1920, 1080)
         intr_seeds, extr_seeds, robot_seeds, supersample = [1, 2, 3], range(1, 6), range(50), 6
+        session_seeds = [11, 12, 13]
     robot_camera = make_camera(1920, 1080)
+    session_camera = make_camera(1280, 720)
 
     intr = [intrinsics_case(p, intr_camera, s, supersample)
             for p in (CHECKERBOARD, CHARUCO) for s in intr_seeds]
@@ -258,6 +391,12 @@ def main() -> None:
                 r = row[name]
                 print(f"{row['pattern']:<20}{row['seed']:>5}{name:>11}{r['f_error_pct']:>9.3f}"
                       f"{r['pp_error_px']:>11.3f}{r['rms_px']:>8.3f}{r['detect_s']:>10.2f}")
+
+    # The sessions render at supersample 6 even in --quick: at 3 the renderer's own edge
+    # error (a few hundredths of a pixel) biases the focal length by 0.03 %.
+    sessions = [session_case(p, session_camera, s, 15, 6)
+                for p in (SESSION_CHECKERBOARD, SESSION_CHARUCO) for s in session_seeds]
+    print_sessions(sessions, session_camera)
 
     extr = [extrinsics_case(extr_camera, s) for s in extr_seeds]
     print(f"\nExtrinsics at 0.7 m, {extr_camera.width}x{extr_camera.height} "
@@ -307,6 +446,8 @@ def main() -> None:
         sum(r["ours"]["detect_s"] for r in intr if "opencv_sb" in r)
         / sum(r["opencv_sb"]["detect_s"] for r in intr if "opencv_sb" in r),
         "intrinsics_rows": intr,
+        **session_figures(sessions),
+        "session_rows": sessions,
         "extrinsics_checkerboard_worst_mm_deg": np.max([r["checkerboard"] for r in extr],
                                                        axis=0).tolist(),
         "extrinsics_ippe_only_worst_mm_deg": np.max([r["checkerboard_ippe_only"] for r in extr],

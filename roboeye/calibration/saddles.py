@@ -35,6 +35,9 @@ MAX_ARM_PX = 14.0
 BAND_PX = 3.5
 #: Width (px) of the soft edge of the window's weights (pixels never jump in or out).
 TAPER_PX = 1.0
+#: Pixels closer to the corner than this many blur sigmas are left out (there the blurred
+#: edges interact, which the erf product models exactly only for orthogonal edges).
+HOLE_SIGMAS = 1.5
 #: How far (px) a corner may move before its pixel set is re-centred on it.
 SEARCH_PX = 1.0
 #: ChArUco: pixels kept this many blur sigmas away from a marker's edge.
@@ -143,7 +146,8 @@ class _Window:
                 white = np.sign(u * v) == bright_sign[:, None]
                 band1 = np.where(white, np.minimum(band1, strip1), band1)
                 band2 = np.where(white, np.minimum(band2, strip2), band2)
-        return w * np.maximum(band1, band2) * self.inside
+        hole = _ramp(np.hypot(dx, dy) - HOLE_SIGMAS * params[:, 4:5])
+        return w * np.maximum(band1, band2) * hole * self.inside
 
 
 def _erf_and_gauss(z: Array) -> tuple[Array, Array]:
