@@ -49,7 +49,7 @@ MIN_ARM_PX = 3.0
 MIN_CONTRAST = 10.0
 ITERATIONS = 3
 _N_PARAMS = 9  # px, py, theta1, theta2, s, a, b, gx, gy
-_SQRT2 = np.sqrt(2.0)
+_SQRT2 = float(np.sqrt(2.0))
 
 
 def _local_axes(board_uv: Array, corners_px: Array) -> Array:
@@ -115,11 +115,19 @@ class _Window:
         self.complete = np.all(in_image | ~self.inside, axis=1)
         self.inside &= in_image
         self.values = gray[np.clip(q[..., 1], 0, height - 1),
-                           np.clip(q[..., 0], 0, width - 1)].astype(np.float64)
-        self.qx, self.qy = q[..., 0].astype(np.float64), q[..., 1].astype(np.float64)
+                           np.clip(q[..., 0], 0, width - 1)].astype(np.float32)
+        # float32 pixel offsets from each window's origin: exact, and twice as fast.
+        self.origin = base.astype(np.float64)
+        self.qx = (q[..., 0] - base[:, 0:1]).astype(np.float32)
+        self.qy = (q[..., 1] - base[:, 1:2]).astype(np.float32)
+
+    def offsets(self, params: Array) -> tuple[Array, Array]:
+        """Pixels minus the corners of params (N, P) each, float32."""
+        p = (params[:, 0:2] - self.origin).astype(np.float32)
+        return self.qx - p[:, 0:1], self.qy - p[:, 1:2]
 
     def _uv(self, dx: Array, dy: Array) -> tuple[Array, Array]:
-        Ji = self.J_inv
+        Ji = self.J_inv.astype(dx.dtype)
         return (Ji[:, 0, 0:1] * dx + Ji[:, 0, 1:2] * dy, Ji[:, 1, 0:1] * dx + Ji[:, 1, 1:2] * dy)
 
     def weights(self, params: Array, bright_sign: Array | None) -> Array:
@@ -127,26 +135,25 @@ class _Window:
         `arm_sq` each way in board coordinates, bands of BAND_PX along the fitted edges, and
         on ChArUco only the marker-free strip of the white squares (all four quadrants
         when `bright_sign`, the sign of sign(d1 d2) on white, is not known yet)."""
-        dx, dy = self.qx - params[:, 0:1], self.qy - params[:, 1:2]
+        dx, dy = self.offsets(params)
         u, v = self._uv(dx, dy)
-        arm_px = (self.arm_sq * self.scale)[:, None]
-        w = _ramp(arm_px - np.abs(u) * self.scale[:, None]) * _ramp(
-            arm_px - np.abs(v) * self.scale[:, None])
-        t1, t2 = params[:, 2:3], params[:, 3:4]
+        scale = self.scale[:, None].astype(np.float32)
+        arm_px = (self.arm_sq * self.scale)[:, None].astype(np.float32)
+        w = _ramp(arm_px - np.abs(u) * scale) * _ramp(arm_px - np.abs(v) * scale)
+        t1, t2, s = (params[:, k : k + 1].astype(np.float32) for k in (2, 3, 4))
         d1 = np.abs(dx * np.cos(t1) + dy * np.sin(t1))
         d2 = np.abs(dx * np.cos(t2) + dy * np.sin(t2))
         band1, band2 = _ramp(BAND_PX - d1), _ramp(BAND_PX - d2)
         if np.any(self.gap_px > 0):
-            clearance = MARKER_CLEARANCE_SIGMAS * params[:, 4:5]
-            strip1 = _ramp(self.gap_px[:, 0:1] - clearance - d1)
-            strip2 = _ramp(self.gap_px[:, 1:2] - clearance - d2)
+            gap = self.gap_px.astype(np.float32) - MARKER_CLEARANCE_SIGMAS * s
+            strip1, strip2 = _ramp(gap[:, 0:1] - d1), _ramp(gap[:, 1:2] - d2)
             if bright_sign is None:
                 band1, band2 = np.minimum(band1, strip1), np.minimum(band2, strip2)
             else:
                 white = np.sign(u * v) == bright_sign[:, None]
                 band1 = np.where(white, np.minimum(band1, strip1), band1)
                 band2 = np.where(white, np.minimum(band2, strip2), band2)
-        hole = _ramp(np.hypot(dx, dy) - HOLE_SIGMAS * params[:, 4:5])
+        hole = _ramp(np.hypot(dx, dy) - HOLE_SIGMAS * s)
         return w * np.maximum(band1, band2) * hole * self.inside
 
 
@@ -161,11 +168,12 @@ def _erf_and_gauss(z: Array) -> tuple[Array, Array]:
     return np.copysign(1.0 - poly * gauss, z), gauss
 
 
-def _model(params: Array, qx: Array, qy: Array, jacobian: bool = True
+def _model(params: Array, window: _Window, jacobian: bool = True
            ) -> tuple[Array, Array | None]:
-    """Model values (N, P) at pixels (qx, qy) (N, P), and their Jacobian (N, 9, P)."""
-    px, py, t1, t2, s, a, b, gx, gy = (params[:, k : k + 1] for k in range(_N_PARAMS))
-    dx, dy = qx - px, qy - py
+    """Model values (N, P) at the window's pixels, and their Jacobian (N, 9, P)."""
+    dx, dy = window.offsets(params)
+    _, _, t1, t2, s, a, b, gx, gy = (params[:, k : k + 1].astype(np.float32)
+                                     for k in range(_N_PARAMS))
     c1, s1, c2, s2 = np.cos(t1), np.sin(t1), np.cos(t2), np.sin(t2)
     d1, d2 = dx * c1 + dy * s1, dx * c2 + dy * s2
     (e1, gauss1), (e2, gauss2) = _erf_and_gauss(d1 / (_SQRT2 * s)), _erf_and_gauss(
@@ -174,10 +182,10 @@ def _model(params: Array, qx: Array, qy: Array, jacobian: bool = True
     value = a + gx * dx + gy * dy + b * saddle
     if not jacobian:
         return value, None
-    bk = b * np.sqrt(2.0 / np.pi) / s
+    bk = b * np.float32(np.sqrt(2.0 / np.pi)) / s
     bg1 = bk * gauss1 * e2  # d(b e1 e2) / d(d1)
     bg2 = bk * gauss2 * e1
-    jac = np.empty((dx.shape[0], _N_PARAMS, dx.shape[1]))
+    jac = np.empty((dx.shape[0], _N_PARAMS, dx.shape[1]), np.float32)
     jac[:, 0] = -gx - bg1 * c1 - bg2 * c2
     jac[:, 1] = -gy - bg1 * s1 - bg2 * s2
     jac[:, 2] = bg1 * (dy * c1 - dx * s1)  # d(d_k)/d(theta_k) = (-sin, cos) . (q - p)
@@ -193,8 +201,8 @@ def _model(params: Array, qx: Array, qy: Array, jacobian: bool = True
 def _normal_equations(jac: Array, w: Array, r: Array) -> tuple[Array, Array]:
     """J^T W J (N, k, k) and J^T W r (N, k) of Jacobians (N, k, P)."""
     weighted = jac * w[:, None, :]
-    return (np.matmul(weighted, jac.transpose(0, 2, 1)),
-            np.matmul(weighted, r[..., None])[..., 0])
+    return (np.matmul(weighted, jac.transpose(0, 2, 1)).astype(np.float64),
+            np.matmul(weighted, r[..., None])[..., 0].astype(np.float64))
 
 
 def _initial_params(window: _Window, corners_px: Array, J: Array) -> Array:
@@ -210,7 +218,7 @@ def _initial_params(window: _Window, corners_px: Array, J: Array) -> Array:
     params[:, 2] = np.arctan2(n1[:, 1], n1[:, 0])
     params[:, 3] = np.arctan2(n2[:, 1], n2[:, 0])
     params[:, 4] = 1.0
-    _, jac = _model(params, window.qx, window.qy)
+    _, jac = _model(params, window)
     A, rhs = _normal_equations(jac[:, 5:], window.weights(params, None), window.values)
     params[:, 5:] = np.linalg.solve(A + 1e-9 * np.eye(4), rhs[..., None])[..., 0]
     return params
@@ -224,8 +232,9 @@ def _fit(gray: NDArray[np.uint8], start_px: Array, J: Array, marker_gap_squares:
     bright_sign = np.sign(params[:, 6])
     lam = np.full(len(params), 1e-3)
     w = window.weights(params, bright_sign)
-    value, jac = _model(params, window.qx, window.qy)
-    cost = (w * (window.values - value) ** 2).sum(axis=1) / np.maximum(w.sum(axis=1), 1e-9)
+    value, jac = _model(params, window)
+    cost = (w * (window.values - value) ** 2).sum(axis=1, dtype=np.float64) / np.maximum(
+        w.sum(axis=1, dtype=np.float64), 1e-9)
     for iteration in range(ITERATIONS):
         A, g = _normal_equations(jac, w, window.values - value)
         damping = lam[:, None] * np.einsum("nii->ni", A) + 1e-9
@@ -233,16 +242,17 @@ def _fit(gray: NDArray[np.uint8], start_px: Array, J: Array, marker_gap_squares:
         trial = params + step
         trial[:, 4] = np.clip(trial[:, 4], 0.3, 5.0)
         w_trial = window.weights(trial, bright_sign)
-        value_trial, _ = _model(trial, window.qx, window.qy, jacobian=False)
-        cost_trial = (w_trial * (window.values - value_trial) ** 2).sum(axis=1) / np.maximum(
-            w_trial.sum(axis=1), 1e-9)  # per unit weight: the windows differ slightly
+        value_trial, _ = _model(trial, window, jacobian=False)
+        cost_trial = (w_trial * (window.values - value_trial) ** 2).sum(
+            axis=1, dtype=np.float64) / np.maximum(w_trial.sum(axis=1, dtype=np.float64), 1e-9)
+        # (per unit weight: the windows differ slightly)
         better = cost_trial <= cost
         params = np.where(better[:, None], trial, params)
         w = np.where(better[:, None], w_trial, w)
         cost = np.where(better, cost_trial, cost)
         lam = np.where(better, lam * 0.3, lam * 10.0)
         if iteration < ITERATIONS - 1:
-            value, jac = _model(params, window.qx, window.qy)
+            value, jac = _model(params, window)
     return params, window
 
 
