@@ -17,6 +17,12 @@ inside it: the fit needs no camera model, which intrinsics calibration does not 
 On a ChArUco board the white squares hold markers; on their side only the strip between
 the edge and the marker, less the blur's reach, is used, which keeps the window
 point-symmetric (both white squares of a corner hold their marker at the same place).
+The pixels nearest the corner, where the two blurred edges interact, are left out too.
+
+Corners the fit cannot vouch for (moved too far, too little contrast, a window cut by the
+image border, squares too small) keep their coarse position and are reported as such. Time:
+a few tens of milliseconds per 54-corner view, against 0.2 ms for cornerSubPix and about 15
+ms for findChessboardCorners (docs/BENCHMARKS.md).
 """
 
 from __future__ import annotations
@@ -40,8 +46,10 @@ TAPER_PX = 1.0
 HOLE_SIGMAS = 1.5
 #: How far (px) a corner may move before its pixel set is re-centred on it.
 SEARCH_PX = 1.0
-#: ChArUco: pixels kept this many blur sigmas away from a marker's edge.
+#: ChArUco: pixels kept this many blur sigmas away from a marker's edge, and the narrowest
+#: white strip (px) left between an edge and its marker that the fit still uses.
 MARKER_CLEARANCE_SIGMAS = 2.0
+MIN_STRIP_PX = 0.5
 #: A corner that moved more than this (px) from its coarse position is not trusted.
 MAX_SHIFT_PX = 2.0
 #: Shortest arm (px) and lowest contrast (levels) a refined corner needs.
@@ -282,4 +290,7 @@ def refine_saddles(
           & (np.linalg.norm(refined - corners_px, axis=1) < MAX_SHIFT_PX)
           & window.complete & (window.arm_sq * window.scale >= MIN_ARM_PX)
           & (np.abs(params[:, 6]) >= MIN_CONTRAST / 2))
+    if marker_gap_squares > 0:  # a white strip too narrow to hold the edge's profile
+        strip_px = window.gap_px.min(axis=1) - MARKER_CLEARANCE_SIGMAS * params[:, 4]
+        ok &= strip_px >= MIN_STRIP_PX
     return np.where(ok[:, None], refined, corners_px), ok
