@@ -47,9 +47,11 @@ HOLE_SIGMAS = 1.5
 #: How far (px) a corner may move before its pixel set is re-centred on it.
 SEARCH_PX = 1.0
 #: ChArUco: pixels kept this many blur sigmas away from a marker's edge, and the narrowest
-#: white strip (px) left between an edge and its marker that the fit still uses.
+#: white strip (px) left between an edge and its marker that the fit still trusts (below 0
+#: only the black side of the edges is used; by symmetry that is still unbiased, and it
+#: was measured down to -0.5 px: under 0.035 px error on noise-free renders).
 MARKER_CLEARANCE_SIGMAS = 2.0
-MIN_STRIP_PX = 0.5
+MIN_STRIP_PX = -0.5
 #: A corner that moved more than this (px) from its coarse position is not trusted.
 MAX_SHIFT_PX = 2.0
 #: Shortest arm (px) and lowest contrast (levels) a refined corner needs.

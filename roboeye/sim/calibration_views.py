@@ -28,7 +28,7 @@ from roboeye.sim.render import (
     project_world_points,
     render,
 )
-from roboeye.sim.scenes import BOARD_LIGHTING
+from roboeye.sim.scenes import BOARD_LIGHTING, random_effects
 
 Array = NDArray[np.float64]
 
@@ -102,17 +102,11 @@ def session_board_pose(
 
 
 def session_effects(rng: np.random.Generator) -> Effects:
-    """A webcam's effects on one view: blur 0.8-1.3 px, sensor noise 2-5 levels, JPEG 87-93,
-    black 15-60 and white 180-235 levels, vignetting up to 25 %."""
-    return Effects(
-        blur_sigma_px=float(rng.uniform(0.8, 1.3)),
-        noise_std=float(rng.uniform(2.0, 5.0)),
-        exposure=float(rng.uniform(0.95, 1.05)),
-        vignetting=float(rng.uniform(0.0, 0.25)),
-        jpeg_quality=int(rng.integers(87, 94)),
-        black_level=float(rng.uniform(15.0, 60.0)),
-        white_level=float(rng.uniform(180.0, 235.0)),
-    )
+    """A webcam's effects on one view: scenes.random_effects (JPEG 85-95, black and white
+    levels, vignetting) with more blur (0.8-1.3 px) and noise (2-5 levels), as a webcam
+    gives when the board is held by hand."""
+    return replace(random_effects(rng), blur_sigma_px=float(rng.uniform(0.8, 1.3)),
+                   noise_std=float(rng.uniform(2.0, 5.0)))
 
 
 def session_views(
@@ -121,8 +115,7 @@ def session_views(
     max_roll_deg: float = 30.0, supersample: int = 6,
 ) -> list[SessionView]:
     """A degraded calibration session, as a webcam gives it: random board poses (see
-    session_board_pose), each view with its own webcam effects (blur 0.6-1.1 px, noise 1-4
-    levels, JPEG 85-95, black and white levels, vignetting: scenes.random_effects) and
+    session_board_pose), each view with its own effects (session_effects) and
     lighting, in front of a grey background."""
     plane, points = board_plane_and_points(pattern)
     half_w, half_h = plane.width_m / 2.0, plane.height_m / 2.0

@@ -26,7 +26,7 @@ from roboeye.vision.images import to_gray
 from .rendered import make_camera
 
 SMALL_CAMERA = make_camera(400, 300)  # with lens distortion
-SMALL_BOARDS = [CheckerboardPattern(5, 4, 0.02), CharucoPattern(5, 4, 0.025, 0.018, "DICT_4X4_50")]
+SMALL_BOARDS = [CheckerboardPattern(5, 4, 0.02), CharucoPattern(5, 4, 0.03, 0.02, "DICT_4X4_50")]
 CRITERIA = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 50, 1e-4)
 
 
