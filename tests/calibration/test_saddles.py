@@ -107,7 +107,7 @@ def _errors(view: PatternView, truth_px: np.ndarray) -> np.ndarray:
 ], ids=["checkerboard", "charuco"])
 def test_degraded_session_beats_cornersubpix_and_calibrates_to_the_targets(pattern, seed
                                                                            ) -> None:
-    views = session_views(pattern, SESSION_CAMERA, 8, np.random.default_rng(seed))
+    views = session_views(pattern, SESSION_CAMERA, 10, np.random.default_rng(seed))
     errors = {"saddle": [], "cornersubpix": []}
     found = {"saddle": [], "cornersubpix": []}
     for i, view in enumerate(views):
