@@ -4,7 +4,11 @@ calibration targets of issue 9 (principal point within 0.5 px, focal length with
 
 from __future__ import annotations
 
+import subprocess
+import sys
 from dataclasses import replace
+from functools import cache
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -12,10 +16,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from roboeye.calibration.camera_file import load_camera
 from roboeye.calibration.intrinsics import calibrate_intrinsics
 from roboeye.calibration.patterns import CharucoPattern, CheckerboardPattern, PatternView
 from roboeye.calibration.saddles import refine_saddles
 from roboeye.sim.calibration_views import (
+    SessionView,
     board_plane_and_points,
     session_board_pose,
     session_views,
@@ -95,21 +101,35 @@ def test_unknown_refinement_is_refused() -> None:
 # --- degraded rendered sessions -------------------------------------------------------------
 
 SESSION_CAMERA = make_camera(1280, 720)
+SESSION_CHECKERBOARD = CheckerboardPattern(8, 6, 0.022)
+
+
+@cache
+def _session(pattern, seed: int) -> list[SessionView]:
+    """Ten views of a degraded session (new boards and seeds, not the benchmark's)."""
+    return session_views(pattern, SESSION_CAMERA, 10, np.random.default_rng(seed))
 
 
 def _errors(view: PatternView, truth_px: np.ndarray) -> np.ndarray:
     return np.linalg.norm(view.image_points_px[:, None] - truth_px[None], axis=2).min(axis=1)
 
 
+def _meets_the_targets(K: np.ndarray) -> None:
+    K_true = SESSION_CAMERA.K
+    assert np.hypot(*(K[:2, 2] - K_true[:2, 2])) < 0.5
+    assert abs(K[0, 0] / K_true[0, 0] - 1) < 5e-4
+    assert abs(K[1, 1] / K_true[1, 1] - 1) < 5e-4
+
+
 @pytest.mark.parametrize("pattern, seed", [
-    (CheckerboardPattern(8, 6, 0.022), 101),
+    (SESSION_CHECKERBOARD, 101),
     (CharucoPattern(7, 6, 0.027, 0.02, "DICT_4X4_50"), 202),
 ], ids=["checkerboard", "charuco"])
 def test_degraded_session_beats_cornersubpix_and_calibrates_to_the_targets(pattern, seed
                                                                            ) -> None:
-    views = session_views(pattern, SESSION_CAMERA, 10, np.random.default_rng(seed))
-    errors = {"saddle": [], "cornersubpix": []}
-    found = {"saddle": [], "cornersubpix": []}
+    views = _session(pattern, seed)
+    errors: dict[str, list] = {"saddle": [], "cornersubpix": []}
+    found: dict[str, list] = {"saddle": [], "cornersubpix": []}
     for i, view in enumerate(views):
         gray = to_gray(view.image)
         for name in errors:
@@ -121,7 +141,19 @@ def test_degraded_session_beats_cornersubpix_and_calibrates_to_the_targets(patte
     assert np.median(ours) < 0.5 * np.median(peer)
     assert np.percentile(ours, 90) < 0.5 * np.percentile(peer, 90)
     result = calibrate_intrinsics(found["saddle"], SESSION_CAMERA.width, SESSION_CAMERA.height)
-    K, K_true = result.camera.K, SESSION_CAMERA.K
-    assert np.hypot(*(K[:2, 2] - K_true[:2, 2])) < 0.5
-    assert abs(K[0, 0] / K_true[0, 0] - 1) < 5e-4
-    assert abs(K[1, 1] / K_true[1, 1] - 1) < 5e-4
+    _meets_the_targets(result.camera.K)
+
+
+def test_calibrate_intrinsics_command_on_a_degraded_session(tmp_path: Path) -> None:
+    """The command a user runs (a real subprocess) gets the refined corners."""
+    images = []
+    for i, view in enumerate(_session(SESSION_CHECKERBOARD, 101)):
+        images.append(str(tmp_path / f"view{i:02d}.png"))
+        cv2.imwrite(images[-1], view.image)
+    out = tmp_path / "camera.yaml"
+    run = subprocess.run(
+        [sys.executable, "-m", "roboeye.cli", "calibrate", "intrinsics", "--pattern",
+         "checkerboard", "--inner-corners", "8x6", "--square-mm", "22", "-o", str(out),
+         *images], capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stderr
+    _meets_the_targets(load_camera(out).K)
