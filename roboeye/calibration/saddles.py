@@ -57,7 +57,7 @@ MAX_SHIFT_PX = 2.0
 #: Shortest arm (px) and lowest contrast (levels) a refined corner needs.
 MIN_ARM_PX = 3.0
 MIN_CONTRAST = 10.0
-ITERATIONS = 3
+ITERATIONS = 2
 _N_PARAMS = 9  # px, py, theta1, theta2, s, a, b, gx, gy
 _SQRT2 = float(np.sqrt(2.0))
 
@@ -105,12 +105,13 @@ class _Window:
         o = np.arange(-radius, radius + 1)
         offsets = np.stack(np.meshgrid(o, o), axis=-1).reshape(-1, 2)
         base = np.rint(centre_px).astype(np.intp)
-        u, v = self._uv(base[:, None, 0] + offsets[:, 0] - centre_px[:, 0:1],
-                        base[:, None, 1] + offsets[:, 1] - centre_px[:, 1:2])
-        arm = (self.arm_sq + margin / self.scale)[:, None]
-        candidate = (np.abs(u) <= arm) & (np.abs(v) <= arm) & (
-            (np.abs(v) * self.across[:, 0:1] <= BAND_PX + margin)
-            | (np.abs(u) * self.across[:, 1:2] <= BAND_PX + margin))
+        frac = (centre_px - base).astype(np.float32)
+        u, v = self._uv(offsets[:, 0].astype(np.float32) - frac[:, 0:1],
+                        offsets[:, 1].astype(np.float32) - frac[:, 1:2])
+        u, v = np.abs(u), np.abs(v)
+        arm = (self.arm_sq + margin / self.scale)[:, None].astype(np.float32)
+        band = ((BAND_PX + margin) / self.across).astype(np.float32)  # in squares
+        candidate = (np.maximum(u, v) <= arm) & ((v <= band[:, 0:1]) | (u <= band[:, 1:2]))
         rows, cols = np.nonzero(candidate)
         counts = candidate.sum(axis=1)
         slot = np.arange(len(rows)) - np.repeat(np.cumsum(counts) - counts, counts)
