@@ -57,7 +57,7 @@ MAX_SHIFT_PX = 2.0
 #: Shortest arm (px) and lowest contrast (levels) a refined corner needs.
 MIN_ARM_PX = 3.0
 MIN_CONTRAST = 10.0
-ITERATIONS = 2
+ITERATIONS = 3
 _N_PARAMS = 9  # px, py, theta1, theta2, s, a, b, gx, gy
 _SQRT2 = float(np.sqrt(2.0))
 
