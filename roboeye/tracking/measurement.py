@@ -8,7 +8,10 @@ when `T_robot_cam` is known, else the camera frame), with its 6x6 covariance ove
 The marker noise model propagates corner noise through the pinhole projection of the four
 corners: Cov = sigma^2 (J^T J)^-1 with J the 8x6 Jacobian of the corner pixels. This gives
 the lateral noise z*sigma/f, the depth noise z^2*sigma/(f*L) (= z*sigma/side_px) and the
-poorly-determined tilt of a small face-on marker without any hand-tuned constants.
+poorly-determined tilt of a small face-on marker without any hand-tuned constants. This is
+the *stated* noise: its shape is right, its size often is not (a 4-corner fit leaves little
+residual), so each track scales it to the noise its innovations show
+(roboeye.tracking.noise_adaptation).
 """
 
 from __future__ import annotations
@@ -33,7 +36,9 @@ class MarkerNoiseModel:
     """How noisy a marker pose is, from its corners, its distance and its reprojection error."""
 
     focal_px: float = 1000.0  # used only for the lateral noise; depth noise needs no focal
-    min_sigma_px: float = 0.15  # a lucky near-zero reprojection error is not trusted
+    # A zero reprojection error must not claim an exact pose; anything above is only a start
+    # for the track's learnt noise scale, so the floor is about the best corners we see.
+    min_sigma_px: float = 0.02
     default_sigma_px: float = 0.5  # when the detection carries no reprojection error
 
     def corner_sigma_px(self, reprojection_error_px: float | None) -> float:

@@ -1,19 +1,21 @@
-"""A constant-velocity pose filter: filterpy's linear Kalman filter plus an orientation error state.
+"""An interacting-multiple-model (IMM) pose filter: still, steady and manoeuvring motion.
 
-State (12): position p, velocity v, orientation error d (rotation vector), angular velocity w,
-all in the tracker's frame. The orientation itself lives outside the linear state as a
-rotation matrix `R_ref`; the filter only carries the small error `d` about it
-(`R = exp([d]x) @ R_ref`), which is folded into `R_ref` and reset to zero after every predict
-and update. Quaternion components are never filtered linearly.
+State (12) of every model: position p, velocity v, orientation error d (rotation vector),
+angular velocity w, all in the tracker's frame. The orientation itself lives outside the
+linear state as a rotation matrix `R_ref` shared by the models; each model carries its small
+error d about it (`R = exp([d]x) @ R_ref`). After every predict and update the combined error
+is folded into `R_ref` and taken out of every model's d. Quaternion components are never
+filtered linearly.
 
-Why constant angular velocity rather than an orientation random walk: the objects we track
-are moved by the arm (base yaw, wrist roll), so their orientation changes smoothly; a random
-walk lags by a constant angle during any steady rotation, a constant-rate model does not, and
-for a static marker the estimated rate settles at zero and smooths as much.
-
-Process noise is white acceleration (continuous), per axis, so any frame interval works. It
-is low, so a still or steadily moving marker is smoothed hard; a sudden start or stop fails
-the gate for a few frames in a row, and the track restarts from the measurement (see Track).
+Why three models: a marker is still most of the time (a constant-position model averages it
+hard), moves steadily while the arm carries it (constant velocity with low white-acceleration
+noise: no lag during a steady move or turn), and starts or stops within a frame (constant
+velocity with high acceleration noise: the first frame of a start or a stop passes its gate
+and the mixture follows at once). A single low-noise model spent 3-5 frames failing its gate
+at every start and stop. Each model is a filterpy `KalmanFilter`; the mixing is done here
+because the switching probabilities depend on the frame interval, and a frame without a
+measurement must still move the model probabilities (filterpy's `IMMEstimator` takes a fixed
+matrix and mixes only around an update).
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ from filterpy.kalman import KalmanFilter
 from numpy.typing import NDArray
 
 from roboeye.geometry import make_transform, matrix_to_rvec, rot_z, rvec_to_matrix
+from roboeye.tracking.gating import normalised_innovation_squared
 
 Array = NDArray[np.float64]
 
@@ -32,33 +35,89 @@ Array = NDArray[np.float64]
 _H = np.zeros((6, 12))
 _H[0:3, 0:3] = np.eye(3)
 _H[3:6, 6:9] = np.eye(3)
+_ORIENTATION = slice(6, 9)
+#: The measured part of the state (position, orientation error) and the rates of each.
+_VALUES = np.array([0, 1, 2, 6, 7, 8])
+_RATES = _VALUES + 3
+#: The models, in the order of `PoseFilter.model_probabilities`.
+MODELS = ("still", "steady", "manoeuvre")
 
 
 @dataclass(frozen=True)
 class MotionNoise:
-    """White-acceleration spectral densities (m^2/s^3 and rad^2/s^3) and the initial spreads."""
+    """Process noise of the three models (continuous spectral densities), their switching
+    rate and the initial spreads.
 
+    still: position and orientation random walks (m^2/s, rad^2/s), the rates held at zero;
+    steady: white linear and angular acceleration (m^2/s^3, rad^2/s^3); manoeuvre: a jump of
+    the velocity and angular rate at each frame (standard deviations), whatever the frame
+    interval, so a start or a stop at up to about 0.5 m/s passes the gate in its first frame
+    while a jump of a few centimetres fails it at any frame rate (at 30 fps the one-frame
+    spread is 5 mm), even in the frame after a manoeuvre, when the rate is still vague.
+    """
+
+    still_drift_psd: float = 1e-10
+    still_turn_psd: float = 1e-8
     accel_psd: float = 2e-7
     angular_accel_psd: float = 2e-5
+    manoeuvre_speed_change_m_s: float = 0.15
+    manoeuvre_rate_change_rad_s: float = 1.0
+    switch_rate_hz: float = 1.0  # how often the motion changes kind
     initial_speed_std_m_s: float = 0.5
     initial_rate_std_rad_s: float = 1.0
 
 
-def _block(dt: float, psd: float) -> Array:
-    """Discretised white-acceleration noise of one axis pair (value, rate)."""
-    return psd * np.array([[dt**3 / 3.0, dt**2 / 2.0], [dt**2 / 2.0, dt]])
-
-
-def _transition_and_noise(dt: float, motion: MotionNoise) -> tuple[Array, Array]:
+def _constant_velocity(dt: float, psd_linear: float, psd_angular: float) -> tuple[Array, Array]:
+    """Transition and discretised white-acceleration noise of each (value, rate) pair."""
     F = np.eye(12)
+    F[_VALUES, _RATES] = dt
+    psd = np.repeat([psd_linear, psd_angular], 3)
     Q = np.zeros((12, 12))
-    for value, rate, psd in ((0, 3, motion.accel_psd), (6, 9, motion.angular_accel_psd)):
-        block = _block(dt, psd)
-        for axis in range(3):
-            i, j = value + axis, rate + axis
-            F[i, j] = dt
-            Q[np.ix_([i, j], [i, j])] = block
+    Q[_VALUES, _VALUES] = psd * dt**3 / 3.0
+    Q[_VALUES, _RATES] = Q[_RATES, _VALUES] = psd * dt**2 / 2.0
+    Q[_RATES, _RATES] = psd * dt
     return F, Q
+
+
+def _velocity_jump(dt: float, speed_change: float, rate_change: float) -> tuple[Array, Array]:
+    """Constant velocity whose rates jump by the given spreads at the start of the step."""
+    F = np.eye(12)
+    F[_VALUES, _RATES] = dt
+    variance = np.repeat([speed_change**2, rate_change**2], 3)
+    Q = np.zeros((12, 12))
+    Q[_VALUES, _VALUES] = variance * dt**2
+    Q[_VALUES, _RATES] = Q[_RATES, _VALUES] = variance * dt
+    Q[_RATES, _RATES] = variance
+    return F, Q
+
+
+def _constant_position(dt: float, motion: MotionNoise) -> tuple[Array, Array]:
+    """Position and orientation random walks; the rates are reset to zero (with the steady
+    model's spread, so a steady model mixed from this one can pick a rate up)."""
+    F = np.eye(12)
+    F[_RATES, _RATES] = 0.0
+    spreads = np.repeat(
+        [motion.still_drift_psd, motion.accel_psd, motion.still_turn_psd, motion.angular_accel_psd],
+        3,
+    )
+    return F, np.diag(spreads) * dt
+
+
+def model_transitions(dt: float, motion: MotionNoise) -> tuple[tuple[Array, Array], ...]:
+    """(F, Q) of each model of MODELS for a step of dt seconds."""
+    return (
+        _constant_position(dt, motion),
+        _constant_velocity(dt, motion.accel_psd, motion.angular_accel_psd),
+        _velocity_jump(dt, motion.manoeuvre_speed_change_m_s, motion.manoeuvre_rate_change_rad_s),
+    )
+
+
+def switching_matrix(dt: float, rate_hz: float, n: int = len(MODELS)) -> Array:
+    """M[i, j]: probability that the motion is of kind j after dt given kind i now."""
+    stay = float(np.exp(-rate_hz * dt))
+    M = np.full((n, n), (1.0 - stay) / (n - 1))
+    np.fill_diagonal(M, stay)
+    return M
 
 
 def symmetric_closest(R_measured: Array, R_ref: Array, symmetry_order: int) -> Array:
@@ -78,6 +137,42 @@ def symmetric_closest(R_measured: Array, R_ref: Array, symmetry_order: int) -> A
     return min(candidates, key=lambda R: np.linalg.norm(matrix_to_rvec(R @ R_ref.T)))
 
 
+@dataclass(frozen=True)
+class Innovation:
+    """What one candidate measurement would do to the filter (all before the update)."""
+
+    z: Array  # measurement vector: position, rotation vector about R_ref
+    leading_model: int  # the most probable model before this measurement
+    model_residuals: list[Array]  # per model: z - H x_j
+    model_prior_covariances: list[Array]  # per model: H P_j H^T (without R)
+    model_nis: Array  # per model, against that model's own prediction
+    model_log_likelihoods: Array  # per model, up to a common constant
+    log_likelihood: float  # of the mixture, same constant
+
+    @property
+    def nis(self) -> float:
+        """The NIS against the leading model's prediction: the consistency check of the
+        filter in charge (chosen before the measurement is seen, so unbiased; the mixture's
+        moment-matched spread would be inflated by the unlikely manoeuvre model)."""
+        return float(self.model_nis[self.leading_model])
+
+
+def _log_sum_exp(values: Array) -> float:
+    top = float(np.max(values))
+    if not np.isfinite(top):
+        return top
+    return top + float(np.log(np.sum(np.exp(values - top))))
+
+
+def _mixture(means: Array, covariances: Array, weights: Array) -> tuple[Array, Array]:
+    """Mean and covariance of a Gaussian mixture (moment matched); means (n, d), covariances
+    (n, d, d)."""
+    mean = weights @ means
+    spread = means - mean
+    cov = np.einsum("i,ijk->jk", weights, covariances) + (weights * spread.T) @ spread
+    return mean, cov
+
+
 class PoseFilter:
     """Filtered pose and twist of one object; all poses are in the tracker's frame."""
 
@@ -89,34 +184,52 @@ class PoseFilter:
         velocity: tuple[Array, Array] | None = None,
     ) -> None:
         """Start at a measured pose; `velocity` (mean, 3x3 covariance) when two measurements
-        gave one, else at rest with the motion model's initial spread."""
+        gave one, else at rest with the motion model's initial spread. All models start alike,
+        equally likely."""
         self.motion = motion
-        self.kf = KalmanFilter(dim_x=12, dim_z=6)
-        self.kf.x = np.zeros((12, 1))
-        self.kf.x[0:3, 0] = T_frame_object[:3, 3]
-        self.kf.H = _H.copy()
+        x = np.zeros(12)
+        x[0:3] = T_frame_object[:3, 3]
         P = np.zeros((12, 12))
         P[np.ix_([0, 1, 2, 6, 7, 8], [0, 1, 2, 6, 7, 8])] = covariance
         P[3:6, 3:6] = np.eye(3) * motion.initial_speed_std_m_s**2
         if velocity is not None:
-            self.kf.x[3:6, 0] = velocity[0]
+            x[3:6] = velocity[0]
             P[3:6, 3:6] = velocity[1]
         P[9:12, 9:12] = np.eye(3) * motion.initial_rate_std_rad_s**2
-        self.kf.P = P
+        self.filters = []
+        for _ in MODELS:
+            kf = KalmanFilter(dim_x=12, dim_z=6)
+            kf.x = x.reshape(12, 1).copy()
+            kf.P = P.copy()
+            kf.H = _H.copy()
+            self.filters.append(kf)
+        self.mu = np.full(len(MODELS), 1.0 / len(MODELS))
         self.R_ref = T_frame_object[:3, :3].copy()
 
     # -- state -------------------------------------------------------------------------------
+    def _combined(self) -> tuple[Array, Array]:
+        """The mixture's state and covariance."""
+        return _mixture(
+            np.array([kf.x[:, 0] for kf in self.filters]),
+            np.array([kf.P for kf in self.filters]),
+            self.mu,
+        )
+
+    @property
+    def model_probabilities(self) -> Array:
+        return self.mu.copy()
+
     @property
     def position_m(self) -> Array:
-        return self.kf.x[0:3, 0].copy()
+        return self._combined()[0][0:3]
 
     @property
     def velocity_m_s(self) -> Array:
-        return self.kf.x[3:6, 0].copy()
+        return self._combined()[0][3:6]
 
     @property
     def angular_velocity_rad_s(self) -> Array:
-        return self.kf.x[9:12, 0].copy()
+        return self._combined()[0][9:12]
 
     @property
     def T_frame_object(self) -> Array:
@@ -124,34 +237,85 @@ class PoseFilter:
 
     @property
     def covariance(self) -> Array:
-        """6x6 covariance of [position, orientation error]."""
-        return _H @ self.kf.P @ _H.T
+        """6x6 covariance of [position, orientation error] (the mixture's)."""
+        return self._combined()[1][np.ix_(_VALUES, _VALUES)]
+
+    def estimate(self) -> tuple[Array, Array, Array, Array]:
+        """(T_frame_object, velocity, angular velocity, 6x6 covariance) in one mixing."""
+        x, P = self._combined()
+        T = make_transform(self.R_ref, x[0:3])
+        return T, x[3:6], x[9:12], P[np.ix_(_VALUES, _VALUES)]
 
     def _fold_orientation_error(self) -> None:
-        self.R_ref = rvec_to_matrix(self.kf.x[6:9, 0]) @ self.R_ref
-        self.kf.x[6:9, 0] = 0.0
+        """Move the combined orientation error into R_ref; each model keeps its difference
+        (to first order: the models' errors differ by far less than a radian)."""
+        d = self.mu @ np.array([kf.x[_ORIENTATION, 0] for kf in self.filters])
+        self.R_ref = rvec_to_matrix(d) @ self.R_ref
+        for kf in self.filters:
+            kf.x[_ORIENTATION, 0] -= d
 
     # -- filtering ---------------------------------------------------------------------------
     def predict(self, dt_s: float) -> None:
-        """Advance by dt_s seconds (0 does nothing; the caller rejects negative steps)."""
+        """Mix the models, then advance each by dt_s seconds (0 does nothing; the caller
+        rejects negative steps). Without an update the model probabilities become the
+        switching prior."""
         if dt_s <= 0.0:
             return
-        F, Q = _transition_and_noise(dt_s, self.motion)
-        self.kf.predict(F=F, Q=Q)
+        M = switching_matrix(dt_s, self.motion.switch_rate_hz)
+        cbar = self.mu @ M
+        omega = M * self.mu[:, None] / cbar[None, :]  # omega[i, j] = P(i before | j now)
+        states = np.array([kf.x[:, 0] for kf in self.filters])
+        covariances = np.array([kf.P for kf in self.filters])
+        for j, (kf, (F, Q)) in enumerate(
+            zip(self.filters, model_transitions(dt_s, self.motion), strict=True)
+        ):
+            x0, P0 = _mixture(states, covariances, omega[:, j])
+            kf.x = x0.reshape(12, 1)
+            kf.P = P0
+            kf.predict(F=F, Q=Q)
+        self.mu = cbar
         self._fold_orientation_error()
-
-    def _measurement_vector(self, T_frame_object: Array, symmetry_order: int) -> Array:
-        R_meas = symmetric_closest(T_frame_object[:3, :3], self.R_ref, symmetry_order)
-        return np.concatenate([T_frame_object[:3, 3], matrix_to_rvec(R_meas @ self.R_ref.T)])
 
     def innovation(
         self, T_frame_object: Array, covariance: Array, symmetry_order: int = 1
-    ) -> tuple[Array, Array]:
-        """Residual z - Hx (position, rotation vector) and its covariance S."""
-        y = self._measurement_vector(T_frame_object, symmetry_order) - _H @ self.kf.x[:, 0]
-        return y, _H @ self.kf.P @ _H.T + covariance
+    ) -> Innovation:
+        """The candidate's residuals and likelihoods against each model and the mixture."""
+        R_meas = symmetric_closest(T_frame_object[:3, :3], self.R_ref, symmetry_order)
+        z = np.concatenate([T_frame_object[:3, 3], matrix_to_rvec(R_meas @ self.R_ref.T)])
+        predicted = [kf.x[_VALUES, 0] for kf in self.filters]
+        spreads = [kf.P[np.ix_(_VALUES, _VALUES)] for kf in self.filters]
+        model_nis, log_likelihoods = [], []
+        for zhat, C in zip(predicted, spreads, strict=True):
+            S = C + covariance
+            nis = normalised_innovation_squared(z - zhat, S)
+            sign, log_det = np.linalg.slogdet(S)
+            model_nis.append(nis)
+            log_likelihoods.append(-0.5 * (nis + log_det) if sign > 0 else -np.inf)
+        ll = np.array(log_likelihoods)
+        with np.errstate(divide="ignore"):
+            mixture_ll = _log_sum_exp(np.log(self.mu) + ll)
+        return Innovation(
+            z=z,
+            leading_model=int(np.argmax(self.mu)),
+            model_residuals=[z - p for p in predicted],
+            model_prior_covariances=spreads,
+            model_nis=np.array(model_nis),
+            model_log_likelihoods=ll,
+            log_likelihood=mixture_ll,
+        )
 
-    def update(self, T_frame_object: Array, covariance: Array, symmetry_order: int = 1) -> None:
-        z = self._measurement_vector(T_frame_object, symmetry_order)
-        self.kf.update(z.reshape(6, 1), R=covariance)
+    def update(self, innovation: Innovation, covariance: Array) -> None:
+        """Update every model on the measurement (as evaluated by `innovation` just before)
+        and reweight the models by their likelihoods."""
+        for kf in self.filters:
+            kf.update(innovation.z.reshape(6, 1), R=covariance)
+        with np.errstate(divide="ignore"):
+            log_mu = np.log(self.mu) + innovation.model_log_likelihoods
+        if not np.any(np.isfinite(log_mu)):  # no model explains it at all: keep the prior
+            log_mu = np.log(self.mu)
+        log_mu = np.where(np.isfinite(log_mu), log_mu, -np.inf)
+        mu = np.exp(log_mu - np.max(log_mu))
+        # A floor keeps every model revivable: a probability of exactly 0 never recovers.
+        mu = np.maximum(mu / mu.sum(), 1e-9)
+        self.mu = mu / mu.sum()
         self._fold_orientation_error()

@@ -13,7 +13,8 @@ from roboeye.geometry import matrix_to_rvec
 from roboeye.tracking.gating import chi2_gate, normalised_innovation_squared
 from roboeye.tracking.lifecycle import LifecycleConfig, TrackState, next_state
 from roboeye.tracking.measurement import PoseMeasurement
-from roboeye.tracking.pose_filter import MotionNoise, PoseFilter
+from roboeye.tracking.noise_adaptation import NoiseAdaptation, NoiseEstimator
+from roboeye.tracking.pose_filter import MODELS, Innovation, MotionNoise, PoseFilter
 
 Array = NDArray[np.float64]
 
@@ -36,7 +37,11 @@ class Outcome(StrEnum):
 class TrackConfig:
     motion: MotionNoise = field(default_factory=MotionNoise)
     lifecycle: LifecycleConfig = field(default_factory=LifecycleConfig)
+    noise: NoiseAdaptation = field(default_factory=NoiseAdaptation)
     gate_probability: float = 0.9999
+    # A measurement only the manoeuvre model explains passes a stricter gate: that model's
+    # wide prediction would let in a jump of a few centimetres at the usual tail probability.
+    manoeuvre_gate_probability: float = 0.99
 
 
 @dataclass(frozen=True)
@@ -55,6 +60,10 @@ class TrackSnapshot:
     outcome: Outcome
     label: str | None = None
     size_m: float | None = None
+    nis: float | None = None  # of the latest accepted measurement (expected: 6)
+    nis_mean: float | None = None  # running mean over the last accepted measurements
+    noise_scale: tuple[float, float] = (1.0, 1.0)  # real / stated noise: position, rotation
+    motion: dict[str, float] = field(default_factory=dict)  # probability of each motion model
 
 
 def _solutions(measurement: PoseMeasurement) -> list[Array]:
@@ -71,7 +80,13 @@ class Track:
         self.config = config
         self.created_t = t_s
         self.label = measurement.label
+        # The noise scale belongs to the object and its detector: it survives restarts.
+        self.noise = NoiseEstimator(config.noise)
         self._start(t_s, measurement)
+
+    def measurement_covariance(self, measurement: PoseMeasurement) -> Array:
+        """The measurement's stated covariance scaled to the noise this track has seen."""
+        return self.noise.apply(measurement.covariance)
 
     def _start(
         self,
@@ -84,7 +99,8 @@ class Track:
         its primary) and optionally a two-point velocity (mean, covariance); a confirmed
         track stays confirmed."""
         T = measurement.T_frame_object if T_frame_object is None else T_frame_object
-        self.filter = PoseFilter(T, measurement.covariance, self.config.motion, velocity)
+        covariance = self.measurement_covariance(measurement)
+        self.filter = PoseFilter(T, covariance, self.config.motion, velocity)
         self.t = t_s
         self.last_update_t = t_s
         self.hits = 1
@@ -103,25 +119,49 @@ class Track:
         self.outcome = Outcome.MISSED
         self._updated = False
 
-    def nis(self, T_frame_object: Array, measurement: PoseMeasurement) -> float:
-        y, S = self.filter.innovation(
-            T_frame_object, measurement.covariance, measurement.symmetry_order
+    def _innovation(self, T_frame_object: Array, measurement: PoseMeasurement) -> Innovation:
+        return self.filter.innovation(
+            T_frame_object, self.measurement_covariance(measurement), measurement.symmetry_order
         )
-        return normalised_innovation_squared(y, S)
+
+    def _gates(self) -> Array:
+        """The NIS gate of each motion model (MODELS order)."""
+        gate = chi2_gate(6, self.config.gate_probability)
+        return np.array([gate, gate, chi2_gate(6, self.config.manoeuvre_gate_probability)])
+
+    def nis(self, T_frame_object: Array, measurement: PoseMeasurement) -> float:
+        """The gate's statistic, in units of the main gate: the smallest NIS over the motion
+        models, each scaled to its own gate (so <= the main gate means it passes)."""
+        innovation = self._innovation(T_frame_object, measurement)
+        gates = self._gates()
+        return float(np.min(innovation.model_nis / gates) * gates[0])
 
     def offer(self, measurement: PoseMeasurement) -> Outcome:
-        """Gate the measurement (then its planar alternative) and update on the first to pass."""
-        gate = chi2_gate(6, self.config.gate_probability)
+        """Gate the measurement and its planar alternative; update on the likelier of those
+        that pass. A candidate passes when one motion model puts it inside its gate (so the
+        first frame of a start or a stop passes under the manoeuvre model)."""
         candidates = [(Outcome.PRIMARY, measurement.T_frame_object)]
         if measurement.alternative_T_frame_object is not None:
             candidates.append((Outcome.ALTERNATIVE, measurement.alternative_T_frame_object))
-        for outcome, T in candidates:
-            if self.nis(T, measurement) <= gate:
-                self.filter.update(T, measurement.covariance, measurement.symmetry_order)
-                self._accepted(measurement)
-                self.outcome = outcome
-                self._updated = True
-                return outcome
+        evaluated = [(outcome, self._innovation(T, measurement)) for outcome, T in candidates]
+        gates = self._gates()
+        passing = [(o, inn) for o, inn in evaluated if np.any(inn.model_nis <= gates)]
+        chosen = max(passing, key=lambda item: item[1].log_likelihood, default=None)
+        observed = evaluated[0][1] if chosen is None else chosen[1]
+        self.noise.observe(
+            observed.model_residuals,
+            observed.model_prior_covariances,
+            observed.leading_model,
+            measurement.covariance,
+        )
+        if chosen is not None:
+            outcome, innovation = chosen
+            self.filter.update(innovation, self.measurement_covariance(measurement))
+            self.noise.accepted(innovation.nis)
+            self._accepted(measurement)
+            self.outcome = outcome
+            self._updated = True
+            return outcome
         if self.state is TrackState.TENTATIVE:
             # An unconfirmed track has no history worth defending against the new evidence.
             self._start(self.t, measurement)
@@ -153,7 +193,8 @@ class Track:
             [(lifecycle.reinit_max_accel_m_s2 * span) ** 2] * 3
             + [(lifecycle.reinit_max_angular_accel_rad_s2 * span) ** 2] * 3
         )
-        S = m2.covariance + w**2 * m3.covariance + (1 - w) ** 2 * m1.covariance + allowance
+        R1, R2, R3 = (self.measurement_covariance(m) for m in (m1, m2, m3))
+        S = R2 + w**2 * R3 + (1 - w) ** 2 * R1 + allowance
         # Stricter than the track's gate: a wrong restart costs far more than waiting a frame.
         gate, position_gate = chi2_gate(6, RESTART_PROBABILITY), chi2_gate(3, RESTART_PROBABILITY)
         best: tuple[int, float, Array, Array] | None = None
@@ -178,7 +219,7 @@ class Track:
             return False
         *_, T1, T3 = best
         velocity = (T3[:3, 3] - T1[:3, 3]) / (t3 - t1)
-        velocity_cov = (m1.covariance[:3, :3] + m3.covariance[:3, :3]) / (t3 - t1) ** 2
+        velocity_cov = (R1[:3, :3] + R3[:3, :3]) / (t3 - t1) ** 2
         self._start(t3, m3, T3, (velocity, velocity_cov))
         return True
 
@@ -200,17 +241,22 @@ class Track:
         )
 
     def snapshot(self) -> TrackSnapshot:
+        T, velocity, angular_velocity, covariance = self.filter.estimate()
         return TrackSnapshot(
             track_id=self.track_id,
             state=self.state,
-            T_frame_object=self.filter.T_frame_object,
-            velocity_m_s=self.filter.velocity_m_s,
-            angular_velocity_rad_s=self.filter.angular_velocity_rad_s,
-            covariance=self.filter.covariance,
+            T_frame_object=T,
+            velocity_m_s=velocity,
+            angular_velocity_rad_s=angular_velocity,
+            covariance=covariance,
             hits=self.hits,
             age_s=self.t - self.created_t,
             since_update_s=self.t - self.last_update_t,
             outcome=self.outcome,
             label=self.label,
             size_m=self.size_m,
+            nis=self.noise.nis,
+            nis_mean=self.noise.nis_mean,
+            noise_scale=self.noise.sigma_scales,
+            motion=dict(zip(MODELS, map(float, self.filter.model_probabilities), strict=True)),
         )
