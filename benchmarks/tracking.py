@@ -67,7 +67,10 @@ NOISY_SIGMA_PX = 0.3
 
 
 def _tracker() -> MarkerTracker:
-    return MarkerTracker(noise=MarkerNoiseModel(focal_px=900.0), marker_length_m=LENGTH_M)
+    """The tracker as `roboeye track` builds it, but with its floor on the stated corner noise
+    below every statement here, so x0.2 reaches it as 5 times too small."""
+    noise = MarkerNoiseModel(focal_px=900.0, min_sigma_px=1e-3)
+    return MarkerTracker(noise=noise, marker_length_m=LENGTH_M)
 
 
 def stated(d: MarkerDetection, factor: float) -> MarkerDetection:

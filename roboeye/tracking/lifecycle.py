@@ -21,8 +21,9 @@ class LifecycleConfig:
     confirm_hits: int = 3
     lost_after_s: float = 1.0  # a confirmed track coasts this long without an update
     tentative_lost_after_s: float = 0.3  # an unconfirmed one dies sooner
-    # Consecutive gated-out measurements that mean the object really moved (started, stopped,
-    # was picked up): the track restarts from the last three if they lie on one path.
+    # Consecutive gated-out measurements that mean the object really moved in a way no motion
+    # model admits (moved while unseen, a start far faster than a manoeuvre): the track
+    # restarts from the last three if they lie on one path.
     # Outliers in 5 % of frames reach 4 in a row once in ~160,000 frames.
     reinit_after_rejections: int = 4
     # Three rejected measurements lie on one path if the middle one is off the chord of the

@@ -1,4 +1,9 @@
-"""One tracked object: a pose filter, its gate and its lifecycle."""
+"""One tracked object: a pose filter (IMM), its gate, its learnt noise and its lifecycle.
+
+Each measurement's stated covariance is scaled by the track's learnt noise scale
+(noise_adaptation) before gating and updating; the NIS of accepted measurements is kept and
+reported in the snapshot.
+"""
 
 from __future__ import annotations
 
