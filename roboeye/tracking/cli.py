@@ -35,6 +35,7 @@ def register(subparsers: Any) -> None:
     )
     parser.add_argument(
         "--calibration",
+        metavar="DIR",
         help="calibration directory (camera.yaml, robot.yaml of a fixed camera): tracks in the "
         "robot frame, focal length from camera.yaml",
     )

@@ -102,9 +102,10 @@ class NoiseEstimator:
         The leading model's innovation is used (chosen before the measurement is seen, so
         the choice does not favour small residuals), unless its prediction is too vague to
         say much about R (spread tr(R^-1 C) / 3 above `max_prior_ratio` times the scale):
-        then the sharpest model's. Without that, a scale far too small would leave only the
-        wide manoeuvre model in charge, whose residuals are far below its spread, and the
-        scale would sink further instead of recovering.
+        then the sharpest model's (a partial step when that one is vague too). Without
+        that, a scale far too small would leave only the wide manoeuvre model in charge,
+        whose residuals are far below its spread, and the scale would sink further instead
+        of recovering.
         """
         for k, block in enumerate(_BLOCKS):
             R = R_stated[block, block]
@@ -114,8 +115,6 @@ class NoiseEstimator:
             ]
             limit = self.config.max_prior_ratio * self.scales[k]
             model = leading if spreads[leading] <= limit else int(np.nanargmin(spreads))
-            if not spreads[model] <= limit:
-                continue  # every model vague (a fresh restart): nothing to learn
             self._add(
                 k,
                 prior_observation(

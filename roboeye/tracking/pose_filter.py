@@ -56,7 +56,7 @@ class MotionNoise:
     spread is 5 mm), even in the frame after a manoeuvre, when the rate is still vague.
     """
 
-    still_drift_psd: float = 1e-10
+    still_drift_psd: float = 1e-12  # 1 um/sqrt(s): below the best marker's noise
     still_turn_psd: float = 1e-8
     accel_psd: float = 2e-7
     angular_accel_psd: float = 2e-5
