@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from roboeye.control.frames import ErrorCode, MsgType, State, enum_name
+from roboeye.errors import UserError
 
 _MEANING = {
     ErrorCode.BAD_CRC: "frame CRC mismatch",
@@ -76,3 +77,8 @@ class NotSupported(ArmError):
 
 class ProtocolError(ArmError):
     """The firmware sent something the protocol does not allow."""
+
+
+class ServoOutOfRange(UserError, ValueError):
+    """A commanded servo value outside the limits the driver was given (or its firmware's
+    published range): refused before anything is sent."""

@@ -1,5 +1,7 @@
 """The common shape of the compatibility emulators: one script task per boot that reads the
-host's input from a queue; a reset cancels it and boots again with the input lost."""
+host's input from a queue; a reset cancels it and boots again with the input lost.
+`UnoSketch` adds what an Arduino Uno puts around a sketch: the bootloader and the serial
+receive ring."""
 
 from __future__ import annotations
 
@@ -31,3 +33,52 @@ class ScriptedEmulator(abc.ABC, Generic[Item]):
         if self._task is not None:
             self._task.cancel()
             self._task = None
+
+
+RX_RING_BYTES = 63  # HardwareSerial's 64-byte receive ring holds 63 bytes
+
+
+class UnoSketch(ScriptedEmulator[int]):
+    """An Arduino sketch on a USB Uno, as the third-party firmwares run: after a reset the
+    bootloader runs for `boot_s` and swallows what the host sends; then `_sketch` runs from
+    `Serial.begin` on. `Serial` keeps at most 63 received bytes; what arrives while the ring
+    is full (the sketch busy in a delay or a motion) or while the port is off is lost and
+    counted in `dropped`."""
+
+    def __init__(self, send: Callable[[bytes], None], boot_s: float) -> None:
+        super().__init__(send)
+        self.boot_s = boot_s
+        self.dropped = 0
+        self._listening = False
+
+    @abc.abstractmethod
+    async def _sketch(self) -> None:
+        """setup() and loop() from Serial.begin on."""
+
+    def reset(self) -> None:
+        self._listening = False
+        super().reset()
+
+    def receive(self, data: bytes) -> None:
+        for byte in data:
+            if self._listening and self._queue.qsize() < RX_RING_BYTES:
+                self._queue.put_nowait(byte)
+            else:
+                self.dropped += 1
+
+    async def _run(self) -> None:
+        await asyncio.sleep(self.boot_s)
+        self._listening = True
+        await self._sketch()
+
+    async def _read(self) -> int:
+        """`Serial.read()` once `Serial.available()`: the next byte in the ring."""
+        return await self._queue.get()
+
+    def _available(self) -> bool:
+        return not self._queue.empty()
+
+    def _serial_end(self) -> None:
+        """`Serial.end()`: the ring is emptied and the receiver is off until a reset."""
+        self._listening = False
+        self._queue = asyncio.Queue()

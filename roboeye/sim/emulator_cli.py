@@ -32,7 +32,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--soft-start-s", type=float, default=1.0, help="roboeye firmware soft start duration"
     )
     parser.add_argument(
-        "--boot-s", type=float, default=2.0, help="visarm boot delay after a reset"
+        "--boot-s", type=float, default=0.5,
+        help="visarm / roboeye-legacy: the bootloader's delay after a reset (port open)"
     )
     parser.add_argument("--link-dir", type=Path, help="directory for the stable port symlink")
     parser.add_argument(
@@ -56,7 +57,7 @@ def make_emulator_factory(args: argparse.Namespace):
     if args.firmware == "roboeye-legacy":
         from roboeye.sim.emulator_legacy import LegacyConfig, LegacyRoboEyeEmulator
 
-        legacy = LegacyConfig(initialize_s=args.soft_start_s)
+        legacy = LegacyConfig(initialize_s=args.soft_start_s, boot_s=args.boot_s)
         return lambda send: LegacyRoboEyeEmulator(send, legacy)
     from roboeye.sim.emulator import FirmwareConfig, FirmwareEmulator
 
@@ -71,7 +72,8 @@ async def _serve(args: argparse.Namespace) -> None:
     to_firmware, to_host, _ = parse_fault_spec(args.faults)
     if args.link_dir is not None:
         args.link_dir.mkdir(parents=True, exist_ok=True)
-    pty = PtyFirmware(make_emulator_factory(args), to_firmware, to_host, link_dir=args.link_dir)
+    pty = PtyFirmware(make_emulator_factory(args), to_firmware, to_host, link_dir=args.link_dir,
+                      reset_on_open=args.firmware != "roboeye")  # USB Unos reboot on open
     print(pty.path, flush=True)
     if args.unplug_every_s:
         from roboeye.sim.faults import unplug_at_rate

@@ -4,6 +4,9 @@ port (through pyserial), the emulator owns the master side on the running event 
 The host should open `path`, a symlink that always points at the current pty: `unplug()`
 closes the pty (the host sees the port vanish, as with a pulled USB cable) and `replug()`
 makes a new one behind the same symlink, resetting the firmware when `reset_on_replug`.
+With `reset_on_open` the firmware reboots whenever a host opens the port, as a USB Uno
+does (DTR): the slave is not held open, so the master reports POLLHUP while no host has it
+open; output meanwhile is dropped, as on a closed USB port.
 """
 
 from __future__ import annotations
@@ -11,6 +14,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import os
+import select
 import tempfile
 import tty
 from pathlib import Path
@@ -27,11 +31,14 @@ class PtyFirmware:
         to_host: ByteFaults | None = None,
         reset_on_replug: bool = True,
         link_dir: Path | None = None,
+        reset_on_open: bool = False,
     ) -> None:
         self._loop = asyncio.get_running_loop()
         self._dir = link_dir or Path(tempfile.mkdtemp(prefix="roboeye-pty-"))
         self.path = str(self._dir / "ttyEMU0")
         self.reset_on_replug = reset_on_replug
+        self.reset_on_open = reset_on_open
+        self._host_present = not reset_on_open
         self._master: int | None = None
         self._slave: int | None = None
         self._pending = bytearray()
@@ -39,6 +46,7 @@ class PtyFirmware:
         self._to_firmware = FaultyChannel(to_firmware, self._deliver_to_firmware)
         self._open_pty()
         self.emulator = make_emulator(self._to_host.push)
+        self._watch = self._loop.create_task(self._watch_opens()) if reset_on_open else None
 
     @property
     def pty_name(self) -> str:
@@ -55,7 +63,27 @@ class PtyFirmware:
             os.unlink(tmp)
         os.symlink(os.ttyname(slave), tmp)
         os.replace(tmp, self.path)
-        self._loop.add_reader(master, self._on_readable)
+        if self.reset_on_open:
+            os.close(slave)  # a host's open is the reset (see _watch_opens)
+            self._slave, self._host_present = None, False
+        else:
+            self._loop.add_reader(master, self._on_readable)
+
+    async def _watch_opens(self, period_s: float = 0.01) -> None:
+        while True:
+            await asyncio.sleep(period_s)
+            if self._master is None:
+                continue
+            poller = select.poll()
+            poller.register(self._master, 0)
+            present = not any(ev & select.POLLHUP for _, ev in poller.poll(0))
+            if present and not self._host_present:
+                self._loop.add_reader(self._master, self._on_readable)
+                self.emulator.reset()  # type: ignore[attr-defined]
+            elif not present and self._host_present:
+                self._loop.remove_reader(self._master)
+                self._pending.clear()
+            self._host_present = present
 
     def _close_pty(self) -> None:
         if self._master is None:
@@ -63,7 +91,8 @@ class PtyFirmware:
         self._loop.remove_reader(self._master)
         self._loop.remove_writer(self._master)
         os.close(self._master)
-        os.close(self._slave)  # type: ignore[arg-type]
+        if self._slave is not None:
+            os.close(self._slave)
         self._master = self._slave = None
         self._pending.clear()
 
@@ -82,7 +111,7 @@ class PtyFirmware:
             self.emulator.receive(data)  # type: ignore[attr-defined]
 
     def _write_master(self, data: bytes) -> None:
-        if self._master is None:
+        if self._master is None or not self._host_present:
             return
         self._pending += data
         self._flush()
@@ -113,6 +142,8 @@ class PtyFirmware:
             self.emulator.reset()  # type: ignore[attr-defined]
 
     def close(self) -> None:
+        if self._watch is not None:
+            self._watch.cancel()
         self.unplug()
         self.emulator.close()  # type: ignore[attr-defined]
         with contextlib.suppress(OSError):

@@ -91,11 +91,13 @@ def read_edges(path: Path) -> list[tuple[int, int]]:
     return [(int(t), int(v)) for t, v in (line.split(",") for line in path.read_text().split())]
 
 
-def read_pca9685_widths(path: Path) -> list[tuple[int, int, int]]:
-    """The emulated PCA9685's log: (sim_time_us, channel, width_us), one per change."""
+def read_pca9685_widths(path: Path) -> list[tuple[int, int, int, int]]:
+    """The emulated PCA9685's log: (sim_time_us, channel, width_us, counts), one per change
+    of an output (counts of 4096 high per period; 0 when off)."""
     if not path.exists():
         return []
-    return [tuple(int(v) for v in line.split(",")) for line in path.read_text().splitlines()]
+    rows = (line.split(",") for line in path.read_text().splitlines())
+    return [(int(t), int(ch), int(w), int(c)) for t, ch, w, c in rows]
 
 
 def read_pulse_frames(path: Path) -> list[PulseFrame]:

@@ -28,13 +28,13 @@ def width_to_deg(width_us: float) -> float:
     return (width_us * 4096 / PERIOD_US - 102) * 180 / (512 - 102)
 
 
-def widths_at(log: list[tuple[int, int, int]], t_us: int) -> list[int]:
-    """Every channel's width at a simulated time (0 = off)."""
-    widths = [0] * 6
-    for t, channel, width in log:
+def widths_at(log: list[tuple[int, int, int, int]], t_us: int) -> list[int]:
+    """The width of channels 0..5 at a simulated time (0 = off)."""
+    widths = [0] * 16
+    for t, channel, width, _ in log:
         if t <= t_us:
             widths[channel] = width
-    return widths
+    return widths[:6]
 
 
 def test_pca9685_build_drives_the_board(tmp_path: Path) -> None:
@@ -72,6 +72,6 @@ def test_pca9685_build_drives_the_board(tmp_path: Path) -> None:
         assert width_to_deg(got) == pytest.approx(want, abs=0.3)  # counts are 0.44 deg apart
     assert widths_at(log, released_ms * 1000) == [0] * 6  # off after RELEASE
     # Interpolated: the base channel passed through every degree on the way, with overshoot.
-    during = [(t, ch, w) for t, ch, w in log if ready_ms * 1000 < t <= done_ms * 1000]
+    during = [(t, ch, w) for t, ch, w, _ in log if ready_ms * 1000 < t <= done_ms * 1000]
     base = sorted({round(width_to_deg(w)) for t, ch, w in during if ch == 0})
     assert base == list(range(91, 106))  # 90 -> 105 (overshoot) -> 100
