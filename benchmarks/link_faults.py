@@ -243,7 +243,7 @@ async def run_legacy(trajectories: list[Trajectory], seed: int) -> Outcome:
     outcome.wall_s = time.perf_counter() - wall_start
     await driver.close()
     firmware.close()
-    executed = [(kind, points, delta_t) for kind, delta_t, points in emulator.executions]
+    executed = [(e.traj_type, e.points, e.delta_t_ms) for e in emulator.executions]
     score(outcome, trajectories, executed, executed, confirmed)
     return outcome
 

@@ -112,11 +112,13 @@ def make_driver(args: argparse.Namespace, limits: ServoLimits | None):
         from roboeye.control.driver_visarm import VisarmDriver
 
         home = limits.home_deg if limits else (0, 0, 0, 0, 0, 65)
-        return VisarmDriver(factory, home_deg=home, reset_wait_s=args.reset_wait_s)
+        return VisarmDriver(factory, home_deg=home, reset_wait_s=args.reset_wait_s,
+                            time_scale=args.time_scale)
     if args.driver == "roboeye-legacy":
         from roboeye.control.driver_legacy import LegacyRoboEyeDriver
 
-        return LegacyRoboEyeDriver(factory, reset_wait_s=args.reset_wait_s)
+        return LegacyRoboEyeDriver(factory, reset_wait_s=args.reset_wait_s,
+                                   time_scale=args.time_scale)
     from roboeye.control.driver_roboeye import RoboEyeDriver
     from roboeye.control.mirror import MirrorConfig
 

@@ -81,11 +81,13 @@ class LegacyRoboEyeDriver(StreamDriver):
         reset_wait_s: float = 2.0,
         reply_timeout_s: float = 1.0,
         step_margin: float = 1.5,
+        time_scale: float = 1.0,
     ) -> None:
         super().__init__(factory)
         self.reset_wait_s = reset_wait_s
         self.reply_timeout_s = reply_timeout_s
         self.step_margin = step_margin  # motion timeouts: expected time x this + margin
+        self.time_scale = time_scale  # the firmware's delays stretched (a slow simulator)
         self.state: State | None = None
         self.banner: Banner | None = None
         self.joints: tuple[int, ...] | None = None
@@ -104,7 +106,7 @@ class LegacyRoboEyeDriver(StreamDriver):
     async def connect(self) -> ArmState:
         reader = await self._open()
         self.lifecycle = Lifecycle.ACTIVE
-        self._lose("the board sent nothing when the port opened (it did not reboot)")
+        self._lose("no boot bytes when the port opened: the board did not reboot")
         try:
             first = await reader.read_exact(1, self.reset_wait_s)
         except TimeoutError:
@@ -125,12 +127,16 @@ class LegacyRoboEyeDriver(StreamDriver):
                 raise ProtocolError(f"roboeye-legacy: unexpected boot bytes {head.hex()}")
             self.banner = banner
             head = b""
-        wait_s = self._delays.start_s + self.reply_timeout_s + MARGIN_S
+        wait_s = self._firmware_s(self._delays.start_s)
         pair = head + await self._read(2 - len(head), wait_s, "START -> NOP after the boot bytes")
         if pair != bytes((State.START, State.NOP)):
             self._lose("unexpected bytes after the boot")
             raise ProtocolError(f"roboeye-legacy: expected START -> NOP, got {pair.hex()}")
         self.state = State.NOP
+
+    def _firmware_s(self, delay_s: float) -> float:
+        """How long to wait for something that takes the firmware `delay_s`."""
+        return delay_s * self.time_scale + self.reply_timeout_s + MARGIN_S
 
     def _lose(self, reason: str) -> None:
         """The firmware's state and position are no longer known."""
@@ -239,7 +245,7 @@ class LegacyRoboEyeDriver(StreamDriver):
         async with self._lock:
             self._require(State.NOP)
             await self._command(CMD_INITIALIZE, State.INITIALIZE)
-            wait_s = self._delays.initialize_s + self.reply_timeout_s + MARGIN_S
+            wait_s = self._firmware_s(self._delays.initialize_s)
             await self._transition(State.INITIALIZE, State.READY, wait_s)
             await self._joint_bytes(self.home_deg)
         return await self.status()
@@ -297,7 +303,7 @@ class LegacyRoboEyeDriver(StreamDriver):
                 raise MotionFailed("roboeye-legacy: trajectory echo differs; discarded, not "
                                    "executed (the firmware is in ERROR_STATE: release it)")
             await self._command(CHECK_RUN, State.READY,
-                                motion_s * self.step_margin + self.reply_timeout_s + MARGIN_S)
+                                self._firmware_s(motion_s * self.step_margin))
             await self._joint_bytes(points[-1])
         return await self.status()
 
@@ -316,7 +322,7 @@ class LegacyRoboEyeDriver(StreamDriver):
             self._require(State.READY, State.ERROR_STATE)
             await self._command(CMD_RELEASE, State.RELEASE)
             self.joints = None  # detached: no servo holds a position
-            wait_s = self._delays.release_s + self.reply_timeout_s + MARGIN_S
+            wait_s = self._firmware_s(self._delays.release_s)
             await self._transition(State.RELEASE, State.NOP, wait_s)
         return await self.status()
 

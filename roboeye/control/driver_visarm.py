@@ -44,12 +44,14 @@ class VisarmDriver(StreamDriver):
         reset_wait_s: float = 2.0,
         reply_timeout_s: float = 1.0,
         limits_deg: Sequence[tuple[float, float]] | None = None,
+        time_scale: float = 1.0,
     ) -> None:
         super().__init__(factory)
         self.home_deg = tuple(home_deg)
         self.reset_wait_s = reset_wait_s
         self.reply_timeout_s = reply_timeout_s
         self.limits_deg = tuple(limits_deg or (FIRMWARE_RANGE_DEG,) * N_VALUES)
+        self.time_scale = time_scale  # motion times stretched (a slow simulator)
         self._angles: tuple[float, ...] | None = None
         self._lock = asyncio.Lock()
 
@@ -134,7 +136,7 @@ class VisarmDriver(StreamDriver):
         current = self._angles
         steps = sum(abs(t - c) + 1 for t, c in zip(point, current, strict=True)) if current \
             else N_VALUES * 181
-        timeout = self.reply_timeout_s + steps * SECONDS_PER_STEP * 1.5
+        timeout = self.reply_timeout_s + steps * SECONDS_PER_STEP * 1.5 * self.time_scale
         self._angles = None  # moving: known again once GET confirms it
         await self._exchange("SET " + " ".join(map(str, point)), timeout, ("OK", "READY"))
         reached = await self.status()

@@ -98,27 +98,56 @@ def test_visarm_driver_from_the_command_line(capsys) -> None:
     try:
         status, lines, _ = arm(
             capsys, "--port", path, "--driver", "visarm", "--profile", "visarm",
-            "--reset-wait-s", "0.2", "status", "move:2,-3,4,0,0,68", "home", "estop",
+            "--reset-wait-s", "2", "status", "move:2,-3,4,0,0,68", "home", "estop",
         )
     finally:
         process.terminate()
         process.wait(5)
     assert status == 2
+    assert lines[0]["servo_deg"] == [0, 0, 0, 0, 0, 0]  # booted centred, gripper included
     assert lines[1]["servo_deg"] == [2, -3, 4, 0, 0, 68]
     assert lines[2]["servo_deg"] == [0, 0, 0, 0, 0, 65]
     assert lines[3]["ok"] is False and "no e-stop" in lines[3]["error"]
 
 
+@pytest.mark.parametrize(
+    ("move", "joint", "value"),
+    [("move:91,0,0,0,0,70", 1, "91"), ("move:0,0,0,0,-12345678901,70", 5, "-12345678901"),
+     ("move:0,0,0,0,0,91", 6, "91")],
+)
+def test_visarm_moves_the_firmware_would_clamp_are_refused_unsent(capsys, move, joint,
+                                                                 value) -> None:
+    process, path = serve("--firmware", "visarm", "--boot-s", "0.05")
+    try:
+        status, lines, _ = arm(
+            capsys, "--port", path, "--driver", "visarm", "--reset-wait-s", "2", move,
+        )
+        again, after, _ = arm(capsys, "--port", path, "--driver", "visarm",
+                              "--reset-wait-s", "2", "status")
+    finally:
+        process.terminate()
+        process.wait(5)
+    assert status == 2 and lines[0]["ok"] is False
+    assert f"joint {joint} at {value} deg is outside -90..90" in lines[0]["error"]
+    assert again == 0 and after[0]["servo_deg"] == [0, 0, 0, 0, 0, 0]  # nothing moved
+
+
 def test_legacy_driver_from_the_command_line(capsys) -> None:
-    process, path = serve("--firmware", "roboeye-legacy", "--soft-start-s", "0.1")
+    process, path = serve("--firmware", "roboeye-legacy", "--soft-start-s", "0.1",
+                          "--boot-s", "0.2")
     try:
         status, lines, _ = arm(
             capsys, "--port", path, "--driver", "roboeye-legacy", "--reset-wait-s", "1.5",
-            "initialize", "move:100,80,100,90,90,40", "release",
+            "status", "initialize", "move:100,80,100,90,90,40",
+            "pointwise:100,81,100,90,90,40;100,82,100,90,90,41", "home", "release",
         )
     finally:
         process.terminate()
         process.wait(5)
     assert status == 0, lines
-    assert [line["state"] for line in lines] == ["READY", "READY", "NOP"]
-    assert lines[1]["servo_deg"] == [100, 80, 100, 90, 90, 40]
+    assert [line["state"] for line in lines] == ["NOP", "READY", "READY", "READY", "READY",
+                                                 "NOP"]
+    assert lines[2]["servo_deg"] == [100, 80, 100, 90, 90, 40]
+    assert lines[3]["servo_deg"] == [100, 82, 100, 90, 90, 41]
+    assert lines[4]["servo_deg"] == [87, 81, 99, 95, 90, 0]  # the firmware's own home
+    assert lines[5]["servo_deg"] is None  # released: no servo holds a position

@@ -78,21 +78,20 @@ async def test_mirror_follows_a_pty_unplugged_and_replugged() -> None:
 
 
 async def test_visarm_driver_skips_debug_lines_and_maps_commands() -> None:
-    pty = PtyFirmware(
-        lambda send: VisarmEmulator(send, VisarmConfig(boot_s=0.05, step_s=0.001))
-    )
-    driver = VisarmDriver(serial_factory(pty.path), reset_wait_s=0.2)
+    config = VisarmConfig(boot_s=0.05, step_s=0.001, settle_s=0.05)
+    pty = PtyFirmware(lambda send: VisarmEmulator(send, config), reset_on_open=True)
+    driver = VisarmDriver(serial_factory(pty.path), reset_wait_s=1.0)
     try:
         state = await driver.connect()
-        assert state.servo_deg == (0.0, 0.0, 0.0, 0.0, 0.0, 65.0)
+        assert state.servo_deg == (0.0,) * 6  # booted centred, the gripper too
         state = await driver.execute_keypoints([(10, -20, 30, 0, 0, 70), (5, 5, 5, 5, 5, 80)], 20)
         assert state.servo_deg == (5.0, 5.0, 5.0, 5.0, 5.0, 80.0)
         assert (await driver.home()).servo_deg == (0.0, 0.0, 0.0, 0.0, 0.0, 65.0)
         assert pty.emulator.set_commands[-1] == (0, 0, 0, 0, 0, 65)
         with pytest.raises(ProtocolError, match="BAD_FORMAT"):
-            await driver._exchange("SET 1 2", 1.0, ("OK",))
+            await driver._exchange("SET 1 2", 1.0, ("READY",))
         with pytest.raises(ProtocolError, match="UNKNOWN_CMD"):
-            await driver._exchange("HELLO", 1.0, ("OK",))
+            await driver._exchange("HELLO", 1.0, ("READY",))
         with pytest.raises(NotSupported):
             await driver.estop()
         with pytest.raises(NotSupported):
@@ -103,10 +102,10 @@ async def test_visarm_driver_skips_debug_lines_and_maps_commands() -> None:
         pty.close()
 
 
-async def test_visarm_set_reply_may_be_ready() -> None:
-    config = VisarmConfig(boot_s=0.05, step_s=0.001, set_reply="READY")
-    pty = PtyFirmware(lambda send: VisarmEmulator(send, config))
-    driver = VisarmDriver(serial_factory(pty.path), reset_wait_s=0.2)
+async def test_visarm_set_reply_may_be_ok_in_older_firmware() -> None:
+    config = VisarmConfig(boot_s=0.05, step_s=0.001, settle_s=0.05, set_reply="OK")
+    pty = PtyFirmware(lambda send: VisarmEmulator(send, config), reset_on_open=True)
+    driver = VisarmDriver(serial_factory(pty.path), reset_wait_s=1.0)
     try:
         await driver.connect()
         state = await driver.execute_pointwise([(1, 2, 3, 4, 5, 70)], 20)
@@ -116,47 +115,49 @@ async def test_visarm_set_reply_may_be_ready() -> None:
         pty.close()
 
 
-async def test_legacy_driver_walks_the_original_fsm() -> None:
-    config = LegacyConfig(start_s=0.3, initialize_s=0.05, release_s=0.05, step_ms=1)
-    pty = PtyFirmware(lambda send: LegacyRoboEyeEmulator(send, config))
+async def test_legacy_driver_on_a_pty_that_reboots_when_opened() -> None:
+    config = LegacyConfig(boot_s=0.1, start_s=0.3, initialize_s=0.05, release_s=0.05)
+    pty = PtyFirmware(lambda send: LegacyRoboEyeEmulator(send, config), reset_on_open=True)
     driver = LegacyRoboEyeDriver(serial_factory(pty.path), reset_wait_s=2.0)
+    home = config.home
     try:
         state = await driver.connect()
         assert state.state == "NOP"
-        assert driver.home_deg == (90, 90, 90, 90, 90, 73)  # read from the START bytes
+        assert driver.home_deg == home  # read from the boot bytes
         with pytest.raises(MotionFailed, match="needs state READY"):
             await driver.home()
         state = await driver.initialize()
-        assert (state.state, state.servo_deg) == ("READY", (90, 90, 90, 90, 90, 73))
+        assert (state.state, state.servo_deg) == ("READY", home)
         points = [(100, 80, 100, 90, 90, 40), (110, 80, 100, 90, 90, 50)]
         assert (await driver.execute_keypoints(points, 2)).servo_deg == points[-1]
         assert (await driver.execute_pointwise(points[:1], 2)).servo_deg == points[0]
-        assert (await driver.home()).servo_deg == (90, 90, 90, 90, 90, 73)
+        assert (await driver.home()).servo_deg == home
         with pytest.raises(ValueError, match=r"1\.\.170"):
             await driver.execute_pointwise(points * 90, 2)
         with pytest.raises(NotSupported):
             await driver.estop()
-        assert (await driver.release()).state == "NOP"
+        released = await driver.release()
+        assert (released.state, released.servo_deg) == ("NOP", None)
         assert driver.state is State.NOP
     finally:
         await driver.close()
         pty.close()
-    executed = [(kind, pts) for kind, _, pts in pty.emulator.executions]
+    executed = [(e.traj_type, e.points) for e in pty.emulator.executions]
     assert executed == [(2, tuple(points)), (1, (points[0],))]
 
 
-async def test_legacy_driver_discards_a_corrupted_trajectory_echo() -> None:
-    config = LegacyConfig(start_s=0.3, initialize_s=0.05, step_ms=1)
-    pty = PtyFirmware(lambda send: LegacyRoboEyeEmulator(send, config))
+async def test_legacy_driver_discards_a_corrupted_trajectory_echo_on_a_pty() -> None:
+    config = LegacyConfig(boot_s=0.1, start_s=0.3, initialize_s=0.05)
+    pty = PtyFirmware(lambda send: LegacyRoboEyeEmulator(send, config), reset_on_open=True)
     driver = LegacyRoboEyeDriver(serial_factory(pty.path), reset_wait_s=2.0)
     try:
         await driver.connect()
         await driver.initialize()
         # Corrupt a byte the emulator sends from now on: inside the packet echo.
-        pty._to_host.faults = ByteFaults(scripted={22: ByteFault.CORRUPT})
+        pty._to_host.faults = ByteFaults(scripted={9: ByteFault.CORRUPT})
         with pytest.raises(MotionFailed, match="echo differs"):
             await driver.execute_pointwise([(100, 80, 100, 90, 90, 40)] * 4, 2)
-        assert driver.state is State.READY
+        assert driver.state is State.ERROR_STATE
     finally:
         await driver.close()
         pty.close()
