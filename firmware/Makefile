@@ -38,13 +38,14 @@ PCA_ELF := $(BUILD)/roboeye-pca9685.elf
 HOST_TEST := $(BUILD)/host/test_core
 FUZZER := $(BUILD)/fuzz/fuzz_link
 BRIDGE := $(BUILD)/sim/bridge
+PROBE_ELF := $(BUILD)/sim/pca9685-probe.elf
 
 FUZZ_RUNS ?= 10000000
 FUZZ_JOBS ?= 1
 FUZZ_CORPUS := $(BUILD)/fuzz/corpus
 
 .PHONY: all elves size test fuzz fuzz-run clean
-all: elves $(HOST_TEST) $(FUZZER) $(BRIDGE) size test
+all: elves $(HOST_TEST) $(FUZZER) $(BRIDGE) $(PROBE_ELF) size test
 
 elves: $(BRACCIO_ELF) $(PCA_ELF) $(BRACCIO_ELF:.elf=.hex) $(PCA_ELF:.elf=.hex)
 
@@ -117,6 +118,12 @@ fuzz: fuzz-run
 $(BRIDGE): sim/bridge.c
 	@mkdir -p $(@D)
 	gcc -O2 -Wall -Wextra -std=gnu11 -I/usr/include/simavr -I/usr/include/simavr/parts $< -o $@ -lsimavr -lelf -lpthread -lutil -lm
+
+# A test sketch for the bridge's PCA9685 model (tests/firmware/test_sim_pca9685_model.py).
+$(PROBE_ELF): sim/pca9685_probe.cpp $(WIRE_OBJS) $(BUILD)/arduino/libcore.a
+	@mkdir -p $(@D)
+	$(AVR_CXX) $(AVR_CXXFLAGS) -c $< -o $(BUILD)/sim/pca9685_probe.o
+	$(AVR_CXX) $(AVR_LDFLAGS) $(BUILD)/sim/pca9685_probe.o $(WIRE_OBJS) $(BUILD)/arduino/libcore.a -lm -o $@
 
 clean:
 	rm -rf $(BUILD)
