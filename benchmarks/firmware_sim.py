@@ -1,6 +1,7 @@
 """The real Braccio firmware in simavr: how closely the servo pulses follow the commands.
 
 Runs random keypoint trajectories (seeded) and one e-stop mid-trajectory through the pty,
+then a few on the PCA9685 build against the bridge's PCA9685 register model,
 then reads the recorded pulses (simulated timestamps): the largest deviation of any 20 ms
 servo frame from the commanded 1-degree path, the final-pose error (median over the held
 frames), the pulse-width error against the Servo-library formula, and the e-stop: steps
@@ -28,7 +29,9 @@ from roboeye.control.frames import MsgType, State, Status, encode_frame
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the simavr test helpers
 from tests.firmware.simlink import (
     BRACCIO_ELF,
+    PCA9685_ELF,
     SimFirmware,
+    read_pca9685_widths,
     read_pulse_frames,
     running,
 )
@@ -105,6 +108,48 @@ def run_estop(sim: SimFirmware, pulses: Path, rng: random.Random) -> dict:
     }
 
 
+def pca9685_counts(deg: int) -> int:
+    """The PCA9685 build's counts for a servo degree (firmware/src/pca9685.cpp)."""
+    return 102 + (deg * (512 - 102) + 90) // 180
+
+
+def run_pca9685(rng: random.Random, n_traj: int) -> dict:
+    """The PCA9685 build against the bridge's register model: after each trajectory, every
+    channel's counts against the firmware's formula for the target, and every degree of the
+    interpolated path seen on the outputs."""
+    with tempfile.TemporaryDirectory() as tmp:
+        log_path = Path(tmp) / "pca9685.csv"
+        with running(PCA9685_ELF, pca9685=log_path) as sim:
+            banner = sim.banner()
+            lo, hi = banner.limit_min, banner.limit_max
+            sim.initialize()
+            wrong, steps, missed = 0, 0, 0
+            for i in range(n_traj):
+                start = sim.status()
+                keypoints = [tuple(rng.randint(a, b) for a, b in zip(lo, hi, strict=True))]
+                sim.load(2, keypoints, 10, 100 + i)
+                t0 = sim.status().uptime_ms
+                sim.clear_events()
+                sim.ack(MsgType.TRAJ_EXEC, sim.exec_payload(keypoints, 100 + i))
+                sim.wait_traj_done(100 + i, timeout=120)
+                t1 = sim.wait_sim_ms(20)
+                log = read_pca9685_widths(log_path)
+                final = [0] * 16
+                for t, ch, _, counts in log:
+                    if t <= t1 * 1000:
+                        final[ch] = counts
+                wrong += sum(f != pca9685_counts(k) for f, k in zip(final, keypoints[0],
+                                                                   strict=False))
+                path = keypoint_path(start.joints, keypoints, lo[0], hi[0])
+                steps += len(path) - 1
+                for ch in range(6):  # every degree of the path on the outputs
+                    seen = {c for t, c_ch, _, c in log if c_ch == ch and t0 * 1000 <= t}
+                    degrees = {p[ch] for p in path} - {start.joints[ch]}
+                    missed += sum(pca9685_counts(d) not in seen for d in degrees)
+    return {"pca_trajectories": n_traj, "pca_channels_wrong": wrong,
+            "pca_steps": steps, "pca_degrees_missed": missed}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="2 trajectories instead of 8")
@@ -125,6 +170,7 @@ def main() -> None:
             estop = run_estop(sim, pulses, rng)
             sim_ms = sim.status().uptime_ms - sim_t0
         wall_ms = (time.monotonic() - wall0) * 1000
+    pca = run_pca9685(rng, 2 if args.quick else 4)
     width_err_us = [
         abs(d - k) * (2400 - 544) / 180
         for r in runs
@@ -145,6 +191,7 @@ def main() -> None:
         "estop_frames_until_frozen": estop["frames_until_frozen"],
         "estop_last_frame_before_deg": round(estop["last_frame_before_deg"], 3),
         "sim_over_wall": round(sim_ms / wall_ms, 3),
+        **pca,
     }
     print(f"{'trajectories (3 random keypoints each, 20 ms/deg)':<52}{n_traj:>10}")
     print(f"{'1-degree steps / servo frames checked':<52}{result['steps']:>5} / {result['frames']}")
@@ -156,6 +203,10 @@ def main() -> None:
     print(f"{'e-stop: steps after it / frames until frozen':<52}{estop['steps_after']:>5} / "
           f"{estop['frames_until_frozen']}")
     print(f"{'simulated / wall time (peer: wall clock)':<52}{result['sim_over_wall']:>10}")
+    print(f"{'PCA9685: channels off target after a trajectory':<52}{pca['pca_channels_wrong']:>5}"
+          f" of {6 * pca['pca_trajectories']}")
+    print(f"{'PCA9685: degrees of the path never output / steps':<52}"
+          f"{pca['pca_degrees_missed']:>5} / {pca['pca_steps']}")
     print(json.dumps(result))
 
 
