@@ -18,8 +18,9 @@
  * Runs until killed (SIGTERM/SIGINT end it at once with _exit).
  *
  * The pty is served from the simulation thread (no extra thread, no fixed /tmp symlink, so
- * several bridges can run in parallel). Simulated time is paced to wall time and never runs
- * faster than it (a lag is forgotten, not caught up); it may run slower on a loaded machine.
+ * several bridges can run in parallel). Simulated time is paced to wall time; a lag is caught
+ * up only to 100 ms (more is forgotten), so it never runs ahead of a host's wall clock by
+ * more than that; it may run slower than wall time on a loaded machine.
  */
 #define _GNU_SOURCE
 #include <errno.h>
@@ -80,8 +81,8 @@ static void logger(avr_t *a, const int level, const char *fmt, va_list ap) {
 	if (level <= LOG_WARNING) vfprintf(stderr, fmt, ap);
 }
 
-/* Wall time since the pacing origin. The origin moves forward whenever the simulation has
- * fallen behind, so simulated time never runs faster than wall time to catch up. */
+/* Wall time since the pacing origin. The origin moves forward when the simulation has
+ * fallen more than MAX_LAG_US behind (see pace). */
 static uint64_t wall_us(void) {
 	struct timespec now;
 	clock_gettime(CLOCK_MONOTONIC, &now);
@@ -146,16 +147,19 @@ static void pump_pty(void) {
 }
 
 /* Paces simulated time to wall time: when the simulation is ahead it waits (for host bytes
- * at most); when it has fallen behind (a slow or loaded machine) it forgets the lag instead
- * of catching up, so that simulated time never runs faster than wall time and a firmware
- * watchdog fed by a host's wall-clock heartbeats never sees them further apart than they
- * were sent. Called when the firmware sleeps and every few thousand instructions (a
- * firmware that busy-waits never sleeps). */
-#define PACE_SLACK_US 2000
+ * at most); when it has fallen behind it catches up at full speed, but never more than
+ * MAX_LAG_US: a longer lag (a slow or loaded machine, the bridge descheduled) is forgotten.
+ * So over any stretch of wall time W simulated time advances at most W + MAX_LAG_US, and a
+ * firmware watchdog fed by a host's wall-clock heartbeats never sees them much further
+ * apart than they were sent; the small catch-up keeps a wait that overshoots (the kernel
+ * wakes a sleeper late on a busy machine) from slowing the simulation down. Called when
+ * the firmware sleeps and every few thousand instructions (a firmware that busy-waits
+ * never sleeps). */
+#define MAX_LAG_US 100000
 static void pace(void) {
 	uint64_t sim = sim_us(), wall = wall_us();
-	if (wall > sim + PACE_SLACK_US) {
-		shift_wall_origin(wall - sim);
+	if (wall > sim + MAX_LAG_US) {
+		shift_wall_origin(wall - sim - MAX_LAG_US);
 	} else if (sim > wall && rx_done == rx_len) {
 		uint64_t ahead = sim - wall;
 		struct pollfd pfd = {.fd = pty_master, .events = POLLIN};

@@ -243,7 +243,7 @@ class SimFirmware:
 
     def status(self) -> Status:
         frame = self.request(MsgType.STATUS)
-        assert frame.msg_type == MsgType.STATUS_REPLY
+        assert frame.msg_type == MsgType.STATUS_REPLY, f"STATUS: {frame}"
         return Status.decode(frame.payload)
 
     def wait_sim_ms(self, ms: int, timeout: float = 60.0) -> int:

@@ -1,6 +1,6 @@
-"""The bridge paces simulated time to wall time and never runs it faster to catch up: on a
-loaded machine the bridge is descheduled for a while, and a simulation that then raced
-through the lost time would see the host's wall-clock heartbeats bunched up, and its
+"""The bridge paces simulated time to wall time and catches up a lag of at most 100 ms: on
+a loaded machine the bridge is descheduled for a while, and a simulation that then raced
+through all the lost time would see the host's wall-clock heartbeats bunched up, and its
 host-silence watchdog would stop the arm. The stall is made here with SIGSTOP/SIGCONT."""
 
 from __future__ import annotations
@@ -13,17 +13,17 @@ import pytest
 
 from roboeye.control.frames import MsgType, State
 
-from .simlink import PCA9685_ELF, running
+from .simlink import BRACCIO_ELF, running
 
 pytestmark = pytest.mark.firmware
 
 STALL_S = 1.5  # longer than the firmware's 1 s watchdog
 
 
-def test_a_stalled_simulation_neither_catches_up_nor_trips_the_watchdog(tmp_path) -> None:
-    with running(PCA9685_ELF, pca9685=tmp_path / "pca.csv") as sim:
+def test_a_stalled_simulation_neither_catches_up_nor_trips_the_watchdog() -> None:
+    with running(BRACCIO_ELF) as sim:
         sim.initialize()  # heartbeats flow from here on, every 0.1 s of wall time
-        target = (170, 80, 90, 120, 60, 170)  # 80+ one-degree steps of 30 ms
+        target = (140, 90, 90, 90, 90, 73)  # 55 one-degree steps of 30 ms
         sim.load(2, [target], 30, 5)
         sim.clear_events()
         sim.ack(MsgType.TRAJ_EXEC, sim.exec_payload([target], 5))
@@ -36,8 +36,8 @@ def test_a_stalled_simulation_neither_catches_up_nor_trips_the_watchdog(tmp_path
         os.kill(bridge, signal.SIGCONT)
         time.sleep(0.3)
         after = sim.status().uptime_ms
-        # At most the wall time the bridge ran (0.3 s and the STATUS round trips), never
-        # the stall on top of it.
+        # At most the wall time the bridge ran (0.3 s and the STATUS round trips) and the
+        # 100 ms of catch-up, never the stall on top of it.
         assert after - before < STALL_S * 1000 * 0.5
         done = sim.wait_traj_done(5)
         assert done.result == 0 and done.joints == target
