@@ -144,6 +144,9 @@ class _Load:
 
 
 class FirmwareEmulator:
+    #: Called with the servo angles (gripper last) every time the firmware writes them.
+    on_servo_write: Callable[[tuple[float, ...]], None] | None = None
+
     def __init__(
         self,
         send: Callable[[bytes], None],
@@ -221,6 +224,8 @@ class FirmwareEmulator:
     def _write_joints(self, joints: Joints) -> None:
         self.joints = joints
         self.servo.command(joints)
+        if self.on_servo_write is not None:
+            self.on_servo_write(tuple(map(float, joints)))
 
     def status(self) -> Status:
         free = self.config.max_points - (self._load.begin.n_points if self._load else 0)

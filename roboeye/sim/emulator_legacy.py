@@ -37,6 +37,9 @@ class LegacyConfig:
 
 
 class LegacyRoboEyeEmulator(ScriptedEmulator[int]):
+    #: Called with the servo angles (gripper last) every time the firmware writes them.
+    on_servo_write: Callable[[tuple[float, ...]], None] | None = None
+
     def __init__(self, send: Callable[[bytes], None], config: LegacyConfig | None = None):
         super().__init__(send)
         self.config = config or LegacyConfig()
@@ -63,6 +66,8 @@ class LegacyRoboEyeEmulator(ScriptedEmulator[int]):
         for joints in steps:
             await asyncio.sleep(delta_t_ms / 1000)
             self.joints = tuple(joints)
+            if self.on_servo_write is not None:
+                self.on_servo_write(tuple(map(float, joints)))
 
     def _enter_ready(self) -> None:
         self._transition(State.READY)

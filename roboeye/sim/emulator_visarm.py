@@ -25,6 +25,9 @@ class VisarmConfig:
 
 
 class VisarmEmulator(ScriptedEmulator[str]):
+    #: Called with the servo angles (gripper last) every time the firmware writes them.
+    on_servo_write: Callable[[tuple[float, ...]], None] | None = None
+
     def __init__(self, send: Callable[[bytes], None], config: VisarmConfig | None = None):
         super().__init__(send)
         self.config = config or VisarmConfig()
@@ -80,5 +83,7 @@ class VisarmEmulator(ScriptedEmulator[str]):
         for i, target in enumerate(targets):
             while round(self.angles_deg[i]) != target:
                 self.angles_deg[i] += 1 if target > self.angles_deg[i] else -1
+                if self.on_servo_write is not None:
+                    self.on_servo_write(tuple(self.angles_deg))
                 await asyncio.sleep(self.config.step_s)
         self._line(self.config.set_reply)
