@@ -1,0 +1,167 @@
+"""The gripper in the simulated world: FK of the servo angles the firmware writes, a grasp
+judged when the jaws close, the held object carried, free objects pushed by the fingers.
+
+Jaw frame (the tip frame of roboeye.kinematics, moved `offset_ef` back along the approach):
+z is the approach axis, x the jaw axis (the fingers close along x), as the grasp planner
+aligns it. An object is taken when the gripper closes past half way with the object's centre
+within GRASP_TOLERANCE_FRACTION of its width of the jaws' centre (each axis) and its faces
+within GRASP_YAW_TOLERANCE_RAD of the jaw axis; it is then carried rigidly (centred between
+the fingers) until the gripper opens past half way, and falls straight down onto the table
+or onto the object below. Moving fingers (not the closing itself) push what they run into.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+from numpy.typing import NDArray
+
+from roboeye.geometry import invert_transform, make_transform, rot_z
+from roboeye.kinematics.dh import DHChain, fk
+from roboeye.profiles import RobotProfile, servo_deg_to_joints
+from roboeye.sim.world_layout import WorldObject
+
+Array = NDArray[np.float64]
+
+GRASP_TOLERANCE_FRACTION = 0.3
+GRASP_YAW_TOLERANCE_RAD = math.radians(20)
+#: Half the distance between the fingers when fully open (a 50 mm cube fits with margin).
+OPEN_HALF_WIDTH_M = 0.032
+#: The fingers as points: this far back from the tip along the approach axis, this thick.
+FINGER_LENGTH_M = 0.03
+FINGER_RADIUS_M = 0.004
+
+
+def _wrap(angle: float, period: float) -> float:
+    return (angle + period / 2) % period - period / 2
+
+
+class Gripper:
+    """Follows the servo angles; owns the grasp state of the world's objects."""
+
+    def __init__(self, profile: RobotProfile, T_world_robot: Array, objects: list[WorldObject],
+                 servo_deg: Sequence[float]) -> None:
+        self.profile = profile
+        self.T_world_robot = np.asarray(T_world_robot, dtype=float)
+        self.objects = objects
+        self._chains: dict[float, DHChain] = {}
+        self.servo_deg = tuple(float(v) for v in servo_deg)
+        self.closed = self.closed_fraction() >= 0.5
+        self.held: WorldObject | None = None
+        self._T_jaws_held: Array | None = None
+        self.events: list[tuple[str, str | None]] = []  # ("grasp" | "miss" | "drop", name)
+
+    # --------------------------------------------------------------------- kinematics
+    def _chain(self, tool_offset_m: float) -> DHChain:
+        if tool_offset_m not in self._chains:
+            self._chains[tool_offset_m] = DHChain.from_profile(self.profile, tool_offset_m)
+        return self._chains[tool_offset_m]
+
+    def T_world_jaws(self, tool_offset_m: float = 0.0,
+                     servo_deg: Sequence[float] | None = None) -> Array:
+        """The jaw frame `tool_offset_m` behind the tip, at the given (default: current) servo
+        angles, in the world frame."""
+        servo = self.servo_deg if servo_deg is None else servo_deg
+        q = servo_deg_to_joints(self.profile, np.asarray(servo[: self.profile.n_joints], float))
+        return self.T_world_robot @ fk(self._chain(tool_offset_m), q)
+
+    def closed_fraction(self, servo_deg: Sequence[float] | None = None) -> float:
+        """0 fully open, 1 fully closed (the profile's open and closed servo values)."""
+        g = (self.servo_deg if servo_deg is None else servo_deg)[self.profile.n_joints]
+        gripper = self.profile.gripper
+        g_open, g_closed = gripper.servo_open_deg, gripper.servo_closed_deg
+        return float(np.clip((g - g_open) / (g_closed - g_open), 0.0, 1.0))
+
+    # --------------------------------------------------------------------- the model
+    def update(self, servo_deg: Sequence[float]) -> None:
+        """A servo write: close/open events, then the carried or pushed objects."""
+        previous = self.servo_deg
+        self.servo_deg = tuple(float(v) for v in servo_deg)
+        closed = self.closed_fraction() >= 0.5
+        if closed and not self.closed:
+            self._close()
+        elif self.closed and not closed:
+            self._open()
+        self.closed = closed
+        if self.held is not None:
+            assert self._T_jaws_held is not None
+            self.held.move_to(self.T_world_jaws(self.held.profile.offset_ef_m)
+                              @ self._T_jaws_held)
+        n = self.profile.n_joints
+        if previous[:n] != self.servo_deg[:n]:
+            self._push()
+
+    def _close(self) -> None:
+        for obj in self.objects:
+            if obj.held:
+                continue
+            T_world_jaws = self.T_world_jaws(obj.profile.offset_ef_m)
+            T_jaws_obj = invert_transform(T_world_jaws) @ obj.T_world_obj
+            centre = invert_transform(T_world_jaws) @ np.append(obj.centre_world(), 1.0)
+            width = obj.profile.grasp_width_m
+            if np.any(np.abs(centre[:3]) > GRASP_TOLERANCE_FRACTION * width):
+                continue
+            yaw = math.atan2(T_jaws_obj[1, 0], T_jaws_obj[0, 0])
+            if abs(_wrap(yaw, obj.profile.yaw_symmetry_rad)) > GRASP_YAW_TOLERANCE_RAD:
+                continue
+            # The closing fingers centre the object between them (along the jaw axis).
+            T_jaws_obj = make_transform(np.eye(3), [-centre[0], 0.0, 0.0]) @ T_jaws_obj
+            obj.held = True
+            self.held, self._T_jaws_held = obj, T_jaws_obj
+            self.events.append(("grasp", obj.name))
+            return
+        self.events.append(("miss", None))
+
+    def _open(self) -> None:
+        obj, self.held, self._T_jaws_held = self.held, None, None
+        if obj is None:
+            return
+        obj.held = False
+        centre = obj.centre_world()
+        support = self._support_height(centre[:2], obj)
+        yaw = math.atan2(obj.T_world_obj[1, 0], obj.T_world_obj[0, 0])
+        obj.move_to(make_transform(rot_z(yaw), [centre[0], centre[1], support]))
+        self.events.append(("drop", obj.name))
+
+    def _support_height(self, xy: Array, falling: WorldObject) -> float:
+        """The table, or the top of the highest object under `xy`."""
+        tops = [o.top_world()[2] for o in self.objects if o is not falling and not o.held
+                and np.linalg.norm(o.T_world_obj[:2, 3] - xy) < o.half_width_m]
+        return float(max(tops, default=0.0))
+
+    def _fingers_world(self) -> Array:
+        """Points along both fingers (world), at the current opening."""
+        T = self.T_world_jaws()
+        half = OPEN_HALF_WIDTH_M * (1.0 - self.closed_fraction())
+        points = [(s * half, 0.0, -d) for s in (-1.0, 1.0)
+                  for d in np.linspace(0.0, FINGER_LENGTH_M, 4)]
+        return (T @ np.column_stack([np.array(points), np.ones(len(points))]).T).T[:, :3]
+
+    def _push(self) -> None:
+        """A free object a finger point is inside is shoved horizontally off that point."""
+        fingers = self._fingers_world()
+        for obj in self.objects:
+            if obj.held:
+                continue
+            local = (invert_transform(obj.T_world_obj)
+                     @ np.column_stack([fingers, np.ones(len(fingers))]).T).T[:, :3]
+            half = obj.half_width_m + FINGER_RADIUS_M
+            inside = ((np.abs(local[:, 0]) < half) & (np.abs(local[:, 1]) < half)
+                      & (local[:, 2] > 0.0) & (local[:, 2] < obj.height_m))
+            if not inside.any():
+                continue
+            shift = np.zeros(2)
+            for p in local[inside]:
+                axis = int(np.argmax(np.abs(p[:2])))  # out through the nearest face
+                depth = half - abs(p[axis])
+                direction = np.zeros(2)
+                direction[axis] = -math.copysign(1.0, p[axis]) if p[axis] else 1.0
+                shift = np.where(np.abs(direction * depth) > np.abs(shift), direction * depth,
+                                 shift)
+            move = obj.T_world_obj[:3, :3] @ [shift[0], shift[1], 0.0]
+            T = obj.T_world_obj.copy()
+            T[:2, 3] += move[:2]
+            obj.move_to(T)
+            self.events.append(("push", obj.name))

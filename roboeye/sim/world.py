@@ -1,0 +1,322 @@
+"""The simulated world `roboeye run --sim` runs on: a table with fixed board markers, six
+ArUco cubes, colour blocks and bins, an arm whose servo angles come from the firmware
+emulator, a gripper model and a camera that renders what is there at capture time.
+
+The daemon reads none of this module's truth: it gets a serial link (a pty path or an
+in-process LinkFactory), a CameraSource and the plain files of `write_setup`, as a user with
+a real arm would have after calibrating. `truth()` is for measuring a run afterwards.
+One clock: the emulator, the gripper and the camera all read the running loop's time, so the
+same world runs at wall-clock speed or on `roboeye.sim.virtual_time.VirtualTimeLoop`.
+
+Contract with the daemon: the brief's simworld-contract.md (SimWorldSpec, SimSetup, SimWorld).
+Additions, all with defaults: `SimWorldSpec.firmware_faults` (resets), `camera_fps`,
+`driver`, `calibrate_extrinsics`; `SimWorld.driver` names the driver for the config.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import shutil
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from roboeye.calibration.calibration_dir import (
+    CAMERA_FILE,
+    EXTRINSICS_FILE,
+    ROBOT_FILE,
+    RobotCalibration,
+    save_extrinsics,
+    save_robot_calibration,
+)
+from roboeye.calibration.camera_file import save_camera_ros
+from roboeye.calibration.extrinsics import (
+    Extrinsics,
+    extrinsics_from_markers,
+    load_marker_layout,
+)
+from roboeye.camera_model import CameraModel
+from roboeye.control.transport import LinkFactory
+from roboeye.errors import UserError
+from roboeye.fileio import atomic_write_text
+from roboeye.geometry import invert_transform
+from roboeye.profiles import (
+    RobotProfile,
+    find_object,
+    load_object_profiles,
+    profiles_dir,
+)
+from roboeye.sim import render as R
+from roboeye.sim.block_scenes import BLOCK_COLOURS_BGR
+from roboeye.sim.emulator import FirmwareEmulator
+from roboeye.sim.emulator_visarm import VisarmEmulator
+from roboeye.sim.faults import ByteFaults, FirmwareFaults
+from roboeye.sim.gripper import Gripper
+from roboeye.sim.harness import InProcessFirmware
+from roboeye.sim.pty_link import PtyFirmware
+from roboeye.sim.scenes import default_camera
+from roboeye.sim.tabletop import firmware_config
+from roboeye.sim.world_camera import SimCamera, Snapshot, WorldRenderer
+from roboeye.sim.world_layout import (
+    BOARD_MARKER_LENGTH_M,
+    DICTIONARY,
+    T_TIP_CAM,
+    Layout,
+    fixed_camera_pose,
+    make_layout,
+)
+from roboeye.vision.detector import MarkerDetector
+from roboeye.vision.sources import CameraSource
+
+Array = NDArray[np.float64]
+
+CUBE_PROFILES = "aruco_cubes.toml"
+BLOCK_PROFILES = "blocks.toml"
+BLOCK_SIZES = ("block-large", "block-small")
+MOUNTS = ("fixed", "wrist")
+DRIVERS = ("auto", "roboeye", "visarm")
+
+
+@dataclass(frozen=True)
+class SimWorldSpec:
+    profile: RobotProfile
+    seed: int = 1
+    n_marker_cubes: int = 6
+    n_blocks: int = 4
+    camera_mount: str = "fixed"
+    #: Byte faults on the link: as given towards the firmware, a copy (seed + 1) back.
+    faults: ByteFaults | None = None
+    resolution: tuple[int, int] = (1920, 1080)
+    #: Firmware resets (per received command), for the emulator of our firmware.
+    firmware_faults: FirmwareFaults | None = None
+    #: Frame slots per second of the loop's clock (lower it under --fast: a render holds
+    #: virtual time, so fewer frames per simulated second run faster).
+    camera_fps: float = 30.0
+    #: Which firmware to emulate: "auto" follows the profile's firmware protocol.
+    driver: str = "auto"
+    #: True: extrinsics.yaml comes from our marker-layout calibration on a rendered frame of
+    #: the board; False: the exact simulated pose.
+    calibrate_extrinsics: bool = True
+
+
+@dataclass(frozen=True)
+class SimSetup:
+    """What a user would have after setting up a real arm: handed to the daemon as plain config."""
+
+    calibration_dir: Path
+    board_layout: Path
+    places_mm: dict[str, tuple[float, float, float]]
+    object_profiles: Path
+    colour_profile: str
+
+
+def scaled_camera(camera: CameraModel, resolution: tuple[int, int]) -> CameraModel:
+    """The same lens at another resolution of the same aspect (K scaled, pixel centres kept)."""
+    width, height = resolution
+    if width <= 0 or height <= 0:
+        raise UserError(f"resolution {width}x{height}: expected positive width and height")
+    sx, sy = width / camera.width, height / camera.height
+    K = camera.K.copy()
+    K[0, 0] *= sx
+    K[1, 1] *= sy
+    K[0, 2] = (K[0, 2] + 0.5) * sx - 0.5
+    K[1, 2] = (K[1, 2] + 0.5) * sy - 0.5
+    return dataclasses.replace(camera, width=width, height=height, K=K)
+
+
+class SimWorld:
+    def __init__(self, spec: SimWorldSpec) -> None:
+        if spec.camera_mount not in MOUNTS:
+            raise UserError(f"camera_mount {spec.camera_mount!r}: expected one of {MOUNTS}")
+        if spec.driver not in DRIVERS:
+            raise UserError(f"driver {spec.driver!r}: expected one of {DRIVERS}")
+        if not 0 <= spec.n_marker_cubes <= 6 or not 0 <= spec.n_blocks <= 6:
+            raise UserError(f"n_marker_cubes {spec.n_marker_cubes}, n_blocks {spec.n_blocks}: "
+                            "expected 0..6 each")
+        self.spec = spec
+        self.profile = spec.profile
+        if spec.driver == "auto":
+            self.driver = "visarm" if spec.profile.firmware_protocol == "visarm-ascii" \
+                else "roboeye"
+        else:
+            self.driver = spec.driver
+        rng = np.random.default_rng(spec.seed)
+        self.camera = scaled_camera(default_camera(), spec.resolution)
+        objects = load_object_profiles(profiles_dir() / "objects")
+        cubes = sorted((o for o in objects.values()
+                        if o.marker_id is not None and o.path.name == CUBE_PROFILES),
+                       key=lambda o: o.marker_id or 0)[: spec.n_marker_cubes]
+        colours = [str(c) for c in rng.permutation(list(BLOCK_COLOURS_BGR))[: spec.n_blocks]]
+        blocks = [(colour, find_object(objects, BLOCK_SIZES[k % 2]))
+                  for k, colour in enumerate(colours)]
+        self._T_cam_world_fixed = fixed_camera_pose()
+        fixed = spec.camera_mount == "fixed"
+        self.layout: Layout = make_layout(
+            rng, spec.profile, cubes, blocks, self.camera if fixed else None,
+            self._T_cam_world_fixed if fixed else None)
+        self.T_robot_world = self.layout.T_robot_world
+        self.gripper = Gripper(spec.profile, invert_transform(self.T_robot_world),
+                               self.layout.objects, spec.profile.home_servo_deg)
+        self.renderer = WorldRenderer(self.camera, R.make_table(self.layout.table_seed),
+                                      self.layout.static_planes(), R.Lighting(),
+                                      seed=spec.seed)
+        self.emulator: object | None = None
+        self._link: PtyFirmware | InProcessFirmware | None = None
+
+    # ------------------------------------------------------------------ the arm
+    def on_servo_write(self, servo_deg: Sequence[float]) -> None:
+        """The emulator's observer: the arm is where its servos were last written."""
+        self.gripper.update(servo_deg)
+
+    def _make_emulator(self, send):
+        profile = self.profile
+        if self.driver == "visarm":
+            emulator = VisarmEmulator(send)
+            start = emulator.angles_deg
+        else:
+            emulator = FirmwareEmulator(send, firmware_config(profile),
+                                        faults=self.spec.firmware_faults)
+            start = emulator.joints
+        emulator.on_servo_write = self.on_servo_write
+        self.gripper.update(start)
+        self.emulator = emulator
+        return emulator
+
+    def _byte_faults(self) -> tuple[ByteFaults | None, ByteFaults | None]:
+        faults = self.spec.faults
+        if faults is None:
+            return None, None
+        back_seed = None if faults.seed is None else faults.seed + 1
+        return faults, dataclasses.replace(faults, seed=back_seed)
+
+    async def start_firmware_pty(self) -> str:
+        """The emulator behind a real pty (wall clock); returns the port path."""
+        if self._link is not None:
+            raise UserError("the simulated firmware is already running")
+        to_firmware, to_host = self._byte_faults()
+        self._link = PtyFirmware(self._make_emulator, to_firmware, to_host)
+        return self._link.path
+
+    async def start_firmware_in_process(self) -> LinkFactory:
+        """The emulator wired in process (for --fast on virtual time); a LinkFactory."""
+        if self._link is not None:
+            raise UserError("the simulated firmware is already running")
+        to_firmware, to_host = self._byte_faults()
+        self._link = InProcessFirmware(self._make_emulator, to_firmware, to_host)
+        return self._link.factory
+
+    # ------------------------------------------------------------------ the camera
+    def T_cam_world(self) -> Array:
+        if self.spec.camera_mount == "fixed":
+            return self._T_cam_world_fixed
+        return invert_transform(self.gripper.T_world_jaws() @ T_TIP_CAM)
+
+    def snapshot(self) -> Snapshot:
+        return Snapshot(self.T_cam_world().copy(),
+                        tuple((o.name, o.version, o.prism()) for o in self.layout.objects))
+
+    def camera_source(self) -> CameraSource:
+        """Renders the world as it is at capture time, on the running loop's clock."""
+        return SimCamera(self.camera, self.renderer, self.snapshot, self.spec.camera_fps)
+
+    # ------------------------------------------------------------------ setup files
+    def write_setup(self, directory: Path) -> SimSetup:
+        """camera.yaml (exact intrinsics), extrinsics.yaml (see calibrate_extrinsics),
+        robot.yaml (T_robot_world as measured by hand: exact here), LAYOUT.toml, a copy of the
+        object profiles (the daemon may save offsets into it), and the places."""
+        directory = Path(directory)
+        calibration = directory / "calibration"
+        calibration.mkdir(parents=True, exist_ok=True)
+        save_camera_ros(calibration / CAMERA_FILE, self.camera)
+        layout_file = directory / "LAYOUT.toml"
+        atomic_write_text(layout_file, self._layout_toml())
+        T_robot_world = self.T_robot_world
+        if self.spec.camera_mount == "fixed":
+            extrinsics = self._extrinsics(layout_file)
+            save_extrinsics(calibration / EXTRINSICS_FILE, extrinsics)
+            T_robot_cam = T_robot_world @ invert_transform(extrinsics.T_cam_world)
+            robot = RobotCalibration("fixed", T_robot_cam, None, None, T_robot_world,
+                                     extrinsics.reprojection_error_px, 0,
+                                     f"simulated: T_robot_world exact, {extrinsics.source}")
+        else:
+            robot = RobotCalibration("wrist", None, T_TIP_CAM, None, T_robot_world, 0.0, 0,
+                                     "simulated: exact T_gripper_cam and T_robot_world")
+        save_robot_calibration(calibration / ROBOT_FILE, robot)
+        objects_dir = directory / "objects"
+        objects_dir.mkdir(exist_ok=True)
+        for name in (CUBE_PROFILES, BLOCK_PROFILES):
+            shutil.copyfile(profiles_dir() / "objects" / name, objects_dir / name)
+        places = {name: tuple(float(round(1000 * v, 3)) for v in place.centre_world_m)
+                  for name, place in self.layout.places.items()}
+        return SimSetup(calibration, layout_file, places, objects_dir,  # type: ignore[arg-type]
+                        str(profiles_dir() / "colours" / "default.toml"))
+
+    def _layout_toml(self) -> str:
+        lines = ["# Fixed board markers of the simulated table (world frame = this board's).",
+                 f'dictionary = "{DICTIONARY}"', ""]
+        for marker_id, T in sorted(self.layout.board.items()):
+            x, y, z = (1000 * T[:3, 3]).round(3)
+            yaw = round(math.degrees(math.atan2(T[1, 0], T[0, 0])), 4)
+            lines += ["[[markers]]", f"id = {marker_id}",
+                      f"length_mm = {1000 * BOARD_MARKER_LENGTH_M:g}",
+                      f"position_mm = [{x}, {y}, {z}]", f"rpy_deg = [0.0, 0.0, {yaw}]", ""]
+        return "\n".join(lines)
+
+    def _extrinsics(self, layout_file: Path) -> Extrinsics:
+        T_exact = self._T_cam_world_fixed
+        size = (self.camera.width, self.camera.height)
+        if not self.spec.calibrate_extrinsics:
+            return Extrinsics(T_exact, 0.0, 0, *size, "simulated: exact T_cam_world")
+        layout = load_marker_layout(layout_file)
+        image = self.renderer.render(self.snapshot())
+        found = MarkerDetector(DICTIONARY).detect(image).markers
+        corners = {m.marker_id: m.corners_px for m in found if m.marker_id in layout.markers}
+        result, used = extrinsics_from_markers(self.camera, layout, corners)
+        return Extrinsics(result.T_cam_world, result.rms_px, 4 * len(used), *size,
+                          f"board markers {used} on a rendered frame (roboeye calibrate "
+                          "extrinsics --markers)")
+
+    # ------------------------------------------------------------------ truth
+    def truth(self) -> dict:
+        """True object poses (world frame, mm, deg), for measuring a run afterwards."""
+        objects = []
+        for obj in self.layout.objects:
+            top = obj.top_world()
+            place, off = self._nearest_place(obj.T_world_obj[:3, 3])
+            objects.append({
+                "name": obj.name, "kind": obj.kind, "marker_id": obj.marker_id,
+                "colour": obj.colour, "profile": obj.profile.name,
+                "position_mm": [round(1000 * v, 3) for v in obj.T_world_obj[:3, 3]],
+                "top_mm": [round(1000 * v, 3) for v in top],
+                "yaw_deg": round(math.degrees(obj.yaw_rad()), 3), "held": obj.held,
+                "place": place, "off_place_mm": off,
+            })
+        return {
+            "frame": "world (the board of LAYOUT.toml); mm, deg",
+            "T_robot_world": self.T_robot_world.round(9).tolist(),
+            "servo_deg": list(self.gripper.servo_deg),
+            "objects": objects,
+            "places_mm": {n: [round(1000 * v, 3) for v in p.centre_world_m]
+                          for n, p in self.layout.places.items()},
+            "gripper_events": [list(e) for e in self.gripper.events],
+        }
+
+    def _nearest_place(self, position_world: Array) -> tuple[str | None, float | None]:
+        """The place whose mat the point is on (within the mat), and the horizontal distance
+        from the place's centre in mm."""
+        best: tuple[str | None, float | None] = (None, None)
+        for name, place in self.layout.places.items():
+            off = float(np.linalg.norm(position_world[:2] - place.centre_world_m[:2]))
+            if off <= place.side_m / 2 and (best[1] is None or off < best[1] / 1000):
+                best = (name, round(1000 * off, 3))
+        return best
+
+    async def close(self) -> None:
+        if self._link is not None:
+            self._link.close()
+            self._link = None
+
