@@ -7,7 +7,9 @@ aligns it. An object is taken when the gripper closes past half way with the obj
 within GRASP_TOLERANCE_FRACTION of its width of the jaws' centre (each axis) and its faces
 within GRASP_YAW_TOLERANCE_RAD of the jaw axis; it is then carried rigidly (centred between
 the fingers) until the gripper opens past half way, and falls straight down onto the table
-or onto the object below. Moving fingers (not the closing itself) push what they run into.
+or onto the object below. Moving fingertips (not the closing itself) push what they run
+into, unless the object is between the fingers (its centre between the fingertips along the
+jaw axis): those slide along its sides.
 """
 
 from __future__ import annotations
@@ -27,11 +29,14 @@ Array = NDArray[np.float64]
 
 GRASP_TOLERANCE_FRACTION = 0.3
 GRASP_YAW_TOLERANCE_RAD = math.radians(20)
-#: Half the distance between the fingers when fully open (a 50 mm cube fits with margin).
-OPEN_HALF_WIDTH_M = 0.032
-#: The fingers as points: this far back from the tip along the approach axis, this thick.
-FINGER_LENGTH_M = 0.03
-FINGER_RADIUS_M = 0.004
+#: Half the distance between the fingers when fully open (the Braccio's jaws open to about
+#: 90 mm): a 50 mm cube fits between them with the jaw axis tilted 40 degrees out of the
+#: horizontal, as a reaching grasp has it.
+OPEN_HALF_WIDTH_M = 0.045
+#: The fingertips, as balls this big: what runs into an object pushes it (the pads behind
+#: them are left out: with a tilted jaw axis they would scrape the top edges of every cube a
+#: reaching grasp takes, which a compliant gripper rides over).
+FINGER_RADIUS_M = 0.002
 
 
 def _wrap(angle: float, period: float) -> float:
@@ -132,19 +137,22 @@ class Gripper:
         return float(max(tops, default=0.0))
 
     def _fingers_world(self) -> Array:
-        """Points along both fingers (world), at the current opening."""
+        """Both fingertips (world), at the current opening."""
         T = self.T_world_jaws()
         half = OPEN_HALF_WIDTH_M * (1.0 - self.closed_fraction())
-        points = [(s * half, 0.0, -d) for s in (-1.0, 1.0)
-                  for d in np.linspace(0.0, FINGER_LENGTH_M, 4)]
-        return (T @ np.column_stack([np.array(points), np.ones(len(points))]).T).T[:, :3]
+        return (T @ np.array([[-half, 0.0, 0.0, 1.0], [half, 0.0, 0.0, 1.0]]).T).T[:, :3]
 
     def _push(self) -> None:
         """A free object a finger point is inside is shoved horizontally off that point."""
         fingers = self._fingers_world()
+        T_tip_world = invert_transform(self.T_world_jaws())
+        half_open = OPEN_HALF_WIDTH_M * (1.0 - self.closed_fraction())
         for obj in self.objects:
             if obj.held:
                 continue
+            centre = T_tip_world @ np.append(obj.centre_world(), 1.0)
+            if abs(centre[0]) <= half_open and abs(centre[1]) < 2 * obj.half_width_m:
+                continue  # straddled: the fingers slide along its sides
             local = (invert_transform(obj.T_world_obj)
                      @ np.column_stack([fingers, np.ones(len(fingers))]).T).T[:, :3]
             half = obj.half_width_m + FINGER_RADIUS_M

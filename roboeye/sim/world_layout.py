@@ -48,9 +48,9 @@ MAT_BGR = {"box": (70, 72, 78), "bin": (175, 175, 172)}
 #: The fixed webcam (robot frame): above the workspace, looking down and forward.
 FIXED_CAMERA_EYE_ROBOT_M = (-0.12, 0.0, 0.62)
 FIXED_CAMERA_TARGET_ROBOT_M = (0.19, 0.0, 0.0)
-#: The wrist camera (Visarm): on the gripper, behind and beside the tip, looking along the
-#: approach axis (tip frame z), image x along the jaw axis.
-T_TIP_CAM = make_transform(np.eye(3), [0.0, 0.045, -0.09])
+#: The wrist camera (Visarm): on the gripper 90 mm behind and 45 mm beside the tip, looking
+#: at the approach axis 120 mm ahead of the tip, image x along the jaw axis (tip frame x).
+T_TIP_CAM = invert_transform(look_at([0.0, 0.045, -0.09], [0.0, 0.0, 0.12], up_world=[0, -1, 0]))
 MARGIN_PX = 40
 
 
