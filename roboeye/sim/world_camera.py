@@ -8,7 +8,8 @@ the static surfaces and every object there against the cached depth, with the re
 passes (centre hits, edge detection, supersampled edges), so a box comes out as a full render
 would. Then the camera effects; the sensor noise comes from a seeded pool of noise fields
 (a random row offset per frame) instead of fresh Gaussian draws, which cost more than the
-rest of the effects together at 1080p.
+rest of the effects together at 1080p; while nothing moves, the frame before noise is kept
+too, so a still table costs the noise and the JPEG round trip only.
 
 A fixed camera keeps its cache for the whole run; a wrist camera's pose follows the arm, so it
 re-renders everything whenever the arm has moved.
@@ -67,13 +68,19 @@ class WorldRenderer:
         self._drawn: dict[str, tuple[int, Box]] = {}  # name -> (version, box) in _radiance
         self._rng = np.random.default_rng(seed)
         self._noise: list[np.ndarray] | None = None
+        self._generation = 0  # bumped whenever the radiance image changes
+        self._quiet: tuple[int, np.ndarray] | None = None  # (generation, image before noise)
         self.stats = {"full": 0, "boxes": 0, "reused": 0}
 
     # ------------------------------------------------------------------ public
     def render(self, snapshot: Snapshot, incremental: bool = True) -> np.ndarray:
         """BGR uint8 frame of the snapshot, with the camera effects."""
         radiance = self.radiance(snapshot, incremental)
-        return self._effects(radiance)
+        if self._quiet is None or self._quiet[0] != self._generation:
+            quiet = dataclasses.replace(self.effects, noise_std=0.0, jpeg_quality=None)
+            self._quiet = (self._generation,
+                           R.apply_effects(radiance, self.camera, self.lighting, quiet))
+        return self._sensor(self._quiet[1])
 
     def radiance(self, snapshot: Snapshot, incremental: bool = True) -> np.ndarray:
         """Float32 BGR frame before effects (reflectance x shading)."""
@@ -98,6 +105,7 @@ class WorldRenderer:
         boxes += [box for name, (_, box) in self._drawn.items() if name not in current]
         for box in _merge(boxes):
             self._render_box(box, casters, len(prisms), snapshot.T_cam_world)
+            self._generation += 1
         self.stats["boxes" if boxes else "reused"] += 1
         self._drawn = current
         return self._radiance
@@ -110,6 +118,7 @@ class WorldRenderer:
                                 table_supersample=self.table_supersample)
         self._static_radiance = self._static.image.astype(np.float32) / np.float32(255.0)
         self._radiance = self._static_radiance.copy()
+        self._generation += 1
         self._sampler = TableSampler(self.table, np.asarray(T_cam_world, float), self.lighting)
         self.stats["full"] += 1
 
@@ -163,9 +172,8 @@ class WorldRenderer:
         self._radiance[window] = colour
 
     # ------------------------------------------------------------------ effects
-    def _effects(self, radiance: np.ndarray) -> np.ndarray:
-        quiet = dataclasses.replace(self.effects, noise_std=0.0, jpeg_quality=None)
-        image = R.apply_effects(radiance, self.camera, self.lighting, quiet)
+    def _sensor(self, image: np.ndarray) -> np.ndarray:
+        """Noise and JPEG on the effects' image (kept while the radiance does not change)."""
         if self.effects.noise_std > 0:
             image = cv2.add(image, self._noise_field(), dtype=cv2.CV_8U)
         if self.effects.jpeg_quality is not None:
