@@ -53,6 +53,7 @@ from roboeye.profiles import (
 from roboeye.sim import render as R
 from roboeye.sim.block_scenes import BLOCK_COLOURS_BGR
 from roboeye.sim.emulator import FirmwareEmulator
+from roboeye.sim.emulator_legacy import LegacyConfig, LegacyRoboEyeEmulator
 from roboeye.sim.emulator_visarm import VisarmEmulator
 from roboeye.sim.faults import ByteFaults, FirmwareFaults
 from roboeye.sim.gripper import Gripper
@@ -78,7 +79,7 @@ CUBE_PROFILES = "aruco_cubes.toml"
 BLOCK_PROFILES = "blocks.toml"
 BLOCK_SIZES = ("block-large", "block-small")
 MOUNTS = ("fixed", "wrist")
-DRIVERS = ("auto", "roboeye", "visarm")
+DRIVERS = ("auto", "roboeye", "visarm", "roboeye-legacy")
 
 
 @dataclass(frozen=True)
@@ -96,7 +97,8 @@ class SimWorldSpec:
     #: Frame slots per second of the loop's clock (lower it under --fast: a render holds
     #: virtual time, so fewer frames per simulated second run faster).
     camera_fps: float = 30.0
-    #: Which firmware to emulate: "auto" follows the profile's firmware protocol.
+    #: Which firmware to emulate (the daemon's driver of the same name talks to it): "auto"
+    #: follows the profile's firmware protocol (visarm-ascii: "visarm", else "roboeye").
     driver: str = "auto"
     #: True: extrinsics.yaml comes from our marker-layout calibration on a rendered frame of
     #: the board; False: the exact simulated pose.
@@ -174,9 +176,14 @@ class SimWorld:
 
     def _make_emulator(self, send):
         profile = self.profile
+        emulator: FirmwareEmulator | VisarmEmulator | LegacyRoboEyeEmulator
         if self.driver == "visarm":
             emulator = VisarmEmulator(send)
             start = emulator.angles_deg
+        elif self.driver == "roboeye-legacy":
+            home = tuple(int(v) for v in np.rint(profile.home_servo_deg))
+            emulator = LegacyRoboEyeEmulator(send, LegacyConfig(home=home))
+            start = emulator.joints
         else:
             emulator = FirmwareEmulator(send, firmware_config(profile),
                                         faults=self.spec.firmware_faults)
@@ -290,8 +297,8 @@ class SimWorld:
             objects.append({
                 "name": obj.name, "kind": obj.kind, "marker_id": obj.marker_id,
                 "colour": obj.colour, "profile": obj.profile.name,
-                "position_mm": [round(1000 * v, 3) for v in obj.T_world_obj[:3, 3]],
-                "top_mm": [round(1000 * v, 3) for v in top],
+                "position_mm": [round(1000 * float(v), 3) for v in obj.T_world_obj[:3, 3]],
+                "top_mm": [round(1000 * float(v), 3) for v in top],
                 "yaw_deg": round(math.degrees(obj.yaw_rad()), 3), "held": obj.held,
                 "place": place, "off_place_mm": off,
             })
@@ -300,7 +307,7 @@ class SimWorld:
             "T_robot_world": self.T_robot_world.round(9).tolist(),
             "servo_deg": list(self.gripper.servo_deg),
             "objects": objects,
-            "places_mm": {n: [round(1000 * v, 3) for v in p.centre_world_m]
+            "places_mm": {n: [round(1000 * float(v), 3) for v in p.centre_world_m]
                           for n, p in self.layout.places.items()},
             "gripper_events": [list(e) for e in self.gripper.events],
         }

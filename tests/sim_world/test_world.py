@@ -316,3 +316,39 @@ def test_seeds_are_reproducible() -> None:
     assert not all(np.array_equal(p, o.T_world_obj) for p, o in zip(pose, c.layout.objects,
                                                                      strict=True))
     assert np.array_equal(_frame(a), _frame(b))
+
+
+@pytest.mark.parametrize(("profile", "driver", "point"), [
+    ("braccio", "roboeye", (100, 80, 100, 90, 80, 40)),
+    ("braccio", "roboeye-legacy", (95, 85, 95, 100, 90, 50)),
+    ("visarm", "visarm", (10, -5, 8, 0, 5, 80)),
+])
+def test_the_world_follows_every_emulated_firmware(profile: str, driver: str, point) -> None:
+    from roboeye.control.driver_legacy import LegacyRoboEyeDriver
+    from roboeye.control.driver_roboeye import RoboEyeDriver
+    from roboeye.control.driver_visarm import VisarmDriver
+
+    robot = load_robot_profile(profile)
+    world = SimWorld(SimWorldSpec(robot, seed=2, n_blocks=2, driver=driver))
+    assert world.driver == driver
+    drivers = {"roboeye": RoboEyeDriver, "roboeye-legacy": LegacyRoboEyeDriver,
+               "visarm": VisarmDriver}
+
+    async def scenario():
+        factory = await world.start_firmware_in_process()
+        arm = drivers[driver](factory)
+        try:
+            await arm.connect()
+            await arm.initialize()
+            state = await arm.execute_keypoints([point], 20)
+        finally:
+            await arm.close()
+            await world.close()
+        return state
+
+    state = run_virtual(scenario())
+    assert tuple(state.servo_deg) == point
+    assert world.gripper.servo_deg == tuple(map(float, point))
+    q = servo_deg_to_joints(robot, np.asarray(point[:5], float))
+    expected = invert_transform(world.T_robot_world) @ fk(DHChain.from_profile(robot), q)
+    np.testing.assert_allclose(world.gripper.T_world_jaws(), expected, atol=1e-9)
