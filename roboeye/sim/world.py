@@ -200,20 +200,21 @@ class SimWorld:
         back_seed = None if faults.seed is None else faults.seed + 1
         return faults, dataclasses.replace(faults, seed=back_seed)
 
-    async def start_firmware_pty(self) -> str:
-        """The emulator behind a real pty (wall clock); returns the port path."""
+    def _start(self, link_type: type[PtyFirmware] | type[InProcessFirmware]) -> None:
         if self._link is not None:
             raise UserError("the simulated firmware is already running")
-        to_firmware, to_host = self._byte_faults()
-        self._link = PtyFirmware(self._make_emulator, to_firmware, to_host)
+        self._link = link_type(self._make_emulator, *self._byte_faults())
+
+    async def start_firmware_pty(self) -> str:
+        """The emulator behind a real pty (wall clock); returns the port path."""
+        self._start(PtyFirmware)
+        assert isinstance(self._link, PtyFirmware)
         return self._link.path
 
     async def start_firmware_in_process(self) -> LinkFactory:
         """The emulator wired in process (for --fast on virtual time); a LinkFactory."""
-        if self._link is not None:
-            raise UserError("the simulated firmware is already running")
-        to_firmware, to_host = self._byte_faults()
-        self._link = InProcessFirmware(self._make_emulator, to_firmware, to_host)
+        self._start(InProcessFirmware)
+        assert isinstance(self._link, InProcessFirmware)
         return self._link.factory
 
     # ------------------------------------------------------------------ the camera

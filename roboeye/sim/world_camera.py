@@ -120,18 +120,32 @@ class WorldRenderer:
         self._radiance = self._static_radiance.copy()
         self._generation += 1
         self._sampler = TableSampler(self.table, np.asarray(T_cam_world, float), self.lighting)
+        self._plane_casters: list | None = None
         self.stats["full"] += 1
 
     def _casters(self, prisms: list[R.Prism], T_cam_world: Array) -> list:
-        """Casters of the objects and the static planes, labelled as one scene would be."""
-        scene = R.Scene(planes=self.planes, prisms=prisms, table=None, lighting=self.lighting)
+        """Casters of the objects and the static planes, labelled as one scene of both would
+        be (prisms, planes, the prisms' tops); the planes' are kept for the camera pose."""
+        T = np.asarray(T_cam_world, float)
         centre = centre_rays(self._key)
         border = np.concatenate([centre[0], centre[-1], centre[:, 0], centre[:, -1]])
-        casters = _casters(scene, self.camera, np.asarray(T_cam_world, float),
-                           float((border**2).sum(axis=1).max()))
-        for caster in casters:
+        radius_max2 = float((border**2).sum(axis=1).max())
+        if self._plane_casters is None:
+            self._plane_casters = _casters(R.Scene(planes=self.planes, table=None,
+                                                   lighting=self.lighting),
+                                           self.camera, T, radius_max2)
+            for caster in self._plane_casters:
+                caster.full_bbox = caster.bbox  # .bbox is moved to each box's window
+        moving = _casters(R.Scene(prisms=prisms, table=None, lighting=self.lighting),
+                          self.camera, T, radius_max2)
+        n = len(prisms)
+        for j, caster in enumerate(self._plane_casters):
+            caster.label = 1 + n + j
+        for caster in moving[n:]:
+            caster.label += len(self.planes)
+        for caster in moving:
             caster.full_bbox = caster.bbox
-        return casters
+        return moving[:n] + self._plane_casters + moving[n:]
 
     def _object_boxes(self, casters: list, prisms: list[R.Prism]) -> list[Box]:
         """Each object's pixel box: its prism's, joined with its printed top's (the renderer
