@@ -59,8 +59,8 @@ class WorldRenderer:
                  lighting: R.Lighting, effects: R.Effects = WEBCAM_EFFECTS,
                  supersample: int = 4, table_supersample: int = 2, seed: int = 0) -> None:
         self.camera, self.table, self.planes, self.lighting = camera, table, planes, lighting
-        self.effects, self.supersample, self.table_supersample = effects, supersample, \
-            table_supersample
+        self.effects = effects
+        self.supersample, self.table_supersample = supersample, table_supersample
         self._key = camera_key(camera)
         self._static_pose: bytes | None = None
         self._radiance: np.ndarray | None = None  # the frame before effects, all objects in
@@ -112,8 +112,12 @@ class WorldRenderer:
 
     # ------------------------------------------------------------------ passes
     def _render_static(self, T_cam_world: Array) -> None:
-        scene = R.Scene(planes=self.planes, table=self.table, lighting=self.lighting)
-        self._static = R.render(scene, self.camera, T_cam_world, R.Effects(black_level=0.0),
+        """The table and the static planes as radiance: no camera effects, and no lighting
+        gains (render() applies those with the effects; they are applied once, per frame)."""
+        unit_gain = dataclasses.replace(self.lighting, brightness=1.0,
+                                        colour_temperature_gain_bgr=(1.0, 1.0, 1.0))
+        scene = R.Scene(planes=self.planes, table=self.table, lighting=unit_gain)
+        self._static = R.render(scene, self.camera, T_cam_world, R.Effects(),
                                 supersample=self.supersample,
                                 table_supersample=self.table_supersample)
         self._static_radiance = self._static.image.astype(np.float32) / np.float32(255.0)
