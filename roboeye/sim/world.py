@@ -165,7 +165,7 @@ class SimWorld:
                                self.layout.objects, spec.profile.home_servo_deg)
         self.renderer = WorldRenderer(self.camera, R.make_table(self.layout.table_seed),
                                       self.layout.static_planes(), R.Lighting(),
-                                      seed=spec.seed)
+                                      seed=spec.seed, moving_camera=not fixed)
         self.emulator: object | None = None
         self._link: PtyFirmware | InProcessFirmware | None = None
 

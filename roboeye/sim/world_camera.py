@@ -12,7 +12,8 @@ rest of the effects together at 1080p; while nothing moves, the frame before noi
 too, so a still table costs the noise and the JPEG round trip only.
 
 A fixed camera keeps its cache for the whole run; a wrist camera's pose follows the arm, so it
-re-renders everything whenever the arm has moved.
+renders what is in view in one pass whenever the arm has moved (and reuses it while the arm
+is still). Objects and prints outside the view frustum are culled first.
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ from numpy.typing import NDArray
 
 from roboeye.camera_model import CameraModel
 from roboeye.errors import SourceLost, UserError
+from roboeye.geometry import transform_points
 from roboeye.sim import render as R
 from roboeye.sim.effects import gaussian_noise
 from roboeye.sim.raycast import TableSampler, camera_key, centre_rays
@@ -57,9 +59,12 @@ class WorldRenderer:
 
     def __init__(self, camera: CameraModel, table: R.Table, planes: list[R.TexturedPlane],
                  lighting: R.Lighting, effects: R.Effects = WEBCAM_EFFECTS,
-                 supersample: int = 4, table_supersample: int = 2, seed: int = 0) -> None:
+                 supersample: int = 4, table_supersample: int = 2, seed: int = 0,
+                 moving_camera: bool = False) -> None:
         self.camera, self.table, self.planes, self.lighting = camera, table, planes, lighting
         self.effects = effects
+        self.moving_camera = moving_camera
+        self._whole: tuple[tuple, np.ndarray] | None = None  # moving camera: (key, radiance)
         self.supersample, self.table_supersample = supersample, table_supersample
         self._key = camera_key(camera)
         self._static_pose: bytes | None = None
@@ -70,6 +75,8 @@ class WorldRenderer:
         self._noise: list[np.ndarray] | None = None
         self._generation = 0  # bumped whenever the radiance image changes
         self._quiet: tuple[int, np.ndarray] | None = None  # (generation, image before noise)
+        self._planes = planes  # those in view of the current pose
+        self._frustum: tuple[float, float, float, float] | None = None
         self.stats = {"full": 0, "boxes": 0, "reused": 0}
 
     # ------------------------------------------------------------------ public
@@ -85,6 +92,8 @@ class WorldRenderer:
     def radiance(self, snapshot: Snapshot, incremental: bool = True) -> np.ndarray:
         """Float32 BGR frame before effects (reflectance x shading)."""
         pose = np.asarray(snapshot.T_cam_world, float).tobytes()
+        if self.moving_camera and incremental:
+            return self._radiance_whole(snapshot, pose)
         if not incremental or pose != self._static_pose:
             self._render_static(snapshot.T_cam_world)
             self._static_pose = pose
@@ -92,10 +101,13 @@ class WorldRenderer:
         assert self._radiance is not None and self._static is not None
         boxes: list[Box] = []
         current: dict[str, tuple[int, Box]] = {}
-        prisms = [prism for _, _, prism in snapshot.objects]
+        visible = [(name, version, prism) for name, version, prism in snapshot.objects
+                   if self._in_view(prism.T_world_prism, _prism_corners(prism),
+                                    snapshot.T_cam_world)]
+        prisms = [prism for _, _, prism in visible]
         casters = self._casters(prisms, snapshot.T_cam_world)
         object_boxes = self._object_boxes(casters, prisms)
-        for (name, version, _), box in zip(snapshot.objects, object_boxes, strict=True):
+        for (name, version, _), box in zip(visible, object_boxes, strict=True):
             current[name] = (version, box)
             drawn = self._drawn.get(name)
             if drawn != (version, box):
@@ -110,13 +122,37 @@ class WorldRenderer:
         self._drawn = current
         return self._radiance
 
+    def _radiance_whole(self, snapshot: Snapshot, pose: bytes) -> np.ndarray:
+        """A camera that moves with the arm: the pose changes whenever anything moves, so a
+        frame is one render of what is in view, kept until the pose or an object changes."""
+        key = (pose, tuple((name, version) for name, version, _ in snapshot.objects))
+        if self._whole is None or self._whole[0] != key:
+            T = np.asarray(snapshot.T_cam_world, float)
+            unit_gain = dataclasses.replace(self.lighting, brightness=1.0,
+                                            colour_temperature_gain_bgr=(1.0, 1.0, 1.0))
+            planes = [p for p in self.planes
+                      if self._in_view(p.T_world_plane, _plane_corners(p), T)]
+            prisms = [p for _, _, p in snapshot.objects
+                      if self._in_view(p.T_world_prism, _prism_corners(p), T)]
+            scene = R.Scene(planes=planes, prisms=prisms, table=self.table, lighting=unit_gain)
+            image = R.render(scene, self.camera, T, R.Effects(), supersample=self.supersample,
+                             table_supersample=self.table_supersample).image
+            self._whole = (key, image.astype(np.float32) / np.float32(255.0))
+            self._generation += 1
+            self.stats["full"] += 1
+        else:
+            self.stats["reused"] += 1
+        return self._whole[1]
+
     # ------------------------------------------------------------------ passes
     def _render_static(self, T_cam_world: Array) -> None:
         """The table and the static planes as radiance: no camera effects, and no lighting
         gains (render() applies those with the effects; they are applied once, per frame)."""
         unit_gain = dataclasses.replace(self.lighting, brightness=1.0,
                                         colour_temperature_gain_bgr=(1.0, 1.0, 1.0))
-        scene = R.Scene(planes=self.planes, table=self.table, lighting=unit_gain)
+        self._planes = [p for p in self.planes if self._in_view(
+            p.T_world_plane, _plane_corners(p), T_cam_world)]
+        scene = R.Scene(planes=self._planes, table=self.table, lighting=unit_gain)
         self._static = R.render(scene, self.camera, T_cam_world, R.Effects(),
                                 supersample=self.supersample,
                                 table_supersample=self.table_supersample)
@@ -135,7 +171,7 @@ class WorldRenderer:
         border = np.concatenate([centre[0], centre[-1], centre[:, 0], centre[:, -1]])
         radius_max2 = float((border**2).sum(axis=1).max())
         if self._plane_casters is None:
-            self._plane_casters = _casters(R.Scene(planes=self.planes, table=None,
+            self._plane_casters = _casters(R.Scene(planes=self._planes, table=None,
                                                    lighting=self.lighting),
                                            self.camera, T, radius_max2)
             for caster in self._plane_casters:
@@ -146,15 +182,29 @@ class WorldRenderer:
         for j, caster in enumerate(self._plane_casters):
             caster.label = 1 + n + j
         for caster in moving[n:]:
-            caster.label += len(self.planes)
+            caster.label += len(self._planes)
         for caster in moving:
             caster.full_bbox = caster.bbox
         return moving[:n] + self._plane_casters + moving[n:]
 
+    def _in_view(self, T_world_obj: Array, corners_obj: Array, T_cam_world: Array) -> bool:
+        """False when every corner is outside one plane of the view frustum (the renderer
+        would give an object it cannot box the whole image: culling it saves that)."""
+        if self._frustum is None:
+            centre = centre_rays(self._key)
+            self._frustum = (float(centre[..., 0].min()), float(centre[..., 0].max()),
+                             float(centre[..., 1].min()), float(centre[..., 1].max()))
+        x_min, x_max, y_min, y_max = self._frustum
+        p = transform_points(np.asarray(T_cam_world, float) @ T_world_obj, corners_obj)
+        x, y, z = p[:, 0], p[:, 1], p[:, 2]
+        outside = (np.all(z <= 0) or np.all(x > x_max * z) or np.all(x < x_min * z)
+                   or np.all(y > y_max * z) or np.all(y < y_min * z))
+        return not outside
+
     def _object_boxes(self, casters: list, prisms: list[R.Prism]) -> list[Box]:
         """Each object's pixel box: its prism's, joined with its printed top's (the renderer
         labels the tops after the planes, in prism order)."""
-        tops = iter(casters[len(prisms) + len(self.planes):])
+        tops = iter(casters[len(prisms) + len(self._planes):])
         boxes = []
         for caster, prism in zip(casters, prisms, strict=False):
             parts = [caster.full_bbox]
@@ -169,7 +219,7 @@ class WorldRenderer:
         if u1 <= u0 or v1 <= v0:
             return
         assert self._static is not None and self._radiance is not None
-        n_planes = len(self.planes)
+        n_planes = len(self._planes)
         window = (slice(v0, v1), slice(u0, u1))
         colour = self._static_radiance[window].copy()
         depth = self._static.depth_m[window].copy()
@@ -213,6 +263,17 @@ class WorldRenderer:
         field = self._noise[int(self._rng.integers(len(self._noise)))]
         start = int(self._rng.integers(NOISE_POOL_ROWS))
         return field[start : start + H]
+
+
+def _plane_corners(plane: R.TexturedPlane) -> Array:
+    w, h = plane.width_m / 2, plane.height_m / 2
+    return np.array([[-w, -h, 0.0], [w, -h, 0.0], [w, h, 0.0], [-w, h, 0.0]])
+
+
+def _prism_corners(prism: R.Prism) -> Array:
+    ring = np.asarray(prism.polygon_m, float)
+    return np.vstack([np.column_stack([ring, np.zeros(len(ring))]),
+                      np.column_stack([ring, np.full(len(ring), prism.height_m)])])
 
 
 def _merge(boxes: list[Box]) -> list[Box]:
