@@ -6,6 +6,7 @@ virtual time while it renders, and is reproducible by seed."""
 from __future__ import annotations
 
 import asyncio
+import json
 import time
 
 import numpy as np
@@ -289,7 +290,9 @@ def test_setup_is_a_calibration_directory_the_loaders_accept(tmp_path) -> None:
     assert set(setup.places_mm) == {"box", *(f"bin-{i}" for i in ids),
                                     *(f"bin-{o.colour}" for o in world.layout.objects
                                       if o.colour)}
-    assert setup.places_mm == {k: tuple(v) for k, v in world.truth()["places_mm"].items()}
+    truth = json.loads(json.dumps(world.truth()))  # what a `sim_truth` reply would carry
+    assert setup.places_mm == {k: tuple(v) for k, v in truth["places_mm"].items()}
+    assert {o["name"] for o in truth["objects"]} == {o.name for o in world.layout.objects}
 
 
 def test_every_object_starts_in_reach_in_view_and_apart() -> None:
