@@ -355,3 +355,43 @@ def test_the_world_follows_every_emulated_firmware(profile: str, driver: str, po
     q = servo_deg_to_joints(robot, np.asarray(point[:5], float))
     expected = invert_transform(world.T_robot_world) @ fk(DHChain.from_profile(robot), q)
     np.testing.assert_allclose(world.gripper.T_world_jaws(), expected, atol=1e-9)
+
+
+def test_fast_mode_one_clock_for_motion_and_frames() -> None:
+    """In-process firmware and the camera on one virtual clock: frames come at the camera's
+    rate of virtual time while the arm moves, a render (real seconds) costs no virtual time,
+    and the motion takes its firmware time."""
+    world = _world(camera_fps=4.0)
+    cube = next(o for o in world.layout.objects if o.marker_id == 4)
+    keypoints = _pick_place(world, cube, "bin-4")
+
+    async def scenario():
+        loop = asyncio.get_running_loop()
+        factory = await world.start_firmware_in_process()
+        source = world.camera_source()
+        frames = []
+        async with FirmwareMirror(factory) as mirror:
+            await mirror.initialize()
+            await source.open()
+            start = loop.time()
+            motion = asyncio.create_task(mirror.execute_keypoints(keypoints, STEP_MS))
+            while not motion.done():
+                frame = await source.read()
+                frames.append((frame.t_capture_s, world.gripper.held is cube))
+            await motion
+            duration = loop.time() - start
+        await source.close()
+        await world.close()
+        return frames, duration
+
+    t0 = time.perf_counter()
+    frames, duration = run_virtual(scenario())
+    real_s = time.perf_counter() - t0
+    steps = len(world.emulator.executions[-1].points)
+    assert steps == len(keypoints)
+    times = [t for t, _ in frames]
+    assert np.allclose(np.diff(times), 0.25, atol=1e-3)  # the camera's rate, virtual time
+    assert any(held for _, held in frames) and not frames[0][1]  # it saw the carry happen
+    assert duration < len(times) * 0.25 + 0.5
+    assert ("drop", cube.name) in world.gripper.events
+    print(f"{len(frames)} frames over {duration:.2f} virtual s in {real_s:.1f} real s")
