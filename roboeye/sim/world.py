@@ -8,9 +8,10 @@ a real arm would have after calibrating. `truth()` is for measuring a run afterw
 One clock: the emulator, the gripper and the camera all read the running loop's time, so the
 same world runs at wall-clock speed or on `roboeye.sim.virtual_time.VirtualTimeLoop`.
 
-Contract with the daemon: the brief's simworld-contract.md (SimWorldSpec, SimSetup, SimWorld).
-Additions, all with defaults: `SimWorldSpec.firmware_faults` (resets), `camera_fps`,
+The interface agreed with the daemon is SimWorldSpec, SimSetup and SimWorld's public methods;
+additions to it, all with defaults: `SimWorldSpec.firmware_faults` (resets), `camera_fps`,
 `driver`, `calibrate_extrinsics`; `SimWorld.driver` names the driver for the config.
+Call `write_setup` before the camera source is in use (it renders a frame to calibrate).
 """
 
 from __future__ import annotations
