@@ -67,6 +67,9 @@ class Execution:
 
 
 class LegacyRoboEyeEmulator(UnoSketch):
+    #: Called with the servo angles (gripper last) every time the sketch writes them.
+    on_servo_write: Callable[[tuple[float, ...]], None] | None = None
+
     def __init__(self, send: Callable[[bytes], None], config: LegacyConfig | None = None):
         self.config = config or LegacyConfig()
         super().__init__(send, self.config.boot_s)
@@ -96,6 +99,8 @@ class LegacyRoboEyeEmulator(UnoSketch):
 
     def _servos(self, values: Sequence[int]) -> None:
         self.servo_writes.append(tuple(values))
+        if self.on_servo_write is not None:
+            self.on_servo_write(tuple(map(float, values)))
 
     # ------------------------------------------------------------------------- the sketch
     async def _sketch(self) -> None:

@@ -80,6 +80,9 @@ def scan_set(line: str) -> tuple[int, list[int]]:
 
 
 class VisarmEmulator(UnoSketch):
+    #: Called with every servo's commanded angle (gripper last) at each PWM write.
+    on_servo_write: Callable[[tuple[float, ...]], None] | None = None
+
     def __init__(self, send: Callable[[bytes], None], config: VisarmConfig | None = None):
         self.config = config or VisarmConfig()
         super().__init__(send, self.config.boot_s)
@@ -92,6 +95,7 @@ class VisarmEmulator(UnoSketch):
         self.angle = [0] * N_SERVOS  # moveServo's static currentAngle[]
         self.angles_deg = [0.0] * N_SERVOS  # currentAngles[], what GET reports
         self.counts: list[int | None] = [None] * N_SERVOS
+        self.servo_deg = [0.0] * N_SERVOS  # where each servo is driven to right now
         super().reset()
 
     def _println(self, text: str) -> None:
@@ -101,6 +105,9 @@ class VisarmEmulator(UnoSketch):
         counts = pwm_for_angle(angle)
         self.counts[channel] = counts
         self.pwm_writes.append((channel, counts))
+        self.servo_deg[channel] = float(angle)
+        if self.on_servo_write is not None:
+            self.on_servo_write(tuple(self.servo_deg))
 
     async def _move_servo(self, channel: int, target: int) -> None:
         """moveServo(ch, target, speed 5): |delta| + 1 steps of 49 ms, then the target."""
