@@ -1,0 +1,272 @@
+"""Commands of the daemon and its clients:
+
+    roboeye run --config FILE | --sim [--fast] [--seed N] [--socket PATH] [--state-dir DIR]
+    roboeye config check FILE
+    roboeye status [--socket PATH] [--json]
+    roboeye tasks add|list|cancel|run ...
+    roboeye estop | watch [--socket PATH]
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import sys
+from pathlib import Path
+
+from roboeye.errors import UserError
+
+EXIT_FAILED = 1
+
+
+def _socket_arg(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--socket", help="the daemon's API socket (default $ROBOEYE_SOCKET or "
+                                         "/run/roboeye/roboeye.sock)")
+
+
+def _sim_args(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--profile", default="braccio", help="robot profile of the simulated arm")
+    parser.add_argument("--seed", type=int, default=1, help="seed of the simulated table")
+    parser.add_argument("--fast", action="store_true",
+                        help="virtual time (tests, benchmarks) instead of the wall clock")
+    parser.add_argument("--objects", type=int, default=6, help="marker cubes on the table")
+    parser.add_argument("--blocks", type=int, default=4, help="colour blocks on the table")
+    parser.add_argument("--resolution", type=_resolution, default=(1920, 1080), metavar="WxH",
+                        help="simulated camera resolution (default 1920x1080)")
+    parser.add_argument("--faults", metavar="SPEC",
+                        help="emulator byte faults and resets, e.g. corrupt=0.01,reset=0.002")
+
+
+def _resolution(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected WIDTHxHEIGHT, e.g. 960x540") from None
+    if not (64 <= w <= 4096 and 64 <= h <= 4096):
+        raise argparse.ArgumentTypeError(f"{text!r}: expected 64..4096 pixels each way")
+    return w, h
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    run = subparsers.add_parser("run", help="run the daemon (arm, camera, task queue, API)")
+    source = run.add_mutually_exclusive_group(required=True)
+    source.add_argument("--config", type=Path, help="daemon configuration (docs/CONFIG.md)")
+    source.add_argument("--sim", action="store_true",
+                        help="on the simulated world; needs nothing else")
+    run.add_argument("--socket", type=Path, help="--sim: API socket path")
+    run.add_argument("--state-dir", type=Path, help="--sim: where the task queue is kept")
+    _sim_args(run)
+    run.set_defaults(handler=_run)
+
+    config = subparsers.add_parser("config", help="check a daemon configuration file")
+    config_sub = config.add_subparsers(dest="config_command", required=True)
+    check = config_sub.add_parser("check", help="load the file and everything it points at")
+    check.add_argument("file", type=Path)
+    check.set_defaults(handler=_config_check)
+
+    status = subparsers.add_parser("status", help="the daemon's state (arm, camera, task)")
+    _socket_arg(status)
+    status.add_argument("--json", action="store_true")
+    status.set_defaults(handler=_status)
+
+    tasks = subparsers.add_parser("tasks", help="the daemon's task queue")
+    tasks_sub = tasks.add_subparsers(dest="tasks_command", required=True)
+    add = tasks_sub.add_parser("add", help="queue the [[tasks]] of a TOML file")
+    _socket_arg(add)
+    add.add_argument("file", type=Path)
+    add.set_defaults(handler=_tasks_add)
+    listing = tasks_sub.add_parser("list", help="every task (--json: one object per line)")
+    _socket_arg(listing)
+    listing.add_argument("--json", action="store_true")
+    listing.set_defaults(handler=_tasks_list)
+    cancel = tasks_sub.add_parser("cancel", help="cancel a queued or running task")
+    _socket_arg(cancel)
+    cancel.add_argument("task_id", type=int)
+    cancel.set_defaults(handler=_tasks_cancel)
+    headless = tasks_sub.add_parser(
+        "run", help="headless: start the daemon, run the tasks, exit 1 if one failed")
+    headless.add_argument("file", type=Path)
+    where = headless.add_mutually_exclusive_group(required=True)
+    where.add_argument("--config", type=Path)
+    where.add_argument("--sim", action="store_true")
+    _sim_args(headless)
+    headless.set_defaults(handler=_tasks_run)
+
+    estop = subparsers.add_parser("estop", help="emergency stop of the arm")
+    _socket_arg(estop)
+    estop.set_defaults(handler=_estop)
+
+    watch = subparsers.add_parser("watch", help="the daemon's event stream, one JSON line each")
+    _socket_arg(watch)
+    watch.add_argument("--events", nargs="*", help="fsm detections task fault (default all)")
+    watch.set_defaults(handler=_watch)
+
+
+def _sim_options(args: argparse.Namespace):
+    from roboeye.daemon.simrun import SimOptions
+
+    return SimOptions(profile=args.profile, seed=args.seed, fast=args.fast,
+                      objects=args.objects, blocks=args.blocks, faults=args.faults,
+                      resolution=args.resolution,
+                      socket=getattr(args, "socket", None),
+                      state_dir=getattr(args, "state_dir", None))
+
+
+def _run(args: argparse.Namespace) -> int:
+    from roboeye.daemon.service import configure_logging
+    from roboeye.daemon.simrun import run_loop, run_sim
+
+    configure_logging()
+    if args.sim:
+        options = _sim_options(args)
+        return run_loop(run_sim(options, lambda line: print(line, flush=True)), options.fast)
+    from roboeye.daemon.config import load_config
+    from roboeye.daemon.supervisor import Daemon
+
+    config = load_config(args.config)
+    return asyncio.run(Daemon(config).run())
+
+
+def _config_check(args: argparse.Namespace) -> int:
+    from roboeye.daemon.config import check_config, load_config
+
+    config = load_config(args.file)
+    for line in check_config(config):
+        print(f"ok: {line}")
+    print(f"{args.file}: ok")
+    return 0
+
+
+async def _request(socket: str | None, op: str, **fields):
+    from roboeye.daemon.client import ApiClient, socket_path
+
+    async with ApiClient(socket_path(socket)) as client:
+        return await client.request(op, **fields)
+
+
+def _status(args: argparse.Namespace) -> int:
+    status = asyncio.run(_request(args.socket, "status"))
+    if args.json:
+        print(json.dumps(status))
+        return 0
+    task = status["task"]
+    print(f"fsm {status['fsm']['state']}; link {'up' if status['link']['connected'] else 'down'}"
+          f" ({status['link']['port']}); camera {status['camera']['source']} "
+          f"{status['camera']['fps']} fps, p95 frame-to-track "
+          f"{status['camera']['frame_to_track_ms_p95']} ms")
+    print(f"arm servo {status['arm']['servo_deg']}, tip {status['arm']['ee_xyz_mm']} mm"
+          f"{' (moving)' if status['arm']['moving'] else ''}")
+    print("task: " + ("idle" if task is None else
+                      f"{task['id']} {task['kind']} {task['step']} "
+                      f"({100 * task['progress']:.0f} %)"))
+    for name, h in status["health"].items():
+        print(f"  {name:9s} {h['rate_hz']:7.2f} Hz  latency {h['latency_ms']} ms  "
+              f"errors {h['errors']}  restarts {h['restarts']}")
+    return 0
+
+
+def _tasks_add(args: argparse.Namespace) -> int:
+    from roboeye.daemon.tasks import load_task_file
+
+    tasks = load_task_file(args.file)
+    result = asyncio.run(_request(args.socket, "tasks_add", tasks=tasks))
+    print(" ".join(str(i) for i in result["ids"]))
+    return 0
+
+
+def _tasks_list(args: argparse.Namespace) -> int:
+    tasks = asyncio.run(_request(args.socket, "tasks_list"))["tasks"]
+    for t in tasks:
+        if args.json:
+            print(json.dumps({k: t[k] for k in ("id", "kind", "state", "attempts", "result")}))
+        else:
+            reason = (t["result"] or {}).get("reason")
+            print(f"{t['id']:4d} {t['kind']:15s} {t['state']:11s} attempts {t['attempts']}"
+                  + (f"  {reason}" if reason else ""))
+    return 0
+
+
+def _tasks_cancel(args: argparse.Namespace) -> int:
+    task = asyncio.run(_request(args.socket, "task_cancel", task_id=args.task_id))
+    print(f"{task['id']} {task['state']}")
+    return 0
+
+
+def _estop(args: argparse.Namespace) -> int:
+    print(json.dumps(asyncio.run(_request(args.socket, "estop"))))
+    return 0
+
+
+def _watch(args: argparse.Namespace) -> int:
+    from roboeye.daemon.client import ApiClient, socket_path
+
+    async def watch() -> None:
+        async with ApiClient(socket_path(args.socket)) as client:
+            async for event in client.events(args.events):
+                print(json.dumps(event), flush=True)
+
+    try:
+        asyncio.run(watch())
+    except KeyboardInterrupt:
+        return 0
+    return 0
+
+
+def _tasks_run(args: argparse.Namespace) -> int:
+    """Headless: the daemon in this process, the file's tasks queued once it is up, and the
+    process ends when they all ended; exit 1 if one failed."""
+    from roboeye.daemon.config import load_config
+    from roboeye.daemon.service import configure_logging
+    from roboeye.daemon.simrun import run_loop
+    from roboeye.daemon.supervisor import Daemon
+    from roboeye.daemon.tasks import load_task_file
+
+    configure_logging()
+    config = load_config(args.config) if args.config else None
+    tasks = load_task_file(args.file, config.places_mm if config else None)
+    outcome: dict[str, list] = {"tasks": []}
+
+    def on_ready(daemon: Daemon) -> None:
+        asyncio.get_running_loop().create_task(_run_tasks(daemon, tasks, outcome))
+
+    if args.sim:
+        options = _sim_options(args)
+        from roboeye.daemon import simrun
+
+        status = run_loop(simrun.run_sim(options, lambda line: print(line, file=sys.stderr),
+                                         on_ready=on_ready), options.fast)
+    else:
+        assert config is not None
+        status = asyncio.run(Daemon(config).run(on_ready))
+    failed = [t for t in outcome["tasks"] if t.state != "done"]
+    for t in outcome["tasks"]:
+        reason = (t.result or {}).get("reason")
+        print(f"task {t.id} {t.kind}: {t.state}" + (f" ({reason})" if reason else ""))
+    if status != 0:
+        return status
+    return EXIT_FAILED if failed or len(outcome["tasks"]) != len(tasks) else 0
+
+
+async def _run_tasks(daemon, tasks: list[dict], outcome: dict[str, list]) -> None:
+    from roboeye.daemon.queue import FINAL
+
+    try:
+        tasks = [dict(t) for t in tasks]
+        for t in tasks:
+            from roboeye.daemon.tasks import check_task
+
+            check_task(t, "task file", daemon.config.places_mm)
+        ids = [daemon.store.add(t["kind"], {k: v for k, v in t.items() if k != "kind"},
+                                daemon.now()) for t in tasks]
+        daemon.runner.wake.set()
+        while True:
+            records = [daemon.store.get(i) for i in ids]
+            if all(r is not None and r.state in FINAL for r in records):
+                outcome["tasks"] = records
+                break
+            await asyncio.sleep(0.2)
+    except UserError as error:
+        print(f"roboeye tasks run: {error}", file=sys.stderr)
+    finally:
+        daemon.request_stop("headless tasks finished")

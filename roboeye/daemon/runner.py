@@ -1,0 +1,478 @@
+"""The task runner: takes tasks from the queue in order and runs them in a closed loop.
+
+For every object: a fresh look, a plan from the arm's reported position, the approach; a
+second look just before the grasp (re-plan if the object moved); grasp and lift; a look that
+verifies the object left its place with the gripper (else retry, up to `grasp_retries`);
+carry and release; a last look measures the placement error. A link fault or firmware reset
+mid-task (the control layer reports it, it never retries a trajectory) brings the arm back to
+READY and re-plans from a fresh look, up to `replan_retries` times. A task interrupted by a
+crash is re-planned the same way: nothing is resumed blindly.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from roboeye.control.errors import ArmError
+from roboeye.daemon.perception import SeenObject
+from roboeye.daemon.queue import TaskRecord
+from roboeye.daemon.service import log
+from roboeye.errors import UserError
+from roboeye.fileio import atomic_write_text
+from roboeye.geometry import transform_points
+from roboeye.kinematics.dh import DHChain, fk
+from roboeye.kinematics.grasp import APPROACH_HEIGHT_M, plan_pick_place
+from roboeye.profiles import ObjectProfile, servo_deg_to_joints
+
+if TYPE_CHECKING:
+    from roboeye.daemon.supervisor import Daemon
+
+#: Slots of a place that takes several objects (a box, a bin), in units of the slot spacing.
+SLOT_OFFSETS = ((0, 0), (1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (-1, 1), (1, -1), (-1, -1))
+#: The object is still where it was grasped (the grasp missed) within this many metres.
+STILL_THERE_M = 0.012
+
+
+class TaskFailed(Exception):
+    """The task cannot be done; the message says why (stored as the task's reason)."""
+
+
+class TaskCancelled(Exception):
+    pass
+
+
+@dataclass
+class ObjectResult:
+    key: str
+    marker_id: int | None
+    colour: str | None
+    target_mm: list[float]
+    planned_grasp_mm: list[float] | None = None
+    achieved_grasp_mm: list[float] | None = None
+    placed_mm: list[float] | None = None
+    placement_error_mm: float | None = None
+    attempts: int = 0
+    replans: int = 0
+    ok: bool = False
+    reason: str | None = None
+    path_mm: list[list[float]] = field(default_factory=list)
+
+    def to_json(self) -> dict[str, Any]:
+        return dict(self.__dict__)
+
+
+def _mm(xyz_m: Any) -> list[float]:
+    return [round(1000 * float(v), 2) for v in np.asarray(xyz_m).reshape(3)]
+
+
+def object_height_m(obj: ObjectProfile) -> float:
+    """The reference point's height above the table (top face): the grasp is at its middle."""
+    return -2 * obj.offset_z_m if obj.offset_z_m < 0 else obj.grasp_width_m
+
+
+class TaskRunner:
+    def __init__(self, daemon: Daemon) -> None:
+        self.d = daemon
+        self.wake = asyncio.Event()
+        self.current: TaskRecord | None = None
+        self.step: str | None = None
+        self.progress = 0.0
+        self._cancel: set[int] = set()
+
+    # ----------------------------------------------------------------- queue loop
+    async def run(self) -> None:
+        while True:
+            self.d.health.tick("runner")
+            record = self.d.store.next_runnable()
+            if record is None or self.d.stopping:
+                self.wake.clear()
+                await self.wake.wait()
+                continue
+            await self._execute(record)
+
+    def cancel(self, task_id: int) -> TaskRecord | None:
+        record = self.d.store.get(task_id)
+        if record is None:
+            return None
+        if record.state in ("queued", "interrupted"):
+            record = self.d.store.set_state(task_id, "cancelled", self.d.now(), "cancelled")
+            self.d.bus.publish("task", {"id": task_id, "state": "cancelled"})
+        elif record.state == "running":
+            self._cancel.add(task_id)  # honoured between motions, never mid-motion
+        return record
+
+    def _checkpoint(self, step: str, progress: float | None = None) -> None:
+        assert self.current is not None
+        if self.d.stopping:
+            raise _Stopping()
+        if self.current.id in self._cancel:
+            raise TaskCancelled()
+        self.step = step
+        if progress is not None:
+            self.progress = progress
+        self.d.bus.publish("task", {"id": self.current.id, "state": "progress",
+                                    "step": step, "progress": round(self.progress, 3)})
+
+    async def _execute(self, record: TaskRecord) -> None:
+        store, bus = self.d.store, self.d.bus
+        note = "re-planned from a fresh look" if record.state == "interrupted" else None
+        record = store.set_state(record.id, "running", self.d.now(), note, attempt=True)
+        self.current, self.step, self.progress = record, "start", 0.0
+        bus.publish("task", {"id": record.id, "kind": record.kind, "state": "running"})
+        log.info("task running", task=record.id, kind=record.kind, fsm=self.d.arm.state)
+        handler = getattr(self, f"_do_{record.kind}")
+        state, reason, result = "done", None, {}
+        try:
+            result = await handler(record.params)
+        except TaskCancelled:
+            state, reason = "cancelled", "cancelled while running (after the current motion)"
+        except _Stopping:
+            state, reason = "interrupted", "the daemon stopped: re-planned at the next start"
+        except TaskFailed as error:
+            state, reason, result = "failed", str(error), getattr(error, "result", {})
+        except UserError as error:
+            state, reason = "failed", str(error)
+        result = {**result, "reason": reason} if reason else result
+        result.setdefault("objects", [])
+        store.set_state(record.id, state, self.d.now(), reason, result=result)
+        bus.publish("task", {"id": record.id, "kind": record.kind, "state": state,
+                             "reason": reason})
+        log.info("task " + state, task=record.id, kind=record.kind, reason=reason,
+                 fsm=self.d.arm.state)
+        self._cancel.discard(record.id)
+        self.current, self.step = None, None
+
+    # ----------------------------------------------------------------- helpers
+    async def look(self) -> list[SeenObject]:
+        """The world model after `look_frames` frames captured from now on."""
+        return await self.d.fresh_world(self.d.config.runner.look_frames,
+                                        self.d.config.runner.look_timeout_s)
+
+    def place_world_mm(self, name: str) -> np.ndarray:
+        try:
+            return np.array(self.d.config.places_mm[name], float)
+        except KeyError:
+            raise TaskFailed(f"place {name!r} is not configured ([places] of the config)") \
+                from None
+
+    def world_to_robot_m(self, xyz_world_mm: Any) -> np.ndarray:
+        p = np.asarray(xyz_world_mm, float).reshape(1, 3) / 1000.0
+        return transform_points(self.d.perception.T_robot_world, p)[0]
+
+    def free_slot_m(self, centre_robot_m: np.ndarray, world: list[SeenObject],
+                    exclude: str | None) -> np.ndarray:
+        """The first slot of a place with no object seen on it (the centre if free)."""
+        spacing = self.d.config.runner.slot_spacing_mm / 1000.0
+        for dx, dy in SLOT_OFFSETS:
+            slot = centre_robot_m + np.array([dx * spacing, dy * spacing, 0.0])
+            if all(o.key == exclude or np.linalg.norm(o.xyz_m[:2] - slot[:2]) > spacing / 2
+                   for o in world):
+                return slot
+        raise TaskFailed("no free slot left in the place")
+
+    def _jaws_robot_m(self, obj: ObjectProfile) -> np.ndarray | None:
+        servo = self.d.arm.servo_deg
+        if servo is None:
+            return None
+        profile = self.d.profile
+        q = servo_deg_to_joints(profile, np.asarray(servo[: profile.n_joints]))
+        return fk(DHChain.from_profile(profile, tool_offset_m=obj.offset_ef_m), q)[:3, 3]
+
+    async def _recover(self, error: Exception, result: ObjectResult) -> None:
+        """After a link fault or reset mid-task: a known state (READY), then a re-plan."""
+        result.replans += 1
+        self.d.bus.publish("fault", {"fault": "task_replan", "task": self.current.id
+                                     if self.current else None, "reason": str(error)})
+        log.warning("arm fault mid-task, re-planning", task=self.current.id if self.current
+                    else None, object=result.key, error=str(error))
+        if result.replans > self.d.config.runner.replan_retries:
+            raise TaskFailed(f"{result.key}: arm fault after {result.replans - 1} re-plans: "
+                             f"{error}") from error
+        for _ in range(20):
+            try:
+                await self.d.arm.ensure_ready()
+                if self.d.arm.state == "READY":
+                    return
+            except ArmError:
+                pass
+            await asyncio.sleep(0.5)
+        raise TaskFailed(f"{result.key}: the arm does not come back to READY after {error}")
+
+    # ----------------------------------------------------------------- pick and place
+    async def pick_and_place(self, select: dict[str, Any], target: dict[str, Any],
+                             progress: tuple[float, float] = (0.0, 1.0)) -> ObjectResult:
+        """One object (selected by marker_id, colour or block_class) to a target (place name,
+        marker id or xyz in the world frame, mm)."""
+        runner = self.d.config.runner
+        result = ObjectResult(key=str(select), marker_id=select.get("marker_id"),
+                              colour=select.get("colour"), target_mm=[])
+        lo, span = progress
+        grasp_failures = 0
+        while True:
+            self._checkpoint(f"{result.key}: look", lo)
+            try:
+                return await self._attempt(select, target, result, (lo, span))
+            except _Retry as retry:
+                grasp_failures += 1
+                if grasp_failures > runner.grasp_retries:
+                    result.reason = f"grasp failed {grasp_failures} times: {retry}"
+                    raise TaskFailed(f"{result.key}: {result.reason}") from None
+            except ArmError as error:
+                await self._recover(error, result)
+
+    async def _find(self, select: dict[str, Any], exclude_near: np.ndarray | None = None
+                    ) -> SeenObject:
+        world = await self.look()
+        found = self.d.perception.find(select.get("marker_id"), select.get("colour"),
+                                       select.get("block_class"))
+        found = [o for o in found if o.profile is not None]
+        if exclude_near is not None:  # an object already in its place is not picked again
+            found = [o for o in found if np.linalg.norm(o.xyz_m[:2] - exclude_near[:2]) > 0.01]
+        if not found:
+            seen = ", ".join(o.key for o in world) or "nothing"
+            raise TaskFailed(f"{select}: not seen (the camera sees {seen})")
+        return found[0]
+
+    def _target_m(self, target: dict[str, Any], obj: SeenObject, world: list[SeenObject]
+                  ) -> np.ndarray:
+        """The reference point (top face centre) the object is placed at, robot frame."""
+        assert obj.profile is not None
+        if "xyz_mm" in target:
+            base = self.world_to_robot_m(target["xyz_mm"])
+        elif "to_marker_id" in target:
+            marks = self.d.perception.find(marker_id=target["to_marker_id"])
+            if not marks:
+                raise TaskFailed(f"target marker {target['to_marker_id']} not seen")
+            base = marks[0].xyz_m.copy()
+            base[2] = 0.0
+        else:
+            base = self.free_slot_m(self.world_to_robot_m(self.place_world_mm(target["place"])),
+                                    world, obj.key)
+        return base + np.array([0.0, 0.0, object_height_m(obj.profile) + target.get("z_m", 0.0)])
+
+    async def _attempt(self, select: dict[str, Any], target: dict[str, Any],
+                       result: ObjectResult, progress: tuple[float, float]) -> ObjectResult:
+        lo, span = progress
+        arm = self.d.arm
+        await arm.ensure_ready()
+        obj = await self._find(select)
+        result.key = obj.key
+        world = self.d.perception.world
+        place_m = self._target_m(target, obj, world)
+        result.target_mm = _mm(place_m)
+        for _ in range(3):  # re-plan while the object moves between the looks
+            plan = self._plan(obj, place_m)
+            labels = plan.labels
+            keypoints = plan.servo_keypoints
+            result.planned_grasp_mm = _mm(plan.keypoints[labels.index("object (closed)")].target_m)
+            result.path_mm = [_mm(p) for p in plan.tip_path_m()[:: max(1, len(plan.path.servo_deg)
+                                                                    // 40)]]
+            i_above = labels.index("above object")
+            self._checkpoint(f"{obj.key}: approach", lo + 0.2 * span)
+            await arm.execute(keypoints[1: i_above + 1])
+            self._checkpoint(f"{obj.key}: re-observe before the grasp", lo + 0.35 * span)
+            again = await self._find({"marker_id": obj.marker_id} if obj.marker_id is not None
+                                     else select)
+            moved = float(np.linalg.norm(again.xyz_m[:2] - obj.xyz_m[:2]))
+            obj = again
+            if moved <= self.d.config.runner.moved_tolerance_mm / 1000.0:
+                break
+            log.info("object moved before the grasp: re-plan", object=obj.key,
+                     moved_mm=round(moved * 1000, 1))
+        else:
+            raise TaskFailed(f"{obj.key}: keeps moving (re-planned 3 times)")
+        i_lift = labels.index("lift")
+        result.attempts += 1
+        self._checkpoint(f"{obj.key}: grasp", lo + 0.5 * span)
+        await arm.execute(keypoints[i_above + 1: i_lift + 1])
+        jaws = self._jaws_robot_m(obj.profile) if obj.profile else None
+        if jaws is not None:
+            result.achieved_grasp_mm = _mm(jaws - np.array([0, 0, APPROACH_HEIGHT_M]))
+        self._checkpoint(f"{obj.key}: verify the grasp", lo + 0.6 * span)
+        await self.look()
+        still = [o for o in self.d.perception.find(obj.marker_id, obj.colour, obj.block_class)
+                 if np.linalg.norm(o.xyz_m - obj.xyz_m) < STILL_THERE_M and o.state == "confirmed"]
+        if still:
+            open_gripper = keypoints[i_lift].copy()
+            open_gripper[-1] = self.d.profile.gripper.servo_open_deg
+            await arm.execute([open_gripper])
+            raise _Retry(f"{obj.key} still on the table after the lift")
+        self._checkpoint(f"{obj.key}: carry", lo + 0.7 * span)
+        await arm.execute(keypoints[i_lift + 1:])
+        self._checkpoint(f"{obj.key}: check the placement", lo + 0.9 * span)
+        await self.look()
+        landed = self.d.perception.find(obj.marker_id, obj.colour, obj.block_class)
+        landed = sorted(landed, key=lambda o: float(np.linalg.norm(o.xyz_m[:2] - place_m[:2])))
+        if not landed:
+            raise _Retry(f"{obj.key} not seen after the release")
+        error_m = float(np.linalg.norm(landed[0].xyz_m[:2] - place_m[:2]))
+        result.placed_mm = _mm(landed[0].xyz_m)
+        result.placement_error_mm = round(1000 * error_m, 2)
+        if error_m > 0.5 * self.d.config.runner.slot_spacing_mm / 1000.0:
+            raise _Retry(f"{obj.key} landed {1000 * error_m:.0f} mm from its target")
+        result.ok = True
+        return result
+
+    def _plan(self, obj: SeenObject, place_m: np.ndarray):
+        assert obj.profile is not None
+        try:
+            plan = plan_pick_place(self.d.profile, obj.xyz_m, place_m, obj.profile,
+                                   object_yaw_rad=obj.yaw_rad,
+                                   current_servo_deg=self.d.arm.servo_deg,
+                                   delta_t_ms=self.d.arm.delta_t_ms)
+            plan.safety.require_ok()
+        except UserError as error:  # unreachable, or refused by the safety checks
+            raise TaskFailed(f"{obj.key}: {error}") from None
+        return plan
+
+    # ----------------------------------------------------------------- task kinds
+    async def _do_home(self, params: dict[str, Any]) -> dict[str, Any]:
+        for _ in range(self.d.config.runner.replan_retries + 1):
+            self._checkpoint("home", 0.1)
+            try:
+                await self.d.arm.ensure_ready()
+                state = await self.d.arm.home()
+                return {"state": state.state, "servo_deg": list(state.servo_deg or ())}
+            except ArmError as error:
+                last = error
+        raise TaskFailed(f"home: {last}")
+
+    async def _do_pick_and_place(self, params: dict[str, Any]) -> dict[str, Any]:
+        select = {k: params[k] for k in ("marker_id", "colour", "block_class") if k in params}
+        target = {k: params[k] for k in ("place", "to_marker_id", "xyz_mm") if k in params}
+        result = await self.pick_and_place(select, target, (0.0, 1.0))
+        return {"objects": [result.to_json()]}
+
+    async def _do_sort(self, params: dict[str, Any]) -> dict[str, Any]:
+        """Every object in view to its bin: by marker id ([bins.by_marker]) or by colour
+        ([bins.by_colour]), as Visarm. Objects already on their bin are left there."""
+        by = params["by"]
+        bins = self.d.config.bins_by_marker if by == "marker" else self.d.config.bins_by_colour
+        if not bins:
+            raise TaskFailed(f"sort by {by}: no [bins.by_{by}] in the config")
+        world = await self.look()
+        todo: list[tuple[dict[str, Any], str]] = []
+        for o in world:
+            key = o.marker_id if by == "marker" else o.colour
+            place = bins.get(key)  # type: ignore[arg-type]
+            if place is None or o.profile is None:
+                continue
+            centre = self.world_to_robot_m(self.place_world_mm(place))
+            spacing = self.d.config.runner.slot_spacing_mm / 1000.0
+            if np.linalg.norm(o.xyz_m[:2] - centre[:2]) < 1.6 * spacing:
+                continue  # already in its bin
+            select = {"marker_id": o.marker_id} if by == "marker" else {"colour": o.colour}
+            todo.append((select, place))
+        results, failures = [], []
+        for i, (select, place) in enumerate(todo):
+            try:
+                result = await self.pick_and_place(select, {"place": place},
+                                                   (i / len(todo), 1 / len(todo)))
+            except TaskFailed as error:
+                failures.append(str(error))
+                results.append(ObjectResult(str(select), select.get("marker_id"),
+                                            select.get("colour"), [], reason=str(error)))
+                continue
+            results.append(result)
+            self.d.store.save_result(self.current.id, {"objects": [r.to_json() for r in results]})
+        out = {"objects": [r.to_json() for r in results]}
+        if failures:
+            raise _FailedWith(out, f"{len(failures)} of {len(todo)} objects not sorted: "
+                              f"{failures[0]}")
+        return out
+
+    async def _do_stack(self, params: dict[str, Any]) -> dict[str, Any]:
+        """Armlab's stacking: the blocks (largest first) on top of each other at a place."""
+        world = await self.look()
+        colours = params.get("colours") or sorted({o.colour for o in world if o.kind == "block"})
+        blocks = [o for c in colours for o in self.d.perception.find(colour=c)
+                  if o.profile is not None]
+        blocks.sort(key=lambda o: -object_height_m(o.profile))  # type: ignore[arg-type]
+        results, z = [], 0.0
+        centre = self.place_world_mm(params["place"])
+        for i, block in enumerate(blocks):
+            result = await self.pick_and_place(
+                {"colour": block.colour, "block_class": block.block_class},
+                {"xyz_mm": list(centre), "z_m": z}, (i / len(blocks), 1 / len(blocks)))
+            z += object_height_m(block.profile)  # type: ignore[arg-type]
+            results.append(result)
+        return {"objects": [r.to_json() for r in results]}
+
+    async def _do_move_to(self, params: dict[str, Any]) -> dict[str, Any]:
+        from roboeye.kinematics.ik import solve_ik
+        from roboeye.kinematics.ik_common import IKTarget
+        from roboeye.kinematics.trajectory import Keypoint, keypoint_servo_deg
+
+        if "xyz_mm" in params:
+            target = self.world_to_robot_m(params["xyz_mm"])
+        elif "place" in params:
+            target = self.world_to_robot_m(self.place_world_mm(params["place"]))
+            target[2] += APPROACH_HEIGHT_M
+        else:
+            await self.look()
+            marks = self.d.perception.find(marker_id=params["marker_id"])
+            if not marks:
+                raise TaskFailed(f"marker {params['marker_id']} not seen")
+            target = marks[0].xyz_m + np.array([0, 0, APPROACH_HEIGHT_M])
+        try:
+            ik = solve_ik(self.d.profile, IKTarget(target), "auto", None)
+        except UserError as error:
+            raise TaskFailed(f"move_to {_mm(target)} mm: {error}") from None
+        servo = self.d.arm.servo_deg or self.d.profile.home_servo_deg
+        kp = keypoint_servo_deg(self.d.profile, Keypoint("target", ik.joints_rad, servo[-1]))
+        for _ in range(self.d.config.runner.replan_retries + 1):
+            self._checkpoint("move", 0.5)
+            try:
+                await self.d.arm.ensure_ready()
+                state = await self.d.arm.execute([kp])
+                return {"target_mm": _mm(target), "servo_deg": list(state.servo_deg or ())}
+            except ArmError as error:
+                last = error
+        raise TaskFailed(f"move_to: {last}")
+
+    def _taught_file(self):
+        return self.d.config.state_dir / "taught.json"
+
+    def _taught(self) -> dict[str, list[list[float]]]:
+        file = self._taught_file()
+        return json.loads(file.read_text()) if file.exists() else {}
+
+    async def _do_teach(self, params: dict[str, Any]) -> dict[str, Any]:
+        """Armlab's teach: record the arm's current pose (after jogs) as the next waypoint."""
+        state = await self.d.arm.status()
+        if state.servo_deg is None:
+            raise TaskFailed("teach: the arm's position is not known")
+        taught = self._taught()
+        taught.setdefault(params["name"], []).append([float(v) for v in state.servo_deg])
+        atomic_write_text(self._taught_file(), json.dumps(taught, indent=1))
+        return {"name": params["name"], "waypoints": len(taught[params["name"]])}
+
+    async def _do_replay(self, params: dict[str, Any]) -> dict[str, Any]:
+        waypoints = self._taught().get(params["name"])
+        if not waypoints:
+            raise TaskFailed(f"replay: nothing taught under the name {params['name']!r}")
+        await self.d.arm.ensure_ready()
+        for i, waypoint in enumerate(waypoints):
+            self._checkpoint(f"waypoint {i + 1}/{len(waypoints)}", i / len(waypoints))
+            await self.d.arm.execute([waypoint])
+        return {"name": params["name"], "waypoints": len(waypoints)}
+
+
+class _Stopping(Exception):
+    """The daemon is stopping: the task goes back to the queue after the current motion."""
+
+
+class _Retry(Exception):
+    """This grasp attempt failed; the object is looked for again and re-planned."""
+
+
+class _FailedWith(TaskFailed):
+    def __init__(self, result: dict[str, Any], message: str) -> None:
+        super().__init__(message)
+        self.result = result
+

@@ -1,0 +1,445 @@
+"""The API server: JSON lines on a Unix-domain socket (mode 0660), requests in docs/API.md.
+
+Hostile input cannot take the daemon down: lines over 1 MiB are discarded up to their newline
+and answered with an error, JSON that is not an object, too deeply nested, not UTF-8 or
+without an `op` gets an error reply with id null, and every handler's failure becomes an
+error reply. Each request runs as its own task (replies carry the request's id, so a slow
+`home` does not hold up an `estop` on the same connection).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import base64
+import contextlib
+import json
+import math
+import os
+import re
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from roboeye.control.errors import ArmError
+from roboeye.daemon.service import log
+from roboeye.daemon.tasks import check_tasks
+from roboeye.errors import UserError
+from roboeye.fileio import atomic_write_text
+
+if TYPE_CHECKING:
+    from roboeye.daemon.supervisor import Daemon
+
+MAX_LINE_BYTES = 1 << 20
+MAX_DEPTH = 32
+OFFSET_FIELDS = ("offset_r_mm", "offset_z_mm", "offset_ef_mm")
+
+
+class ApiError(Exception):
+    def __init__(self, code: str, message: str) -> None:
+        super().__init__(message)
+        self.code = code
+
+
+def _depth(value: Any, limit: int = MAX_DEPTH) -> int:
+    """Nesting depth, stopping early past `limit`."""
+    stack = [(value, 1)]
+    deepest = 0
+    while stack:
+        item, depth = stack.pop()
+        deepest = max(deepest, depth)
+        if deepest > limit:
+            return deepest
+        if isinstance(item, dict):
+            stack.extend((v, depth + 1) for v in item.values())
+        elif isinstance(item, list):
+            stack.extend((v, depth + 1) for v in item)
+    return deepest
+
+
+def parse_request(line: bytes) -> dict[str, Any]:
+    try:
+        text = line.decode("utf-8")
+    except UnicodeDecodeError:
+        raise ApiError("bad_request", "request is not UTF-8") from None
+    # Bracket depth before parsing: json's recursion on 10^5 nested arrays is itself an attack.
+    if text.count("[") + text.count("{") > MAX_DEPTH and _bracket_depth(text) > MAX_DEPTH:
+        raise ApiError("bad_request", f"request nested deeper than {MAX_DEPTH} levels")
+    try:
+        request = json.loads(text, parse_constant=_no_constant)
+    except (ValueError, RecursionError) as error:
+        raise ApiError("bad_request", f"not JSON ({str(error)[:80]})") from None
+    if not isinstance(request, dict):
+        raise ApiError("bad_request", f"expected a JSON object, got {type(request).__name__}")
+    if not isinstance(request.get("op"), str):
+        raise ApiError("bad_request", "field 'op' missing or not a string")
+    return request
+
+
+def _no_constant(name: str) -> None:
+    raise ValueError(f"{name} is not JSON")
+
+
+def _bracket_depth(text: str) -> int:
+    depth = deepest = 0
+    in_string = escaped = False
+    for ch in text:
+        if in_string:
+            if escaped:
+                escaped = False
+            elif ch == "\\":
+                escaped = True
+            elif ch == '"':
+                in_string = False
+        elif ch == '"':
+            in_string = True
+        elif ch in "[{":
+            depth += 1
+            deepest = max(deepest, depth)
+        elif ch in "]}":
+            depth -= 1
+    return deepest
+
+
+def _scalar_id(request: dict[str, Any]) -> Any:
+    rid = request.get("id")
+    return rid if rid is None or isinstance(rid, (str, int, float, bool)) else None
+
+
+class ApiServer:
+    def __init__(self, daemon: Daemon, path: Path) -> None:
+        self.d = daemon
+        self.path = Path(path)
+        self._server: asyncio.AbstractServer | None = None
+        self._connections: set[asyncio.Task[None]] = set()
+        self.requests = 0
+        self.errors = 0
+
+    async def start(self) -> None:
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        with contextlib.suppress(FileNotFoundError):
+            self.path.unlink()
+        old = os.umask(0o117)  # the socket is born 0660: no window with wider access
+        try:
+            self._server = await asyncio.start_unix_server(self._serve, path=str(self.path))
+        finally:
+            os.umask(old)
+        os.chmod(self.path, 0o660)
+
+    async def close(self) -> None:
+        if self._server is not None:
+            self._server.close()
+            for task in list(self._connections):
+                task.cancel()
+            with contextlib.suppress(Exception):
+                await self._server.wait_closed()
+        with contextlib.suppress(FileNotFoundError):
+            self.path.unlink()
+
+    # ------------------------------------------------------------------ connection
+    async def _serve(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+        task = asyncio.current_task()
+        assert task is not None
+        self._connections.add(task)
+        lock = asyncio.Lock()
+        pending: set[asyncio.Task[None]] = set()
+
+        async def send(obj: dict[str, Any]) -> None:
+            data = (json.dumps(obj, allow_nan=False, default=_jsonable) + "\n").encode()
+            async with lock:
+                writer.write(data)
+                await writer.drain()
+
+        buffer = bytearray()
+        discarding = False
+        try:
+            while True:
+                chunk = await reader.read(65536)
+                if not chunk:
+                    break
+                buffer += chunk
+                while True:
+                    newline = buffer.find(b"\n")
+                    if newline < 0:
+                        if len(buffer) > MAX_LINE_BYTES:
+                            if not discarding:
+                                await send(self._error(None, "bad_request",
+                                                       f"line longer than {MAX_LINE_BYTES} bytes"))
+                            discarding = True
+                            buffer.clear()
+                        break
+                    line, buffer = bytes(buffer[:newline]), buffer[newline + 1:]
+                    if discarding:
+                        discarding = False
+                        continue
+                    if line.strip():
+                        job = asyncio.create_task(self._answer(line, send))
+                        pending.add(job)
+                        job.add_done_callback(pending.discard)
+        except (ConnectionError, asyncio.IncompleteReadError):
+            pass
+        finally:
+            for job in pending:
+                job.cancel()
+            self._connections.discard(task)
+            writer.close()
+            with contextlib.suppress(Exception):
+                await writer.wait_closed()
+
+    def _error(self, rid: Any, code: str, message: str) -> dict[str, Any]:
+        self.errors += 1
+        return {"id": rid, "ok": False, "error": {"code": code, "message": message}}
+
+    async def _answer(self, line: bytes, send) -> None:
+        self.requests += 1
+        rid = None
+        try:
+            request = parse_request(line)
+            rid = _scalar_id(request)
+            op = request["op"]
+            if op == "subscribe":
+                await self._subscribe(rid, request, send)
+                return
+            handler = getattr(self, f"op_{op}", None)
+            if handler is None:
+                raise ApiError("bad_request", f"field 'op' = {op!r}: unknown request (docs/API.md)")
+            result = await handler(request)
+            reply = {"id": rid, "ok": True, "result": result}
+        except ApiError as error:
+            reply = self._error(rid, error.code, str(error))
+        except UserError as error:
+            reply = self._error(rid, "bad_request", str(error))
+        except ArmError as error:
+            reply = self._error(rid, "arm_error", str(error))
+        except (ConnectionError, asyncio.CancelledError):
+            raise
+        except Exception as error:
+            log.exception("request failed", op=str(locals().get("op")))
+            reply = self._error(rid, "internal", f"{type(error).__name__}: {error}"[:300])
+        with contextlib.suppress(ConnectionError):
+            await send(reply)
+
+    async def _subscribe(self, rid: Any, request: dict[str, Any], send) -> None:
+        from roboeye.daemon.events import KINDS
+
+        kinds = request.get("events") or list(KINDS)
+        if not isinstance(kinds, list) or not all(k in KINDS for k in kinds):
+            raise ApiError("bad_request", f"field 'events' = {kinds!r}: expected a list of "
+                           f"{', '.join(KINDS)}")
+        subscriber = self.d.bus.subscribe(kinds)
+        try:
+            await send({"id": rid, "ok": True, "result": {"subscribed": kinds}})
+            while True:
+                await send(await subscriber.queue.get())
+        finally:
+            self.d.bus.unsubscribe(subscriber)
+
+    # ------------------------------------------------------------------ requests
+    async def op_status(self, request: dict[str, Any]) -> dict[str, Any]:
+        d = self.d
+        arm = d.arm
+        runner = d.runner
+        servo = list(arm.servo_deg) if arm.servo_deg is not None else None
+        joints_deg = ee_mm = None
+        if servo is not None:
+            import numpy as np
+
+            from roboeye.kinematics.dh import DHChain, fk
+            from roboeye.profiles import servo_deg_to_joints
+
+            q = servo_deg_to_joints(d.profile, np.asarray(servo[: d.profile.n_joints]))
+            joints_deg = [round(math.degrees(v), 2) for v in q]
+            ee_mm = [round(1000 * v, 1) for v in fk(DHChain.from_profile(d.profile), q)[:3, 3]]
+        task = None
+        if runner.current is not None:
+            task = {"id": runner.current.id, "kind": runner.current.kind, "state": "running",
+                    "progress": round(runner.progress, 3), "step": runner.step}
+        p95 = d.frame_to_track_p95_ms()
+        now = d.now()
+        return {
+            "fsm": {"state": arm.state, "transitions": list(arm.transitions)},
+            "link": arm.link_status(),
+            "camera": {"source": d.config.camera.source,
+                       "fps": d.health.of("capture").to_json(now)["rate_hz"],
+                       "dropped": d.frames.dropped + d.detections.dropped,
+                       "frame_to_track_ms_p95": None if p95 is None else round(p95, 2)},
+            "arm": {"servo_deg": servo, "joints_deg": joints_deg, "ee_xyz_mm": ee_mm,
+                    "moving": arm.moving},
+            "robot": {"profile": d.profile.name, "joints": [
+                {"name": j.name, "min_deg": j.servo_limits_deg[0], "max_deg": j.servo_limits_deg[1]}
+                for j in d.profile.joints]},
+            "task": task,
+            "health": {name: h.to_json(now) for name, h in d.health.tasks.items()},
+            "ready": d.ready,
+            "t_s": round(now, 3),
+        }
+
+    async def op_objects(self, request: dict[str, Any]) -> dict[str, Any]:
+        T = self.d.perception.T_world_robot
+        return {"objects": [o.to_json(T) for o in self.d.perception.world]}
+
+    async def op_frame(self, request: dict[str, Any]) -> dict[str, Any]:
+        from roboeye.daemon.drawing import annotate
+
+        frame, detections = self.d.latest_frame, self.d.latest_detections
+        if frame is None:
+            raise ApiError("not_found", "no frame captured yet")
+        max_width = request.get("max_width", 960)
+        if not isinstance(max_width, int) or isinstance(max_width, bool) or not max_width >= 16:
+            raise ApiError("bad_request", f"field 'max_width' = {max_width!r}: expected an "
+                           "integer >= 16")
+        jpeg, w, h = annotate(frame.image_bgr, detections, max_width)
+        return {"width": w, "height": h, "t_s": round(frame.t_capture_s, 3),
+                "jpeg_b64": base64.b64encode(jpeg).decode()}
+
+    async def op_profiles(self, request: dict[str, Any]) -> dict[str, Any]:
+        return {"profiles": {name: _profile_json(o) for name, o in self.d.objects.items()}}
+
+    async def op_profile_update(self, request: dict[str, Any]) -> dict[str, Any]:
+        name, fields = request.get("name"), request.get("fields")
+        if not isinstance(name, str) or name not in self.d.objects:
+            raise ApiError("not_found", f"field 'name' = {name!r}: no such object profile "
+                           f"(known: {', '.join(sorted(self.d.objects))})")
+        if not isinstance(fields, dict) or not fields:
+            raise ApiError("bad_request", "field 'fields': expected an object of "
+                           + ", ".join(OFFSET_FIELDS))
+        for key, value in fields.items():
+            if key not in OFFSET_FIELDS:
+                raise ApiError("bad_request", f"field 'fields.{key}': expected one of "
+                               + ", ".join(OFFSET_FIELDS))
+            if (not isinstance(value, (int, float)) or isinstance(value, bool)
+                    or not math.isfinite(value) or abs(value) > 200
+                    or (key == "offset_ef_mm" and value < 0)):
+                raise ApiError("bad_request", f"field 'fields.{key}' = {value!r}: expected a "
+                               "number within +-200 mm (offset_ef_mm >= 0)")
+        update_object_profile(self.d.objects[name].path, name, fields)
+        from roboeye.profiles import load_object_profiles
+
+        fresh = load_object_profiles(self.d.config.vision.object_profiles)
+        self.d.objects.clear()
+        self.d.objects.update(fresh)  # the perception shares this dict: the next plan uses it
+        return _profile_json(fresh[name])
+
+    async def op_tasks_add(self, request: dict[str, Any]) -> dict[str, Any]:
+        tasks = check_tasks(request.get("tasks"), "field 'tasks'", self.d.config.places_mm)
+        ids = []
+        for task in tasks:
+            params = {k: v for k, v in task.items() if k != "kind"}
+            task_id = self.d.store.add(task["kind"], params, self.d.now())
+            ids.append(task_id)
+            self.d.bus.publish("task", {"id": task_id, "kind": task["kind"], "state": "queued"})
+        self.d.runner.wake.set()
+        return {"ids": ids}
+
+    async def op_tasks_list(self, request: dict[str, Any]) -> dict[str, Any]:
+        return {"tasks": [r.to_json() for r in self.d.store.list()]}
+
+    def _task_id(self, request: dict[str, Any]) -> int:
+        task_id = request.get("task_id")
+        if not isinstance(task_id, int) or isinstance(task_id, bool):
+            raise ApiError("bad_request", f"field 'task_id' = {task_id!r}: expected an integer")
+        return task_id
+
+    async def op_task_result(self, request: dict[str, Any]) -> dict[str, Any]:
+        record = self.d.store.get(self._task_id(request))
+        if record is None:
+            raise ApiError("not_found", f"task {request.get('task_id')}: no such task")
+        return record.to_json()
+
+    async def op_task_cancel(self, request: dict[str, Any]) -> dict[str, Any]:
+        record = self.d.runner.cancel(self._task_id(request))
+        if record is None:
+            raise ApiError("not_found", f"task {request.get('task_id')}: no such task")
+        return record.to_json()
+
+    async def op_estop(self, request: dict[str, Any]) -> dict[str, Any]:
+        state = await self.d.arm.estop()
+        self.d.bus.publish("fault", {"fault": "estop", "reason": "estop request"})
+        return {"state": state.state}
+
+    async def _idle_arm(self, what: str) -> None:
+        if self.d.runner.current is not None:
+            raise ApiError("busy", f"{what}: task {self.d.runner.current.id} is running "
+                           "(cancel it first)")
+
+    async def op_home(self, request: dict[str, Any]) -> dict[str, Any]:
+        await self._idle_arm("home")
+        await self.d.arm.ensure_ready()
+        return {"state": (await self.d.arm.home()).state}
+
+    async def op_release(self, request: dict[str, Any]) -> dict[str, Any]:
+        await self._idle_arm("release")
+        return {"state": (await self.d.arm.release()).state}
+
+    async def op_jog(self, request: dict[str, Any]) -> dict[str, Any]:
+        await self._idle_arm("jog")
+        joint, step = request.get("joint"), request.get("step_deg")
+        if isinstance(joint, bool) or not isinstance(joint, (int, str)):
+            raise ApiError("bad_request", f"field 'joint' = {joint!r}: expected a joint index "
+                           "or \"gripper\"")
+        if (not isinstance(step, (int, float)) or isinstance(step, bool)
+                or not math.isfinite(step) or abs(step) > 45):
+            raise ApiError("bad_request", f"field 'step_deg' = {step!r}: expected a number "
+                           "within +-45")
+        state = await self.d.arm.jog(joint, float(step))
+        return {"servo_deg": list(state.servo_deg or ())}
+
+    async def op_sim_truth(self, request: dict[str, Any]) -> dict[str, Any]:
+        """Only under `roboeye run --sim`: the simulator's true object poses (for the demo's
+        measurement after a run; the daemon's own logic never reads them)."""
+        if self.d.sim_truth is None:
+            raise ApiError("not_found", "sim_truth exists only under `roboeye run --sim`")
+        return self.d.sim_truth()
+
+
+def _jsonable(value: Any) -> Any:
+    import numpy as np
+
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    return str(value)
+
+
+def _profile_json(obj) -> dict[str, Any]:
+    return {"marker_id": obj.marker_id, "block_class": obj.block_class,
+            "offset_r_mm": round(obj.offset_r_m * 1000, 3),
+            "offset_z_mm": round(obj.offset_z_m * 1000, 3),
+            "offset_ef_mm": round(obj.offset_ef_m * 1000, 3),
+            "marker_length_mm": None if obj.marker_length_m is None
+            else round(obj.marker_length_m * 1000, 3)}
+
+
+def update_object_profile(path: Path, name: str, fields: dict[str, float]) -> None:
+    """Set offset fields of one [[objects]] table in place, keeping the rest of the file;
+    written atomically, and only if the whole file still validates."""
+    import tomllib
+
+    from roboeye.profiles import load_object_profiles
+
+    text = path.read_text(encoding="utf-8")
+    blocks = re.split(r"(?m)^(?=\[\[objects\]\])", text)
+    for i, block in enumerate(blocks):
+        try:
+            entries = tomllib.loads(block).get("objects", [])
+        except tomllib.TOMLDecodeError:
+            continue
+        if len(entries) == 1 and entries[0].get("name") == name:
+            for key, value in fields.items():
+                line = f"{key} = {float(value):g}"
+                pattern = re.compile(rf"(?m)^\s*{key}\s*=\s*[^#\n]*")
+                if pattern.search(block):
+                    block = pattern.sub(line, block, count=1)
+                else:
+                    block = block.rstrip("\n") + f"\n{line}\n"
+            blocks[i] = block
+            break
+    else:
+        raise ApiError("not_found", f"{path}: no [[objects]] table named {name!r}")
+    new_text = "".join(blocks)
+    tmp = path.with_name(f".{path.name}.check.toml")
+    try:
+        tmp.write_text(new_text, encoding="utf-8")
+        load_object_profiles(tmp)  # raises a ProfileError naming the field if invalid
+    finally:
+        tmp.unlink(missing_ok=True)
+    atomic_write_text(path, new_text)

@@ -1,0 +1,148 @@
+"""`roboeye run --sim`: the daemon on the simulated world, on exactly the code path of
+`roboeye run --config FILE`.
+
+The world (roboeye.sim.world.SimWorld) writes what a user would have after setting up a real
+arm (calibration directory, board layout, places, object profiles) into a runtime directory;
+an ordinary config TOML pointing at those is written beside them and loaded; the simulated
+camera is injected as the CameraSource and the firmware is reached over a pty (wall clock) or
+in process (`--fast`, on virtual time). The daemon reads none of the simulator's truth except
+through the `sim_truth` request, which only the demo's measurement after a run uses.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import importlib
+import os
+import shutil
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from roboeye.daemon.config import DaemonConfig, load_config
+from roboeye.errors import UserError
+
+#: Which world class runs the simulation ("module:Class"); tests may name a stand-in.
+WORLD_ENV = "ROBOEYE_SIM_WORLD"
+DEFAULT_WORLD = "roboeye.sim.world:SimWorld"
+DRIVER_OF_PROTOCOL = {"roboeye-fsm": "roboeye", "visarm-ascii": "visarm"}
+
+
+@dataclass(frozen=True)
+class SimOptions:
+    profile: str = "braccio"
+    seed: int = 1
+    fast: bool = False
+    objects: int = 6
+    blocks: int = 4
+    camera_mount: str = "fixed"
+    resolution: tuple[int, int] = (1920, 1080)
+    faults: str | None = None  # a fault spec (roboeye.sim.faults.parse_fault_spec)
+    socket: Path | None = None
+    state_dir: Path | None = None
+
+
+def world_classes() -> tuple[type, type]:
+    """(SimWorld, SimWorldSpec) of the configured world module."""
+    name = os.environ.get(WORLD_ENV, DEFAULT_WORLD)
+    module_name, _, class_name = name.partition(":")
+    try:
+        module = importlib.import_module(module_name)
+    except ImportError as error:
+        raise UserError(f"simulated world {name!r} is not available ({error})") from None
+    return getattr(module, class_name or "SimWorld"), module.SimWorldSpec
+
+
+def _toml_value(value: Any) -> str:
+    if isinstance(value, str | Path):
+        return '"' + str(value).replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    return repr(value)
+
+
+def write_sim_config(directory: Path, setup: Any, profile_name: str, driver: str, port: str,
+                     state_dir: Path, socket_path: Path, step_delay_ms: int) -> Path:
+    """The config TOML a user would write for this setup (docs/CONFIG.md)."""
+    bins_marker = {n.split("-", 1)[1]: n for n in setup.places_mm
+                   if n.startswith("bin-") and n.split("-", 1)[1].isdigit()}
+    bins_colour = {n.split("-", 1)[1]: n for n in setup.places_mm
+                   if n.startswith("bin-") and not n.split("-", 1)[1].isdigit()}
+    lines = [
+        "# Written by `roboeye run --sim`: the simulated world's setup, as a user would have it.",
+        f"[robot]\nprofile = {_toml_value(profile_name)}",
+        f"[arm]\nport = {_toml_value(port)}\ndriver = {_toml_value(driver)}\n"
+        f"step_delay_ms = {step_delay_ms}",
+        "[camera]\nsource = \"sim\"",
+        f"[calibration]\ndir = {_toml_value(setup.calibration_dir)}",
+        f"[vision]\nobject_profiles = {_toml_value(setup.object_profiles)}\n"
+        f"colour_profile = {_toml_value(setup.colour_profile)}\n"
+        f"board_layout = {_toml_value(setup.board_layout)}",
+        "[places]\n" + "".join(f"{_toml_value(n)} = {_toml_value(list(v))}\n"
+                               for n, v in setup.places_mm.items()),
+        "[bins.by_marker]\n" + "".join(f"{_toml_value(k)} = {_toml_value(v)}\n"
+                                       for k, v in bins_marker.items()),
+        "[bins.by_colour]\n" + "".join(f"{_toml_value(k)} = {_toml_value(v)}\n"
+                                       for k, v in bins_colour.items()),
+        f"[state]\ndir = {_toml_value(state_dir)}",
+        f"[api]\nsocket = {_toml_value(socket_path)}",
+    ]
+    file = directory / "config.toml"
+    file.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    return file
+
+
+async def run_sim(options: SimOptions, announce=print, on_ready=None) -> int:
+    from roboeye.daemon.supervisor import Daemon
+    from roboeye.profiles import load_robot_profile
+
+    profile = load_robot_profile(options.profile)
+    driver = DRIVER_OF_PROTOCOL.get(profile.firmware_protocol)
+    if driver is None:
+        raise UserError(f"profile {profile.name}: firmware {profile.firmware_protocol!r} has no "
+                        f"emulator; --sim supports {', '.join(sorted(DRIVER_OF_PROTOCOL))} arms")
+    World, Spec = world_classes()
+    runtime = Path(tempfile.mkdtemp(prefix="roboeye-sim-"))
+    faults = None
+    if options.faults:
+        from roboeye.sim.faults import parse_fault_spec
+
+        faults = parse_fault_spec(options.faults)[1]
+    world = World(Spec(profile=profile, seed=options.seed, n_marker_cubes=options.objects,
+                       n_blocks=options.blocks, camera_mount=options.camera_mount,
+                       faults=faults, resolution=options.resolution))
+    try:
+        setup = world.write_setup(runtime / "setup")
+        if options.fast:
+            factory = await world.start_firmware_in_process()
+            port = "sim://in-process"
+        else:
+            factory = None
+            port = await world.start_firmware_pty()
+        state_dir = options.state_dir or runtime / "state"
+        socket_path = options.socket or runtime / "roboeye.sock"
+        config_file = write_sim_config(runtime, setup, options.profile, driver, port,
+                                       state_dir, socket_path, int(profile.step_delay_ms_min))
+        config: DaemonConfig = load_config(config_file)
+        announce(f"roboeye run --sim: runtime directory {runtime}, socket {socket_path}")
+        daemon = Daemon(config, camera_source=world.camera_source(), link_factory=factory,
+                        sim_truth=world.truth)
+        return await daemon.run(on_ready)
+    finally:
+        with contextlib.suppress(Exception):
+            await world.close()
+        shutil.rmtree(runtime, ignore_errors=True)
+
+
+def run_loop(coro, fast: bool) -> int:
+    """Run the daemon's coroutine on virtual time (`--fast`) or the wall clock."""
+    if fast:
+        from roboeye.sim.virtual_time import VirtualTimeLoop
+
+        with asyncio.Runner(loop_factory=VirtualTimeLoop) as runner:
+            return runner.run(coro)
+    return asyncio.run(coro)
