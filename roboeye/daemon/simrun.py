@@ -66,7 +66,8 @@ def _toml_value(value: Any) -> str:
 
 
 def write_sim_config(directory: Path, setup: Any, profile_name: str, driver: str, port: str,
-                     state_dir: Path, socket_path: Path, step_delay_ms: int) -> Path:
+                     state_dir: Path, socket_path: Path, step_delay_ms: int,
+                     with_blocks: bool = True) -> Path:
     """The config TOML a user would write for this setup (docs/CONFIG.md)."""
     bins_marker = {n.split("-", 1)[1]: n for n in setup.places_mm
                    if n.startswith("bin-") and n.split("-", 1)[1].isdigit()}
@@ -80,7 +81,7 @@ def write_sim_config(directory: Path, setup: Any, profile_name: str, driver: str
         "[camera]\nsource = \"sim\"",
         f"[calibration]\ndir = {_toml_value(setup.calibration_dir)}",
         f"[vision]\nobject_profiles = {_toml_value(setup.object_profiles)}\n"
-        f"colour_profile = {_toml_value(setup.colour_profile)}\n"
+        + (f"colour_profile = {_toml_value(setup.colour_profile)}\n" if with_blocks else "") +
         f"board_layout = {_toml_value(setup.board_layout)}",
         "[places]\n" + "".join(f"{_toml_value(n)} = {_toml_value(list(v))}\n"
                                for n, v in setup.places_mm.items()),
@@ -126,7 +127,8 @@ async def run_sim(options: SimOptions, announce=print, on_ready=None) -> int:
         state_dir = options.state_dir or runtime / "state"
         socket_path = options.socket or runtime / "roboeye.sock"
         config_file = write_sim_config(runtime, setup, options.profile, driver, port,
-                                       state_dir, socket_path, int(profile.step_delay_ms_min))
+                                       state_dir, socket_path, int(profile.step_delay_ms_min),
+                                       options.blocks > 0)
         config: DaemonConfig = load_config(config_file)
         announce(f"roboeye run --sim: runtime directory {runtime}, socket {socket_path}")
         daemon = Daemon(config, camera_source=world.camera_source(), link_factory=factory,

@@ -86,19 +86,19 @@ def _cube_profiles(n: int) -> list[ObjectProfile]:
 
 
 def _scatter(objects: list[ObjectProfile], rng: np.random.Generator) -> list[SimCube]:
-    """Objects in front of the arm (away from the places), within reach and 7 cm apart."""
+    """Objects in front of the arm (away from the places), within reach and 6.5 cm apart."""
     cubes: list[SimCube] = []
     for _ in range(10000):
         if len(cubes) == len(objects):
             return cubes
-        radius = rng.uniform(0.15, 0.24)
-        azimuth = rng.uniform(np.radians(10), np.radians(80))
+        radius = rng.uniform(0.13, 0.26)
+        azimuth = rng.uniform(np.radians(-10), np.radians(85))
         xy = radius * np.array([np.cos(azimuth), np.sin(azimuth)])
-        if any(np.linalg.norm(xy - c.position_world_m[:2]) < 0.07 for c in cubes):
+        if any(np.linalg.norm(xy - c.position_world_m[:2]) < 0.065 for c in cubes):
             continue
         cubes.append(SimCube(objects[len(cubes)], (200, 200, 200),
                              np.array([xy[0], xy[1], 0.0]), float(rng.uniform(-0.6, 0.6))))
-    raise ValueError(f"cannot place {len(objects)} objects 7 cm apart")
+    raise ValueError(f"cannot place {len(objects)} objects 6.5 cm apart")
 
 
 class SimWorld:

@@ -1,0 +1,108 @@
+"""A real daemon process (`roboeye run --sim`) for the daemon's tests, and a socket client."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+
+PROJECT_DIR = Path(__file__).resolve().parents[2]
+STANDIN = "tests.daemon.standin_world:SimWorld"
+#: A small camera and few objects keep a wall-clock daemon cheap on a shared 2-core machine.
+SMALL = ["--resolution", "960x540", "--objects", "2", "--blocks", "0"]
+
+
+def daemon_env(**extra: str) -> dict[str, str]:
+    env = dict(os.environ)
+    env["PYTHONPATH"] = str(PROJECT_DIR) + os.pathsep + env.get("PYTHONPATH", "")
+    env.setdefault("ROBOEYE_SIM_WORLD", STANDIN)
+    env.update(extra)
+    return env
+
+
+@dataclass
+class DaemonProcess:
+    proc: subprocess.Popen
+    socket: Path
+    state_dir: Path
+    log: Path
+
+    def request(self, op: str, timeout_s: float = 30.0, **fields) -> dict:
+        return asyncio.run(asyncio.wait_for(_one_request(self.socket, op, fields), timeout_s))
+
+    def stop(self, sig: int = signal.SIGTERM, timeout_s: float = 60.0) -> int:
+        if self.proc.poll() is None:
+            self.proc.send_signal(sig)
+        return self.proc.wait(timeout_s)
+
+    def log_lines(self) -> list[dict]:
+        lines = []
+        for line in self.log.read_text().splitlines():
+            if line.startswith("{"):
+                lines.append(json.loads(line))
+        return lines
+
+
+async def _one_request(socket: Path, op: str, fields: dict) -> dict:
+    reader, writer = await asyncio.open_unix_connection(str(socket), limit=64 << 20)
+    try:
+        writer.write((json.dumps({"id": 1, "op": op, **fields}) + "\n").encode())
+        await writer.drain()
+        return json.loads(await reader.readline())
+    finally:
+        writer.close()
+
+
+def start_daemon(tmp_path: Path, *args: str, state_dir: Path | None = None,
+                 env: dict[str, str] | None = None, timeout_s: float = 120.0) -> DaemonProcess:
+    """`roboeye run --sim ARGS` in a subprocess; returns once its socket answers."""
+    socket = tmp_path / f"api-{time.monotonic_ns()}.sock"
+    state_dir = state_dir or tmp_path / "state"
+    log = tmp_path / f"daemon-{time.monotonic_ns()}.log"
+    with open(log, "w") as out:
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "roboeye.cli", "run", "--sim", "--socket", str(socket),
+             "--state-dir", str(state_dir), *args],
+            stdout=out, stderr=subprocess.STDOUT, env=env or daemon_env(), cwd=PROJECT_DIR)
+    daemon = DaemonProcess(proc, socket, state_dir, log)
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if proc.poll() is not None:
+            raise AssertionError(f"daemon exited {proc.returncode}:\n{log.read_text()[-3000:]}")
+        if socket.exists():
+            try:
+                if daemon.request("status", timeout_s=10)["ok"]:
+                    return daemon
+            except (OSError, TimeoutError):
+                pass
+        time.sleep(0.2)
+    proc.kill()
+    raise AssertionError(f"daemon did not come up:\n{log.read_text()[-3000:]}")
+
+
+def wait_until(predicate, timeout_s: float, what: str, poll_s: float = 0.2):
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        value = predicate()
+        if value:
+            return value
+        time.sleep(poll_s)
+    raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
+
+
+@pytest.fixture
+def small_daemon(tmp_path: Path) -> Iterator[DaemonProcess]:
+    daemon = start_daemon(tmp_path, *SMALL)
+    yield daemon
+    if daemon.proc.poll() is None:
+        daemon.proc.kill()
+        daemon.proc.wait()
