@@ -98,7 +98,8 @@ class _Section:
         return ConfigError(
             f"{self.file}: key '{self.name}.{key}' = {value!r}: expected {expected}")
 
-    def get(self, key: str, kind: type | tuple[type, ...], expected: str, default: Any = ...) -> Any:
+    def get(self, key: str, kind: type | tuple[type, ...], expected: str,
+            default: Any = ...) -> Any:
         if key not in self.data:
             if default is ...:
                 raise ConfigError(f"{self.file}: key '{self.name}.{key}' is missing ({expected})")

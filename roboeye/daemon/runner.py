@@ -57,7 +57,8 @@ class ObjectResult:
     placed_mm: list[float] | None = None
     placement_error_mm: float | None = None
     attempts: int = 0
-    replans: int = 0
+    replans: int = 0  # after link faults and firmware resets
+    moved_replans: int = 0  # the object had moved when looked at again before the grasp
     ok: bool = False
     reason: str | None = None
     path_mm: list[list[float]] = field(default_factory=list)
@@ -282,6 +283,7 @@ class TaskRunner:
             obj = again
             if moved <= self.d.config.runner.moved_tolerance_mm / 1000.0:
                 break
+            result.moved_replans += 1
             log.info("object moved before the grasp: re-plan", object=obj.key,
                      moved_mm=round(moved * 1000, 1))
         else:

@@ -1,0 +1,134 @@
+"""The closed loop in process on virtual time (`--fast`): the daemon and the simulated world
+share one loop, so a test can move an object or reset the firmware at a chosen step."""
+
+from __future__ import annotations
+
+import asyncio
+import os
+from collections.abc import Awaitable, Callable
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from roboeye.daemon.simrun import SimOptions, run_sim
+from roboeye.sim.virtual_time import run_virtual
+
+from .conftest import STANDIN
+
+Meddle = Callable[["object", "object"], Awaitable[None]]
+
+
+@pytest.fixture(autouse=True)
+def _standin_world(monkeypatch) -> None:
+    monkeypatch.setenv("ROBOEYE_SIM_WORLD", os.environ.get("ROBOEYE_SIM_WORLD", STANDIN))
+
+
+def run_tasks(tmp_path: Path, tasks: list[dict], meddle: Meddle | None = None,
+              objects: int = 2, blocks: int = 0, seed: int = 3, faults: str | None = None
+              ) -> tuple[list, object]:
+    """Run the daemon on the simulated world until `tasks` end; `meddle(daemon, world)`
+    runs beside it. Returns the task records and the world."""
+    from roboeye.daemon import simrun
+
+    out: dict = {}
+    real_world_classes = simrun.world_classes
+
+    def capture_world():
+        World, Spec = real_world_classes()
+
+        class Recorded(World):
+            def __init__(self, spec) -> None:
+                super().__init__(spec)
+                out["world"] = self
+
+        return Recorded, Spec
+
+    async def drive(daemon) -> None:
+        from roboeye.daemon.queue import FINAL
+
+        ids = [daemon.store.add(t["kind"], {k: v for k, v in t.items() if k != "kind"},
+                                daemon.now()) for t in tasks]
+        daemon.runner.wake.set()
+        helper = asyncio.create_task(meddle(daemon, out["world"])) if meddle else None
+        while not all(daemon.store.get(i).state in FINAL for i in ids):
+            await asyncio.sleep(0.5)
+        out["records"] = [daemon.store.get(i) for i in ids]
+        if helper is not None:
+            helper.cancel()
+        daemon.request_stop("test done")
+
+    simrun.world_classes = capture_world
+    try:
+        options = SimOptions(seed=seed, fast=True, objects=objects, blocks=blocks,
+                             resolution=(960, 540), faults=faults, socket=tmp_path / "s.sock",
+                             state_dir=tmp_path / "state")
+        code = run_virtual(run_sim(options, lambda _: None,
+                                   on_ready=lambda d: asyncio.create_task(drive(d))))
+    finally:
+        simrun.world_classes = real_world_classes
+    assert code == 0
+    return out["records"], out["world"]
+
+
+async def _wait_step(daemon, text: str) -> None:
+    while not (daemon.runner.step and text in daemon.runner.step):
+        await asyncio.sleep(0.01)
+
+
+def _cube(world, marker_id: int):
+    return next(c for c in world.table.cubes if c.obj.marker_id == marker_id)
+
+
+def test_an_object_moved_before_the_grasp_is_re_planned_and_placed(tmp_path) -> None:
+    async def push(daemon, world) -> None:
+        await _wait_step(daemon, "approach")
+        cube = _cube(world, 1)
+        cube.position_world_m = cube.position_world_m * 1.15
+        world._version += 1
+
+    records, world = run_tasks(tmp_path, [{"kind": "pick_and_place", "marker_id": 1,
+                                           "place": "box"}], push)
+    task = records[0]
+    assert task.state == "done", task.result
+    result = task.result["objects"][0]
+    assert result["ok"] and result["attempts"] == 1 and result["moved_replans"] == 1
+    truth = next(o for o in world.truth()["objects"] if o["marker_id"] == 1)
+    assert np.linalg.norm(np.subtract(truth["xyz_mm"][:2], result["target_mm"][:2])) < 8
+
+
+def test_a_missed_grasp_is_seen_after_the_lift_and_retried(tmp_path) -> None:
+    async def nudge(daemon, world) -> None:
+        await _wait_step(daemon, ": grasp")  # the plan is made: move the cube off it
+        cube = _cube(world, 2)
+        cube.position_world_m = cube.position_world_m + np.array([0.025, 0.0, 0.0])
+        world._version += 1
+
+    records, _ = run_tasks(tmp_path, [{"kind": "pick_and_place", "marker_id": 2,
+                                       "place": "box"}], nudge)
+    task = records[0]
+    assert task.state == "done", task.result
+    assert task.result["objects"][0]["attempts"] == 2
+
+
+def test_a_firmware_reset_mid_carry_brings_the_arm_back_and_re_plans(tmp_path) -> None:
+    async def reset(daemon, world) -> None:
+        await _wait_step(daemon, "carry")
+        await asyncio.sleep(0.5)
+        world.emulator.reset()
+
+    records, world = run_tasks(tmp_path, [{"kind": "pick_and_place", "marker_id": 1,
+                                           "place": "box"}, {"kind": "home"}], reset)
+    task = records[0]
+    assert task.state == "done", task.result
+    assert task.result["objects"][0]["replans"] == 1
+    assert records[1].state == "done"
+    assert world.emulator.reset_times
+
+
+def test_an_unreachable_or_unseen_object_fails_with_its_reason(tmp_path) -> None:
+    records, _ = run_tasks(tmp_path, [{"kind": "pick_and_place", "marker_id": 9,
+                                       "place": "box"}, {"kind": "home"}])
+    assert records[0].state == "failed"
+    assert "not seen" in records[0].result["reason"]
+    assert records[1].state == "done"
