@@ -1,21 +1,30 @@
-"""`roboeye demo`: the simulated end-to-end job, on the code paths real hardware uses.
+"""`roboeye demo`: the daemon on the simulated world, driven as a client of its API.
 
-A webcam frame of a simulated table is rendered; the RoboEye pipeline finds the marker cubes
-and their poses; each cube is planned (IK, RoboEye interpolation, safety) to a bin and the
-keypoints go through the FSM mirror over a real pseudo-terminal to the firmware emulator
-(or, with `--port`, to any firmware: the real one in simavr or on an Uno), which runs them.
-The simulated cubes follow the gripper, and a last frame checks by vision where they landed.
-`--plan-only` prints one plan and stops.
+It starts `roboeye run --sim --fast` (virtual time: the arm's minutes of motion take seconds),
+then runs RoboEye's grasping experiment (VII-B: every marked object into a box) and a
+Visarm-style colour sort (each block to the bin of its colour), shows each task's progress,
+prints a table per object (planned and achieved grasp, placement error, attempts) and writes
+pictures to the results folder: the annotated camera frame and a top view of the table with
+the planned paths and where each object ended. The placement error is measured after the run
+from the simulator's truth (`sim_truth`), which the daemon's own logic never reads. Nothing is
+left in the temporary directory. `--plan-only` prints one plan and stops.
 """
 
 from __future__ import annotations
 
 import argparse
 import asyncio
-import math
-from dataclasses import dataclass
+import contextlib
+import json
+import signal
+import statistics
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+from typing import Any
 
-import numpy as np
+from roboeye.errors import UserError
 
 #: The plan-only scene, robot frame, mm: a 40 mm ArUco cube, turned by 30 degrees, carried to
 #: a spot on the other side of the base.
@@ -23,22 +32,35 @@ DEMO_OBJECT = "aruco-cube-40"
 DEMO_PICK_MM = (200.0, 50.0, 40.0)
 DEMO_PLACE_MM = (50.0, -220.0, 40.0)
 DEMO_YAW_DEG = 30.0
-#: Where the cubes go, by marker id: bins on the right of the base (robot frame, mm).
-BIN_XY_MM = {1: (120.0, -170.0), 2: (30.0, -210.0), 3: (190.0, -110.0)}
-CUBES = ("aruco-cube-30", "aruco-cube-40", "aruco-cube-50")
+#: Arms the simulated world has a firmware emulator for, by profile: the daemon's driver.
+SUPPORTED = {"braccio": "roboeye", "visarm": "visarm"}
+#: An object counts as placed within this distance (mm, on the table) of its target.
+PLACED_MM = 15.0
+REAL_DEVICE_PREFIXES = ("/dev/tty", "/dev/serial", "socket://", "rfc2217://")
+EXIT_SIGNAL = {signal.SIGINT: 130, signal.SIGTERM: 143}
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     demo = subparsers.add_parser(
-        "demo", help="simulated end-to-end pick-and-place (camera, vision, planning, firmware)")
-    demo.add_argument("--profile", default="braccio", help="robot profile name or path")
+        "demo", help="the daemon on a simulated table: six marked objects into a box, then a "
+                     "colour sort; per-object table and pictures")
+    demo.add_argument("--profile", default="braccio",
+                      help=f"robot profile (supported: {', '.join(SUPPORTED)})")
     demo.add_argument("--seed", type=int, default=7, help="seed of the simulated table")
-    demo.add_argument("--step-ms", type=int, default=None,
-                      help="firmware step delay per degree (default: the profile's minimum)")
+    demo.add_argument("--objects", type=int, default=6, help="marked objects (RoboEye VII-B)")
+    demo.add_argument("--blocks", type=int, default=3, help="colour blocks to sort (0: none)")
+    demo.add_argument("--resolution", default="1280x720", metavar="WxH",
+                      help="simulated camera resolution (1920x1080 is slower)")
+    demo.add_argument("--results", type=Path, default=Path("demo-results"),
+                      help="folder for the pictures and results.json")
+    demo.add_argument("--json", action="store_true",
+                      help="print one JSON summary as the last line")
     demo.add_argument("--port", metavar="URL",
-                      help="drive this firmware instead of the built-in emulator: a serial "
-                           "port, a pty of `firmware/sim/run` (the real firmware in simavr) "
-                           "or socket://host:port")
+                      help="drive this firmware instead of the simulated world's emulator (the "
+                           "real firmware in simavr: a pty of firmware/sim/run)")
+    demo.add_argument("--real-arm", action="store_true",
+                      help="allow --port to be a real serial device: a real arm moved by what "
+                           "a SIMULATED camera sees")
     demo.add_argument("--plan-only", action="store_true",
                       help="only plan and print one pick-and-place, no simulation")
     demo.set_defaults(handler=run_demo)
@@ -47,7 +69,19 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def run_demo(args: argparse.Namespace) -> int:
     if args.plan_only:
         return _print_plan(args.profile)
-    return asyncio.run(_simulate(args))
+    if args.profile not in SUPPORTED:
+        raise UserError(f"--profile {args.profile}: the simulated world has no firmware emulator "
+                        f"for it; the demo supports {', '.join(SUPPORTED)}")
+    if args.objects < 1 or args.blocks < 0:
+        raise UserError("--objects must be >= 1 and --blocks >= 0")
+    if args.port:
+        from roboeye.control.cli import check_port
+
+        check_port(args.port)
+        if args.port.startswith(REAL_DEVICE_PREFIXES) and not args.real_arm:
+            raise UserError(f"--port {args.port}: a real device would move a real arm from "
+                            "SIMULATED vision; add --real-arm if that is really what you want")
+    return asyncio.run(_demo(args))
 
 
 def _print_plan(profile_name: str) -> int:
@@ -61,128 +95,264 @@ def _print_plan(profile_name: str) -> int:
     return 0
 
 
-@dataclass(frozen=True)
-class SeenCube:
-    """A cube as the camera found it: the marker's centre and yaw in the robot frame."""
-
-    marker_id: int
-    marker_centre_world_m: np.ndarray
-    yaw_rad: float
-
-
-def _locate_cubes(world, detector) -> dict[int, SeenCube]:
-    from roboeye.geometry import invert_transform
-    from roboeye.vision.pose import marker_pose_world
-
-    result = detector.detect(world.render())
-    T_world_cam = invert_transform(world.T_cam_world)
-    seen: dict[int, SeenCube] = {}
-    for marker in result.markers:
-        if marker.rvec is None or marker.tvec is None:
-            continue
-        T_world_marker = marker_pose_world(T_world_cam, marker.rvec, marker.tvec)
-        yaw = math.atan2(T_world_marker[1, 0], T_world_marker[0, 0])
-        seen[marker.marker_id] = SeenCube(marker.marker_id, T_world_marker[:3, 3], yaw)
-    return seen
+def _daemon_command(args: argparse.Namespace, socket: Path, state: Path) -> list[str]:
+    command = [sys.executable, "-m", "roboeye.cli", "run", "--sim", "--profile", args.profile,
+               "--seed", str(args.seed), "--objects", str(args.objects), "--blocks",
+               str(args.blocks), "--resolution", args.resolution, "--socket", str(socket),
+               "--state-dir", str(state)]
+    return command + (["--port", args.port] if args.port else ["--fast"])
 
 
-def _mm(v: np.ndarray) -> str:
-    return "(" + ", ".join(f"{1000 * x:6.1f}" for x in v) + ")"
+async def _demo(args: argparse.Namespace) -> int:
+    from roboeye.daemon.client import ApiClient
+
+    loop = asyncio.get_running_loop()
+    stop = asyncio.Event()
+    caught: list[int] = []
+
+    def on_signal(sig: int) -> None:
+        caught.append(sig)
+        stop.set()
+
+    for sig in EXIT_SIGNAL:
+        loop.add_signal_handler(sig, on_signal, sig)
+    with tempfile.TemporaryDirectory(prefix="roboeye-demo-") as tmp:
+        tmp_dir = Path(tmp)
+        log_file = tmp_dir / "daemon.log"
+        with open(log_file, "wb") as log:
+            daemon = await asyncio.create_subprocess_exec(
+                *_daemon_command(args, tmp_dir / "api.sock", tmp_dir / "state"),
+                stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+        client = ApiClient(tmp_dir / "api.sock")
+        try:
+            job = asyncio.create_task(_run_job(args, client, daemon, log_file))
+            stopper = asyncio.create_task(stop.wait())
+            await asyncio.wait({job, stopper}, return_when=asyncio.FIRST_COMPLETED)
+            if caught:
+                job.cancel()
+                with contextlib.suppress(Exception):
+                    await asyncio.wait_for(client.request("estop"), 5.0)
+                print(f"\nroboeye demo: {signal.Signals(caught[0]).name}: arm stopped",
+                      file=sys.stderr)
+                return EXIT_SIGNAL[caught[0]]
+            stopper.cancel()
+            return job.result()
+        finally:
+            await client.close()
+            await _stop_daemon(daemon)
 
 
-async def _simulate(args: argparse.Namespace) -> int:
-    from roboeye.control.frames import State
-    from roboeye.control.mirror import FirmwareMirror
-    from roboeye.control.transport import serial_factory
-    from roboeye.kinematics.grasp import plan_pick_place
-    from roboeye.profiles import find_object, load_object_profiles, load_robot_profile
-    from roboeye.sim.emulator import FirmwareEmulator
-    from roboeye.sim.pty_link import PtyFirmware
-    from roboeye.sim.tabletop import DICTIONARY, Tabletop, firmware_config
-    from roboeye.vision.detector import MarkerDetector
+async def _stop_daemon(daemon: asyncio.subprocess.Process) -> None:
+    if daemon.returncode is None:
+        with contextlib.suppress(ProcessLookupError):
+            daemon.send_signal(signal.SIGTERM)
+        try:
+            await asyncio.wait_for(daemon.wait(), 60)
+        except TimeoutError:
+            daemon.kill()
+            await daemon.wait()
 
-    profile = load_robot_profile(args.profile)
-    objects = load_object_profiles()
-    cubes = [find_object(objects, name) for name in CUBES]
-    world = Tabletop.random(profile, cubes, np.random.default_rng(args.seed))
-    lengths = {o.marker_id: o.marker_length_m for o in cubes}
-    detector = MarkerDetector(DICTIONARY, camera=world.camera, marker_length_m=lengths)
-    step_ms = args.step_ms or int(profile.step_delay_ms_min)
 
-    print(f"roboeye demo: {profile.name} arm, simulated {world.camera.width}x"
-          f"{world.camera.height} webcam, {len(cubes)} marker cubes (seed {args.seed})")
-    seen = await asyncio.to_thread(_locate_cubes, world, detector)
-    print(f"\n1. camera frame: {len(seen)} of {len(cubes)} cubes found")
-    print("   id  seen at (mm)                 truth (mm)                   error mm  yaw err deg")
-    for cube in world.cubes:
-        found = seen.get(cube.obj.marker_id)
-        truth = cube.marker_centre_world_m
-        if found is None:
-            print(f"   {cube.obj.marker_id:2d}  not found                    {_mm(truth)}")
-            continue
-        error_mm = 1000 * np.linalg.norm(found.marker_centre_world_m - truth)
-        yaw_err = math.degrees((found.yaw_rad - cube.yaw_rad + math.pi / 4) % (math.pi / 2)
-                               - math.pi / 4)
-        print(f"   {cube.obj.marker_id:2d}  {_mm(found.marker_centre_world_m)}  {_mm(truth)}"
-              f"  {error_mm:8.2f}  {yaw_err:11.2f}")
+async def _connect(client, daemon, log_file: Path) -> None:
+    loop = asyncio.get_running_loop()
+    deadline = loop.time() + 180
+    while True:
+        if daemon.returncode is not None:
+            lines = [line for line in log_file.read_text(errors="replace").splitlines()
+                     if line.startswith("roboeye run:")]
+            raise UserError(lines[-1].removeprefix("roboeye run: ") if lines else
+                            f"the daemon exited with status {daemon.returncode}")
+        with contextlib.suppress(UserError):
+            await client.connect()
+            return
+        if loop.time() > deadline:
+            raise UserError("the daemon did not open its socket within 180 s")
+        await asyncio.sleep(0.2)
 
-    emulated = None
-    if args.port is None:
-        emulated = PtyFirmware(lambda send: FirmwareEmulator(send, firmware_config(profile)))
-        print(f"\n2. firmware emulator on {emulated.pty_name}; FSM mirror connects over it")
-    else:
-        print(f"\n2. firmware on {args.port}; FSM mirror connects over it")
-    port = args.port or emulated.path
-    failures = 0
-    try:
-        async with FirmwareMirror(serial_factory(port)) as mirror:
-            status = await mirror.initialize()
-            print(f"   initialize -> {State(status.state).name}, servos {list(status.joints)}")
-            current = np.array(status.joints, dtype=float)
-            for marker_id, found in sorted(seen.items()):
-                obj = find_object(objects, marker_id)
-                bin_xy = np.array(BIN_XY_MM[marker_id]) / 1000.0
-                place = np.array([*bin_xy, obj.grasp_width_m])
-                plan = plan_pick_place(profile, found.marker_centre_world_m, place, obj,
-                                       object_yaw_rad=found.yaw_rad,
-                                       current_servo_deg=current, delta_t_ms=step_ms)
-                plan.safety.require_ok()
-                keypoints = [[int(v) for v in np.rint(k)] for k in plan.servo_keypoints[1:]]
-                # The arm in the simulated world: the gripper closes and opens at keypoints.
-                labels = plan.labels[1:]
-                closed = keypoints[labels.index("object (closed)")]
-                opened = keypoints[labels.index("target (open)")]
-                result = await mirror.execute_keypoints(keypoints, step_ms)
-                held = world.gripper_closes(np.array(closed, float))
-                if held is not None:
-                    world.gripper_opens(held, np.array(closed, float), np.array(opened, float))
-                current = np.array(keypoints[-1], dtype=float)
-                ok = held is not None and held.obj.marker_id == marker_id
-                failures += not ok
-                print(f"   cube {marker_id}: {len(keypoints)} keypoints, "
-                      f"{len(plan.path.servo_deg)} steps of {step_ms} ms, trajectory "
-                      f"{result.traj_id} confirmed; {'grasped' if ok else 'MISSED'}, "
-                      f"placed in bin {_mm(place)}")
-            status = await mirror.home()
-            print(f"   home -> {State(status.state).name}, servos {list(status.joints)}")
-    finally:
-        if emulated is not None:
-            emulated.close()
 
-    final = await asyncio.to_thread(_locate_cubes, world, detector)
-    print("\n3. final frame: where the camera sees the cubes")
-    print("   id  seen at (mm)                 bin (mm)                     off bin mm")
-    for marker_id, bin_mm in sorted(BIN_XY_MM.items()):
-        obj = find_object(objects, marker_id)
-        target = np.array([*bin_mm, 1000 * obj.grasp_width_m]) / 1000.0
-        found = final.get(marker_id)
-        if found is None:
-            failures += 1
-            print(f"   {marker_id:2d}  not found                    {_mm(target)}")
-            continue
-        off_mm = 1000 * np.linalg.norm(found.marker_centre_world_m[:2] - target[:2])
-        failures += off_mm > 10.0
-        print(f"   {marker_id:2d}  {_mm(found.marker_centre_world_m)}  {_mm(target)}"
-              f"  {off_mm:10.2f}")
-    print(f"\n{'all cubes sorted' if failures == 0 else f'{failures} problem(s)'}")
-    return 0 if failures == 0 else 1
+async def _run_job(args, client, daemon, log_file: Path) -> int:
+    from roboeye.daemon.client import wait_for_tasks
+
+    stream = sys.stderr if args.json else sys.stdout
+
+    def say(*parts: object) -> None:
+        print(*parts, file=stream, flush=True)
+
+    await _connect(client, daemon, log_file)
+    status = await client.request("status")
+    say(f"roboeye demo: {status['robot']['profile']} arm on a simulated table "
+        f"({args.objects} marked objects, {args.blocks} colour blocks, seed {args.seed}); "
+        f"daemon link {status['link']['port']}")
+    profiles = (await client.request("profiles"))["profiles"]
+    marker_ids = sorted(p["marker_id"] for p in profiles.values() if p["marker_id"] is not None)
+    await _wait_for_objects(client, len(marker_ids) + (1 if args.blocks else 0))
+    tasks = [{"kind": "pick_and_place", "marker_id": i, "place": "box"} for i in marker_ids]
+    if args.blocks:
+        tasks.append({"kind": "sort", "by": "colour"})
+    tasks.append({"kind": "home"})
+    ids = (await client.request("tasks_add", tasks=tasks))["ids"]
+    say(f"queued {len(ids)} tasks: {len(marker_ids)} objects into the box (RoboEye VII-B)"
+        + (", a colour sort (Visarm)" if args.blocks else "") + ", home")
+    progress = _Progress(say, sys.stdout.isatty() and not args.json)
+    records = await wait_for_tasks(client, ids, 0.5, progress.update)
+    progress.done()
+    truth = await client.request("sim_truth")
+    args.results.mkdir(parents=True, exist_ok=True)
+    frame = await client.request("frame", max_width=1920)
+    import base64
+
+    (args.results / "frame.jpg").write_bytes(base64.b64decode(frame["jpeg_b64"]))
+    rows = _measure(records, truth)
+    _top_view(args.results / "top_view.png", rows, truth)
+    summary = _summary(rows, records)
+    (args.results / "results.json").write_text(json.dumps(summary, indent=1))
+    _print_table(say, rows, records)
+    say(f"pictures: {args.results / 'frame.jpg'}, {args.results / 'top_view.png'}")
+    if args.json:
+        print(json.dumps(summary))
+    return 0 if summary["placed"] == summary["objects"] else 1
+
+
+async def _wait_for_objects(client, expected: int, timeout_s: float = 120.0) -> None:
+    loop = asyncio.get_running_loop()
+    deadline = loop.time() + timeout_s
+    while loop.time() < deadline:
+        seen = (await client.request("objects"))["objects"]
+        if len(seen) >= expected:
+            return
+        await asyncio.sleep(0.5)
+
+
+class _Progress:
+    """A live line per task (rewritten in place on a terminal, printed on change otherwise)."""
+
+    def __init__(self, say, live: bool) -> None:
+        self.say, self.live, self.last = say, live, ""
+
+    def update(self, tasks: list[dict], status: dict) -> None:
+        done = sum(t["state"] in ("done", "failed", "cancelled") for t in tasks)
+        task = status.get("task")
+        step = (f"task {task['id']} {task['kind']}: {task['step']} "
+                f"({100 * task['progress']:.0f} %)") if task else "waiting"
+        line = f"[{done}/{len(tasks)} tasks] {step}"
+        if line != self.last:
+            if self.live:
+                print("\r" + line[:110].ljust(110), end="", flush=True)
+            else:
+                self.say(line)
+            self.last = line
+
+    def done(self) -> None:
+        if self.live:
+            print()
+
+
+def _truth_of(truth: dict, result: dict) -> dict | None:
+    for obj in truth.get("objects", []):
+        if result.get("marker_id") is not None and obj.get("marker_id") == result["marker_id"]:
+            return obj
+    return None
+
+
+def _measure(records: list[dict], truth: dict) -> list[dict]:
+    """One row per object: the daemon's result plus the true final position and error."""
+    rows = []
+    used: set[int] = set()
+    for record in records:
+        objects = (record.get("result") or {}).get("objects", [])
+        if record["kind"] == "pick_and_place" and not objects:  # failed before a grasp
+            params = record.get("params", {})
+            objects = [{"key": f"marker:{params.get('marker_id')}", "marker_id":
+                        params.get("marker_id"), "reason": (record.get("result") or {}).get(
+                            "reason"), "attempts": record.get("attempts", 0)}]
+        for result in objects:
+            true = _truth_of(truth, result)
+            target = result.get("target_world_mm")
+            if true is None and result.get("colour") is not None and target:
+                candidates = [(i, o) for i, o in enumerate(truth.get("objects", []))
+                              if o.get("colour") == result["colour"] and i not in used]
+                if candidates:
+                    i, true = min(candidates, key=lambda c: _dist(c[1]["xyz_mm"], target))
+                    used.add(i)
+            error = None if true is None or not target else round(_dist(true["xyz_mm"], target), 2)
+            rows.append({**{k: result.get(k) for k in (
+                "key", "marker_id", "colour", "planned_grasp_mm", "achieved_grasp_mm",
+                "target_world_mm", "placement_error_mm", "attempts", "replans", "ok", "reason",
+                "path_world_mm")},
+                "camera_error_mm": result.get("placement_error_mm"),
+                "true_xyz_mm": None if true is None else true["xyz_mm"],
+                "placement_error_mm": error,
+                "placed": error is not None and error <= PLACED_MM})
+    return rows
+
+
+def _dist(a: list[float], b: list[float]) -> float:
+    return float(((a[0] - b[0]) ** 2 + (a[1] - b[1]) ** 2) ** 0.5)
+
+
+def _summary(rows: list[dict], records: list[dict]) -> dict[str, Any]:
+    errors = [r["placement_error_mm"] for r in rows if r["placement_error_mm"] is not None]
+    return {
+        "objects": len(rows),
+        "placed": sum(r["placed"] for r in rows),
+        "retries": sum(max(0, (r["attempts"] or 0) - 1) + (r["replans"] or 0) for r in rows),
+        "placement_error_mm_median": round(statistics.median(errors), 2) if errors else None,
+        "placement_error_mm_max": round(max(errors), 2) if errors else None,
+        "tasks": [{"id": t["id"], "kind": t["kind"], "state": t["state"],
+                   "reason": (t.get("result") or {}).get("reason")} for t in records],
+        "results": [{k: v for k, v in r.items() if k != "path_world_mm"} for r in rows],
+    }
+
+
+def _fmt(xyz: list[float] | None) -> str:
+    return "-" if not xyz else "(" + ", ".join(f"{v:6.1f}" for v in xyz) + ")"
+
+
+def _print_table(say, rows: list[dict], records: list[dict]) -> None:
+    say(f"\n{'object':18s} {'planned grasp (mm)':24s} {'achieved grasp (mm)':24s} "
+        f"{'error mm':>8s} {'camera':>7s} {'tries':>5s}")
+    for r in rows:
+        err = "-" if r["placement_error_mm"] is None else f"{r['placement_error_mm']:8.1f}"
+        cam = "-" if r["camera_error_mm"] is None else f"{r['camera_error_mm']:7.1f}"
+        say(f"{r['key'] or '?':18s} {_fmt(r['planned_grasp_mm']):24s} "
+            f"{_fmt(r['achieved_grasp_mm']):24s} {err:>8s} {cam:>7s} {r['attempts'] or 0:5d}"
+            + ("" if r["placed"] else f"  NOT PLACED {r['reason'] or ''}"))
+    for t in records:
+        if t["state"] != "done":
+            say(f"task {t['id']} {t['kind']}: {t['state']} "
+                f"({(t.get('result') or {}).get('reason')})")
+
+
+def _top_view(path: Path, rows: list[dict], truth: dict) -> None:
+    """The table from above (world x right, y up): places, planned tip paths, final truth."""
+    import cv2
+    import numpy as np
+
+    size, scale, origin = 800, 1.6, np.array([250.0, 550.0])  # px per mm, world (0,0) in px
+    image = np.full((size, size, 3), 235, np.uint8)
+
+    def px(xy) -> tuple[int, int]:
+        return (round(origin[0] + scale * xy[0]), round(origin[1] - scale * xy[1]))
+
+    cv2.circle(image, px((0, 0)), 12, (60, 60, 60), -1)
+    for name, xyz in (truth.get("places_mm") or {}).items():
+        cv2.rectangle(image, px((xyz[0] - 30, xyz[1] - 30)), px((xyz[0] + 30, xyz[1] + 30)),
+                      (150, 120, 90), 1)
+        cv2.putText(image, name, px((xyz[0] - 30, xyz[1] + 34)), cv2.FONT_HERSHEY_SIMPLEX,
+                    0.4, (120, 90, 60), 1, cv2.LINE_AA)
+    for r in rows:
+        colour = (40, 140, 40) if r["placed"] else (40, 40, 200)
+        path_mm = r.get("path_world_mm") or []
+        if len(path_mm) > 1:
+            cv2.polylines(image, [np.array([px(p) for p in path_mm], np.int32)], False,
+                          (200, 160, 60), 1, cv2.LINE_AA)
+        if r["target_world_mm"]:
+            cv2.drawMarker(image, px(r["target_world_mm"]), (0, 0, 0), cv2.MARKER_CROSS, 10, 1)
+        if r["true_xyz_mm"]:
+            cv2.circle(image, px(r["true_xyz_mm"]), 6, colour, 2, cv2.LINE_AA)
+            cv2.putText(image, str(r["key"]), px((r["true_xyz_mm"][0] + 6, r["true_xyz_mm"][1])),
+                        cv2.FONT_HERSHEY_SIMPLEX, 0.35, colour, 1, cv2.LINE_AA)
+    cv2.putText(image, "top view: planned tip paths (blue), targets (+), where each object "
+                "ended (o)", (10, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1, cv2.LINE_AA)
+    cv2.imwrite(str(path), image)
+

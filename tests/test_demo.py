@@ -1,25 +1,114 @@
-"""The end-to-end simulated demo: camera frame, vision, planning, firmware over a pty."""
+"""`roboeye demo` as a new user runs it (a real subprocess, which starts its own daemon), and
+the simulated tabletop's gripper model (roboeye.sim.tabletop) the stand-in world builds on."""
 
 from __future__ import annotations
 
-import re
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
 
 import numpy as np
-import pytest
 
-from roboeye.cli import main
 from roboeye.profiles import find_object, load_object_profiles, load_robot_profile
 from roboeye.sim.tabletop import SimCube, Tabletop
 
-from .control.conftest import start_backend
+from .daemon.conftest import daemon_env
+
+SMALL = ["--resolution", "960x540"]
 
 
-def test_demo_sorts_every_cube_into_its_bin(capsys) -> None:
-    assert main(["demo", "--seed", "3"]) == 0
-    out = capsys.readouterr().out
-    assert "3 of 3 cubes found" in out
-    assert len(re.findall(r"trajectory \d+ confirmed; grasped", out)) == 3
-    assert out.rstrip().endswith("all cubes sorted")
+def _demo(tmp_path: Path, *args: str, timeout_s: float = 600, **popen) -> subprocess.Popen:
+    """The demo with a private TMPDIR, so what it leaves behind can be counted."""
+    tmp = tmp_path / "tmp"
+    tmp.mkdir(exist_ok=True)
+    return subprocess.Popen([sys.executable, "-m", "roboeye.cli", "demo", *args],
+                            env=daemon_env(TMPDIR=str(tmp)), cwd=tmp_path,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **popen)
+
+
+def test_demo_places_every_object_and_reports_json_pictures_and_leaves_no_temp(tmp_path) -> None:
+    proc = _demo(tmp_path, "--objects", "3", "--blocks", "1", "--seed", "4", "--json",
+                 "--results", str(tmp_path / "out"), *SMALL)
+    out, err = proc.communicate(timeout=900)
+    assert proc.returncode == 0, err[-3000:]
+    summary = json.loads(out.strip().splitlines()[-1])
+    assert summary["objects"] == 4 and summary["placed"] == 4
+    assert summary["placement_error_mm_median"] <= 10 and summary["placement_error_mm_max"] <= 15
+    assert len(summary["results"]) == 4
+    for row in summary["results"]:
+        assert row["planned_grasp_mm"] and row["achieved_grasp_mm"] and row["attempts"] >= 1
+    assert (tmp_path / "out" / "frame.jpg").stat().st_size > 10_000
+    assert (tmp_path / "out" / "top_view.png").stat().st_size > 5_000
+    assert "object" in err and "planned grasp" in err  # the table goes to stderr with --json
+    assert list((tmp_path / "tmp").iterdir()) == []
+
+
+def _one_line_exit_2(proc: subprocess.Popen, timeout_s: float = 120) -> str:
+    _, err = proc.communicate(timeout=timeout_s)
+    assert proc.returncode == 2, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in err, err
+    return lines[0]
+
+
+def test_demo_says_in_one_line_which_profiles_it_supports(tmp_path) -> None:
+    line = _one_line_exit_2(_demo(tmp_path, "--profile", "rx200"))
+    assert "rx200" in line and "braccio" in line and "visarm" in line
+
+
+def test_demo_refuses_a_real_serial_device_without_the_explicit_flag(tmp_path) -> None:
+    line = _one_line_exit_2(_demo(tmp_path, "--port", "/dev/ttyACM0"))
+    assert "--real-arm" in line and "SIMULATED" in line
+
+
+def test_demo_on_an_absent_port_says_so_in_one_line(tmp_path) -> None:
+    line = _one_line_exit_2(_demo(tmp_path, "--port", str(tmp_path / "no-such-tty"), *SMALL),
+                            timeout_s=300)
+    assert "no-such-tty" in line and "not available" in line
+    assert list((tmp_path / "tmp").iterdir()) == []
+
+
+def test_demo_on_a_port_that_is_not_our_firmware_says_so_in_one_line(tmp_path) -> None:
+    master, slave = os.openpty()
+    stop = threading.Event()
+
+    def chatter() -> None:  # something that talks, but not our protocol
+        while not stop.is_set():
+            try:
+                os.write(master, b"hello from another device\r\n")
+            except OSError:
+                return
+            time.sleep(0.05)
+
+    thread = threading.Thread(target=chatter, daemon=True)
+    thread.start()
+    try:
+        line = _one_line_exit_2(_demo(tmp_path, "--port", os.ttyname(slave), *SMALL),
+                                timeout_s=300)
+    finally:
+        stop.set()
+        os.close(master)
+        os.close(slave)
+    assert "not our firmware" in line
+
+
+def test_sigint_and_sigterm_during_the_demo_stop_the_arm_and_exit_130_143(tmp_path) -> None:
+    for sig, code in ((signal.SIGINT, 130), (signal.SIGTERM, 143)):
+        proc = _demo(tmp_path, "--objects", "2", "--blocks", "0", *SMALL)
+        assert proc.stdout is not None
+        for line in proc.stdout:  # wait for the first task to be under way
+            if "approach" in line or "grasp" in line:
+                break
+        proc.send_signal(sig)
+        _, err = proc.communicate(timeout=120)
+        assert proc.returncode == code, err[-2000:]
+        assert "arm stopped" in err
+    assert list((tmp_path / "tmp").iterdir()) == []
 
 
 def _world_with_one_cube() -> tuple[Tabletop, SimCube]:
@@ -50,17 +139,3 @@ def test_a_held_cube_keeps_its_offset_and_turns_with_the_base() -> None:
     assert np.isclose(np.degrees(cube.yaw_rad - yaw_before), 30.0)
     radius_before = np.hypot(jaws[0, 3] + 0.002, jaws[1, 3])
     assert np.isclose(np.hypot(*cube.position_world_m[:2]), radius_before, atol=1e-9)
-
-
-@pytest.mark.firmware
-def test_demo_drives_the_real_firmware_in_simavr(capsys, tmp_path) -> None:
-    """`--port`: the same job through the real Braccio ELF in simavr instead of the emulator."""
-    simavr = start_backend("simavr", tmp_path)
-    try:
-        assert main(["demo", "--seed", "3", "--port", simavr.path]) == 0
-    finally:
-        simavr.stop()
-    out = capsys.readouterr().out
-    assert f"firmware on {simavr.path}" in out
-    assert len(re.findall(r"trajectory \d+ confirmed; grasped", out)) == 3
-    assert out.rstrip().endswith("all cubes sorted")

@@ -56,6 +56,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="on the simulated world; needs nothing else")
     run.add_argument("--socket", type=Path, help="--sim: API socket path")
     run.add_argument("--state-dir", type=Path, help="--sim: where the task queue is kept")
+    run.add_argument("--port", help="--sim: drive this firmware (a pty of firmware/sim/run) "
+                                    "instead of the simulated world's emulator")
     _sim_args(run)
     run.set_defaults(handler=_run)
 
@@ -108,7 +110,7 @@ def _sim_options(args: argparse.Namespace):
 
     return SimOptions(profile=args.profile, seed=args.seed, fast=args.fast,
                       objects=args.objects, blocks=args.blocks, faults=args.faults,
-                      resolution=args.resolution,
+                      resolution=args.resolution, port=getattr(args, "port", None),
                       socket=getattr(args, "socket", None),
                       state_dir=getattr(args, "state_dir", None))
 

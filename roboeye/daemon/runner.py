@@ -51,7 +51,8 @@ class ObjectResult:
     key: str
     marker_id: int | None
     colour: str | None
-    target_mm: list[float]
+    target_mm: list[float]  # robot frame, like every *_mm below but target_world_mm
+    target_world_mm: list[float] | None = None
     planned_grasp_mm: list[float] | None = None
     achieved_grasp_mm: list[float] | None = None
     placed_mm: list[float] | None = None
@@ -61,7 +62,7 @@ class ObjectResult:
     moved_replans: int = 0  # the object had moved when looked at again before the grasp
     ok: bool = False
     reason: str | None = None
-    path_mm: list[list[float]] = field(default_factory=list)
+    path_world_mm: list[list[float]] = field(default_factory=list)  # the planned tip path
 
     def to_json(self) -> dict[str, Any]:
         return dict(self.__dict__)
@@ -266,13 +267,15 @@ class TaskRunner:
         world = self.d.perception.world
         place_m = self._target_m(target, obj, world)
         result.target_mm = _mm(place_m)
+        result.target_world_mm = _mm(transform_points(self.d.perception.T_world_robot,
+                                                      place_m[None])[0])
         for _ in range(3):  # re-plan while the object moves between the looks
             plan = self._plan(obj, place_m)
             labels = plan.labels
             keypoints = plan.servo_keypoints
             result.planned_grasp_mm = _mm(plan.keypoints[labels.index("object (closed)")].target_m)
-            result.path_mm = [_mm(p) for p in plan.tip_path_m()[:: max(1, len(plan.path.servo_deg)
-                                                                    // 40)]]
+            tip_world_m = transform_points(self.d.perception.T_world_robot, plan.tip_path_m())
+            result.path_world_mm = [_mm(p) for p in tip_world_m[:: max(1, len(tip_world_m) // 40)]]
             i_above = labels.index("above object")
             self._checkpoint(f"{obj.key}: approach", lo + 0.2 * span)
             await arm.execute(keypoints[1: i_above + 1])

@@ -42,6 +42,7 @@ class SimOptions:
     faults: str | None = None  # a fault spec (roboeye.sim.faults.parse_fault_spec)
     socket: Path | None = None
     state_dir: Path | None = None
+    port: str | None = None  # drive this firmware instead of the world's emulator
 
 
 def world_classes() -> tuple[type, type]:
@@ -118,7 +119,9 @@ async def run_sim(options: SimOptions, announce=print, on_ready=None) -> int:
                        faults=faults, resolution=options.resolution))
     try:
         setup = world.write_setup(runtime / "setup")
-        if options.fast:
+        if options.port:
+            factory, port = None, options.port
+        elif options.fast:
             factory = await world.start_firmware_in_process()
             port = "sim://in-process"
         else:

@@ -91,14 +91,22 @@ def _scatter(objects: list[ObjectProfile], rng: np.random.Generator) -> list[Sim
     for _ in range(10000):
         if len(cubes) == len(objects):
             return cubes
-        radius = rng.uniform(0.13, 0.26)
-        azimuth = rng.uniform(np.radians(-10), np.radians(85))
+        radius = rng.uniform(0.15, 0.26)
+        azimuth = rng.uniform(np.radians(-15), np.radians(85))
         xy = radius * np.array([np.cos(azimuth), np.sin(azimuth)])
-        if any(np.linalg.norm(xy - c.position_world_m[:2]) < 0.065 for c in cubes):
+        if any(np.linalg.norm(xy - c.position_world_m[:2]) < 0.062 for c in cubes):
             continue
         cubes.append(SimCube(objects[len(cubes)], (200, 200, 200),
                              np.array([xy[0], xy[1], 0.0]), float(rng.uniform(-0.6, 0.6))))
     raise ValueError(f"cannot place {len(objects)} objects 6.5 cm apart")
+
+
+def _prism(cube: SimCube) -> R.Prism:
+    """A marker cube, or a plain colour block (no marker on top)."""
+    if cube.obj.marker_id is not None:
+        return cube.prism()
+    T_world_block = make_transform(rot_z(cube.yaw_rad), cube.position_world_m)
+    return R.box_prism((cube.side_m,) * 3, T_world_block, cube.colour_bgr)
 
 
 class SimWorld:
@@ -199,7 +207,8 @@ class SimWorld:
     def _release(self, servo: np.ndarray) -> None:
         cube, self._held = self._held, None
         T = self.table.jaws_pose_world(servo, cube.obj) @ self._T_jaws_cube
-        cube.position_world_m = np.array([T[0, 3], T[1, 3], 0.0])
+        centre = T @ np.array([0.0, 0.0, cube.side_m / 2, 1.0])  # it drops under its centre
+        cube.position_world_m = np.array([centre[0], centre[1], 0.0])
         cube.yaw_rad = float(np.arctan2(T[1, 0], T[0, 0]))
         cube.held = False
         self._version += 1
@@ -213,13 +222,13 @@ class SimWorld:
     def render(self) -> np.ndarray:
         if self._cache is not None and self._cache[0] == self._version:
             return self._cache[1]
-        prisms = [c.prism() for c in self.table.cubes if c is not self._held]
+        prisms = [_prism(c) for c in self.table.cubes if c is not self._held]
         if self._held is not None and self.emulator is not None:
             T = self.table.jaws_pose_world(np.array(self.emulator.joints, float),
                                            self._held.obj) @ self._T_jaws_cube
             held = replace(self._held, position_world_m=T[:3, 3],
                            yaw_rad=float(np.arctan2(T[1, 0], T[0, 0])))
-            prisms.append(held.prism())
+            prisms.append(_prism(held))
         planes = [R.marker_plane(DICTIONARY, i, BOARD_LENGTH_M,
                                  make_transform(np.eye(3), [x, y, 0.0003]))
                   for i, (x, y) in BOARD.items()]
