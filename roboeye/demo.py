@@ -61,6 +61,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     demo.add_argument("--real-arm", action="store_true",
                       help="allow --port to be a real serial device: a real arm moved by what "
                            "a SIMULATED camera sees")
+    demo.add_argument("--faults", metavar="SPEC",
+                      help="the emulator's byte faults and resets, e.g. corrupt=0.002,drop=0.001"
+                           " (roboeye.sim.faults)")
     demo.add_argument("--plan-only", action="store_true",
                       help="only plan and print one pick-and-place, no simulation")
     demo.set_defaults(handler=run_demo)
@@ -100,6 +103,7 @@ def _daemon_command(args: argparse.Namespace, socket: Path, state: Path) -> list
                "--seed", str(args.seed), "--objects", str(args.objects), "--blocks",
                str(args.blocks), "--resolution", args.resolution, "--socket", str(socket),
                "--state-dir", str(state)]
+    command += ["--faults", args.faults] if args.faults else []
     return command + (["--port", args.port] if args.port else ["--fast"])
 
 
@@ -205,6 +209,9 @@ async def _run_job(args, client, daemon, log_file: Path) -> int:
     rows = _measure(records, truth)
     _top_view(args.results / "top_view.png", rows, truth)
     summary = _summary(rows, records)
+    final = await client.request("status")
+    summary["arm"] = {"state": final["fsm"]["state"], "moving": final["arm"]["moving"],
+                      "servo_deg": final["arm"]["servo_deg"]}
     (args.results / "results.json").write_text(json.dumps(summary, indent=1))
     _print_table(say, rows, records)
     say(f"pictures: {args.results / 'frame.jpg'}, {args.results / 'top_view.png'}")

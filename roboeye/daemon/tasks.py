@@ -12,7 +12,7 @@ from typing import Any
 
 from roboeye.errors import UserError
 
-KINDS = ("home", "move_to", "pick_and_place", "sort", "stack", "teach", "replay", "calibrate")
+KINDS = ("home", "move_to", "pick_and_place", "sort", "stack", "teach", "replay")
 _FIELDS: dict[str, set[str]] = {
     "home": set(),
     "move_to": {"marker_id", "place", "xyz_mm"},
@@ -21,7 +21,6 @@ _FIELDS: dict[str, set[str]] = {
     "stack": {"place", "colours"},
     "teach": {"name"},
     "replay": {"name"},
-    "calibrate": {"marker_id", "poses"},
 }
 
 
@@ -87,12 +86,6 @@ def check_task(task: Any, where: str, places: dict[str, Any] | None = None) -> d
     elif kind in ("teach", "replay"):
         if "name" not in task:
             raise TaskError(f"{where}: field 'name' is missing (the taught sequence's name)")
-    elif kind == "calibrate":
-        if "marker_id" not in task:
-            raise TaskError(f"{where}: field 'marker_id' is missing (the gripper's marker)")
-        poses = task.get("poses", 8)
-        if not _is_int(poses) or not 5 <= poses <= 40:
-            raise TaskError(f"{where}: field 'poses' = {poses!r}: expected an integer 5..40")
     return dict(task)
 
 

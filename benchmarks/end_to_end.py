@@ -1,0 +1,207 @@
+"""End-to-end benchmark of the daemon on the simulated world (issue 12).
+
+1. placement: `roboeye demo --json` (the daemon on virtual time, RoboEye's six marked objects
+   into a box and a colour sort) over N seeds: the fraction of objects placed (within 15 mm of
+   their target by the simulator's truth), the median and largest placement error.
+2. faults: the same seeds with the emulator's byte faults on the link: every task must end
+   done or failed with its reason, and the arm must be safe at the end (READY/NOP, still).
+3. latency: the daemon on the wall clock with a replay source of rendered 1920x1080 frames at
+   30 fps (looped) and the firmware emulator on a pty: frame-to-track latency p95 from its
+   `status`, and its CPU use (utime + stime of the process over the window, in cores). Peer:
+   the bare MarkerDetector.detect on the same frames in this process (no daemon around it).
+
+Usage: benchmarks/end_to_end.py [--quick] [--seeds N] [--parts placement,faults,latency]
+(last line: JSON). ROBOEYE_SIM_WORLD selects the world class as for `roboeye run --sim`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+PROJECT_DIR = Path(__file__).resolve().parents[1]
+FAULTS = "corrupt=0.002,drop=0.001,dup=0.001,seed={seed}"
+
+
+def _env() -> dict[str, str]:
+    env = dict(os.environ)
+    env["PYTHONPATH"] = str(PROJECT_DIR) + os.pathsep + env.get("PYTHONPATH", "")
+    return env
+
+
+def run_demo(seed: int, objects: int, blocks: int, resolution: str, faults: str | None,
+             results: Path) -> dict:
+    command = [sys.executable, "-m", "roboeye.cli", "demo", "--seed", str(seed), "--json",
+               "--objects", str(objects), "--blocks", str(blocks), "--resolution", resolution,
+               "--results", str(results)]
+    if faults:
+        command += ["--faults", faults.format(seed=seed)]
+    start = time.monotonic()
+    proc = subprocess.run(command, capture_output=True, text=True, env=_env(), cwd=PROJECT_DIR,
+                          timeout=3600)
+    lines = proc.stdout.strip().splitlines()
+    if not lines:
+        return {"seed": seed, "error": proc.stderr.strip().splitlines()[-1:], "wall_s": 0}
+    summary = json.loads(lines[-1])
+    summary.update(seed=seed, exit=proc.returncode, wall_s=round(time.monotonic() - start, 1))
+    return summary
+
+
+def placement(seeds: list[int], objects: int, blocks: int, resolution: str,
+              faults: str | None) -> dict:
+    runs = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for seed in seeds:
+            run = run_demo(seed, objects, blocks, resolution, faults, Path(tmp) / str(seed))
+            runs.append(run)
+            print(f"  seed {seed}: placed {run.get('placed')}/{run.get('objects')}, median "
+                  f"{run.get('placement_error_mm_median')} mm, max "
+                  f"{run.get('placement_error_mm_max')} mm, {run['wall_s']} s", file=sys.stderr)
+    errors = [r["placement_error_mm"] for run in runs for r in run.get("results", [])
+              if r["placement_error_mm"] is not None]
+    total = sum(run.get("objects", objects + blocks) for run in runs)
+    placed = sum(run.get("placed", 0) for run in runs)
+    tasks = [t for run in runs for t in run.get("tasks", [])]
+    unexplained = [t for t in tasks if t["state"] == "failed" and not t["reason"]]
+    unsafe = [run["seed"] for run in runs
+              if run.get("arm", {}).get("moving") or run.get("arm", {}).get("state")
+              not in ("READY", "NOP")]
+    return {
+        "seeds": len(seeds), "objects": total, "placed": placed,
+        "placed_fraction": round(placed / total, 4) if total else None,
+        "placement_error_mm_median": round(statistics.median(errors), 2) if errors else None,
+        "placement_error_mm_p95": round(float(np.percentile(errors, 95)), 2) if errors else None,
+        "placement_error_mm_max": round(max(errors), 2) if errors else None,
+        "tasks": len(tasks), "tasks_done": sum(t["state"] == "done" for t in tasks),
+        "tasks_failed": sum(t["state"] == "failed" for t in tasks),
+        "failed_without_reason": len(unexplained), "arm_unsafe_at_end": unsafe,
+        "retries": sum(run.get("retries", 0) for run in runs),
+        "wall_s_per_seed_median": statistics.median(r["wall_s"] for r in runs),
+        "failures": [t["reason"] for t in tasks if t["state"] == "failed"][:10],
+    }
+
+
+def _cpu_s(pid: int) -> float:
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def latency(n_frames: int, window_s: float) -> dict:
+    """The daemon on the wall clock over a replay of rendered 1080p frames at 30 fps."""
+    import cv2
+
+    from roboeye.daemon.simrun import world_classes, write_sim_config
+    from roboeye.profiles import load_robot_profile
+    from roboeye.vision.detector import MarkerDetector
+
+    World, Spec = world_classes()
+    profile = load_robot_profile("braccio")
+    with tempfile.TemporaryDirectory() as tmp_name:
+        tmp = Path(tmp_name)
+        world = World(Spec(profile=profile, seed=1, n_marker_cubes=6, n_blocks=0,
+                           resolution=(1920, 1080)))
+        setup = world.write_setup(tmp / "setup")
+        frames_dir = tmp / "frames"
+        frames_dir.mkdir()
+        render = getattr(world, "render", None)
+        source = world.camera_source()
+        images = []
+        for i in range(n_frames):
+            image = render() if render is not None else None
+            if image is None:
+                raise SystemExit("the world class offers no render() for the replay frames")
+            cv2.imwrite(str(frames_dir / f"{i:04d}.png"), image)
+            images.append(image)
+        # Peer: the bare detector on the same frames.
+        detector = MarkerDetector("DICT_4X4_50", camera=source.camera, marker_length_m=0.03)
+        bare_ms = []
+        for image in images * 3:
+            t0 = time.perf_counter()
+            detector.detect(image)
+            bare_ms.append(1000 * (time.perf_counter() - t0))
+        firmware = subprocess.Popen(
+            [sys.executable, "-m", "roboeye.cli", "sim-firmware"],
+            stdout=subprocess.PIPE, text=True, env=_env(), cwd=PROJECT_DIR)
+        assert firmware.stdout is not None
+        port = firmware.stdout.readline().strip()
+        config = write_sim_config(tmp, setup, "braccio", "roboeye", port, tmp / "state",
+                                  tmp / "api.sock", int(profile.step_delay_ms_min), False)
+        text = config.read_text().replace(
+            '[camera]\nsource = "sim"',
+            f'[camera]\nsource = "replay"\npath = "{frames_dir}"\nfps = 30\nloop = true')
+        config.write_text(text)
+        daemon = subprocess.Popen([sys.executable, "-m", "roboeye.cli", "run", "--config",
+                                   str(config)], stdout=subprocess.DEVNULL,
+                                  stderr=subprocess.DEVNULL, env=_env(), cwd=PROJECT_DIR)
+        try:
+            status = _wait_status(tmp / "api.sock", 120)
+            time.sleep(3.0)  # warm up: the replay's frames are loaded and flowing
+            cpu0, t0 = _cpu_s(daemon.pid), time.monotonic()
+            time.sleep(window_s)
+            cpu1, t1 = _cpu_s(daemon.pid), time.monotonic()
+            status = _wait_status(tmp / "api.sock", 30)
+        finally:
+            daemon.terminate()
+            daemon.wait(60)
+            firmware.terminate()
+            firmware.wait(30)
+    p95 = status["camera"]["frame_to_track_ms_p95"]
+    bare_p95 = float(np.percentile(bare_ms, 95))
+    return {
+        "frames": n_frames, "window_s": window_s,
+        "frame_to_track_ms_p95": p95,
+        "bare_detect_ms_p95": round(bare_p95, 2),
+        "ratio_to_bare_detect": round(p95 / bare_p95, 2) if p95 else None,
+        "daemon_cores": round((cpu1 - cpu0) / (t1 - t0), 3),
+        "tracked_hz": status["health"].get("tracking", {}).get("rate_hz"),
+        "camera_fps": status["camera"]["fps"], "dropped": status["camera"]["dropped"],
+    }
+
+
+def _wait_status(socket: Path, timeout_s: float) -> dict:
+    import asyncio
+
+    from roboeye.daemon.client import ApiClient
+
+    async def ask() -> dict:
+        async with await ApiClient(socket).connect(timeout_s) as client:
+            return await client.request("status")
+
+    return asyncio.run(ask())
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="3 seeds, 2 objects, short window")
+    parser.add_argument("--seeds", type=int, default=20)
+    parser.add_argument("--parts", default="placement,faults,latency")
+    parser.add_argument("--resolution", default="1280x720",
+                        help="camera of the placement runs (the latency part is 1920x1080)")
+    args = parser.parse_args()
+    seeds = list(range(1, (3 if args.quick else args.seeds) + 1))
+    objects, blocks = (2, 1) if args.quick else (6, 3)
+    out: dict = {"machine": f"{os.cpu_count()} cores (shared)",
+                 "date": time.strftime("%Y-%m-%d"), "quick": args.quick}
+    parts = args.parts.split(",")
+    if "placement" in parts:
+        print("placement:", file=sys.stderr)
+        out["placement"] = placement(seeds, objects, blocks, args.resolution, None)
+    if "faults" in parts:
+        print("faults:", file=sys.stderr)
+        out["faults"] = placement(seeds, objects, blocks, args.resolution, FAULTS)
+    if "latency" in parts:
+        out["latency"] = latency(8 if args.quick else 30, 10.0 if args.quick else 30.0)
+    print(json.dumps(out))
+
+
+if __name__ == "__main__":
+    main()
