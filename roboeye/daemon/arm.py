@@ -41,7 +41,8 @@ def build_driver(config: ArmConfig, profile: RobotProfile,
     from roboeye.control.driver_roboeye import RoboEyeDriver
     from roboeye.control.mirror import MirrorConfig
 
-    return RoboEyeDriver(factory, MirrorConfig(time_scale=config.time_scale,
+    return RoboEyeDriver(factory, MirrorConfig(reply_timeout_s=config.reply_timeout_s,
+                                               time_scale=config.time_scale,
                                                connect_timeout_s=config.connect_timeout_s))
 
 

@@ -34,6 +34,10 @@ def _sim_args(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--blocks", type=int, default=4, help="colour blocks on the table")
     parser.add_argument("--resolution", type=_resolution, default=(1920, 1080), metavar="WxH",
                         help="simulated camera resolution (default 1920x1080)")
+    parser.add_argument("--port", help="drive this firmware (a pty of firmware/sim/run) "
+                                       "instead of the simulated world's emulator")
+    parser.add_argument("--time-scale", type=float, default=1.0, metavar="S",
+                        help="stretch the link's timeouts S times (the firmware in simavr: 3)")
     parser.add_argument("--faults", metavar="SPEC",
                         help="emulator byte faults and resets, e.g. corrupt=0.01,reset=0.002")
 
@@ -56,8 +60,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="on the simulated world; needs nothing else")
     run.add_argument("--socket", type=Path, help="--sim: API socket path")
     run.add_argument("--state-dir", type=Path, help="--sim: where the task queue is kept")
-    run.add_argument("--port", help="--sim: drive this firmware (a pty of firmware/sim/run) "
-                                    "instead of the simulated world's emulator")
     _sim_args(run)
     run.set_defaults(handler=_run)
 
@@ -110,7 +112,8 @@ def _sim_options(args: argparse.Namespace):
 
     return SimOptions(profile=args.profile, seed=args.seed, fast=args.fast,
                       objects=args.objects, blocks=args.blocks, faults=args.faults,
-                      resolution=args.resolution, port=getattr(args, "port", None),
+                      resolution=args.resolution, port=args.port,
+                      time_scale=args.time_scale,
                       socket=getattr(args, "socket", None),
                       state_dir=getattr(args, "state_dir", None))
 
@@ -123,10 +126,11 @@ def _run(args: argparse.Namespace) -> int:
     if args.sim:
         options = _sim_options(args)
         return run_loop(run_sim(options, lambda line: print(line, flush=True)), options.fast)
-    from roboeye.daemon.config import load_config
+    from roboeye.daemon.config import check_config, load_config
     from roboeye.daemon.supervisor import Daemon
 
     config = load_config(args.config)
+    check_config(config)
     return asyncio.run(Daemon(config).run())
 
 
@@ -226,6 +230,10 @@ def _tasks_run(args: argparse.Namespace) -> int:
 
     configure_logging()
     config = load_config(args.config) if args.config else None
+    if config is not None:
+        from roboeye.daemon.config import check_config
+
+        check_config(config)
     tasks = load_task_file(args.file, config.places_mm if config else None)
     outcome: dict[str, list] = {"tasks": []}
 

@@ -32,6 +32,7 @@ class ArmConfig:
     step_delay_ms: int | None = None  # None: the robot profile's default
     time_scale: float = 1.0  # stretch the mirror's motion timeouts (simavr runs slow)
     connect_timeout_s: float = 10.0
+    reply_timeout_s: float = 0.25  # our firmware: wait this long for a reply before resending
     reset_wait_s: float = 2.0
 
 
@@ -202,13 +203,14 @@ def parse_config(doc: dict[str, Any], file: Path) -> DaemonConfig:
 
     a = _Section(doc["arm"], file, "arm")
     a.unknown({"port", "driver", "step_delay_ms", "time_scale", "connect_timeout_s",
-               "reset_wait_s"})
+               "reply_timeout_s", "reset_wait_s"})
     arm = ArmConfig(
         port=a.get("port", str, "a serial device, a pty or socket://host:port"),
         driver=a.choice("driver", DRIVERS, "roboeye"),
         step_delay_ms=a.integer("step_delay_ms", None, minimum=1),
         time_scale=a.number("time_scale", 1.0, above=0.0),
         connect_timeout_s=a.number("connect_timeout_s", 10.0, above=0.0),
+        reply_timeout_s=a.number("reply_timeout_s", 0.25, above=0.0),
         reset_wait_s=a.number("reset_wait_s", 2.0, minimum=0.0),
     )
 

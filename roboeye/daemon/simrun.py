@@ -43,6 +43,7 @@ class SimOptions:
     socket: Path | None = None
     state_dir: Path | None = None
     port: str | None = None  # drive this firmware instead of the world's emulator
+    time_scale: float = 1.0  # the link's timeouts stretched (a slow firmware simulation)
 
 
 def world_classes() -> tuple[type, type]:
@@ -68,7 +69,7 @@ def _toml_value(value: Any) -> str:
 
 def write_sim_config(directory: Path, setup: Any, profile_name: str, driver: str, port: str,
                      state_dir: Path, socket_path: Path, step_delay_ms: int,
-                     with_blocks: bool = True) -> Path:
+                     with_blocks: bool = True, time_scale: float = 1.0) -> Path:
     """The config TOML a user would write for this setup (docs/CONFIG.md)."""
     bins_marker = {n.split("-", 1)[1]: n for n in setup.places_mm
                    if n.startswith("bin-") and n.split("-", 1)[1].isdigit()}
@@ -78,7 +79,8 @@ def write_sim_config(directory: Path, setup: Any, profile_name: str, driver: str
         "# Written by `roboeye run --sim`: the simulated world's setup, as a user would have it.",
         f"[robot]\nprofile = {_toml_value(profile_name)}",
         f"[arm]\nport = {_toml_value(port)}\ndriver = {_toml_value(driver)}\n"
-        f"step_delay_ms = {step_delay_ms}",
+        f"step_delay_ms = {step_delay_ms}\ntime_scale = {time_scale}\n"
+        f"reply_timeout_s = {0.25 * max(1.0, time_scale / 1.25):.3f}",
         "[camera]\nsource = \"sim\"",
         f"[calibration]\ndir = {_toml_value(setup.calibration_dir)}",
         f"[vision]\nobject_profiles = {_toml_value(setup.object_profiles)}\n"
@@ -131,7 +133,7 @@ async def run_sim(options: SimOptions, announce=print, on_ready=None) -> int:
         socket_path = options.socket or runtime / "roboeye.sock"
         config_file = write_sim_config(runtime, setup, options.profile, driver, port,
                                        state_dir, socket_path, int(profile.step_delay_ms_min),
-                                       options.blocks > 0)
+                                       options.blocks > 0, options.time_scale)
         config: DaemonConfig = load_config(config_file)
         announce(f"roboeye run --sim: runtime directory {runtime}, socket {socket_path}")
         daemon = Daemon(config, camera_source=world.camera_source(), link_factory=factory,

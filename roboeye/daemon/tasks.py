@@ -83,8 +83,7 @@ def check_task(task: Any, where: str, places: dict[str, Any] | None = None) -> d
         colours = task.get("colours", [])
         if not isinstance(colours, list) or not all(isinstance(c, str) for c in colours):
             raise TaskError(f"{where}: field 'colours' = {colours!r}: expected a list of names")
-    elif kind in ("teach", "replay"):
-        if "name" not in task:
+    elif kind in ("teach", "replay") and "name" not in task:
             raise TaskError(f"{where}: field 'name' is missing (the taught sequence's name)")
     return dict(task)
 

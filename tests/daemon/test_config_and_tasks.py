@@ -1,0 +1,148 @@
+"""Config files and task files: a good one checks, every bad one is one line naming the key,
+exit 2 (real `roboeye` subprocesses); the API's request parser and the queue's recovery."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from roboeye.daemon.queue import TaskStore
+from roboeye.daemon.server import ApiError, parse_request
+from roboeye.daemon.simrun import write_sim_config
+from roboeye.daemon.supervisor import LatestSlot
+from roboeye.profiles import load_robot_profile
+
+from .conftest import PROJECT_DIR, daemon_env
+from .standin_world import SimWorld, SimWorldSpec
+
+
+def roboeye(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "roboeye.cli", *args], capture_output=True,
+                          text=True, env=daemon_env(), cwd=PROJECT_DIR, timeout=120)
+
+
+@pytest.fixture(scope="module")
+def good_config(tmp_path_factory) -> Path:
+    tmp = tmp_path_factory.mktemp("config")
+    world = SimWorld(SimWorldSpec(load_robot_profile("braccio"), n_marker_cubes=2, n_blocks=1,
+                                  resolution=(960, 540)))
+    setup = world.write_setup(tmp / "setup")
+    config = write_sim_config(tmp, setup, "braccio", "roboeye", "/dev/null", tmp / "state",
+                              tmp / "api.sock", 10)
+    text = config.read_text().replace('source = "sim"', 'source = "v4l2"\nwidth = 960\n'
+                                      'height = 540')
+    config.write_text(text)
+    return config
+
+
+def test_a_good_config_checks(good_config) -> None:
+    proc = roboeye("config", "check", str(good_config))
+    assert proc.returncode == 0, proc.stderr
+    assert "ok: robot profile braccio" in proc.stdout and "board layout with 4" in proc.stdout
+
+
+@pytest.mark.parametrize(("old", "new", "key"), [
+    ('source = "v4l2"', 'source = "webcam"', "camera.source"),
+    ("width = 960", "width = 640", "camera.width"),
+    ("[arm]\n", "[arm]\nbaud = 9600\n", "arm.baud"),
+    ('driver = "roboeye"', "driver = 3", "arm.driver"),
+    ("[api]\n", "[apu]\n", "[apu]"),
+    ('"1" = "bin-1"', '"1" = "bin-9"', "bins.by_marker.1"),
+    ('board_layout = "', 'board_layout = "nowhere/', "vision.board_layout"),
+    ('profile = "braccio"', 'profile = "ur5"', "ur5"),
+    ("step_delay_ms = 10", "step_delay_ms = -4", "arm.step_delay_ms"),
+])
+def test_a_bad_config_is_one_line_naming_the_key(good_config, tmp_path, old, new, key) -> None:
+    text = good_config.read_text()
+    assert old in text
+    bad = tmp_path / "bad.toml"
+    bad.write_text(text.replace(old, new, 1))
+    commands = [("config", "check", str(bad))]
+    if key in ("camera.source", "camera.width"):  # `run` checks the same way
+        commands.append(("run", "--config", str(bad)))
+    for args in commands:
+        proc = roboeye(*args)
+        assert proc.returncode == 2, proc.stderr
+        lines = proc.stderr.strip().splitlines()
+        assert len(lines) == 1 and key in lines[0], proc.stderr
+
+
+@pytest.mark.parametrize(("text", "expected"), [
+    ('[[tasks]]\nkind = "fly"\n', "field 'kind' = 'fly'"),
+    ('[[tasks]]\nkind = "sort"\n', "field 'by'"),
+    ('[[tasks]]\nkind = "pick_and_place"\nmarker_id = 1\n', "exactly one of place"),
+    ('[[tasks]]\nkind = "home"\nspeed = 3\n', "field 'speed'"),
+    ('[[tasks]]\nkind = "move_to"\nxyz_mm = [1, 2]\n', "xyz_mm"),
+    ('[[tasks]]\nkind = "pick_and_place"\nmarker_id = 1\nplace = "moon"\n', "'moon'"),
+    ("[[tasks]\nkind = 1\n", "not valid TOML"),
+    ("title = 'x'\n", "key 'title'"),
+])
+def test_a_bad_task_file_is_one_line_and_exit_2(good_config, tmp_path, text, expected) -> None:
+    file = tmp_path / "tasks.toml"
+    file.write_text(text)
+    commands = [("tasks", "run", str(file), "--config", str(good_config))]
+    if "moon" not in text:  # places are checked by the daemon that knows them (tasks_add)
+        commands.append(("tasks", "add", "--socket", str(tmp_path / "none.sock"), str(file)))
+    for args in commands[: 1 if "speed" not in text and "fly" not in text else 2]:
+        proc = roboeye(*args)
+        assert proc.returncode == 2, proc.stderr
+        lines = proc.stderr.strip().splitlines()
+        assert len(lines) == 1 and expected in lines[0] and str(file) in lines[0], proc.stderr
+
+
+@given(st.binary(max_size=400))
+def test_any_bytes_parse_to_a_request_or_an_api_error(data: bytes) -> None:
+    try:
+        request = parse_request(data)
+    except ApiError as error:
+        assert error.code == "bad_request" and "\n" not in str(error)
+    else:
+        assert isinstance(request, dict) and isinstance(request["op"], str)
+
+
+@given(st.recursive(st.none() | st.integers() | st.text(max_size=5),
+                    lambda inner: st.lists(inner, max_size=3) | st.dictionaries(
+                        st.text(max_size=3), inner, max_size=3), max_leaves=60),
+       st.integers(0, 60))
+def test_nesting_beyond_the_limit_is_refused_before_parsing(value, depth: int) -> None:
+    nested = {"op": "status", "x": value}
+    for _ in range(depth):
+        nested = {"op": "status", "x": [nested]}
+    text = json.dumps(nested).encode()
+    try:
+        parse_request(text)
+    except ApiError as error:
+        assert "deeper" in str(error)
+        assert text.count(b"[") + text.count(b"{") > 32
+
+
+def test_a_slow_consumer_gets_only_the_newest_item_and_drops_are_counted() -> None:
+    async def run() -> tuple[int, int]:
+        slot: LatestSlot[int] = LatestSlot()
+        for i in range(5):
+            slot.put(i)
+        return await slot.get(), slot.dropped
+
+    assert asyncio.run(run()) == (4, 4)
+
+
+def test_the_queue_marks_a_task_left_running_as_interrupted_and_runs_it_first(tmp_path) -> None:
+    store = TaskStore(tmp_path / "q.sqlite")
+    a = store.add("home", {}, 0.0)
+    b = store.add("pick_and_place", {"marker_id": 1, "place": "box"}, 0.0)
+    store.set_state(b, "running", 1.0, attempt=True)
+    store.close()
+    store = TaskStore(tmp_path / "q.sqlite")  # as after a kill -9
+    assert store.recover(2.0) == [b]
+    assert store.next_runnable().id == b
+    assert [h["state"] for h in store.get(b).history] == ["queued", "running", "interrupted"]
+    assert store.get(a).state == "queued" and store.get(b).attempts == 1
+    assert np.isclose(store.get(b).history[-1]["t_s"], 2.0)
