@@ -14,7 +14,7 @@ from typing import Any
 KINDS = ("fsm", "detections", "task", "fault")
 
 
-@dataclass
+@dataclass(eq=False)  # identity: kept in a set
 class EventSubscriber:
     kinds: frozenset[str]
     queue: asyncio.Queue[dict[str, Any]] = field(default_factory=lambda: asyncio.Queue(512))
