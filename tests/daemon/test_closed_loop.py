@@ -132,3 +132,30 @@ def test_an_unreachable_or_unseen_object_fails_with_its_reason(tmp_path) -> None
     assert records[0].state == "failed"
     assert "not seen" in records[0].result["reason"]
     assert records[1].state == "done"
+
+
+def test_a_crashed_task_is_restarted_with_backoff_and_the_job_still_gets_done(tmp_path) -> None:
+    health: dict = {}
+
+    async def crash_tracking_once(daemon, world) -> None:
+        real = daemon.perception.track
+        calls = {"n": 0}
+
+        def flaky(detections):
+            calls["n"] += 1
+            if calls["n"] == 3:
+                raise RuntimeError("injected tracking bug")
+            return real(detections)
+
+        daemon.perception.track = flaky
+        while True:
+            health.update({k: v.to_json(daemon.now()) for k, v in daemon.health.tasks.items()})
+            health["faults"] = [e for e in daemon.bus.recent if e["event"] == "fault"]
+            await asyncio.sleep(0.5)
+
+    records, _ = run_tasks(tmp_path, [{"kind": "pick_and_place", "marker_id": 1,
+                                       "place": "box"}], crash_tracking_once)
+    assert records[0].state == "done", records[0].result
+    assert health["tracking"]["restarts"] == 1 and health["tracking"]["errors"] == 1
+    assert any(f["data"]["fault"] == "task_crash" and f["data"]["task"] == "tracking"
+               for f in health["faults"])
