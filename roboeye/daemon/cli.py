@@ -20,9 +20,13 @@ from roboeye.errors import UserError
 EXIT_FAILED = 1
 
 
-def _socket_arg(parser: argparse.ArgumentParser) -> None:
+def _client(subparsers, name: str, help_text: str, handler) -> argparse.ArgumentParser:
+    """A client command of the API socket."""
+    parser = subparsers.add_parser(name, help=help_text)
     parser.add_argument("--socket", help="the daemon's API socket (default $ROBOEYE_SOCKET or "
                                          "/run/roboeye/roboeye.sock)")
+    parser.set_defaults(handler=handler)
+    return parser
 
 
 def _sim_args(parser: argparse.ArgumentParser) -> None:
@@ -69,25 +73,16 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     check.add_argument("file", type=Path)
     check.set_defaults(handler=_config_check)
 
-    status = subparsers.add_parser("status", help="the daemon's state (arm, camera, task)")
-    _socket_arg(status)
-    status.add_argument("--json", action="store_true")
-    status.set_defaults(handler=_status)
-
+    _client(subparsers, "status", "the daemon's state (arm, camera, task)", _status) \
+        .add_argument("--json", action="store_true")
     tasks = subparsers.add_parser("tasks", help="the daemon's task queue")
     tasks_sub = tasks.add_subparsers(dest="tasks_command", required=True)
-    add = tasks_sub.add_parser("add", help="queue the [[tasks]] of a TOML file")
-    _socket_arg(add)
-    add.add_argument("file", type=Path)
-    add.set_defaults(handler=_tasks_add)
-    listing = tasks_sub.add_parser("list", help="every task (--json: one object per line)")
-    _socket_arg(listing)
-    listing.add_argument("--json", action="store_true")
-    listing.set_defaults(handler=_tasks_list)
-    cancel = tasks_sub.add_parser("cancel", help="cancel a queued or running task")
-    _socket_arg(cancel)
-    cancel.add_argument("task_id", type=int)
-    cancel.set_defaults(handler=_tasks_cancel)
+    _client(tasks_sub, "add", "queue the [[tasks]] of a TOML file", _tasks_add) \
+        .add_argument("file", type=Path)
+    _client(tasks_sub, "list", "every task (--json: one object per line)", _tasks_list) \
+        .add_argument("--json", action="store_true")
+    _client(tasks_sub, "cancel", "cancel a queued or running task", _tasks_cancel) \
+        .add_argument("task_id", type=int)
     headless = tasks_sub.add_parser(
         "run", help="headless: start the daemon, run the tasks, exit 1 if one failed")
     headless.add_argument("file", type=Path)
@@ -97,14 +92,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     _sim_args(headless)
     headless.set_defaults(handler=_tasks_run)
 
-    estop = subparsers.add_parser("estop", help="emergency stop of the arm")
-    _socket_arg(estop)
-    estop.set_defaults(handler=_estop)
-
-    watch = subparsers.add_parser("watch", help="the daemon's event stream, one JSON line each")
-    _socket_arg(watch)
-    watch.add_argument("--events", nargs="*", help="fsm detections task fault (default all)")
-    watch.set_defaults(handler=_watch)
+    _client(subparsers, "estop", "emergency stop of the arm", _estop)
+    _client(subparsers, "watch", "the daemon's event stream, one JSON line each", _watch) \
+        .add_argument("--events", nargs="*", help="fsm detections task fault (default all)")
 
 
 def _sim_options(args: argparse.Namespace):

@@ -287,17 +287,21 @@ def parse_config(doc: dict[str, Any], file: Path) -> DaemonConfig:
     )
 
 
+def read_toml(file: Path, error: type[UserError], what: str) -> dict[str, Any]:
+    """A TOML file's table; `error(one line)` when it is missing, unreadable or not TOML."""
+    try:
+        return tomllib.loads(file.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise error(f"{file}: {what} not found") from None
+    except (OSError, UnicodeDecodeError) as problem:
+        raise error(f"{file}: cannot read ({problem})") from None
+    except tomllib.TOMLDecodeError as problem:
+        raise error(f"{file}: not valid TOML ({problem})") from None
+
+
 def load_config(path: str | os.PathLike[str]) -> DaemonConfig:
     file = Path(path)
-    try:
-        doc = tomllib.loads(file.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise ConfigError(f"{file}: config file not found") from None
-    except (OSError, UnicodeDecodeError) as error:
-        raise ConfigError(f"{file}: cannot read ({error})") from None
-    except tomllib.TOMLDecodeError as error:
-        raise ConfigError(f"{file}: not valid TOML ({error})") from None
-    return parse_config(doc, file.resolve())
+    return parse_config(read_toml(file, ConfigError, "config file"), file.resolve())
 
 
 def check_config(config: DaemonConfig) -> list[str]:

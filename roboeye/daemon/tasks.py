@@ -6,7 +6,6 @@ A task is a table with `kind` and its fields (docs/API.md "Task kinds"); a bad o
 
 from __future__ import annotations
 
-import tomllib
 from pathlib import Path
 from typing import Any
 
@@ -95,15 +94,10 @@ def check_tasks(tasks: Any, where: str, places: dict[str, Any] | None = None) ->
 
 
 def load_task_file(path: str | Path, places: dict[str, Any] | None = None) -> list[dict]:
+    from roboeye.daemon.config import read_toml
+
     file = Path(path)
-    try:
-        doc = tomllib.loads(file.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise TaskError(f"{file}: task file not found") from None
-    except (OSError, UnicodeDecodeError) as error:
-        raise TaskError(f"{file}: cannot read ({error})") from None
-    except tomllib.TOMLDecodeError as error:
-        raise TaskError(f"{file}: not valid TOML ({error})") from None
+    doc = read_toml(file, TaskError, "task file")
     extra = sorted(set(doc) - {"tasks"})
     if extra:
         raise TaskError(f"{file}: key '{extra[0]}': unknown (expected [[tasks]] tables)")
