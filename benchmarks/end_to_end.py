@@ -184,11 +184,13 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="3 seeds, 2 objects, short window")
     parser.add_argument("--seeds", type=int, default=20)
     parser.add_argument("--parts", default="placement,faults,latency")
+    parser.add_argument("--objects", type=int, default=6, help="marked objects per seed")
+    parser.add_argument("--blocks", type=int, default=3, help="colour blocks per seed")
     parser.add_argument("--resolution", default="1280x720",
                         help="camera of the placement runs (the latency part is 1920x1080)")
     args = parser.parse_args()
     seeds = list(range(1, (3 if args.quick else args.seeds) + 1))
-    objects, blocks = (2, 1) if args.quick else (6, 3)
+    objects, blocks = (2, 1) if args.quick else (args.objects, args.blocks)
     out: dict = {"machine": f"{os.cpu_count()} cores (shared)",
                  "date": time.strftime("%Y-%m-%d"), "quick": args.quick}
     parts = args.parts.split(",")

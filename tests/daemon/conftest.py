@@ -66,13 +66,16 @@ def start_daemon(tmp_path: Path, *args: str, state_dir: Path | None = None,
                  env: dict[str, str] | None = None, timeout_s: float = 120.0) -> DaemonProcess:
     """`roboeye run --sim ARGS` in a subprocess; returns once its socket answers."""
     socket = tmp_path / f"api-{time.monotonic_ns()}.sock"
+    private_tmp = tmp_path / "tmp"  # what a killed daemon leaves behind stays in tmp_path
+    private_tmp.mkdir(exist_ok=True)
     state_dir = state_dir or tmp_path / "state"
     log = tmp_path / f"daemon-{time.monotonic_ns()}.log"
     with open(log, "w") as out:
         proc = subprocess.Popen(
             [sys.executable, "-m", "roboeye.cli", "run", "--sim", "--socket", str(socket),
              "--state-dir", str(state_dir), *args],
-            stdout=out, stderr=subprocess.STDOUT, env=env or daemon_env(), cwd=PROJECT_DIR)
+            stdout=out, stderr=subprocess.STDOUT, cwd=PROJECT_DIR,
+            env={**(env or daemon_env()), "TMPDIR": str(private_tmp)})
     daemon = DaemonProcess(proc, socket, state_dir, log)
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:

@@ -255,9 +255,9 @@ class SimWorld:
 
 
 class _Camera:
-    """Frames at 5 fps on the running loop's clock, rendered at capture time."""
+    """Frames at 2 fps on the running loop's clock, rendered at capture time."""
 
-    FPS = 5.0
+    FPS = 2.0
 
     def __init__(self, world: SimWorld) -> None:
         self.world = world

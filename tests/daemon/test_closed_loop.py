@@ -159,3 +159,21 @@ def test_a_crashed_task_is_restarted_with_backoff_and_the_job_still_gets_done(tm
     assert health["tracking"]["restarts"] == 1 and health["tracking"]["errors"] == 1
     assert any(f["data"]["fault"] == "task_crash" and f["data"]["task"] == "tracking"
                for f in health["faults"])
+
+
+def test_a_bumped_camera_is_re_localised_from_the_board_markers(tmp_path) -> None:
+    """The camera moves after calibration (1 cm and 1.5 degrees): the board markers give the
+    new pose every frame, so the pick still lands where it should."""
+    from roboeye.geometry import make_transform, rot_x
+
+    async def bump(daemon, world) -> None:
+        bumped = make_transform(rot_x(np.radians(1.5)), [0.01, 0.0, 0.0])
+        world.table.T_cam_world = bumped @ world.table.T_cam_world
+        world._version += 1
+
+    records, world = run_tasks(tmp_path, [{"kind": "pick_and_place", "marker_id": 1,
+                                           "place": "box"}], bump)
+    assert records[0].state == "done", records[0].result
+    result = records[0].result["objects"][0]
+    truth = next(o for o in world.truth()["objects"] if o["marker_id"] == 1)
+    assert np.linalg.norm(np.subtract(truth["xyz_mm"][:2], result["target_mm"][:2])) < 8

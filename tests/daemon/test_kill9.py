@@ -58,3 +58,31 @@ def test_kill_9_during_a_pick_loses_no_task_and_replans_the_interrupted_one(tmp_
         assert placed["ok"] and placed["placement_error_mm"] < 10
     finally:
         assert second.stop() == 0
+
+
+def test_sigterm_during_a_pick_completes_the_motion_saves_the_queue_and_exits_0(tmp_path) -> None:
+    daemon = start_daemon(tmp_path, *SMALL)
+    try:
+        ids = daemon.request("tasks_add", tasks=[
+            {"kind": "pick_and_place", "marker_id": 2, "place": "box"}])["result"]["ids"]
+
+        def in_motion() -> bool:
+            status = daemon.request("status")["result"]
+            return bool(status["task"] and status["arm"]["moving"])
+
+        wait_until(in_motion, 120, "the pick to be moving")
+    finally:
+        code = daemon.stop(signal.SIGTERM, timeout_s=120)
+    assert code == 0, daemon.log.read_text()[-2000:]
+    events = daemon.log_lines()
+    stopped = [e for e in events if e.get("event") == "stopped"]
+    assert stopped and stopped[-1]["fsm"] == "READY"  # the motion ended: not moving, not held
+    task_end = [e for e in events if e.get("event") == "task interrupted"]
+    assert task_end and task_end[-1]["task"] == ids[0]
+    again = start_daemon(tmp_path, *SMALL, state_dir=daemon.state_dir)
+    try:
+        task = again.request("task_result", task_id=ids[0])["result"]
+        assert task["state"] in ("interrupted", "running", "done")
+        assert "daemon stopped" in task["history"][2]["note"]
+    finally:
+        assert again.stop() == 0
