@@ -279,15 +279,15 @@ def _measure(records: list[dict], truth: dict) -> list[dict]:
                 candidates = [(i, o) for i, o in enumerate(truth.get("objects", []))
                               if o.get("colour") == result["colour"] and i not in used]
                 if candidates:
-                    i, true = min(candidates, key=lambda c: _dist(c[1]["xyz_mm"], target))
+                    i, true = min(candidates, key=lambda c: _dist(c[1]["top_mm"], target))
                     used.add(i)
-            error = None if true is None or not target else round(_dist(true["xyz_mm"], target), 2)
+            error = None if true is None or not target else round(_dist(true["top_mm"], target), 2)
             rows.append({**{k: result.get(k) for k in (
                 "key", "marker_id", "colour", "planned_grasp_mm", "achieved_grasp_mm",
                 "target_world_mm", "placement_error_mm", "attempts", "replans", "ok", "reason",
                 "path_world_mm")},
                 "camera_error_mm": result.get("placement_error_mm"),
-                "true_xyz_mm": None if true is None else true["xyz_mm"],
+                "true_xyz_mm": None if true is None else true["top_mm"],
                 "placement_error_mm": error,
                 "placed": error is not None and error <= PLACED_MM})
     return rows

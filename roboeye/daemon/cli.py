@@ -42,6 +42,8 @@ def _sim_args(parser: argparse.ArgumentParser) -> None:
                                        "instead of the simulated world's emulator")
     parser.add_argument("--time-scale", type=float, default=1.0, metavar="S",
                         help="stretch the link's timeouts S times (the firmware in simavr: 3)")
+    parser.add_argument("--camera-fps", type=float, metavar="FPS",
+                        help="frames per second of the simulated camera (on the loop's clock)")
     parser.add_argument("--faults", metavar="SPEC",
                         help="emulator byte faults and resets, e.g. corrupt=0.01,reset=0.002")
 
@@ -103,7 +105,7 @@ def _sim_options(args: argparse.Namespace):
     return SimOptions(profile=args.profile, seed=args.seed, fast=args.fast,
                       objects=args.objects, blocks=args.blocks, faults=args.faults,
                       resolution=args.resolution, port=args.port,
-                      time_scale=args.time_scale,
+                      time_scale=args.time_scale, camera_fps=args.camera_fps,
                       socket=getattr(args, "socket", None),
                       state_dir=getattr(args, "state_dir", None))
 

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import dataclasses
 import importlib
 import os
 import shutil
@@ -44,6 +45,7 @@ class SimOptions:
     state_dir: Path | None = None
     port: str | None = None  # drive this firmware instead of the world's emulator
     time_scale: float = 1.0  # the link's timeouts stretched (a slow firmware simulation)
+    camera_fps: float | None = None  # None: the world's own rate
 
 
 def world_classes() -> tuple[type, type]:
@@ -55,6 +57,31 @@ def world_classes() -> tuple[type, type]:
     except ImportError as error:
         raise UserError(f"simulated world {name!r} is not available ({error})") from None
     return getattr(module, class_name or "SimWorld"), module.SimWorldSpec
+
+
+def _spec_fields(Spec: type, profile: Any, options: SimOptions) -> dict[str, Any]:
+    """The world's spec: the contract's fields, and the optional ones the world offers
+    (firmware resets, the camera's frame rate) when asked for."""
+    fields: dict[str, Any] = {
+        "profile": profile, "seed": options.seed, "n_marker_cubes": options.objects,
+        "n_blocks": options.blocks, "camera_mount": options.camera_mount,
+        "resolution": options.resolution}
+    offered = {f.name for f in dataclasses.fields(Spec)}
+    if options.faults:
+        from roboeye.sim.faults import parse_fault_spec
+
+        to_firmware, _, firmware_faults = parse_fault_spec(options.faults)
+        fields["faults"] = to_firmware
+        if firmware_faults.reset_rate or firmware_faults.reset_at_commands:
+            if "firmware_faults" not in offered:
+                raise UserError(f"--faults {options.faults!r}: this simulated world cannot "
+                                "reset its firmware")
+            fields["firmware_faults"] = firmware_faults
+    if options.camera_fps is not None:
+        if "camera_fps" not in offered:
+            raise UserError("--camera-fps: this simulated world has a fixed frame rate")
+        fields["camera_fps"] = options.camera_fps
+    return fields
 
 
 def _toml_value(value: Any) -> str:
@@ -111,14 +138,7 @@ async def run_sim(options: SimOptions, announce=print, on_ready=None) -> int:
                         f"emulator; --sim supports {', '.join(sorted(DRIVER_OF_PROTOCOL))} arms")
     World, Spec = world_classes()
     runtime = Path(tempfile.mkdtemp(prefix="roboeye-sim-"))
-    faults = None
-    if options.faults:
-        from roboeye.sim.faults import parse_fault_spec
-
-        faults = parse_fault_spec(options.faults)[1]
-    world = World(Spec(profile=profile, seed=options.seed, n_marker_cubes=options.objects,
-                       n_blocks=options.blocks, camera_mount=options.camera_mount,
-                       faults=faults, resolution=options.resolution))
+    world = World(Spec(**_spec_fields(Spec, profile, options)))
     try:
         setup = world.write_setup(runtime / "setup")
         if options.port:

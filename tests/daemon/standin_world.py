@@ -30,7 +30,7 @@ from roboeye.profiles import ObjectProfile, RobotProfile, load_object_profiles
 from roboeye.sim import render as R
 from roboeye.sim.block_scenes import BLOCK_COLOURS_BGR
 from roboeye.sim.emulator import FirmwareEmulator
-from roboeye.sim.faults import ByteFaults
+from roboeye.sim.faults import ByteFaults, FirmwareFaults
 from roboeye.sim.harness import InProcessFirmware
 from roboeye.sim.pty_link import PtyFirmware
 from roboeye.sim.scenes import default_camera
@@ -54,8 +54,10 @@ class SimWorldSpec:
     n_marker_cubes: int = 6
     n_blocks: int = 4
     camera_mount: str = "fixed"
-    faults: ByteFaults | None = None
+    faults: ByteFaults | None = None  # towards the firmware, a copy (seed + 1) back
     resolution: tuple[int, int] = (1920, 1080)
+    firmware_faults: FirmwareFaults | None = None  # resets of our firmware's emulator
+    camera_fps: float = 2.0
 
 
 @dataclass(frozen=True)
@@ -163,7 +165,8 @@ class SimWorld:
 
     # ------------------------------------------------------------------ firmware
     def _make_emulator(self, send) -> FirmwareEmulator:
-        emulator = FirmwareEmulator(send, firmware_config(self.spec.profile))
+        emulator = FirmwareEmulator(send, firmware_config(self.spec.profile),
+                                    faults=self.spec.firmware_faults)
         write, reset = emulator._write_joints, emulator.reset
 
         def hooked_write(joints) -> None:
@@ -179,12 +182,18 @@ class SimWorld:
         self.emulator = emulator
         return emulator
 
+    def _byte_faults(self) -> tuple[ByteFaults | None, ByteFaults | None]:
+        faults = self.spec.faults
+        if faults is None:
+            return None, None
+        return faults, replace(faults, seed=None if faults.seed is None else faults.seed + 1)
+
     async def start_firmware_pty(self) -> str:
-        self._port = PtyFirmware(self._make_emulator, to_host=self.spec.faults)
+        self._port = PtyFirmware(self._make_emulator, *self._byte_faults())
         return self._port.path
 
     async def start_firmware_in_process(self):
-        self._port = InProcessFirmware(self._make_emulator, to_host=self.spec.faults)
+        self._port = InProcessFirmware(self._make_emulator, *self._byte_faults())
         return self._port.factory
 
     # ------------------------------------------------------------------ gripper model
@@ -238,14 +247,14 @@ class SimWorld:
         return image
 
     def camera_source(self) -> _Camera:
-        return _Camera(self)
+        return _Camera(self, self.spec.camera_fps)
 
     def truth(self) -> dict:
         out = []
         for cube in self.table.cubes:
             out.append({"name": cube.obj.name, "marker_id": cube.obj.marker_id,
                         "colour": self.colours.get(id(cube)),
-                        "xyz_mm": [round(1000 * v, 2) for v in cube.marker_centre_world_m],
+                        "top_mm": [round(1000 * v, 2) for v in cube.marker_centre_world_m],
                         "held": cube is self._held})
         return {"objects": out, "places_mm": PLACES_MM}
 
@@ -255,12 +264,11 @@ class SimWorld:
 
 
 class _Camera:
-    """Frames at 2 fps on the running loop's clock, rendered at capture time."""
+    """Frames at `fps` on the running loop's clock, rendered at capture time."""
 
-    FPS = 2.0
-
-    def __init__(self, world: SimWorld) -> None:
+    def __init__(self, world: SimWorld, fps: float) -> None:
         self.world = world
+        self.fps = fps
         self.camera = world.table.camera
         self._index = 0
         self._next = 0.0
@@ -274,7 +282,7 @@ class _Camera:
         loop = asyncio.get_running_loop()
         await asyncio.sleep(max(0.0, self._next - loop.time()))
         t = loop.time()
-        self._next = t + 1.0 / self.FPS
+        self._next = t + 1.0 / self.fps
         image = await offload(self.world.render)
         self._index += 1
         return Frame(image, t, self._index - 1)

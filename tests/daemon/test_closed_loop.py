@@ -94,7 +94,7 @@ def test_an_object_moved_before_the_grasp_is_re_planned_and_placed(tmp_path) -> 
     result = task.result["objects"][0]
     assert result["ok"] and result["attempts"] == 1 and result["moved_replans"] == 1
     truth = next(o for o in world.truth()["objects"] if o["marker_id"] == 1)
-    assert np.linalg.norm(np.subtract(truth["xyz_mm"][:2], result["target_mm"][:2])) < 8
+    assert np.linalg.norm(np.subtract(truth["top_mm"][:2], result["target_world_mm"][:2])) < 8
 
 
 def test_a_missed_grasp_is_seen_after_the_lift_and_retried(tmp_path) -> None:
@@ -176,4 +176,4 @@ def test_a_bumped_camera_is_re_localised_from_the_board_markers(tmp_path) -> Non
     assert records[0].state == "done", records[0].result
     result = records[0].result["objects"][0]
     truth = next(o for o in world.truth()["objects"] if o["marker_id"] == 1)
-    assert np.linalg.norm(np.subtract(truth["xyz_mm"][:2], result["target_mm"][:2])) < 8
+    assert np.linalg.norm(np.subtract(truth["top_mm"][:2], result["target_world_mm"][:2])) < 8
