@@ -112,13 +112,12 @@ def latency(n_frames: int, window_s: float) -> dict:
         setup = world.write_setup(tmp / "setup")
         frames_dir = tmp / "frames"
         frames_dir.mkdir()
-        render = getattr(world, "render", None)
         source = world.camera_source()
         images = []
         for i in range(n_frames):
-            image = render() if render is not None else None
-            if image is None:
-                raise SystemExit("the world class offers no render() for the replay frames")
+            # roboeye.sim.world's renderer (the tests' stand-in renders itself)
+            image = (world.renderer.render(world.snapshot()) if hasattr(world, "renderer")
+                     else world.render())
             cv2.imwrite(str(frames_dir / f"{i:04d}.png"), image)
             images.append(image)
         # Peer: the bare detector on the same frames.

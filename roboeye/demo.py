@@ -187,9 +187,8 @@ async def _run_job(args, client, daemon, log_file: Path) -> int:
     say(f"roboeye demo: {status['robot']['profile']} arm on a simulated table "
         f"({args.objects} marked objects, {args.blocks} colour blocks, seed {args.seed}); "
         f"daemon link {status['link']['port']}")
-    profiles = (await client.request("profiles"))["profiles"]
-    marker_ids = sorted(p["marker_id"] for p in profiles.values() if p["marker_id"] is not None)
-    await _wait_for_objects(client, len(marker_ids) + (1 if args.blocks else 0))
+    seen = await _wait_for_objects(client, args.objects + args.blocks)
+    marker_ids = sorted(o["marker_id"] for o in seen if o["kind"] == "marker")
     tasks = [{"kind": "pick_and_place", "marker_id": i, "place": "box"} for i in marker_ids]
     if args.blocks:
         tasks.append({"kind": "sort", "by": "colour"})
@@ -220,13 +219,14 @@ async def _run_job(args, client, daemon, log_file: Path) -> int:
     return 0 if summary["placed"] == summary["objects"] else 1
 
 
-async def _wait_for_objects(client, expected: int, timeout_s: float = 120.0) -> None:
+async def _wait_for_objects(client, expected: int, timeout_s: float = 120.0) -> list[dict]:
+    """The objects in view once `expected` are (or what is seen after the timeout)."""
     loop = asyncio.get_running_loop()
     deadline = loop.time() + timeout_s
-    while loop.time() < deadline:
+    while True:
         seen = (await client.request("objects"))["objects"]
-        if len(seen) >= expected:
-            return
+        if len(seen) >= expected or loop.time() > deadline:
+            return seen
         await asyncio.sleep(0.5)
 
 
@@ -289,8 +289,17 @@ def _measure(records: list[dict], truth: dict) -> list[dict]:
                 "camera_error_mm": result.get("placement_error_mm"),
                 "true_xyz_mm": None if true is None else true["top_mm"],
                 "placement_error_mm": error,
-                "placed": error is not None and error <= PLACED_MM})
+                "true_place": None if true is None else true.get("place"),
+                "placed": _placed(true, error, record.get("params", {}).get("place"))})
     return rows
+
+
+def _placed(true: dict | None, error_mm: float | None, place: str | None) -> bool:
+    """Within PLACED_MM of its target, and on the mat of its target place when the simulator
+    says which mat an object is on (a sort's place is its bin: any bin of that name)."""
+    if true is None or error_mm is None or error_mm > PLACED_MM:
+        return False
+    return place is None or "place" not in true or true["place"] == place
 
 
 def _dist(a: list[float], b: list[float]) -> float:

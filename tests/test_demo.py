@@ -19,7 +19,7 @@ from roboeye.sim.tabletop import SimCube, Tabletop
 
 from .daemon.conftest import daemon_env
 
-SMALL = ["--resolution", "960x540"]
+SMALL = ["--resolution", "1280x720"]
 
 
 def _demo(tmp_path: Path, *args: str, timeout_s: float = 600, **popen) -> subprocess.Popen:

@@ -66,7 +66,7 @@ class RunnerConfig:
     moved_tolerance_mm: float = 8.0  # re-plan when the object moved more than this
     look_frames: int = 3  # fresh frames in one look at the scene
     look_timeout_s: float = 10.0
-    slot_spacing_mm: float = 60.0  # objects sent to one place go to slots this far apart
+    slot_spacing_mm: float = 50.0  # objects sent to one place go to slots this far apart
 
 
 @dataclass(frozen=True)
@@ -269,7 +269,7 @@ def parse_config(doc: dict[str, Any], file: Path) -> DaemonConfig:
         moved_tolerance_mm=r.number("moved_tolerance_mm", 8.0, above=0.0),
         look_frames=r.integer("look_frames", 3, minimum=1),
         look_timeout_s=r.number("look_timeout_s", 10.0, above=0.0),
-        slot_spacing_mm=r.number("slot_spacing_mm", 60.0, above=0.0),
+        slot_spacing_mm=r.number("slot_spacing_mm", 50.0, above=0.0),
     )
     return DaemonConfig(
         path=file,

@@ -34,6 +34,8 @@ if TYPE_CHECKING:
 
 #: Slots of a place that takes several objects (a box, a bin), in units of the slot spacing.
 SLOT_OFFSETS = ((0, 0), (1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (-1, 1), (1, -1), (-1, -1))
+#: Approach heights above the grasp point, tried in turn until one plan is reachable and safe.
+APPROACH_HEIGHTS_M = (APPROACH_HEIGHT_M, 0.035, 0.02)
 #: The object is still where it was grasped (the grasp missed) within this many metres.
 STILL_THERE_M = 0.012
 
@@ -177,12 +179,10 @@ class TaskRunner:
                 return slot
         raise TaskFailed("no free slot left in the place")
 
-    def _jaws_robot_m(self, obj: ObjectProfile) -> np.ndarray | None:
-        servo = self.d.arm.servo_deg
-        if servo is None:
-            return None
+    def _jaws_robot_m(self, obj: ObjectProfile, servo_deg: np.ndarray) -> np.ndarray:
+        """Where the jaws hold `obj` at these (whole-degree, firmware-confirmed) servo angles."""
         profile = self.d.profile
-        q = servo_deg_to_joints(profile, np.asarray(servo[: profile.n_joints]))
+        q = servo_deg_to_joints(profile, np.asarray(servo_deg[: profile.n_joints], float))
         return fk(DHChain.from_profile(profile, tool_offset_m=obj.offset_ef_m), q)[:3, 3]
 
     async def _recover(self, error: Exception, result: ObjectResult) -> None:
@@ -295,9 +295,9 @@ class TaskRunner:
         result.attempts += 1
         self._checkpoint(f"{obj.key}: grasp", lo + 0.5 * span)
         await arm.execute(keypoints[i_above + 1: i_lift + 1])
-        jaws = self._jaws_robot_m(obj.profile) if obj.profile else None
-        if jaws is not None:
-            result.achieved_grasp_mm = _mm(jaws - np.array([0, 0, APPROACH_HEIGHT_M]))
+        assert obj.profile is not None
+        closed = np.rint(keypoints[labels.index("object (closed)")])
+        result.achieved_grasp_mm = _mm(self._jaws_robot_m(obj.profile, closed))
         self._checkpoint(f"{obj.key}: verify the grasp", lo + 0.6 * span)
         await self.look()
         still = [o for o in self.d.perception.find(obj.marker_id, obj.colour, obj.block_class)
@@ -325,15 +325,19 @@ class TaskRunner:
 
     def _plan(self, obj: SeenObject, place_m: np.ndarray):
         assert obj.profile is not None
-        try:
-            plan = plan_pick_place(self.d.profile, obj.xyz_m, place_m, obj.profile,
-                                   object_yaw_rad=obj.yaw_rad,
-                                   current_servo_deg=self.d.arm.servo_deg,
-                                   delta_t_ms=self.d.arm.delta_t_ms)
-            plan.safety.require_ok()
-        except UserError as error:  # unreachable, or refused by the safety checks
-            raise TaskFailed(f"{obj.key}: {error}") from None
-        return plan
+        problem = None
+        for approach_m in APPROACH_HEIGHTS_M:  # close to the base a lower approach may fit
+            try:
+                plan = plan_pick_place(self.d.profile, obj.xyz_m, place_m, obj.profile,
+                                       object_yaw_rad=obj.yaw_rad,
+                                       current_servo_deg=self.d.arm.servo_deg,
+                                       approach_height_m=approach_m,
+                                       delta_t_ms=self.d.arm.delta_t_ms)
+                plan.safety.require_ok()
+                return plan
+            except UserError as error:  # unreachable, or refused by the safety checks
+                problem = problem or error
+        raise TaskFailed(f"{obj.key}: {problem}")
 
     # ----------------------------------------------------------------- task kinds
     async def _do_home(self, params: dict[str, Any]) -> dict[str, Any]:

@@ -29,6 +29,8 @@ from roboeye.errors import UserError
 WORLD_ENV = "ROBOEYE_SIM_WORLD"
 DEFAULT_WORLD = "roboeye.sim.world:SimWorld"
 DRIVER_OF_PROTOCOL = {"roboeye-fsm": "roboeye", "visarm-ascii": "visarm"}
+#: Camera frames per second of simulated time under --fast (a look takes 3 of them).
+FAST_CAMERA_FPS = 3.0
 
 
 @dataclass(frozen=True)
@@ -81,6 +83,8 @@ def _spec_fields(Spec: type, profile: Any, options: SimOptions) -> dict[str, Any
         if "camera_fps" not in offered:
             raise UserError("--camera-fps: this simulated world has a fixed frame rate")
         fields["camera_fps"] = options.camera_fps
+    elif options.fast and "camera_fps" in offered:
+        fields["camera_fps"] = FAST_CAMERA_FPS  # a render holds virtual time: fewer is faster
     return fields
 
 

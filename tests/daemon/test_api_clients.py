@@ -37,11 +37,14 @@ def test_requests_and_clients(small_daemon, tmp_path) -> None:
         assert d.request("frame", max_width="big")["error"]["code"] == "bad_request"
 
         profiles = d.request("profiles")["result"]["profiles"]
-        assert profiles["cube-1"]["offset_z_mm"] == -20.0
-        updated = d.request("profile_update", name="cube-1", fields={"offset_r_mm": 2.5})
+        cube = next(n for n, p in sorted(profiles.items()) if p["marker_id"] == 1)
+        assert profiles[cube]["offset_z_mm"] < 0  # the grasp is below the marker
+        updated = d.request("profile_update", name=cube, fields={"offset_r_mm": 2.5})
         assert updated["ok"] and updated["result"]["offset_r_mm"] == 2.5
-        assert d.request("profiles")["result"]["profiles"]["cube-1"]["offset_r_mm"] == 2.5
-        bad = d.request("profile_update", name="cube-1", fields={"offset_ef_mm": -3})
+        after = d.request("profiles")["result"]["profiles"][cube]
+        assert after["offset_r_mm"] == 2.5 and after["offset_z_mm"] == profiles[cube][
+            "offset_z_mm"]
+        bad = d.request("profile_update", name=cube, fields={"offset_ef_mm": -3})
         assert bad["error"]["code"] == "bad_request" and "offset_ef_mm" in bad["error"]["message"]
         assert d.request("profile_update", name="nope", fields={"offset_r_mm": 1})["error"][
             "code"] == "not_found"

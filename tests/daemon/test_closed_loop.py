@@ -61,7 +61,7 @@ def run_tasks(tmp_path: Path, tasks: list[dict], meddle: Meddle | None = None,
     simrun.world_classes = capture_world
     try:
         options = SimOptions(seed=seed, fast=True, objects=objects, blocks=blocks,
-                             resolution=(960, 540), faults=faults, socket=tmp_path / "s.sock",
+                             resolution=(1280, 720), faults=faults, socket=tmp_path / "s.sock",
                              state_dir=tmp_path / "state")
         code = run_virtual(run_sim(options, lambda _: None,
                                    on_ready=lambda d: asyncio.create_task(drive(d))))
@@ -76,16 +76,32 @@ async def _wait_step(daemon, text: str) -> None:
         await asyncio.sleep(0.01)
 
 
-def _cube(world, marker_id: int):
-    return next(c for c in world.table.cubes if c.obj.marker_id == marker_id)
+def _shift(world, marker_id: int, scale: float = 1.0, dx_m: float = 0.0) -> None:
+    """Move a cube on the table (its distance from the world origin times `scale`, then
+    `dx_m` along x), in the real SimWorld (layout objects) or the stand-in (tabletop cubes)."""
+    if hasattr(world, "layout"):
+        obj = next(o for o in world.layout.objects if o.marker_id == marker_id)
+        T = obj.T_world_obj.copy()
+        T[:2, 3] = T[:2, 3] * scale + [dx_m, 0.0]
+        obj.move_to(T)
+        return
+    cube = next(c for c in world.table.cubes if c.obj.marker_id == marker_id)
+    cube.position_world_m = cube.position_world_m * [scale, scale, 1.0] + [dx_m, 0.0, 0.0]
+    world._version += 1
+
+
+def _bump_camera(world, T_new_old) -> None:
+    if hasattr(world, "layout"):
+        world._T_cam_world_fixed = T_new_old @ world._T_cam_world_fixed
+        return
+    world.table.T_cam_world = T_new_old @ world.table.T_cam_world
+    world._version += 1
 
 
 def test_an_object_moved_before_the_grasp_is_re_planned_and_placed(tmp_path) -> None:
     async def push(daemon, world) -> None:
         await _wait_step(daemon, "approach")
-        cube = _cube(world, 1)
-        cube.position_world_m = cube.position_world_m * 1.15
-        world._version += 1
+        _shift(world, 1, scale=1.12)
 
     records, world = run_tasks(tmp_path, [{"kind": "pick_and_place", "marker_id": 1,
                                            "place": "box"}], push)
@@ -100,9 +116,7 @@ def test_an_object_moved_before_the_grasp_is_re_planned_and_placed(tmp_path) -> 
 def test_a_missed_grasp_is_seen_after_the_lift_and_retried(tmp_path) -> None:
     async def nudge(daemon, world) -> None:
         await _wait_step(daemon, ": grasp")  # the plan is made: move the cube off it
-        cube = _cube(world, 2)
-        cube.position_world_m = cube.position_world_m + np.array([0.025, 0.0, 0.0])
-        world._version += 1
+        _shift(world, 2, dx_m=0.025)
 
     records, _ = run_tasks(tmp_path, [{"kind": "pick_and_place", "marker_id": 2,
                                        "place": "box"}], nudge)
@@ -167,9 +181,7 @@ def test_a_bumped_camera_is_re_localised_from_the_board_markers(tmp_path) -> Non
     from roboeye.geometry import make_transform, rot_x
 
     async def bump(daemon, world) -> None:
-        bumped = make_transform(rot_x(np.radians(1.5)), [0.01, 0.0, 0.0])
-        world.table.T_cam_world = bumped @ world.table.T_cam_world
-        world._version += 1
+        _bump_camera(world, make_transform(rot_x(np.radians(1.5)), [0.01, 0.0, 0.0]))
 
     records, world = run_tasks(tmp_path, [{"kind": "pick_and_place", "marker_id": 1,
                                            "place": "box"}], bump)

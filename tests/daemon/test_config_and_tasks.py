@@ -20,8 +20,7 @@ from roboeye.daemon.simrun import write_sim_config
 from roboeye.daemon.supervisor import LatestSlot
 from roboeye.profiles import load_robot_profile
 
-from .conftest import PROJECT_DIR, daemon_env
-from .standin_world import SimWorld, SimWorldSpec
+from .conftest import PROJECT_DIR, daemon_env, world_classes
 
 
 def roboeye(*args: str) -> subprocess.CompletedProcess:
@@ -32,6 +31,7 @@ def roboeye(*args: str) -> subprocess.CompletedProcess:
 @pytest.fixture(scope="module")
 def good_config(tmp_path_factory) -> Path:
     tmp = tmp_path_factory.mktemp("config")
+    SimWorld, SimWorldSpec = world_classes()
     world = SimWorld(SimWorldSpec(load_robot_profile("braccio"), n_marker_cubes=2, n_blocks=1,
                                   resolution=(960, 540)))
     setup = world.write_setup(tmp / "setup")
@@ -46,7 +46,7 @@ def good_config(tmp_path_factory) -> Path:
 def test_a_good_config_checks(good_config) -> None:
     proc = roboeye("config", "check", str(good_config))
     assert proc.returncode == 0, proc.stderr
-    assert "ok: robot profile braccio" in proc.stdout and "board layout with 4" in proc.stdout
+    assert "ok: robot profile braccio" in proc.stdout and "board layout with" in proc.stdout
 
 
 @pytest.mark.parametrize(("old", "new", "key"), [
@@ -55,7 +55,7 @@ def test_a_good_config_checks(good_config) -> None:
     ("[arm]\n", "[arm]\nbaud = 9600\n", "arm.baud"),
     ('driver = "roboeye"', "driver = 3", "arm.driver"),
     ("[api]\n", "[apu]\n", "[apu]"),
-    ('"1" = "bin-1"', '"1" = "bin-9"', "bins.by_marker.1"),
+    ('" = "bin-1"', '" = "bin-9"', "bins.by_marker.1"),
     ('board_layout = "', 'board_layout = "nowhere/', "vision.board_layout"),
     ('profile = "braccio"', 'profile = "ur5"', "ur5"),
     ("step_delay_ms = 10", "step_delay_ms = -4", "arm.step_delay_ms"),

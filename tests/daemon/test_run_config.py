@@ -12,17 +12,24 @@ import cv2
 from roboeye.daemon.simrun import write_sim_config
 from roboeye.profiles import load_robot_profile
 
-from .conftest import PROJECT_DIR, DaemonProcess, daemon_env, wait_until
-from .standin_world import SimWorld, SimWorldSpec
+from .conftest import PROJECT_DIR, DaemonProcess, daemon_env, wait_until, world_classes
+
+
+def rendered_frame(world):
+    """One frame of the world as it is (the real SimWorld's renderer, or the stand-in's)."""
+    if hasattr(world, "renderer"):
+        return world.renderer.render(world.snapshot())
+    return world.render()
 
 
 def test_run_with_a_config_file_a_replay_camera_and_a_pty_firmware(tmp_path) -> None:
+    SimWorld, SimWorldSpec = world_classes()
     world = SimWorld(SimWorldSpec(load_robot_profile("braccio"), n_marker_cubes=2, n_blocks=0,
-                                  resolution=(960, 540)))
+                                  resolution=(1280, 720)))
     setup = world.write_setup(tmp_path / "setup")
     frames = tmp_path / "frames"
     frames.mkdir()
-    image = world.render()
+    image = rendered_frame(world)
     for i in range(4):
         cv2.imwrite(str(frames / f"{i:02d}.png"), image)
     firmware = subprocess.Popen([sys.executable, "-m", "roboeye.cli", "sim-firmware",
@@ -34,7 +41,7 @@ def test_run_with_a_config_file_a_replay_camera_and_a_pty_firmware(tmp_path) -> 
                               tmp_path / "api.sock", 10, with_blocks=False)
     config.write_text(config.read_text().replace(
         '[camera]\nsource = "sim"',
-        f'[camera]\nsource = "replay"\npath = "{frames}"\nfps = 4\nwidth = 960\nheight = 540'))
+        f'[camera]\nsource = "replay"\npath = "{frames}"\nfps = 4\nwidth = 1280\nheight = 720'))
     log = tmp_path / "daemon.log"
     with open(log, "w") as out:
         proc = subprocess.Popen([sys.executable, "-m", "roboeye.cli", "run", "--config",

@@ -39,7 +39,7 @@ def test_the_daemon_drives_the_real_firmware_in_simavr(tmp_path) -> None:
         proc = subprocess.run(
             [sys.executable, "-m", "roboeye.cli", "tasks", "run", str(task_file), "--sim",
              "--port", simavr.path, "--time-scale", "3", "--objects", "1", "--blocks", "0",
-             "--resolution", "960x540"],
+             "--resolution", "1280x720"],
             capture_output=True, text=True, env=daemon_env(), cwd=PROJECT_DIR, timeout=900)
     finally:
         simavr.stop()
