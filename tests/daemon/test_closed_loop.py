@@ -1,0 +1,191 @@
+"""The closed loop in process on virtual time (`--fast`): the daemon and the simulated world
+share one loop, so a test can move an object or reset the firmware at a chosen step."""
+
+from __future__ import annotations
+
+import asyncio
+import os
+from collections.abc import Awaitable, Callable
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from roboeye.daemon.simrun import SimOptions, run_sim
+from roboeye.sim.virtual_time import run_virtual
+
+from .conftest import STANDIN
+
+Meddle = Callable[["object", "object"], Awaitable[None]]
+
+
+@pytest.fixture(autouse=True)
+def _standin_world(monkeypatch) -> None:
+    monkeypatch.setenv("ROBOEYE_SIM_WORLD", os.environ.get("ROBOEYE_SIM_WORLD", STANDIN))
+
+
+def run_tasks(tmp_path: Path, tasks: list[dict], meddle: Meddle | None = None,
+              objects: int = 2, blocks: int = 0, seed: int = 3, faults: str | None = None
+              ) -> tuple[list, object]:
+    """Run the daemon on the simulated world until `tasks` end; `meddle(daemon, world)`
+    runs beside it. Returns the task records and the world."""
+    from roboeye.daemon import simrun
+
+    out: dict = {}
+    real_world_classes = simrun.world_classes
+
+    def capture_world():
+        World, Spec = real_world_classes()
+
+        class Recorded(World):
+            def __init__(self, spec) -> None:
+                super().__init__(spec)
+                out["world"] = self
+
+        return Recorded, Spec
+
+    async def drive(daemon) -> None:
+        from roboeye.daemon.queue import FINAL
+
+        ids = [daemon.store.add(t["kind"], {k: v for k, v in t.items() if k != "kind"},
+                                daemon.now()) for t in tasks]
+        daemon.runner.wake.set()
+        helper = asyncio.create_task(meddle(daemon, out["world"])) if meddle else None
+        while not all(daemon.store.get(i).state in FINAL for i in ids):
+            await asyncio.sleep(0.5)
+        out["records"] = [daemon.store.get(i) for i in ids]
+        if helper is not None:
+            helper.cancel()
+        daemon.request_stop("test done")
+
+    simrun.world_classes = capture_world
+    try:
+        options = SimOptions(seed=seed, fast=True, objects=objects, blocks=blocks,
+                             resolution=(1280, 720), faults=faults, socket=tmp_path / "s.sock",
+                             state_dir=tmp_path / "state")
+        code = run_virtual(run_sim(options, lambda _: None,
+                                   on_ready=lambda d: asyncio.create_task(drive(d))))
+    finally:
+        simrun.world_classes = real_world_classes
+    assert code == 0
+    return out["records"], out["world"]
+
+
+async def _wait_step(daemon, text: str) -> None:
+    while not (daemon.runner.step and text in daemon.runner.step):
+        await asyncio.sleep(0.01)
+
+
+def _shift(world, marker_id: int, scale: float = 1.0, dx_m: float = 0.0) -> None:
+    """Move a cube on the table (its distance from the world origin times `scale`, then
+    `dx_m` along x), in the real SimWorld (layout objects) or the stand-in (tabletop cubes)."""
+    if hasattr(world, "layout"):
+        obj = next(o for o in world.layout.objects if o.marker_id == marker_id)
+        T = obj.T_world_obj.copy()
+        T[:2, 3] = T[:2, 3] * scale + [dx_m, 0.0]
+        obj.move_to(T)
+        return
+    cube = next(c for c in world.table.cubes if c.obj.marker_id == marker_id)
+    cube.position_world_m = cube.position_world_m * [scale, scale, 1.0] + [dx_m, 0.0, 0.0]
+    world._version += 1
+
+
+def _bump_camera(world, T_new_old) -> None:
+    if hasattr(world, "layout"):
+        world._T_cam_world_fixed = T_new_old @ world._T_cam_world_fixed
+        return
+    world.table.T_cam_world = T_new_old @ world.table.T_cam_world
+    world._version += 1
+
+
+def test_an_object_moved_before_the_grasp_is_re_planned_and_placed(tmp_path) -> None:
+    async def push(daemon, world) -> None:
+        await _wait_step(daemon, "approach")
+        _shift(world, 1, scale=1.12)
+
+    records, world = run_tasks(tmp_path, [{"kind": "pick_and_place", "marker_id": 1,
+                                           "place": "box"}], push)
+    task = records[0]
+    assert task.state == "done", task.result
+    result = task.result["objects"][0]
+    assert result["ok"] and result["attempts"] == 1 and result["moved_replans"] == 1
+    truth = next(o for o in world.truth()["objects"] if o["marker_id"] == 1)
+    assert np.linalg.norm(np.subtract(truth["top_mm"][:2], result["target_world_mm"][:2])) < 8
+
+
+def test_a_missed_grasp_is_seen_after_the_lift_and_retried(tmp_path) -> None:
+    async def nudge(daemon, world) -> None:
+        await _wait_step(daemon, ": grasp")  # the plan is made: move the cube off it
+        _shift(world, 2, dx_m=0.025)
+
+    records, _ = run_tasks(tmp_path, [{"kind": "pick_and_place", "marker_id": 2,
+                                       "place": "box"}], nudge)
+    task = records[0]
+    assert task.state == "done", task.result
+    assert task.result["objects"][0]["attempts"] == 2
+
+
+def test_a_firmware_reset_mid_carry_brings_the_arm_back_and_re_plans(tmp_path) -> None:
+    async def reset(daemon, world) -> None:
+        await _wait_step(daemon, "carry")
+        await asyncio.sleep(0.5)
+        world.emulator.reset()
+
+    records, world = run_tasks(tmp_path, [{"kind": "pick_and_place", "marker_id": 1,
+                                           "place": "box"}, {"kind": "home"}], reset)
+    task = records[0]
+    assert task.state == "done", task.result
+    assert task.result["objects"][0]["replans"] == 1
+    assert records[1].state == "done"
+    assert world.emulator.reset_times
+
+
+def test_an_unreachable_or_unseen_object_fails_with_its_reason(tmp_path) -> None:
+    records, _ = run_tasks(tmp_path, [{"kind": "pick_and_place", "marker_id": 9,
+                                       "place": "box"}, {"kind": "home"}])
+    assert records[0].state == "failed"
+    assert "not seen" in records[0].result["reason"]
+    assert records[1].state == "done"
+
+
+def test_a_crashed_task_is_restarted_with_backoff_and_the_job_still_gets_done(tmp_path) -> None:
+    health: dict = {}
+
+    async def crash_tracking_once(daemon, world) -> None:
+        real = daemon.perception.track
+        calls = {"n": 0}
+
+        def flaky(detections):
+            calls["n"] += 1
+            if calls["n"] == 3:
+                raise RuntimeError("injected tracking bug")
+            return real(detections)
+
+        daemon.perception.track = flaky
+        while True:
+            health.update({k: v.to_json(daemon.now()) for k, v in daemon.health.tasks.items()})
+            health["faults"] = [e for e in daemon.bus.recent if e["event"] == "fault"]
+            await asyncio.sleep(0.5)
+
+    records, _ = run_tasks(tmp_path, [{"kind": "pick_and_place", "marker_id": 1,
+                                       "place": "box"}], crash_tracking_once)
+    assert records[0].state == "done", records[0].result
+    assert health["tracking"]["restarts"] == 1 and health["tracking"]["errors"] == 1
+    assert any(f["data"]["fault"] == "task_crash" and f["data"]["task"] == "tracking"
+               for f in health["faults"])
+
+
+def test_a_bumped_camera_is_re_localised_from_the_board_markers(tmp_path) -> None:
+    """The camera moves after calibration (1 cm and 1.5 degrees): the board markers give the
+    new pose every frame, so the pick still lands where it should."""
+    from roboeye.geometry import make_transform, rot_x
+
+    async def bump(daemon, world) -> None:
+        _bump_camera(world, make_transform(rot_x(np.radians(1.5)), [0.01, 0.0, 0.0]))
+
+    records, world = run_tasks(tmp_path, [{"kind": "pick_and_place", "marker_id": 1,
+                                           "place": "box"}], bump)
+    assert records[0].state == "done", records[0].result
+    result = records[0].result["objects"][0]
+    truth = next(o for o in world.truth()["objects"] if o["marker_id"] == 1)
+    assert np.linalg.norm(np.subtract(truth["top_mm"][:2], result["target_world_mm"][:2])) < 8
