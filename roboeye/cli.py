@@ -26,6 +26,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "roboeye.sim.emulator_cli",
     "roboeye.sim.render_cli",
     "roboeye.control.cli",
+    "roboeye.tui.cli",
 )
 
 EXIT_USAGE = 2

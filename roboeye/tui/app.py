@@ -1,0 +1,186 @@
+"""The console app: panes in tabs, an e-stop bar on every screen, a poll of the daemon, and a
+banner (with automatic reconnection) while the daemon cannot be reached."""
+
+from __future__ import annotations
+
+import asyncio
+from pathlib import Path
+from typing import Any, ClassVar
+
+from rich.text import Text
+from textual import on, work
+from textual.app import App, ComposeResult
+from textual.binding import Binding, BindingType
+from textual.containers import Horizontal
+from textual.widgets import Button, Footer, Header, Static, TabbedContent, TabPane
+
+from roboeye.tui.client import ApiClient, DaemonUnreachable, RequestFailed
+from roboeye.tui.dashboard import Dashboard
+from roboeye.tui.manual_pane import JogRequest, ManualPane, TeachRequest
+from roboeye.tui.objects import ObjectSelected, ObjectsPane
+from roboeye.tui.profiles_pane import ProfileSave, ProfilesPane
+from roboeye.tui.snapshot import DaemonSnapshot
+from roboeye.tui.tasks_pane import CancelRequest, TaskRequest, TasksPane
+
+#: Seconds between polls of status, objects and tasks; the frame preview is polled less often.
+POLL_S = 0.5
+FRAME_EVERY_POLLS = 4
+#: Seconds between reconnection attempts while the daemon is unreachable.
+RETRY_S = 1.0
+PANES = (("dashboard", "Dashboard", "f1"), ("objects", "Objects", "f2"),
+         ("profiles", "Profiles", "f3"), ("tasks", "Tasks", "f4"), ("manual", "Manual", "f5"))
+
+PANE_WIDGETS = (Dashboard, ObjectsPane, ProfilesPane, TasksPane, ManualPane)
+
+
+class ConsoleApp(App[None]):
+    CSS_PATH = "console.tcss"
+    TITLE = "roboeye console"
+    BINDINGS: ClassVar[list[BindingType]] = [
+        Binding("ctrl+e", "estop", "E-STOP", priority=True),
+        *(Binding(key, f"show_pane('{pane}')", title, show=False) for pane, title, key in PANES),
+    ]
+
+    def __init__(self, socket_path: Path, poll: bool = True) -> None:
+        super().__init__()
+        self.client = ApiClient(socket_path)
+        self.snapshot = DaemonSnapshot()
+        self.online = False
+        self._poll = poll
+
+    def compose(self) -> ComposeResult:
+        yield Header(show_clock=False, icon="")
+        with Horizontal(id="estop-bar"):
+            yield Static(id="state-line")
+            yield Button("E-STOP  ctrl+e", id="estop", variant="error", compact=True)
+        yield Static(id="banner")
+        with TabbedContent(initial="dashboard", id="panes"):
+            for (pane, title, key), widget in zip(PANES, PANE_WIDGETS, strict=True):
+                with TabPane(f"{title} {key.upper()}", id=pane):
+                    yield widget()
+        yield Footer()
+
+    def on_mount(self) -> None:
+        self.sub_title = str(self.client.socket_path)
+        self._set_offline("connecting")
+        if self._poll:
+            self.poll_daemon()
+
+    async def on_unmount(self) -> None:
+        await self.client.close()
+
+    # -- the daemon's state, down to the panes ---------------------------------------------
+    @work(exclusive=True, group="poll")
+    async def poll_daemon(self) -> None:
+        polls = 0
+        while True:
+            try:
+                await self.refresh_snapshot(with_frame=polls % FRAME_EVERY_POLLS == 0)
+            except DaemonUnreachable as error:
+                self._set_offline(str(error))
+                await asyncio.sleep(RETRY_S)
+                continue
+            polls += 1
+            await asyncio.sleep(POLL_S)
+
+    async def refresh_snapshot(self, with_frame: bool = False) -> None:
+        """One poll: status, objects, tasks (profiles on first contact), then every pane."""
+        status = await self.client.request("status")
+        objects = (await self.client.request("objects")).get("objects", [])
+        tasks = (await self.client.request("tasks_list")).get("tasks", [])
+        profiles = self.snapshot.profiles
+        if not self.online or not profiles:
+            profiles = (await self.client.request("profiles")).get("profiles", {})
+        self.snapshot = DaemonSnapshot(status, objects, tasks, profiles)
+        self._set_online()
+        self.show_snapshot()
+        if with_frame and self.query_one(TabbedContent).active == "objects":
+            try:
+                frame = await self.client.request("frame", max_width=320)
+            except RequestFailed:
+                return
+            self.query_one(ObjectsPane).show_frame(frame)
+
+    def show_snapshot(self) -> None:
+        for pane in PANE_WIDGETS:
+            self.query_one(pane).show(self.snapshot)
+        fsm = self.snapshot.section("fsm")
+        task = self.snapshot.status.get("task")
+        doing = f"task #{task.get('id')} {task.get('kind')}" if isinstance(task, dict) else "idle"
+        self.query_one("#state-line", Static).update(Text.assemble(
+            ("FSM ", "bold"), (str(fsm.get("state", "?")), "bold"), f"   {doing}"))
+
+    def _set_offline(self, reason: str) -> None:
+        self.online = False
+        banner = self.query_one("#banner", Static)
+        banner.update(Text(f"Daemon unreachable at {self.client.socket_path} ({reason}); "
+                           f"retrying every {RETRY_S:g} s. Start it with `roboeye run --sim`.",
+                           style="bold"))
+        banner.display = True
+
+    def _set_online(self) -> None:
+        self.online = True
+        self.query_one("#banner", Static).display = False
+
+    # -- operator actions, up to the daemon ------------------------------------------------
+    async def _send(self, op: str, what: str, **fields: Any) -> Any:
+        try:
+            result = await self.client.request(op, **fields)
+        except DaemonUnreachable as error:
+            self._set_offline(str(error))
+            self.notify(f"{what}: the daemon is unreachable", severity="error")
+            return None
+        except RequestFailed as error:
+            self.notify(f"{what}: {error}", severity="error")
+            return None
+        return result
+
+    async def action_estop(self) -> None:
+        result = await self._send("estop", "E-STOP")
+        if result is not None:
+            self.notify(f"E-STOP sent: {result.get('state', '?')}", severity="warning")
+
+    @on(Button.Pressed, "#estop")
+    async def _estop_button(self) -> None:
+        await self.action_estop()
+
+    def action_show_pane(self, pane: str) -> None:
+        self.query_one(TabbedContent).active = pane
+
+    async def on_profile_save(self, message: ProfileSave) -> None:
+        pane = self.query_one(ProfilesPane)
+        result = await self._send("profile_update", f"save {message.name}",
+                                  name=message.name, fields=message.fields)
+        if result is not None:
+            self.snapshot.profiles = {**self.snapshot.profiles, message.name: result}
+            pane.show(self.snapshot)
+            pane.report(f"saved {message.name}", ok=True)
+
+    def on_object_selected(self, message: ObjectSelected) -> None:
+        self.query_one(TasksPane).select_object(message.key)
+
+    async def on_task_request(self, message: TaskRequest) -> None:
+        kind = message.task["kind"]
+        if kind == "release":
+            await self._send("release", "release")
+            return
+        result = await self._send("tasks_add", kind, tasks=[message.task])
+        if result is not None:
+            self.notify(f"queued {kind}: task {', '.join(map(str, result.get('ids', [])))}")
+
+    async def on_cancel_request(self, message: CancelRequest) -> None:
+        if await self._send("task_cancel", "cancel", task_id=message.task_id) is not None:
+            self.notify(f"cancelled task {message.task_id}")
+
+    async def on_jog_request(self, message: JogRequest) -> None:
+        await self._send("jog", "jog", joint=message.joint, step_deg=message.step_deg)
+
+    async def on_teach_request(self, message: TeachRequest) -> None:
+        if message.waypoints_servo_deg is None:
+            task = {"kind": "replay", "name": message.name}
+        else:
+            task = {"kind": "teach", "name": message.name,
+                    "waypoints_servo_deg": message.waypoints_servo_deg}
+        result = await self._send("tasks_add", task["kind"], tasks=[task])
+        if result is not None:
+            self.notify(f"queued {task['kind']} {message.name}")

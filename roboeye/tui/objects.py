@@ -1,0 +1,100 @@
+"""Objects: the tracked markers and blocks in the robot frame, the selected one in detail, and a
+preview of the latest annotated camera frame."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from rich.text import Text
+from textual.app import ComposeResult
+from textual.containers import Horizontal, Vertical
+from textual.message import Message
+from textual.widgets import DataTable, Static
+
+from roboeye.tui.preview import decode_jpeg_b64, half_block_text
+from roboeye.tui.snapshot import DaemonSnapshot, number, vector
+
+COLUMNS = ("object", "x mm", "y mm", "z mm", "yaw", "age s", "conf", "state")
+
+
+def object_label(item: dict[str, Any]) -> str:
+    if item.get("kind") == "marker":
+        return f"marker {item.get('marker_id', '?')}"
+    return str(item.get("class") or item.get("key", "?"))
+
+
+def object_row(item: dict[str, Any]) -> tuple[str, ...]:
+    xyz = item.get("xyz_mm") or [None, None, None]
+    rpy = item.get("rpy_deg") or [None, None, None]
+    return (object_label(item), *(number(v, 1) for v in xyz[:3]), number(rpy[-1], 0),
+            number(item.get("age_s"), 1), number(item.get("confidence"), 2),
+            str(item.get("state", "-")))
+
+
+def object_detail(item: dict[str, Any] | None) -> Text:
+    if item is None:
+        return Text("no object selected", style="dim")
+    return Text.assemble(
+        (object_label(item), "bold"), f"  ({item.get('key', '?')})\n",
+        f"position {vector(item.get('xyz_mm'))} mm (robot frame)\n",
+        f"roll/pitch/yaw {vector(item.get('rpy_deg'), 0)} deg\n",
+        f"{item.get('state', '-')}, seen {number(item.get('age_s'), 1)} s ago, "
+        f"confidence {number(item.get('confidence'), 2)}")
+
+
+class ObjectSelected(Message):
+    """The operator moved the cursor to an object (its API key); the task buttons act on it."""
+
+    def __init__(self, key: str | None) -> None:
+        super().__init__()
+        self.key = key
+
+
+class ObjectsPane(Horizontal):
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        self._objects: dict[str, dict[str, Any]] = {}
+
+    def compose(self) -> ComposeResult:
+        table: DataTable = DataTable(id="objects-table", cursor_type="row", zebra_stripes=True)
+        table.add_columns(*COLUMNS)
+        yield table
+        with Vertical(id="objects-side"):
+            yield Static(id="objects-detail", classes="card")
+            yield Static("waiting for a camera frame", id="objects-preview")
+
+    @property
+    def selected_key(self) -> str | None:
+        table = self.query_one("#objects-table", DataTable)
+        if not table.row_count:
+            return None
+        row_key, _ = table.coordinate_to_cell_key(table.cursor_coordinate)
+        return row_key.value
+
+    def show(self, snapshot: DaemonSnapshot) -> None:
+        table = self.query_one("#objects-table", DataTable)
+        keep = self.selected_key
+        self._objects = {str(o.get("key")): o for o in snapshot.objects if isinstance(o, dict)}
+        table.clear()
+        for key, item in self._objects.items():
+            table.add_row(*object_row(item), key=key)
+        if keep in self._objects:
+            table.move_cursor(row=table.get_row_index(keep), animate=False)
+        self._show_detail()
+
+    def _show_detail(self) -> None:
+        self.query_one("#objects-detail", Static).update(
+            object_detail(self._objects.get(self.selected_key or "")))
+
+    def on_data_table_row_highlighted(self, event: DataTable.RowHighlighted) -> None:
+        self._show_detail()
+        self.post_message(ObjectSelected(event.row_key.value if event.row_key else None))
+
+    def show_frame(self, reply: dict[str, Any]) -> None:
+        preview = self.query_one("#objects-preview", Static)
+        image = decode_jpeg_b64(str(reply.get("jpeg_b64", "")))
+        if image is None:
+            preview.update(Text("no camera frame", style="dim"))
+            return
+        width, height = max(preview.size.width, 8), max(preview.size.height, 4)
+        preview.update(half_block_text(image, width, height))

@@ -1,0 +1,146 @@
+"""Tasks: buttons that queue the daemon's task kinds (on the object selected in Objects), and the
+queue with each task's state, attempts and result; cancel the highlighted task."""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar
+
+from textual.app import ComposeResult
+from textual.binding import Binding, BindingType
+from textual.containers import Horizontal, Vertical
+from textual.message import Message
+from textual.widgets import Button, DataTable, Select, Static
+
+from roboeye.tui.snapshot import DaemonSnapshot
+
+#: Button id -> (label, whether it needs a selected object).
+ACTIONS = {"task-home": ("Home", False), "task-move": ("Move to", True),
+           "task-pick": ("Pick+place", True), "task-sort-marker": ("Sort markers", False),
+           "task-sort-colour": ("Sort colours", False), "task-stack": ("Stack", False),
+           "task-release": ("Release", False)}
+
+
+class TaskRequest(Message):
+    """The operator asked for a task (`kind` and its fields as in docs/API.md) or a command."""
+
+    def __init__(self, task: dict[str, Any]) -> None:
+        super().__init__()
+        self.task = task
+
+
+class CancelRequest(Message):
+    def __init__(self, task_id: Any) -> None:
+        super().__init__()
+        self.task_id = task_id
+
+
+def object_target(key: str) -> dict[str, Any]:
+    """The API's way to name an object from its key: `marker:3` or `block:<class>#n`."""
+    kind, _, rest = key.partition(":")
+    if kind == "marker" and rest.isdigit():
+        return {"marker_id": int(rest)}
+    return {"block_class": rest.split("#")[0]}
+
+
+def task_for(action: str, object_key: str | None, place: str | None) -> dict[str, Any] | None:
+    """The task an action button stands for, or None when it needs what is not chosen."""
+    if ACTIONS[action][1] and object_key is None:
+        return None
+    match action:
+        case "task-home":
+            return {"kind": "home"}
+        case "task-move":
+            return {"kind": "move_to", **object_target(object_key or "")}
+        case "task-pick":
+            if place is None:
+                return None
+            return {"kind": "pick_and_place", **object_target(object_key or ""), "place": place}
+        case "task-sort-marker":
+            return {"kind": "sort", "by": "marker"}
+        case "task-sort-colour":
+            return {"kind": "sort", "by": "colour"}
+        case "task-stack":
+            return {"kind": "stack", "by": "size", **({"place": place} if place else {})}
+        case _:
+            return {"kind": "release"}
+
+
+def result_summary(task: dict[str, Any]) -> str:
+    result = task.get("result")
+    if isinstance(result, dict):
+        for key in ("error", "reason", "summary"):
+            if result.get(key):
+                return str(result[key])
+        placed = result.get("placed")
+        if placed is not None:
+            return f"placed {placed}"
+    return "" if result is None else str(result)[:60]
+
+
+class TasksPane(Vertical):
+    BINDINGS: ClassVar[list[BindingType]] = [Binding("c", "cancel", "cancel task")]
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        self.object_key: str | None = None
+        self._places: tuple[str, ...] = ()
+
+    def compose(self) -> ComposeResult:
+        with Horizontal(id="tasks-buttons"):
+            for button_id, (label, _) in ACTIONS.items():
+                yield Button(label, id=button_id, compact=True)
+            yield Select[str]([], prompt="place", id="tasks-place", compact=True)
+        yield Static("selected object: none (choose one in Objects)", id="tasks-selected")
+        table: DataTable = DataTable(id="tasks-table", cursor_type="row", zebra_stripes=True)
+        table.add_columns("id", "kind", "state", "attempts", "result")
+        yield table
+        yield Button("Cancel task (c)", id="tasks-cancel", variant="warning", compact=True)
+
+    def select_object(self, key: str | None) -> None:
+        self.object_key = key
+        self.query_one("#tasks-selected", Static).update(
+            f"selected object: {key or 'none (choose one in Objects)'}")
+
+    def show(self, snapshot: DaemonSnapshot) -> None:
+        places = tuple(sorted((snapshot.status.get("places") or {}).keys()))
+        if places != self._places:
+            self._places = places
+            self.query_one("#tasks-place", Select).set_options((p, p) for p in places)
+        table = self.query_one("#tasks-table", DataTable)
+        keep = self.highlighted_task
+        table.clear()
+        for task in snapshot.tasks:
+            table.add_row(str(task.get("id")), str(task.get("kind")), str(task.get("state")),
+                          str(task.get("attempts", 0)), result_summary(task),
+                          key=str(task.get("id")))
+        if keep is not None and keep in {str(t.get("id")) for t in snapshot.tasks}:
+            table.move_cursor(row=table.get_row_index(keep), animate=False)
+
+    @property
+    def highlighted_task(self) -> str | None:
+        table = self.query_one("#tasks-table", DataTable)
+        if not table.row_count:
+            return None
+        row_key, _ = table.coordinate_to_cell_key(table.cursor_coordinate)
+        return row_key.value
+
+    def on_button_pressed(self, event: Button.Pressed) -> None:
+        event.stop()
+        if event.button.id == "tasks-cancel":
+            self.request_cancel()
+            return
+        place = self.query_one("#tasks-place", Select).value
+        task = task_for(str(event.button.id), self.object_key,
+                        place if isinstance(place, str) else None)
+        if task is None:
+            self.notify("choose an object in Objects (and a place) first", severity="warning")
+            return
+        self.post_message(TaskRequest(task))
+
+    def action_cancel(self) -> None:
+        self.request_cancel()
+
+    def request_cancel(self) -> None:
+        task_id = self.highlighted_task
+        if task_id is not None:
+            self.post_message(CancelRequest(int(task_id) if task_id.isdigit() else task_id))
