@@ -8,6 +8,7 @@ the console never interleaves a jog with a status poll. A lost or refused connec
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import itertools
 import json
 from pathlib import Path
@@ -54,10 +55,8 @@ class ApiClient:
         writer, self._reader, self._writer = self._writer, None, None
         if writer is not None:
             writer.close()
-            try:
+            with contextlib.suppress(OSError):
                 await writer.wait_closed()
-            except OSError:
-                pass
 
     async def request(self, op: str, **fields: Any) -> Any:
         """Send one request and return its `result`; raise RequestFailed on an error reply."""

@@ -32,12 +32,14 @@ def fsm_text(snapshot: DaemonSnapshot) -> Text:
 
 
 def link_camera_text(snapshot: DaemonSnapshot) -> Text:
-    link, camera, arm = snapshot.section("link"), snapshot.section("camera"), snapshot.section("arm")
+    link, camera = snapshot.section("link"), snapshot.section("camera")
+    arm = snapshot.section("arm")
     up = link.get("connected")
     text = Text.assemble(("Link  ", "bold"), (f"{link.get('port', '?')}  ", ""),
                          ("connected" if up else "DOWN", "green" if up else "bold red"), "\n")
-    text.append(f"rtt {number(link.get('rtt_ms'), 1, ' ms')}  retx {link.get('retransmissions', '-')}"
-                f"  resets {link.get('resets', '-')}  reconnects {link.get('reconnects', '-')}\n")
+    text.append(f"rtt {number(link.get('rtt_ms'), 1, ' ms')}  "
+                f"retx {link.get('retransmissions', '-')}  resets {link.get('resets', '-')}  "
+                f"reconnects {link.get('reconnects', '-')}\n")
     text.append("Camera  ", style="bold")
     text.append(f"{camera.get('source', '?')}  {number(camera.get('fps'), 1, ' fps')}  dropped "
                 f"{camera.get('dropped', '-')}  frame->track p95 "
