@@ -1,0 +1,88 @@
+"""The console's pure parts: field validation, the task each button stands for, the preview."""
+
+from __future__ import annotations
+
+import base64
+
+import cv2
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from roboeye.tui.preview import decode_jpeg_b64, half_block_text
+from roboeye.tui.profiles_pane import FIELDS, parse_fields
+from roboeye.tui.tasks_pane import ACTIONS, object_target, task_for
+
+finite = st.floats(min_value=-1e6, max_value=1e6, allow_nan=False)
+
+
+@given(st.lists(finite, min_size=4, max_size=4))
+def test_typed_numbers_parse_back(values: list[float]) -> None:
+    values[3] = abs(values[3]) + 1.0  # the marker length must be positive
+    raw = {key: repr(v) for (key, _, _), v in zip(FIELDS, values, strict=True)}
+    assert parse_fields(raw) == {key: v for (key, _, _), v in zip(FIELDS, values, strict=True)}
+
+
+@pytest.mark.parametrize("bad", ["", "abc", "nan", "inf", "-inf", "1e400", "1,5"])
+@pytest.mark.parametrize("field", [key for key, _, _ in FIELDS])
+def test_a_bad_field_is_named(field: str, bad: str) -> None:
+    raw = {key: "1" for key, _, _ in FIELDS} | {field: bad}
+    label = next(label for key, label, _ in FIELDS if key == field)
+    with pytest.raises(ValueError, match=label.split(" (")[0]):
+        parse_fields(raw)
+
+
+@pytest.mark.parametrize("length", ["0", "-3"])
+def test_marker_length_must_be_positive(length: str) -> None:
+    raw = {key: "1" for key, _, _ in FIELDS} | {"marker_length_mm": length}
+    with pytest.raises(ValueError, match="positive"):
+        parse_fields(raw)
+
+
+@given(st.integers(min_value=0, max_value=999))
+def test_marker_keys_name_the_marker(marker_id: int) -> None:
+    assert object_target(f"marker:{marker_id}") == {"marker_id": marker_id}
+
+
+@given(st.from_regex(r"[a-z]+-[a-z]+", fullmatch=True), st.integers(1, 20))
+def test_block_keys_name_the_class(block_class: str, n: int) -> None:
+    assert object_target(f"block:{block_class}#{n}") == {"block_class": block_class}
+
+
+def test_buttons_that_need_an_object_wait_for_one() -> None:
+    for action, (_, needs_object) in ACTIONS.items():
+        assert (task_for(action, None, "box") is None) == needs_object
+    assert task_for("task-pick", "marker:2", None) is None  # and a place
+    assert task_for("task-pick", "marker:2", "box") == {
+        "kind": "pick_and_place", "marker_id": 2, "place": "box"}
+    assert task_for("task-sort-colour", None, None) == {"kind": "sort", "by": "colour"}
+
+
+def test_half_blocks_show_two_pixel_rows_per_cell() -> None:
+    image = np.zeros((40, 80, 3), np.uint8)
+    image[:20] = (0, 0, 255)   # red on top (BGR)
+    image[20:] = (255, 0, 0)   # blue below
+    text = half_block_text(image, width_cells=20, height_cells=5)
+    lines = text.plain.splitlines()
+    assert len(lines) == 5 and all(len(line) == 20 for line in lines)
+    top_cell = text.spans[0].style
+    bottom_cell = text.spans[-1].style
+    assert str(top_cell.color.name) == "#ff0000" and str(top_cell.bgcolor.name) == "#ff0000"
+    assert str(bottom_cell.color.name) == "#0000ff"
+
+
+@given(st.integers(16, 400), st.integers(16, 400), st.integers(4, 120), st.integers(2, 50))
+def test_preview_fits_its_cells_and_fills_one_side(w: int, h: int, cols: int, rows: int) -> None:
+    text = half_block_text(np.full((h, w, 3), 128, np.uint8), cols, rows)
+    lines = text.plain.splitlines()
+    width, height = len(lines[0]), len(lines)
+    assert width <= cols and height <= rows
+    assert width >= cols - 1 or height >= rows - 1  # the limiting side is used
+
+
+def test_frames_that_are_not_jpeg_are_refused() -> None:
+    assert decode_jpeg_b64("not base64!") is None
+    assert decode_jpeg_b64(base64.b64encode(b"GIF89a....").decode()) is None
+    ok, jpeg = cv2.imencode(".jpg", np.zeros((8, 8, 3), np.uint8))
+    assert ok and decode_jpeg_b64(base64.b64encode(jpeg.tobytes()).decode()).shape == (8, 8, 3)
