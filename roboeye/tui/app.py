@@ -176,11 +176,6 @@ class ConsoleApp(App[None]):
         await self._send("jog", "jog", joint=message.joint, step_deg=message.step_deg)
 
     async def on_teach_request(self, message: TeachRequest) -> None:
-        if message.waypoints_servo_deg is None:
-            task = {"kind": "replay", "name": message.name}
-        else:
-            task = {"kind": "teach", "name": message.name,
-                    "waypoints_servo_deg": message.waypoints_servo_deg}
-        result = await self._send("tasks_add", task["kind"], tasks=[task])
-        if result is not None:
-            self.notify(f"queued {task['kind']} {message.name}")
+        task = {"kind": message.kind, "name": message.name}
+        if await self._send("tasks_add", message.kind, tasks=[task]) is not None:
+            self.notify(f"queued {message.kind} {message.name}")

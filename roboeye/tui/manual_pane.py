@@ -26,12 +26,21 @@ class JogRequest(Message):
 
 
 class TeachRequest(Message):
-    """Save the recorded waypoints as a teach sequence, or (`replay`) run a saved one."""
+    """Record the arm's pose as the next waypoint of a taught sequence (a `teach` task), or
+    run the sequence (`replay`)."""
 
-    def __init__(self, name: str, waypoints_servo_deg: list[list[float]] | None) -> None:
+    def __init__(self, kind: str, name: str) -> None:
         super().__init__()
+        self.kind = kind
         self.name = name
-        self.waypoints_servo_deg = waypoints_servo_deg
+
+
+def taught_waypoints(tasks: list[dict[str, Any]], name: str) -> int:
+    """How many waypoints the daemon holds under `name`: the newest finished teach's count."""
+    counts = [t["result"].get("waypoints", 0) for t in tasks
+              if t.get("kind") == "teach" and t.get("state") == "done"
+              and isinstance(t.get("result"), dict) and t["result"].get("name") == name]
+    return int(counts[-1]) if counts else 0
 
 
 class ManualPane(Horizontal):
@@ -40,17 +49,15 @@ class ManualPane(Horizontal):
         Binding("minus,left", "jog(-1)", "jog -"),
         Binding("left_square_bracket", "step(-1)", "step -", show=False),
         Binding("right_square_bracket", "step(1)", "step +", show=False),
-        Binding("r", "record", "record"),
-        Binding("s", "save_teach", "save teach"),
+        Binding("r", "record", "record waypoint"),
         Binding("p", "replay", "replay"),
     ]
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
         self.step_index = 0
-        self.waypoints: list[list[float]] = []
         self.sequence_name = "teach-1"
-        self._servo_deg: list[float] = []
+        self.waypoints = 0
         self._joint_names: list[str] = []
 
     def compose(self) -> ComposeResult:
@@ -77,7 +84,7 @@ class ManualPane(Horizontal):
             for i, joint in enumerate(joints):
                 table.add_row(names[i], "-", number(joint.get("min_deg"), 0),
                               number(joint.get("max_deg"), 0), key=str(i))
-        self._servo_deg = servo
+        self.waypoints = taught_waypoints(snapshot.tasks, self.sequence_name)
         for i in range(min(len(servo), table.row_count)):
             table.update_cell(str(i), table.ordered_columns[1].key, number(servo[i], 1))
         self.query_one("#manual-pose", Static).update(Text.assemble(
@@ -88,8 +95,8 @@ class ManualPane(Horizontal):
 
     def _show_teach(self) -> None:
         self.query_one("#manual-teach", Static).update(Text.assemble(
-            ("Teach ", "bold"), f"{self.sequence_name}: {len(self.waypoints)} waypoints\n",
-            "r record pose, s save sequence, p replay it"))
+            ("Teach ", "bold"), f"{self.sequence_name}: {self.waypoints} waypoints\n",
+            "r records the pose, p replays the sequence"))
 
     def _selected_joint(self) -> int | None:
         table = self.query_one("#manual-joints", DataTable)
@@ -108,13 +115,7 @@ class ManualPane(Horizontal):
         self.refresh_bindings()
 
     def action_record(self) -> None:
-        if self._servo_deg:
-            self.waypoints.append(list(self._servo_deg))
-            self._show_teach()
-
-    def action_save_teach(self) -> None:
-        if self.waypoints:
-            self.post_message(TeachRequest(self.sequence_name, list(self.waypoints)))
+        self.post_message(TeachRequest("teach", self.sequence_name))
 
     def action_replay(self) -> None:
-        self.post_message(TeachRequest(self.sequence_name, None))
+        self.post_message(TeachRequest("replay", self.sequence_name))
