@@ -27,6 +27,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "roboeye.sim.render_cli",
     "roboeye.control.cli",
     "roboeye.daemon.cli",
+    "roboeye.tui.cli",
 )
 
 EXIT_USAGE = 2
