@@ -111,7 +111,12 @@ class ProfilesPane(Horizontal):
         except ValueError as error:
             self.report(str(error), ok=False)
             return
-        self.post_message(ProfileSave(self._editing, fields))
+        saved = self._profiles.get(self._editing, {})
+        changed = {key: value for key, value in fields.items() if saved.get(key) != value}
+        if not changed:
+            self.report("nothing changed", ok=True)
+            return
+        self.post_message(ProfileSave(self._editing, changed))
 
     def report(self, message: str, ok: bool) -> None:
         style = "green" if ok else "bold red"

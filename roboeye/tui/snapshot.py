@@ -24,7 +24,10 @@ def number(value: Any, digits: int = 1, unit: str = "") -> str:
     """A number for a table cell; '-' when the daemon did not say."""
     if isinstance(value, bool) or not isinstance(value, int | float):
         return "-"
-    return f"{value:.{digits}f}{unit}"
+    text = f"{value:.{digits}f}"
+    if text.startswith("-") and float(text) == 0:
+        text = text[1:]  # no "-0" for a value that rounds to zero
+    return text + unit
 
 
 def vector(values: Any, digits: int = 1) -> str:
