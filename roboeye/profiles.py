@@ -29,12 +29,24 @@ Array = NDArray[np.float64]
 PROFILES_ENV = "ROBOEYE_PROFILES_DIR"
 
 
+#: Where a wheel carries the shipped profiles (setup.py's build step copies profiles/ there).
+PACKAGED_PROFILES = Path(__file__).resolve().parent / "default_profiles"
+
+
+def shipped_profiles_dir() -> Path:
+    """The profiles that come with roboeye: the wheel's package data when installed, else
+    the checkout's top-level profiles/ (a source tree or an editable install)."""
+    if PACKAGED_PROFILES.is_dir():
+        return PACKAGED_PROFILES
+    return Path(__file__).resolve().parent.parent / "profiles"
+
+
 def profiles_dir() -> Path:
-    """The profiles directory: $ROBOEYE_PROFILES_DIR, else the project's profiles/."""
+    """The profiles directory: $ROBOEYE_PROFILES_DIR, else the shipped profiles."""
     override = os.environ.get(PROFILES_ENV)
     if override:
         return Path(override)
-    return Path(__file__).resolve().parent.parent / "profiles"
+    return shipped_profiles_dir()
 
 
 @dataclass(frozen=True)
@@ -417,23 +429,35 @@ def find_object(objects: dict[str, ObjectProfile], name_or_marker_id: str | int)
 _ZERO_LINE = re.compile(r"^(\s*servo_zero_deg\s*=\s*)([^#\n]*?)(\s*(#.*)?)$", re.MULTILINE)
 
 
-def write_joint_zero_offsets(path: str | os.PathLike[str], zero_deg: Sequence[float]) -> None:
-    """Set every joint's servo_zero_deg in a robot profile, keeping the rest of the file.
+def write_joint_zero_offsets(
+    path: str | os.PathLike[str], zero_deg: Sequence[float],
+    output: str | os.PathLike[str] | None = None,
+) -> None:
+    """Set every joint's servo_zero_deg in a robot profile, keeping the rest of the file;
+    the result goes to `output` (default: the profile itself), never into the shipped
+    profiles (a calibration belongs to one arm, not to every user of the package).
 
     Written atomically (temp file, fsync, rename) and only if the result still validates.
     """
-    target = Path(path)
-    text = target.read_text(encoding="utf-8")
-    profile = _parse_robot_profile(_read_toml(target), target)
+    source = Path(path)
+    target = Path(output) if output is not None else source
+    shipped = shipped_profiles_dir().resolve()
+    if target.resolve().is_relative_to(shipped):
+        raise ProfileError(
+            f"{target}: is a shipped profile (under {shipped}); write the calibrated copy "
+            "elsewhere, e.g. into the calibration directory"
+        )
+    text = source.read_text(encoding="utf-8")
+    profile = _parse_robot_profile(_read_toml(source), source)
     if len(zero_deg) != profile.n_joints or not all(math.isfinite(z) for z in zero_deg):
         raise ProfileError(
-            f"{target}: servo_zero_deg: expected {profile.n_joints} finite numbers, "
+            f"{source}: servo_zero_deg: expected {profile.n_joints} finite numbers, "
             f"got {list(zero_deg)!r}"
         )
     matches = list(_ZERO_LINE.finditer(text))
     if len(matches) != profile.n_joints:
         raise ProfileError(
-            f"{target}: key 'joints[].servo_zero_deg': expected one line per joint "
+            f"{source}: key 'joints[].servo_zero_deg': expected one line per joint "
             f"({profile.n_joints}), found {len(matches)}"
         )
     pieces, last = [], 0

@@ -66,7 +66,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     offsets.add_argument("--link-lengths", action="store_true", help="also fit DH a and d")
     offsets.add_argument("--deflection", action="store_true",
                          help="also fit a gravity-deflection gain per joint")
-    offsets.add_argument("--dry-run", action="store_true", help="do not write the profile")
+    offsets.add_argument("-o", "--output", type=Path, metavar="PROFILE.toml",
+                         help="where the corrected copy of the robot profile goes (default: "
+                              "ROBOT.toml beside the --camera file, in the calibration "
+                              "directory); never one of the shipped profiles")
+    offsets.add_argument("--dry-run", action="store_true", help="print, write nothing")
     offsets.set_defaults(handler=_joint_offsets)
 
 
@@ -384,6 +388,8 @@ def _joint_offsets(args: argparse.Namespace) -> int:
     from roboeye.kinematics.dh import fk
     from roboeye.profiles import resolve_robot_profile_path, write_joint_zero_offsets
 
+    source = resolve_robot_profile_path(args.robot)
+    output = args.output or args.camera.parent / f"{source.stem}.toml"
     camera, profile, chain, extrinsics = _load_robot_inputs(args)
     loaded = _observations(args, camera, profile)
     A, B = closed_form(camera, loaded.observations, lambda Q: fk(chain, Q), loaded.mount)
@@ -416,9 +422,8 @@ def _joint_offsets(args: argparse.Namespace) -> int:
         print(f"  deflection gains deg/m {np.degrees(result.deflection_gains_rad_per_m).round(3)}"
               " (not written to the profile)")
     if args.dry_run:
-        print("dry run: profile not written")
+        print(f"dry run: {output} not written")
     else:
-        path = resolve_robot_profile_path(args.robot)
-        write_joint_zero_offsets(path, [float(z) for z in zero_deg])
-        print(f"wrote servo_zero_deg into {path}")
+        write_joint_zero_offsets(source, [float(z) for z in zero_deg], output)
+        print(f"wrote {output} ({source} with the new servo_zero_deg; use --robot {output})")
     return 0

@@ -218,7 +218,9 @@ def test_robot_manual_method_needs_extrinsics(tmp_path: Path, capsys, braccio_ri
     assert robot.method == "manual"
 
 
-def test_joint_offsets_written_into_the_profile(tmp_path: Path, braccio_rig, capsys) -> None:
+def test_joint_offsets_go_to_the_calibration_directory_never_to_the_shipped_profile(
+    tmp_path: Path, braccio_rig, capsys
+) -> None:
     rig, _ = braccio_rig
     offsets = np.radians([5.0, -4.0, 6.0, -3.0, 7.0])
     observations = _observation_file(tmp_path, braccio_rig, offsets)
@@ -227,25 +229,38 @@ def test_joint_offsets_written_into_the_profile(tmp_path: Path, braccio_rig, cap
 
     save_extrinsics(tmp_path / "extrinsics.yaml", Extrinsics(
         rig.T_cam_robot, 0.1, 54, rig.camera.width, rig.camera.height, "x"))
-    profile_copy = tmp_path / "braccio.toml"
-    shutil.copy(profiles_dir() / "robots" / "braccio.toml", profile_copy)
+    shipped = profiles_dir() / "robots" / "braccio.toml"
+    shipped_before = shipped.read_bytes()
     T = rig.T_gripper_marker
     from roboeye.geometry import matrix_to_rpy
 
     rpy = ",".join(str(np.degrees(a)) for a in matrix_to_rpy(T[:3, :3]))
     mount = ",".join(str(v * 1e3) for v in T[:3, 3])
     common = ["calibrate", "joint-offsets", "--camera", str(tmp_path / "camera.yaml"),
-              "--observations", str(observations), "--robot", str(profile_copy),
+              "--observations", str(observations), "--robot", "braccio",
               "--extrinsics", str(tmp_path / "extrinsics.yaml"), "--manual-origin-mm", "0,0,0",
               "--marker-mount-mm", mount, "--marker-mount-rpy-deg", rpy]
     assert main([*common, "--dry-run"]) == 0
-    assert profile_copy.read_text() == (profiles_dir() / "robots" / "braccio.toml").read_text()
+    assert not (tmp_path / "braccio.toml").exists()
+    # Default: ROBOT.toml beside camera.yaml, i.e. in the calibration directory.
     assert main(common) == 0
-    fixed = load_robot_profile(profile_copy)
+    assert shipped.read_bytes() == shipped_before
+    fixed = load_robot_profile(tmp_path / "braccio.toml")
     zero = np.array([joint.servo_zero_deg for joint in fixed.joints])
     np.testing.assert_allclose(zero, 90.0 - np.degrees(offsets), atol=0.3)
     printed = capsys.readouterr().out
-    assert "before" in printed and "after" in printed and str(profile_copy) in printed
+    assert "before" in printed and "after" in printed and str(tmp_path / "braccio.toml") in printed
+    # -o names the copy; a copy can be calibrated again in place (--robot COPY -o COPY).
+    named = tmp_path / "mine" / "arm-2.toml"
+    assert main([*common, "-o", str(named)]) == 0
+    assert load_robot_profile(named).joints[1].servo_zero_deg == pytest.approx(zero[1], abs=1e-6)
+    assert main([*common[:6], "--robot", str(named), *common[8:], "-o", str(named)]) == 0
+    # The shipped profile as the target: one line, exit 2, nothing written.
+    capsys.readouterr()
+    assert main([*common, "-o", str(shipped)]) == 2
+    error = capsys.readouterr().err.strip()
+    assert "is a shipped profile" in error and len(error.splitlines()) == 1
+    assert shipped.read_bytes() == shipped_before
 
 
 def test_live_capture_from_a_video_device_path(tmp_path: Path, capsys) -> None:
