@@ -13,6 +13,7 @@ import os
 import sys
 from collections.abc import Sequence
 
+from roboeye import __version__
 from roboeye.errors import UserError
 
 #: Modules with a `register(subparsers)` function, in the order their commands are listed.
@@ -30,6 +31,11 @@ COMMAND_MODULES: tuple[str, ...] = (
 
 EXIT_USAGE = 2
 
+DESCRIPTION = (
+    "Hand-eye coordination for low-cost robot arms (Braccio, Visarm, RX200): a webcam, "
+    "ArUco/AprilTag markers or colour blocks, calibration, kinematics, and the firmware link."
+)
+
 
 class _Parser(argparse.ArgumentParser):
     """argparse with a one-line error and exit status 2, like every other roboeye error."""
@@ -39,12 +45,32 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="roboeye", description=__doc__.splitlines()[0])
+    parser = _Parser(
+        prog="roboeye", description=DESCRIPTION,
+        epilog="Start with `roboeye demo` (simulated, no hardware); `roboeye COMMAND --help` "
+               "for each command. README.md walks through calibration, detection and control.",
+    )
+    parser.add_argument("--version", action="version", version=f"roboeye {__version__}")
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     subparsers.required = True
     for module_name in COMMAND_MODULES:
         importlib.import_module(module_name).register(subparsers)
+    _describe(parser)
     return parser
+
+
+def _describe(parser: argparse.ArgumentParser) -> None:
+    """Give every subcommand without a description its one-line help as one, so that
+    `roboeye X --help` says what X does, not only its usage."""
+    for action in parser._actions:
+        if not isinstance(action, argparse._SubParsersAction):
+            continue
+        helps = {choice.dest: choice.help for choice in action._choices_actions}
+        for name, sub in action.choices.items():
+            text = helps.get(name)
+            if not sub.description and text:
+                sub.description = f"{text[0].upper()}{text[1:]}."
+            _describe(sub)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -26,33 +26,41 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     intr = commands.add_parser("intrinsics", help="camera matrix and distortion (Zhang)")
     _pattern_arguments(intr, required=True)
     intr.add_argument("--model", default="plumb_bob",
-                      choices=["plumb_bob", "rational_polynomial"])
+                      choices=["plumb_bob", "rational_polynomial"],
+                      help="distortion model: 5 coefficients (default) or 8 (wide-angle)")
     intr.add_argument("--format", default="ros", choices=["ros", "opencv"],
                       help="ROS camera_info YAML (default) or OpenCV FileStorage YAML")
     intr.add_argument("--report", type=Path, help="PNG report (default: OUT with .png)")
-    intr.add_argument("--min-views", type=int, default=4)
-    intr.add_argument("--camera", metavar="DEVICE", help="capture views live (index or path)")
+    intr.add_argument("--min-views", type=int, default=4,
+                      help="fewer views with the pattern found is an error (default 4)")
+    intr.add_argument("--device", metavar="DEVICE",
+                      help="capture views live from a video device (/dev/video0, an index or "
+                           "a video file) instead of IMAGE files")
     intr.add_argument("--views", type=int, default=DEFAULT_LIVE_VIEWS,
-                      help="views to capture with --camera")
+                      help="views to capture with --device")
     intr.add_argument("--name", default="camera", help="camera_name in the file")
-    intr.add_argument("-o", "--output", type=Path, required=True)
-    intr.add_argument("images", nargs="*", type=Path)
+    intr.add_argument("-o", "--output", type=Path, required=True,
+                      help="camera file to write (e.g. calib/camera.yaml)")
+    intr.add_argument("images", nargs="*", type=Path, help="views of the pattern (PNG, JPEG)")
     intr.set_defaults(handler=_intrinsics)
 
     extr = commands.add_parser("extrinsics", help="T_cam_world from a board or markers")
     extr.add_argument("--camera", type=Path, required=True, help="camera YAML")
     _pattern_arguments(extr, required=False)
     extr.add_argument("--markers", type=Path, help="LAYOUT.toml of markers at known poses")
-    extr.add_argument("--detector", default="opencv", choices=["opencv", "roboeye"])
-    extr.add_argument("-o", "--output", type=Path, required=True)
-    extr.add_argument("image", type=Path)
+    extr.add_argument("--detector", default="opencv", choices=["opencv", "roboeye"],
+                      help="marker detector for --markers (default opencv)")
+    extr.add_argument("-o", "--output", type=Path, required=True,
+                      help="extrinsics file to write (e.g. calib/extrinsics.yaml)")
+    extr.add_argument("image", type=Path, help="one view of the board or markers on the table")
     extr.set_defaults(handler=_extrinsics)
 
     robot = commands.add_parser("robot", help="robot <-> camera from a gripper marker")
     _robot_arguments(robot)
     _manual_arguments(robot, "RoboEye's manual method: the world origin in the robot frame "
                              "(axes aligned); needs --extrinsics, no observations")
-    robot.add_argument("-o", "--output", type=Path, required=True)
+    robot.add_argument("-o", "--output", type=Path, required=True,
+                       help="robot calibration to write (e.g. calib/robot.yaml)")
     robot.set_defaults(handler=_robot)
 
     offsets = commands.add_parser("joint-offsets", help="joint zero offsets by least squares")
@@ -62,7 +70,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     offsets.add_argument("--marker-mount-mm", type=_triple, metavar="X,Y,Z",
                          help="known T_gripper_marker translation: makes the last joint "
                               "observable")
-    offsets.add_argument("--marker-mount-rpy-deg", type=_triple, default=(0.0, 0.0, 0.0))
+    offsets.add_argument("--marker-mount-rpy-deg", type=_triple, default=(0.0, 0.0, 0.0),
+                         metavar="R,P,Y", help="known T_gripper_marker rotation (default 0,0,0)")
     offsets.add_argument("--link-lengths", action="store_true", help="also fit DH a and d")
     offsets.add_argument("--deflection", action="store_true",
                          help="also fit a gravity-deflection gain per joint")
@@ -75,10 +84,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _pattern_arguments(parser: argparse.ArgumentParser, required: bool) -> None:
-    parser.add_argument("--pattern", choices=["checkerboard", "charuco"], required=required)
+    parser.add_argument("--pattern", choices=["checkerboard", "charuco"], required=required,
+                        help="calibration board type")
     parser.add_argument("--inner-corners", type=_size, metavar="COLSxROWS",
                         help="inner corners (ChArUco: squares - 1 each way)")
-    parser.add_argument("--square-mm", type=float)
+    parser.add_argument("--square-mm", type=float, help="board square side as printed")
     parser.add_argument("--marker-mm", type=float, help="ChArUco marker side")
     parser.add_argument("--dictionary", default="DICT_4X4_50", help="ChArUco dictionary")
 
@@ -159,11 +169,11 @@ def _intrinsics(args: argparse.Namespace) -> int:
     from roboeye.fileio import atomic_write_bytes
 
     pattern = _pattern(args)
-    if args.camera is not None:
-        views, size = _capture_views(args.camera, pattern, args.views)
+    if args.device is not None:
+        views, size = _capture_views(args.device, pattern, args.views)
     else:
         if not args.images:
-            raise UserError("give IMAGE files or --camera DEVICE")
+            raise UserError("give IMAGE files or --device DEVICE")
         views, size = _detect_in_images(args.images, pattern)
     if all(view is None for _, view in views):
         raise UserError(
@@ -211,7 +221,7 @@ def _capture_views(device: str, pattern, n_views: int) -> tuple[list, tuple[int,
     source: int | str = int(device) if device.isdigit() else device
     capture = cv2.VideoCapture(source)
     if not capture.isOpened():
-        raise UserError(f"--camera {device}: cannot open the video device")
+        raise UserError(f"--device {device}: cannot open the video device")
     views: list = []
     size = (0, 0)
     try:
@@ -221,7 +231,7 @@ def _capture_views(device: str, pattern, n_views: int) -> tuple[list, tuple[int,
             if not ok:
                 misses += 1
                 if misses > 100:
-                    raise UserError(f"--camera {device}: the device gives no frames")
+                    raise UserError(f"--device {device}: the device gives no frames")
                 continue
             size = (frame.shape[1], frame.shape[0])
             view = pattern.detect(to_gray(frame))

@@ -185,7 +185,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         description=__doc__.splitlines()[0],
     )
     parser.add_argument("--port", required=True, help="serial URL: /dev/ttyACM0, a pty, socket://")
-    parser.add_argument("--driver", choices=DRIVERS, default="roboeye")
+    parser.add_argument("--driver", choices=DRIVERS, default="roboeye",
+                        help="the firmware's protocol: ours (default), visarm or roboeye-legacy")
     parser.add_argument("--profile", help="robot profile (profiles/robots/NAME.toml): limits")
     parser.add_argument("--delta-t-ms", type=int, help="step delay of move/pointwise")
     parser.add_argument(

@@ -57,7 +57,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                     help="approach pitch: -90 points down, 0 horizontally away from the base")
     ik.add_argument("--roll-deg", type=finite_float, help="wrist roll")
     ik.add_argument("--method", default="auto",
-                    choices=["1", "2", "3", "auto", "visarm", "armlab", "numeric"])
+                    choices=["1", "2", "3", "auto", "visarm", "armlab", "numeric"],
+                    help="RoboEye's method 1 (full pose), 2 (position + pitch) or 3 (position, "
+                         "best pitch), Visarm's or Armlab's closed form, or numeric; auto "
+                         "(default) picks 1 with a full rotation, else 2/3 on a planar arm, "
+                         "else numeric")
     ik.add_argument("--json", action="store_true", help="one JSON object on stdout")
     ik.set_defaults(handler=run_ik)
 

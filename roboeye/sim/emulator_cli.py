@@ -19,9 +19,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
         "sim-firmware",
         help="run an emulated arm firmware on a pseudo-terminal (prints its path first)",
-        description=__doc__.splitlines()[0],
+        description="An emulated arm firmware on a pseudo-terminal, for `roboeye arm` without "
+                    "hardware: prints the port path on its first line, then serves until "
+                    "killed (Ctrl-C, or kill %1 when started with &).",
     )
-    parser.add_argument("--firmware", choices=FIRMWARES, default="roboeye")
+    parser.add_argument("--firmware", choices=FIRMWARES, default="roboeye",
+                        help="ours (framed protocol, default), Visarm's ASCII protocol or the "
+                             "original RoboEye byte protocol")
     parser.add_argument(
         "--faults",
         default="",
@@ -39,7 +43,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--unplug-every-s", type=float, metavar="S",
         help="pull the cable after random intervals of mean S seconds (the path stays)",
     )
-    parser.add_argument("--unplug-for-s", type=float, default=1.0, metavar="S")
+    parser.add_argument("--unplug-for-s", type=float, default=1.0, metavar="S",
+                        help="with --unplug-every-s: how long the cable stays out (default 1)")
     parser.set_defaults(handler=_run)
 
 

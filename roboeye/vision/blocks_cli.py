@@ -19,7 +19,7 @@ def register(subparsers: Any) -> None:
     tune = commands.add_parser(
         "tune", help="propose HSV ranges from a region (--roi) or by clustering, and save them"
     )
-    tune.add_argument("image")
+    tune.add_argument("image", help="a frame of the blocks on the table")
     tune.add_argument(
         "--profile",
         default="default",
@@ -37,7 +37,7 @@ def register(subparsers: Any) -> None:
     tune.set_defaults(handler=run_tune)
 
     detect = commands.add_parser("detect", help="detect colour blocks in images")
-    detect.add_argument("images", nargs="+", metavar="IMAGE")
+    detect.add_argument("images", nargs="+", metavar="IMAGE", help="frames to search")
     detect.add_argument(
         "--calibration", required=True, help="calibration directory (camera.yaml + extrinsics.yaml)"
     )

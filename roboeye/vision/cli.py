@@ -17,7 +17,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     detect = subparsers.add_parser(
         "detect", help="detect markers in images (and their poses with --camera and a length)"
     )
-    detect.add_argument("images", nargs="+", metavar="IMAGE")
+    detect.add_argument("images", nargs="+", metavar="IMAGE", help="image files (PNG, JPEG)")
     detect.add_argument("--camera", metavar="FILE", help="ROS camera_info or OpenCV YAML")
     detect.add_argument(
         "--dictionary",
@@ -37,11 +37,16 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="per-marker lengths from object profiles (file or directory); markers without "
         "a profile get no pose; overrides --marker-length",
     )
-    detect.add_argument("--method", choices=("roboeye", "opencv"), default="roboeye")
+    detect.add_argument("--method", choices=("roboeye", "opencv"), default="roboeye",
+                        help="RoboEye's pipeline (default) or OpenCV's ArucoDetector")
     detect.add_argument(
-        "--extraction", choices=("adaptth-moore", "canny-dfs"), default="adaptth-moore"
+        "--extraction", choices=("adaptth-moore", "canny-dfs"), default="adaptth-moore",
+        help="roboeye ROI extraction: adaptive threshold + boundary tracing (default), or Canny "
+        "edges + connected components",
     )
-    detect.add_argument("--refinement", choices=("geometric", "rdp"), default="geometric")
+    detect.add_argument("--refinement", choices=("geometric", "rdp"), default="geometric",
+                        help="roboeye corner finding per ROI: extreme points (default) or "
+                        "Ramer-Douglas-Peucker")
     detect.add_argument(
         "--opencv-refinement",
         choices=("none", "subpix", "contour", "apriltag"),
@@ -57,7 +62,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     marker_commands = markers.add_subparsers(dest="markers_command", metavar="COMMAND")
     marker_commands.required = True
     printing = marker_commands.add_parser("print", help="write printable markers (PNG or PDF)")
-    printing.add_argument("--dictionary", required=True, metavar="NAME")
+    printing.add_argument("--dictionary", required=True, metavar="NAME",
+                          help="e.g. DICT_4X4_50, DICT_APRILTAG_36h11, or a JSON dictionary")
     printing.add_argument("--ids", required=True, help="ids and ranges, e.g. 0-3,7")
     printing.add_argument(
         "--length-mm",
@@ -66,7 +72,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="outer black border edge when printed at 100 %%",
     )
     printing.add_argument("--margin-mm", type=float, default=5.0, help="white margin (PNG)")
-    printing.add_argument("--dpi", type=float, default=300.0)
+    printing.add_argument("--dpi", type=float, default=300.0,
+                          help="raster resolution of the markers (default 300)")
     printing.add_argument(
         "--output",
         required=True,

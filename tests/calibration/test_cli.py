@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import re
-import shutil
 from pathlib import Path
 
 import cv2
@@ -69,7 +68,7 @@ def test_intrinsics_charuco_opencv_format_read_by_opencv(tmp_path: Path) -> None
         ("few", "only 3 usable view(s), at least 4 needed"),
         ("wrong-size", "9x7 checkerboard of 30 mm not found in any of the 2 images"),
         ("unreadable", "cannot read the image"),
-        ("device", "--camera /dev/no-such-video: cannot open the video device"),
+        ("device", "--device /dev/no-such-video: cannot open the video device"),
     ],
 )
 def test_intrinsics_bad_inputs_exit_2_and_write_nothing(tmp_path: Path, capsys, case, expected
@@ -84,7 +83,7 @@ def test_intrinsics_bad_inputs_exit_2_and_write_nothing(tmp_path: Path, capsys, 
         (tmp_path / "broken.png").write_bytes(b"\x89PNG\r\n\x1a\n truncated")
         images.append(str(tmp_path / "broken.png"))
     elif case == "device":
-        images, args = [], [*args, "--camera", "/dev/no-such-video"]
+        images, args = [], [*args, "--device", "/dev/no-such-video"]
     out = tmp_path / "out"
     assert main(["calibrate", "intrinsics", *args, "-o", str(out / "c.yaml"), *images]) == 2
     error = capsys.readouterr().err
@@ -264,7 +263,7 @@ def test_joint_offsets_go_to_the_calibration_directory_never_to_the_shipped_prof
 
 
 def test_live_capture_from_a_video_device_path(tmp_path: Path, capsys) -> None:
-    """--camera takes anything cv2.VideoCapture opens: a video file stands in for /dev/video0;
+    """--device takes anything cv2.VideoCapture opens: a video file stands in for /dev/video0;
     repeated frames (the board not moved) are not counted twice."""
     _, _, images = rendered_views(CHECKERBOARD, 640, 360, 10)
     video = tmp_path / "board.avi"
@@ -275,12 +274,12 @@ def test_live_capture_from_a_video_device_path(tmp_path: Path, capsys) -> None:
         writer.write(image)
     writer.release()
     out = tmp_path / "c.yaml"
-    assert main(["calibrate", "intrinsics", *BOARD_ARGS, "--camera", str(video),
+    assert main(["calibrate", "intrinsics", *BOARD_ARGS, "--device", str(video),
                  "--views", "6", "-o", str(out)]) == 0
     printed = capsys.readouterr().out
     assert len(re.findall(r"^  live_\d\d ", printed, re.MULTILINE)) == 6
     assert abs(load_camera(out).K[0, 0] / make_camera(640, 360).K[0, 0] - 1) < 0.03
-    assert main(["calibrate", "intrinsics", *BOARD_ARGS, "--camera", str(video),
+    assert main(["calibrate", "intrinsics", *BOARD_ARGS, "--device", str(video),
                  "--views", "7", "-o", str(tmp_path / "d.yaml")]) == 2
     assert "gives no frames" in capsys.readouterr().err
 
