@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
+import os
 import sys
 from pathlib import Path
 from typing import Any
@@ -53,7 +55,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         default="subpix",
         help="corner refinement of --method opencv",
     )
-    detect.add_argument("--json", action="store_true", help="one JSON line per image")
+    detect.add_argument("--json", action="store_true",
+                        help='one JSON line per image, with "t", its capture time in seconds '
+                        "(`roboeye track` reads these lines)")
+    detect.add_argument("--fps", type=float, metavar="F",
+                        help='the images are frames at F per second, in the order given: "t" '
+                        "is index / F (default: each file's modification time)")
     detect.add_argument("--draw", metavar="OUT_DIR", help="write annotated images here")
     detect.set_defaults(handler=run_detect)
 
@@ -109,6 +116,14 @@ def _human(path: str, result: Any) -> str:
     return "\n".join(lines)
 
 
+def capture_time_s(path: str, index: int, fps: float | None) -> float:
+    """When image `index` was taken: index / fps for a frame sequence, else the file's
+    modification time (seconds since the epoch; a camera or a copy with -p keeps it)."""
+    if fps is not None:
+        return round(index / fps, 6)
+    return os.stat(path).st_mtime
+
+
 def _read_image(path: str) -> Any:
     """BGR image, or None when the file is missing or not an image (OpenCV stays quiet)."""
     import cv2
@@ -143,9 +158,11 @@ def run_detect(args: argparse.Namespace) -> int:
         roi_extraction_method=args.extraction,
         roi_refinement_method=args.refinement,
     )
+    if args.fps is not None and not (math.isfinite(args.fps) and args.fps > 0):
+        raise UserError(f"--fps {args.fps}: expected a positive frame rate")
     out_dir = Path(args.draw) if args.draw else None
     status = 0
-    for path in args.images:
+    for index, path in enumerate(args.images):
         image = _read_image(path)
         if image is None:
             print(
@@ -169,6 +186,7 @@ def run_detect(args: argparse.Namespace) -> int:
                 json.dumps(
                     {
                         "image": path,
+                        "t": capture_time_s(path, index, args.fps),
                         "markers": [_marker_json(m) for m in result.markers],
                         "timing_ms": {k: round(v, 3) for k, v in result.timing_ms.items()},
                     }

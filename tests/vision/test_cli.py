@@ -38,7 +38,7 @@ def test_json_line_format(capsys, sample) -> None:
     )
     assert status == 0
     (line,), _ = _lines(capsys)
-    assert set(line) == {"image", "markers", "timing_ms"} and line["image"] == IMAGE
+    assert set(line) == {"image", "t", "markers", "timing_ms"} and line["image"] == IMAGE
     assert {"total", "roi_extraction", "roi_refinement", "roi_matching", "pose_estimation"} <= set(
         line["timing_ms"]
     )
@@ -205,3 +205,37 @@ def test_markers_print_png_and_pdf(capsys, tmp_path) -> None:
         == 2
     )
     assert "ids 0..49" in capsys.readouterr().err
+
+
+def test_json_lines_carry_the_capture_time_and_feed_track_directly(tmp_path) -> None:
+    """"t" is the file's modification time, or index / --fps; `detect --json | track` needs
+    no jq (real processes and a real pipe)."""
+    import os
+    import shutil
+    import subprocess
+    import sys
+
+    frames = []
+    for index, mtime in enumerate((1_700_000_000.25, 1_700_000_000.5, 1_700_000_001.0)):
+        frame = tmp_path / f"frame_{index}.jpg"
+        shutil.copy(IMAGE, frame)
+        os.utime(frame, (mtime, mtime))
+        frames.append(str(frame))
+    base = [sys.executable, "-m", "roboeye.cli", "detect", *frames, "--camera", CAMERA,
+            "--dictionary", "DICT_4X4_50", "--marker-length", "0.04", "--json"]
+    by_mtime = subprocess.run(base, capture_output=True, text=True, timeout=120, check=True)
+    assert [json.loads(x)["t"] for x in by_mtime.stdout.splitlines()] == [
+        1_700_000_000.25, 1_700_000_000.5, 1_700_000_001.0]
+    detect = subprocess.Popen([*base, "--fps", "8"], stdout=subprocess.PIPE)
+    track = subprocess.run([sys.executable, "-m", "roboeye.cli", "track", "--camera", CAMERA],
+                           stdin=detect.stdout, capture_output=True, text=True, timeout=120)
+    assert detect.wait(timeout=120) == 0 and track.returncode == 0, track.stderr
+    records = [json.loads(x) for x in track.stdout.splitlines()]
+    assert [r["t"] for r in records] == [0.0, 0.125, 0.25]
+    assert {t["state"] for t in records[-1]["tracks"]} == {"confirmed"}
+    assert len(records[-1]["tracks"]) == len(json.loads(by_mtime.stdout.splitlines()[0])["markers"])
+
+
+def test_fps_must_be_positive(capsys) -> None:
+    assert main(["detect", IMAGE, "--dictionary", "DICT_4X4_50", "--json", "--fps", "0"]) == 2
+    assert "--fps 0.0: expected a positive frame rate" in capsys.readouterr().err
