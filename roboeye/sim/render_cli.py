@@ -1,56 +1,130 @@
-"""`roboeye render-scenes`: write a seeded data set of rendered marker scenes with ground truth.
+"""`roboeye render-scenes`: seeded rendered images with ground truth, one kind per use.
 
-The output has the layout of tests/data/rendered-sample: images, `camera.yaml` (ROS
-camera_info) and `gt.json` (per image: style, T_cam_world, per marker id, length, corners,
-rvec/tvec, position_world, yaw_world). Marker-free distractor scenes have an empty marker list.
+Every kind writes into OUT_DIR the images, `camera.yaml` (ROS camera_info of the camera that
+took them) and a ground-truth file:
+- markers: scene_NNNN.jpg of random marker scenes (rendered-sample's layout): gt.json per
+  image with style, T_cam_world, per marker id, length, corners, rvec/tvec, position_world,
+  yaw_world; marker-free distractor scenes have an empty marker list.
+- checkerboard, charuco: view_NNNN.png of a calibration board (`calibrate intrinsics`);
+  gt.json with T_cam_board and the inner corners' pixels per view.
+- blocks: scene_NNNN.png and depth_NNNN.npy (metres) of colour blocks on the table, all from
+  one camera pose, whose extrinsics.yaml is written too (OUT_DIR is then a calibration
+  directory for `blocks detect --calibration`); gt.json with the blocks per image.
+- robot-poses: one robot cell (`calibrate extrinsics / robot / joint-offsets`): table.png and
+  layout.toml (markers on the table), pose_NN.png and poses.json (the gripper marker at
+  --count arm poses), truth.json (T_cam_world, T_robot_world, T_gripper_marker, the joint
+  zero errors of --joint-offsets-deg).
 """
 
 from __future__ import annotations
 
 import argparse
+import io
 import json
 from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 from roboeye.errors import UserError
+
+KINDS = ("markers", "checkerboard", "charuco", "blocks", "robot-poses")
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
-        "render-scenes", help="render seeded marker scenes with ground truth (gt.json)",
-        description=__doc__.splitlines()[0],
+        "render-scenes",
+        help="render seeded images with ground truth: marker scenes, calibration views, "
+             "block scenes, robot poses",
+        description="Render seeded images with ground truth into OUT_DIR (images, camera.yaml, "
+                    "gt.json or truth.json); --kind chooses what for.",
+        epilog="kinds: markers (detection data sets), checkerboard / charuco (views for "
+               "calibrate intrinsics), blocks (scene + depth + calibration directory for "
+               "blocks tune/detect), robot-poses (table.png, layout.toml, poses.json for "
+               "calibrate extrinsics/robot/joint-offsets).",
     )
     parser.add_argument("out_dir", type=Path, help="output directory (created if missing)")
-    parser.add_argument("--count", type=int, default=10, help="number of images (default 10)")
+    parser.add_argument("--kind", choices=KINDS, default="markers",
+                        help="what to render (default markers)")
+    parser.add_argument("--count", type=int, default=10,
+                        help="number of images (robot-poses: arm poses) (default 10)")
     parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     parser.add_argument("--camera", type=Path, default=None,
                         help="camera file (default profiles/cameras/sim_webcam_1080p.yaml)")
-    parser.add_argument("--dictionary", default="DICT_4X4_50", help="marker dictionary")
-    parser.add_argument("--markers", type=int, default=8, help="markers per image (default 8)")
+    parser.add_argument("--dictionary", default="DICT_4X4_50",
+                        help="marker dictionary of markers and charuco (default DICT_4X4_50)")
+    parser.add_argument("--markers", type=int, default=8,
+                        help="markers: markers per image (default 8)")
     parser.add_argument("--distractor-fraction", type=float, default=0.0,
-                        help="fraction of marker-free distractor scenes (default 0)")
+                        help="markers: fraction of marker-free distractor scenes (default 0)")
     parser.add_argument("--max-tilt-deg", type=float, default=0.0,
-                        help="markers on the table lean up to this angle (default 0: flat)")
+                        help="markers: markers on the table lean up to this angle (default 0)")
+    parser.add_argument("--inner-corners", default="9x6", metavar="COLSxROWS",
+                        help="checkerboard/charuco: inner corners (charuco: squares - 1) "
+                             "(default 9x6)")
+    parser.add_argument("--square-mm", type=float, default=30.0,
+                        help="checkerboard/charuco: square side (default 30)")
+    parser.add_argument("--marker-mm", type=float, default=22.0,
+                        help="charuco: marker side (default 22)")
+    parser.add_argument("--blocks", type=int, default=6,
+                        help="blocks: blocks per scene (default 6)")
+    parser.add_argument("--robot", default="braccio",
+                        help="robot-poses: robot profile name or path (default braccio)")
+    parser.add_argument("--joint-offsets-deg", default=None, metavar="D1,D2,...",
+                        help="robot-poses: the arm's joint zero errors, one per joint "
+                             "(default all 0)")
     parser.set_defaults(handler=_run)
 
 
 def _run(args: argparse.Namespace) -> int:
-    import cv2
     import numpy as np
 
     from roboeye.calibration.camera_file import load_camera, save_camera_ros
-    from roboeye.fileio import atomic_write_bytes, atomic_write_text
-    from roboeye.sim import render, scenes
+    from roboeye.sim import scenes
 
     if args.count < 1:
         raise UserError(f"--count {args.count}: expected at least 1")
+    camera = load_camera(args.camera) if args.camera else scenes.default_camera()
+    rng = np.random.default_rng(args.seed)
+    writer = {"markers": _markers, "checkerboard": _board, "charuco": _board,
+              "blocks": _blocks, "robot-poses": _robot_poses}[args.kind]
+    args.out_dir.mkdir(parents=True, exist_ok=True)
+    truth_file, truth = writer(args, camera, rng)
+    save_camera_ros(args.out_dir / "camera.yaml", camera)
+    _write_json(args.out_dir / truth_file, truth)
+    print(f"{args.out_dir}: {args.count} {args.kind} image(s), camera.yaml, {truth_file}")
+    return 0
+
+
+def _write_json(path: Path, doc: Any) -> None:
+    from roboeye.fileio import atomic_write_text
+
+    atomic_write_text(path, json.dumps(doc, indent=1) + "\n")
+
+
+def _write_image(path: Path, image: Any, jpeg_quality: int | None = None) -> None:
+    import cv2
+
+    from roboeye.fileio import atomic_write_bytes
+
+    params = [] if jpeg_quality is None else [cv2.IMWRITE_JPEG_QUALITY, jpeg_quality]
+    ok, data = cv2.imencode(path.suffix, image, params)
+    if not ok:
+        raise UserError(f"{path}: OpenCV could not encode the image")
+    atomic_write_bytes(path, data.tobytes())
+
+
+def _matrix(T: Any) -> list[list[float]]:
+    return [[round(float(v), 9) for v in row] for row in T]
+
+
+def _markers(args: argparse.Namespace, camera: Any, rng: Any) -> tuple[str, dict]:
+    from roboeye.progress import progress
+    from roboeye.sim import render, scenes
+
     if not 0.0 <= args.distractor_fraction <= 1.0:
         raise UserError(f"--distractor-fraction {args.distractor_fraction}: expected 0..1")
-    camera = load_camera(args.camera) if args.camera else scenes.default_camera()
-    args.out_dir.mkdir(parents=True, exist_ok=True)
-    rng = np.random.default_rng(args.seed)
     images = []
-    for index in range(args.count):
+    for index in progress(range(args.count), "render-scenes"):
         if rng.random() < args.distractor_fraction:
             scene, T_cam_world, truth = scenes.random_distractor_scene(
                 rng, args.dictionary, camera=camera)
@@ -63,13 +137,133 @@ def _run(args: argparse.Namespace) -> int:
         image = render.render(scene, camera, T_cam_world, replace(effects, jpeg_quality=None),
                               rng).image
         name = f"scene_{index:04d}.jpg"
-        ok, data = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, effects.jpeg_quality])
-        if not ok:
-            raise UserError(f"{name}: OpenCV could not encode the image")
-        atomic_write_bytes(args.out_dir / name, data.tobytes())
+        _write_image(args.out_dir / name, image, effects.jpeg_quality)
         images.append(scenes.ground_truth_image(name, effects, T_cam_world, truth))
-        print(f"{name}: {len(truth)} markers")
-    save_camera_ros(args.out_dir / "camera.yaml", camera)
-    gt = {"camera": "camera.yaml", "dictionary": args.dictionary, "images": images}
-    atomic_write_text(args.out_dir / "gt.json", json.dumps(gt, indent=1) + "\n")
-    return 0
+    return "gt.json", {"camera": "camera.yaml", "dictionary": args.dictionary, "images": images}
+
+
+def _inner_corners(text: str) -> tuple[int, int]:
+    try:
+        cols, rows = (int(part) for part in text.lower().split("x"))
+    except ValueError:
+        raise UserError(f"--inner-corners {text!r}: expected COLSxROWS, e.g. 9x6") from None
+    if cols < 2 or rows < 2:
+        raise UserError(f"--inner-corners {text}: expected at least 2x2")
+    return cols, rows
+
+
+def _board(args: argparse.Namespace, camera: Any, rng: Any) -> tuple[str, dict]:
+    from roboeye.progress import progress
+    from roboeye.sim import render, scenes
+
+    cols, rows = _inner_corners(args.inner_corners)
+    square_m = args.square_mm / 1e3
+    if not square_m > 0:
+        raise UserError(f"--square-mm {args.square_mm}: expected > 0")
+    if args.kind == "checkerboard":
+        views = scenes.checkerboard_views(rng, args.count, cols, rows, square_m, camera)
+        pattern = {"pattern": "checkerboard", "inner_corners": [cols, rows],
+                   "square_mm": args.square_mm}
+    else:
+        if not 0 < args.marker_mm < args.square_mm:
+            raise UserError(f"--marker-mm {args.marker_mm}: expected 0 < marker < --square-mm")
+        views = scenes.charuco_views(rng, args.count, cols + 1, rows + 1, square_m,
+                                     args.marker_mm / 1e3, args.dictionary, camera)
+        pattern = {"pattern": "charuco", "inner_corners": [cols, rows],
+                   "square_mm": args.square_mm, "marker_mm": args.marker_mm,
+                   "dictionary": args.dictionary}
+    effects = render.Effects(noise_std=2.0, blur_sigma_px=0.8)
+    images = []
+    for index, view in enumerate(progress(views, "render-scenes")):
+        name = f"view_{index:04d}.png"
+        _write_image(args.out_dir / name,
+                     render.render(view.scene, camera, view.T_cam_world, effects, rng).image)
+        images.append({"file": name, "T_cam_board": _matrix(view.T_cam_board),
+                       "corners_px": [[round(float(u), 4), round(float(v), 4)]
+                                      for u, v in view.corners_px]})
+    return "gt.json", {"camera": "camera.yaml", **pattern, "images": images}
+
+
+def _blocks(args: argparse.Namespace, camera: Any, rng: Any) -> tuple[str, dict]:
+    import numpy as np
+
+    from roboeye.calibration.calibration_dir import save_extrinsics
+    from roboeye.calibration.extrinsics import Extrinsics
+    from roboeye.fileio import atomic_write_bytes
+    from roboeye.progress import progress
+    from roboeye.sim import render, scenes
+
+    if args.blocks < 1:
+        raise UserError(f"--blocks {args.blocks}: expected at least 1")
+    effects = render.Effects(noise_std=1.5, blur_sigma_px=0.6)
+    images, T_cam_world = [], None
+    for index in progress(range(args.count), "render-scenes"):
+        scene, T_drawn, truth = scenes.random_block_scene(rng, args.blocks, camera=camera)
+        T_cam_world = T_drawn if T_cam_world is None else T_cam_world  # one camera pose
+        rendered = render.render(scene, camera, T_cam_world, effects, rng)
+        name = f"scene_{index:04d}.png"
+        _write_image(args.out_dir / name, rendered.image)
+        depth = f"depth_{index:04d}.npy"
+        buffer = io.BytesIO()  # np.save to memory, then one atomic write
+        np.save(buffer, rendered.depth_m.astype(np.float32))
+        atomic_write_bytes(args.out_dir / depth, buffer.getvalue())
+        images.append({"file": name, "depth": depth, "blocks": truth})
+    save_extrinsics(args.out_dir / "extrinsics.yaml", Extrinsics(
+        T_cam_world, 0.0, 0, camera.width, camera.height, "render-scenes --kind blocks"))
+    return "gt.json", {"camera": "camera.yaml", "extrinsics": "extrinsics.yaml",
+                       "T_cam_world": _matrix(T_cam_world), "images": images}
+
+
+def _robot_poses(args: argparse.Namespace, camera: Any, rng: Any) -> tuple[str, dict]:
+    import numpy as np
+
+    from roboeye.fileio import atomic_write_text
+    from roboeye.profiles import joints_to_servo_deg, load_robot_profile
+    from roboeye.progress import progress
+    from roboeye.sim import render
+    from roboeye.sim.robot_poses import (
+        GRIPPER_DICTIONARY,
+        GRIPPER_MARKER_ID,
+        GRIPPER_MARKER_M,
+        robot_cell,
+    )
+
+    profile = load_robot_profile(args.robot)
+    offsets_deg = np.zeros(profile.n_joints)
+    if args.joint_offsets_deg is not None:
+        try:
+            offsets_deg = np.array([float(v) for v in args.joint_offsets_deg.split(",")])
+        except ValueError:
+            offsets_deg = np.array([])
+        if offsets_deg.shape != (profile.n_joints,) or not np.all(np.isfinite(offsets_deg)):
+            raise UserError(f"--joint-offsets-deg {args.joint_offsets_deg}: expected "
+                            f"{profile.n_joints} numbers (one per joint of {profile.name})")
+    cell = robot_cell(camera, profile, np.radians(offsets_deg))
+    effects = render.Effects(noise_std=1.5, blur_sigma_px=0.6)
+    Q = cell.poses(rng, args.count)
+    bar_items = [None, *Q]  # the table view, then each pose
+    poses = []
+    for index, q in enumerate(progress(bar_items, "render-scenes")):
+        if q is None:
+            image = render.render(cell.table_scene(), camera, cell.T_cam_world, effects, rng)
+            _write_image(args.out_dir / "table.png", image.image)
+            continue
+        name = f"pose_{index - 1:02d}.png"
+        rendered = render.render(cell.pose_scene(q), camera, cell.T_cam_world, effects, rng)
+        _write_image(args.out_dir / name, rendered.image)
+        poses.append({"servo_deg": [round(float(v), 4) for v in joints_to_servo_deg(profile, q)],
+                      "image": name})
+    atomic_write_text(args.out_dir / "layout.toml", cell.layout_toml())
+    _write_json(args.out_dir / "poses.json", {
+        "mount": "fixed",
+        "marker": {"dictionary": GRIPPER_DICTIONARY, "id": GRIPPER_MARKER_ID,
+                   "length_mm": GRIPPER_MARKER_M * 1e3},
+        "poses": poses,
+    })
+    return "truth.json", {
+        "camera": "camera.yaml", "robot": profile.name,
+        "T_cam_world": _matrix(cell.T_cam_world), "T_robot_world": _matrix(cell.T_robot_world),
+        "T_robot_cam": _matrix(np.linalg.inv(cell.T_cam_robot)),
+        "T_gripper_marker": _matrix(cell.T_gripper_marker),
+        "joint_offsets_deg": [float(v) for v in offsets_deg],
+    }

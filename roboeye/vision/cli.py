@@ -78,7 +78,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         required=True,
         help="outer black border edge when printed at 100 %%",
     )
-    printing.add_argument("--margin-mm", type=float, default=5.0, help="white margin (PNG)")
+    printing.add_argument("--margin-mm", type=float, default=5.0,
+                          help="white margin around each marker (default 5)")
     printing.add_argument("--dpi", type=float, default=300.0,
                           help="raster resolution of the markers (default 300)")
     printing.add_argument(

@@ -36,7 +36,7 @@ def test_render_scenes_writes_images_camera_and_ground_truth(tmp_path, capsys):
             assert np.abs(found[marker["id"]].reshape(4, 2) - marker["corners"]).max() < 1.5
         counts.append(len(entry["markers"]))
     assert sorted(counts) == [0, 3, 3]
-    assert "scene_0002.jpg" in capsys.readouterr().out
+    assert f"{out}: 3 markers image(s), camera.yaml, gt.json" in capsys.readouterr().out
 
 
 def test_render_scenes_reports_bad_input(tmp_path, capsys):

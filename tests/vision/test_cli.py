@@ -186,7 +186,8 @@ def test_markers_print_png_and_pdf(capsys, tmp_path) -> None:
         )
         == 0
     )
-    assert pdf.read_bytes().startswith(b"%PDF") and pdf.read_bytes().count(b"/Type /Page\n") == 3
+    # Three 50 mm markers share one page.
+    assert pdf.read_bytes().startswith(b"%PDF") and pdf.read_bytes().count(b"/Type /Page\n") == 1
     assert (
         main(
             [
@@ -239,3 +240,40 @@ def test_json_lines_carry_the_capture_time_and_feed_track_directly(tmp_path) -> 
 def test_fps_must_be_positive(capsys) -> None:
     assert main(["detect", IMAGE, "--dictionary", "DICT_4X4_50", "--json", "--fps", "0"]) == 2
     assert "--fps 0.0: expected a positive frame rate" in capsys.readouterr().err
+
+
+def test_markers_are_tiled_on_a4_pages_at_their_size(tmp_path) -> None:
+    from roboeye.vision.dictionary import load_dictionary
+    from roboeye.vision.markers_print import A4_MM, marker_sheets
+
+    dictionary = load_dictionary("DICT_4X4_50")
+    ids = list(range(3, 27))  # 24 markers of 35 mm: 4 x 5 on the first page, 4 on the next
+    pages = marker_sheets(dictionary, ids, 35.0, 5.0, 150.0)
+    assert len(pages) == 2
+    found = []
+    for page, dpi in pages:
+        assert abs(page.width / dpi * 25.4 - A4_MM[0]) < 0.3
+        pixels = np.asarray(page)
+        markers = MarkerDetector("DICT_4X4_50").detect(pixels).markers
+        for marker in markers:
+            side_px = np.linalg.norm(marker.corners_px[1] - marker.corners_px[0])
+            assert abs(side_px / dpi * 25.4 - 35.0) < 0.5
+        found += sorted(m.marker_id for m in markers)
+    assert found == ids
+    pdf = tmp_path / "sheet.pdf"
+    assert main(["markers", "print", "--dictionary", "DICT_4X4_50", "--ids", "3-26",
+                 "--length-mm", "35", "--dpi", "150", "--output", str(pdf)]) == 0
+    assert pdf.read_bytes().count(b"/Type /Page\n") == 2
+
+
+def test_a_marker_larger_than_the_page_is_an_error(capsys, tmp_path) -> None:
+    pdf = tmp_path / "big.pdf"
+    assert main(["markers", "print", "--dictionary", "DICT_4X4_50", "--ids", "1",
+                 "--length-mm", "300", "--output", str(pdf)]) == 2
+    error = capsys.readouterr().err
+    assert "--length-mm 300: a marker that large does not fit on an A4 page" in error
+    assert error.count("\n") == 1 and not pdf.exists()
+    # The largest size it names does fit.
+    largest = float(error.split("at most ")[1].split(" mm")[0])
+    assert main(["markers", "print", "--dictionary", "DICT_4X4_50", "--ids", "1",
+                 "--length-mm", f"{largest:g}", "--dpi", "100", "--output", str(pdf)]) == 0
