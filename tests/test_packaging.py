@@ -88,6 +88,12 @@ def test_roboeye_fk_from_a_wheel_in_a_clean_venv(installed: Path, tmp_path: Path
                      for p in (PROJECT_DIR / "profiles").rglob("*") if p.is_file())
     assert sorted(p.relative_to(packaged).as_posix()
                   for p in packaged.rglob("*") if p.is_file()) == shipped
+    # Package data other than the profiles (styles, templates) is in the wheel too.
+    package = Path(where[0]).parent
+    data = sorted(p.relative_to(PROJECT_DIR / "roboeye").as_posix()
+                  for p in (PROJECT_DIR / "roboeye").rglob("*")
+                  if p.is_file() and p.suffix not in (".py", ".pyc"))
+    assert [name for name in data if not (package / name).is_file()] == []
     version = _run([str(installed / "roboeye"), "--version"], cwd=tmp_path, env=env)
     assert version.stdout.strip() == f"roboeye {__version__}"
     for profile, joints in (("braccio", ["10", "-20", "30", "5", "0"]),
@@ -115,8 +121,11 @@ def _normalise(name: str) -> str:
 
 def test_every_imported_module_is_declared_and_every_dependency_is_imported() -> None:
     project = tomllib.loads((PROJECT_DIR / "pyproject.toml").read_text())["project"]
+    # Runtime dependencies and the optional feature extras (imported lazily by their feature).
+    extras = [dep for name, deps in project.get("optional-dependencies", {}).items()
+              if name != "test" for dep in deps]
     declared = {_normalise(re.split(r"[<>=!~;\[ ]", dep, maxsplit=1)[0])
-                for dep in project["dependencies"]}
+                for dep in [*project["dependencies"], *extras]}
     distributions = importlib.metadata.packages_distributions()
     imported = _imported_top_modules()
     assert {"cv2", "numpy", "PIL", "matplotlib"} <= imported  # the walk saw lazy imports too
