@@ -30,6 +30,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from roboeye.calibration.pixel_to_world import pixel_to_world_plane
+from roboeye.progress import progress
 from roboeye.sim.block_scenes import (
     LIGHTING_CONDITIONS,
     all_block_kinds,
@@ -161,7 +162,7 @@ def main() -> int:
     for seed in seeds:
         kinds = all_block_kinds(ACCEPTANCE_SHAPES)
         np.random.default_rng(seed).shuffle(kinds)
-        for condition in conditions:
+        for condition in progress(conditions, f"seed {seed}: lighting conditions"):
             for k in range(0, len(kinds), PER_FRAME):
                 chunk = kinds[k : k + PER_FRAME]
                 matches += run_scene(camera, T_cam_world, profile, chunk, condition, seed + k)

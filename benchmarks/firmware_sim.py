@@ -24,6 +24,7 @@ import time
 from pathlib import Path
 
 from roboeye.control.frames import MsgType, State, Status, encode_frame
+from roboeye.progress import progress
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the simavr test helpers
 from tests.firmware.simlink import (
@@ -120,7 +121,7 @@ def main() -> None:
             sim.initialize()
             runs = [
                 run_one(sim, pulses, random_keypoints(rng, 3), traj_id=i + 1)
-                for i in range(n_traj)
+                for i in progress(range(n_traj), "trajectories")
             ]
             estop = run_estop(sim, pulses, rng)
             sim_ms = sim.status().uptime_ms - sim_t0

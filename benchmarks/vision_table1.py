@@ -31,6 +31,7 @@ import cv2
 import numpy as np
 
 from roboeye.geometry import rotation_angle_between, rvec_to_matrix
+from roboeye.progress import progress
 from roboeye.sim import scenes
 from roboeye.sim.render import render
 from roboeye.vision.detector import MarkerDetector
@@ -222,7 +223,7 @@ def main(argv: list[str] | None = None) -> int:
     jobs = [(args.seed + i, False, args.cache) for i in range(n_frames)]
     jobs += [(args.seed + 100_000 + i, True, args.cache) for i in range(n_free)]
     with ProcessPoolExecutor(args.workers) as pool:
-        frames = list(pool.map(render_frame, jobs))
+        frames = list(progress(pool.map(render_frame, jobs), "rendering", total=len(jobs)))
     render_s = time.perf_counter() - start
     tallies = evaluate(frames, args.repeats)
     summaries = {name: summary(t) for name, t in tallies.items()}
