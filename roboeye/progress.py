@@ -53,12 +53,15 @@ class Progress:
 
     def __init__(self, total: int, label: str, stream: IO[str] | None = None,
                  clock: Callable[[], float] = time.monotonic,
-                 terminal: bool | None = None) -> None:
+                 terminal: bool | None = None, piped_lines: bool = True) -> None:
         self.total = max(0, int(total))
         self.label = label
         self.stream = stream if stream is not None else sys.stderr
         self.clock = clock
         self.terminal = self.stream.isatty() if terminal is None else terminal
+        #: False: nothing at all when not on a terminal (a command whose stderr is its
+        #: one-line error message when piped).
+        self.piped_lines = piped_lines
         self.done = 0
         self._start = clock()
         self._drawn_at = -float("inf")
@@ -88,7 +91,7 @@ class Progress:
             if finished or now - self._drawn_at >= REDRAW_S:
                 self._drawn_at = now
                 self._draw_bar()
-        elif self.total:
+        elif self.total and self.piped_lines:
             step = PLAIN_STEPS * self.done // self.total
             if step > self._plain_step:
                 self._plain_step = step
@@ -132,11 +135,11 @@ class Progress:
 
 
 def progress(items: Iterable[T], label: str, total: int | None = None,
-             stream: IO[str] | None = None) -> Iterator[T]:
+             stream: IO[str] | None = None, piped_lines: bool = True) -> Iterator[T]:
     """Iterate over `items`, counting each one as a step done once the loop body is through."""
     if total is None:
         total = len(items)  # type: ignore[arg-type]
-    with Progress(total, label, stream) as bar:
+    with Progress(total, label, stream, piped_lines=piped_lines) as bar:
         for index, item in enumerate(items):
             yield item
             bar.update(index + 1)

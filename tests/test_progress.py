@@ -74,3 +74,12 @@ def test_log_reader_counts_libfuzzer_lines() -> None:
     assert len(lines) == 2  # a line per tenth passed: at #512 and at #1000
     assert lines[0].startswith("fuzz-run 512/1000 51% ") and lines[0].endswith(" left")
     assert lines[1].startswith("fuzz-run 1000/1000 100% ") and "e+" not in lines[1]
+
+
+def test_a_bar_for_terminals_only_prints_nothing_when_piped() -> None:
+    stream = io.StringIO()
+    assert list(progress(range(5), "views", stream=stream, piped_lines=False)) == list(range(5))
+    assert stream.getvalue() == ""
+    bar = Progress(5, "views", stream, terminal=True, piped_lines=False)
+    bar.update(5)
+    assert "views 5/5 100%" in stream.getvalue()

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from roboeye.errors import UserError
+from roboeye.progress import Progress, progress
 
 DEFAULT_LIVE_VIEWS = 15
 
@@ -149,18 +150,6 @@ def _read_image(path: Path) -> np.ndarray:
     return image
 
 
-def _progress(done: int, total: int, label: str) -> None:
-    """A one-line progress bar on stderr, drawn only on a terminal."""
-    if not sys.stderr.isatty():
-        return
-    width = 30
-    filled = round(width * done / max(total, 1))
-    end = "\n" if done == total else ""
-    bar = "#" * filled + "." * (width - filled)
-    sys.stderr.write(f"\r[{bar}] {done}/{total} {label[:40]:<40}{end}")
-    sys.stderr.flush()
-
-
 # ----------------------------------------------------------------------------- intrinsics
 def _intrinsics(args: argparse.Namespace) -> int:
     from roboeye.calibration.camera_file import save_camera_opencv, save_camera_ros
@@ -196,7 +185,7 @@ def _detect_in_images(paths: list[Path], pattern) -> tuple[list, tuple[int, int]
 
     views, size = [], None
     unique = len({path.name for path in paths}) == len(paths)  # views are named in reports
-    for index, path in enumerate(paths):
+    for path in progress(paths, "finding the pattern", piped_lines=False):
         image = _read_image(path)
         image_size = (image.shape[1], image.shape[0])
         if size is None:
@@ -207,7 +196,6 @@ def _detect_in_images(paths: list[Path], pattern) -> tuple[list, tuple[int, int]
                 f"{size[0]}x{size[1]}: all views must come from one camera mode"
             )
         views.append((path.name if unique else str(path), pattern.detect(to_gray(image))))
-        _progress(index + 1, len(paths), path.name)
     assert size is not None
     return views, size
 
@@ -224,6 +212,8 @@ def _capture_views(device: str, pattern, n_views: int) -> tuple[list, tuple[int,
         raise UserError(f"--device {device}: cannot open the video device")
     views: list = []
     size = (0, 0)
+    # Its one-line errors are stderr's only content when piped: the bar is for terminals.
+    bar = Progress(n_views, "views (move the board to a new place / angle)", piped_lines=False)
     try:
         misses = 0
         while len(views) < n_views:
@@ -238,8 +228,9 @@ def _capture_views(device: str, pattern, n_views: int) -> tuple[list, tuple[int,
             if view is None or not _is_new_view(view, [v for _, v in views], size):
                 continue
             views.append((f"live_{len(views):02d}", view))
-            _progress(len(views), n_views, "move the board to a new place / angle")
+            bar.update(len(views))
     finally:
+        bar.close()
         capture.release()
     return views, size
 
