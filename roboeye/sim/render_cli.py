@@ -28,6 +28,25 @@ from typing import Any
 from roboeye.errors import UserError
 
 KINDS = ("markers", "checkerboard", "charuco", "blocks", "robot-poses")
+#: The options of each kind: flag, type, default, help.
+KIND_OPTIONS: dict[str, list[tuple[str, type, Any, str]]] = {
+    "markers": [
+        ("--markers", int, 8, "markers per image"),
+        ("--distractor-fraction", float, 0.0, "fraction of marker-free distractor scenes"),
+        ("--max-tilt-deg", float, 0.0, "markers on the table lean up to this angle"),
+    ],
+    "checkerboard, charuco": [
+        ("--inner-corners", str, "9x6", "inner corners COLSxROWS (charuco: squares - 1)"),
+        ("--square-mm", float, 30.0, "square side"),
+        ("--marker-mm", float, 22.0, "charuco: marker side"),
+    ],
+    "blocks": [("--blocks", int, 6, "blocks per scene")],
+    "robot-poses": [
+        ("--robot", str, "braccio", "robot profile name or path"),
+        ("--joint-offsets-deg", str, None,
+         "the arm's joint zero errors D1,D2,... one per joint (default all 0)"),
+    ],
+}
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -52,26 +71,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="camera file (default profiles/cameras/sim_webcam_1080p.yaml)")
     parser.add_argument("--dictionary", default="DICT_4X4_50",
                         help="marker dictionary of markers and charuco (default DICT_4X4_50)")
-    parser.add_argument("--markers", type=int, default=8,
-                        help="markers: markers per image (default 8)")
-    parser.add_argument("--distractor-fraction", type=float, default=0.0,
-                        help="markers: fraction of marker-free distractor scenes (default 0)")
-    parser.add_argument("--max-tilt-deg", type=float, default=0.0,
-                        help="markers: markers on the table lean up to this angle (default 0)")
-    parser.add_argument("--inner-corners", default="9x6", metavar="COLSxROWS",
-                        help="checkerboard/charuco: inner corners (charuco: squares - 1) "
-                             "(default 9x6)")
-    parser.add_argument("--square-mm", type=float, default=30.0,
-                        help="checkerboard/charuco: square side (default 30)")
-    parser.add_argument("--marker-mm", type=float, default=22.0,
-                        help="charuco: marker side (default 22)")
-    parser.add_argument("--blocks", type=int, default=6,
-                        help="blocks: blocks per scene (default 6)")
-    parser.add_argument("--robot", default="braccio",
-                        help="robot-poses: robot profile name or path (default braccio)")
-    parser.add_argument("--joint-offsets-deg", default=None, metavar="D1,D2,...",
-                        help="robot-poses: the arm's joint zero errors, one per joint "
-                             "(default all 0)")
+    for kind, options in KIND_OPTIONS.items():
+        group = parser.add_argument_group(f"--kind {kind}")
+        for flag, kind_type, default, text in options:
+            shown = "" if default is None else f" (default {default})"
+            group.add_argument(flag, type=kind_type, default=default, help=text + shown)
     parser.set_defaults(handler=_run)
 
 
