@@ -43,7 +43,7 @@ PRELUDE = r"""
 set -eE -o pipefail
 __out=$(mktemp -d)
 trap 'echo "README.md:$__line: exit status $? from: $__cmd" >&2; exit 1' ERR
-trap 'kill $(jobs -p) 2>/dev/null; wait 2>/dev/null; rm -rf "$__out"' EXIT
+trap 'set +e; trap - ERR; jobs -p | xargs -r kill 2>/dev/null; wait; rm -rf "$__out"' EXIT
 __hardware() {  # the command must fail cleanly: exit 2, no traceback, at most one stderr line
   local rc=0
   if ( eval "$1" ) >"$__out/o" 2>"$__out/e" </dev/null; then rc=0; else rc=$?; fi
@@ -151,6 +151,7 @@ def test_script_checks_each_kind_of_command(tmp_path: Path) -> None:
              Command(5, "sleep 30 &", ""))
     assert ok.returncode == 0, ok.stderr
     assert "[long] exit 124" in ok.stdout and "[skip] not here" in ok.stdout
+    assert run(Command(1, "true", "")).returncode == 0  # no background job left to stop
     failed = run(Command(1, "true", ""), Command(7, "ls /no/such/dir", ""))
     assert failed.returncode != 0 and "README.md:7: exit status 2 from: ls /no/such/dir" in (
         failed.stderr)
