@@ -429,6 +429,14 @@ def find_object(objects: dict[str, ObjectProfile], name_or_marker_id: str | int)
 _ZERO_LINE = re.compile(r"^(\s*servo_zero_deg\s*=\s*)([^#\n]*?)(\s*(#.*)?)$", re.MULTILINE)
 
 
+def refuse_shipped_target(target: str | os.PathLike[str], advice: str) -> None:
+    """A ProfileError if `target` is inside the shipped profiles: they are the package's
+    defaults for every user (and, installed, part of site-packages), never one arm's data."""
+    shipped = shipped_profiles_dir().resolve()
+    if Path(target).resolve().is_relative_to(shipped):
+        raise ProfileError(f"{target}: is a shipped profile (under {shipped}); {advice}")
+
+
 def write_joint_zero_offsets(
     path: str | os.PathLike[str], zero_deg: Sequence[float],
     output: str | os.PathLike[str] | None = None,
@@ -441,12 +449,8 @@ def write_joint_zero_offsets(
     """
     source = Path(path)
     target = Path(output) if output is not None else source
-    shipped = shipped_profiles_dir().resolve()
-    if target.resolve().is_relative_to(shipped):
-        raise ProfileError(
-            f"{target}: is a shipped profile (under {shipped}); write the calibrated copy "
-            "elsewhere, e.g. into the calibration directory"
-        )
+    refuse_shipped_target(target, "write the calibrated copy elsewhere, e.g. into the "
+                                  "calibration directory")
     text = source.read_text(encoding="utf-8")
     profile = _parse_robot_profile(_read_toml(source), source)
     if len(zero_deg) != profile.n_joints or not all(math.isfinite(z) for z in zero_deg):

@@ -25,7 +25,8 @@ def register(subparsers: Any) -> None:
         default="default",
         help="colour profile to start from: a name in profiles/colours or a path",
     )
-    tune.add_argument("--out", help="where to write the profile (default: over --profile)")
+    tune.add_argument("--out", help="where to write the profile (default: over --profile, "
+                                    "unless that is a shipped profile)")
     tune.add_argument("--roi", help="x,y,w,h of a region of one colour (pixels)")
     tune.add_argument("--name", help="the colour name of the --roi region")
     tune.add_argument(
@@ -70,6 +71,7 @@ def _parse_roi(text: str) -> tuple[int, int, int, int]:
 
 
 def run_tune(args: argparse.Namespace) -> int:
+    from roboeye.profiles import refuse_shipped_target
     from roboeye.vision.blocks_profile import (
         load_colour_profile,
         resolve_colour_profile_path,
@@ -92,6 +94,7 @@ def run_tune(args: argparse.Namespace) -> int:
         tuned = tune_by_clustering(image, profile, args.clusters)
         how = f"{args.clusters} hue clusters of {args.image}"
     out = Path(args.out) if args.out else resolve_colour_profile_path(args.profile)
+    refuse_shipped_target(out, "name your own file with --out FILE.toml")
     save_colour_profile(out, tuned, comment=f"Proposed by roboeye blocks tune from {how}.")
     for colour in tuned.colours:
         print(

@@ -123,3 +123,23 @@ def test_cli_detect_json(rendered, tmp_path, capsys) -> None:
         == 0
     )
     assert f"{path}: {len(truths)} blocks" in capsys.readouterr().out
+
+
+def test_tune_never_writes_a_shipped_colour_profile(tmp_path, capsys) -> None:
+    """Without --out, tune writes over --profile: refused for the shipped default."""
+    from roboeye.profiles import profiles_dir
+
+    shipped = profiles_dir() / "colours" / "default.toml"
+    before = shipped.read_bytes()
+    image = tmp_path / "red.png"
+    frame = np.full((120, 160, 3), (60, 90, 120), np.uint8)
+    frame[40:80, 60:100] = (30, 30, 200)
+    cv2.imwrite(str(image), frame)
+    for extra in ([], ["--out", str(shipped)]):
+        assert main(["blocks", "tune", str(image), "--roi", "60,40,40,40", "--name", "red",
+                     *extra]) == 2
+        error = capsys.readouterr().err
+        assert "is a shipped profile" in error and error.count("\n") == 1
+    assert shipped.read_bytes() == before
+    assert main(["blocks", "tune", str(image), "--roi", "60,40,40,40", "--name", "red",
+                 "--out", str(tmp_path / "mine.toml")]) == 0
