@@ -29,6 +29,7 @@ from roboeye.control.driver_legacy import LegacyRoboEyeDriver
 from roboeye.control.errors import ArmError
 from roboeye.control.frames import MOVING_STATES, State, TrajType
 from roboeye.control.mirror import FirmwareMirror, MirrorConfig
+from roboeye.progress import progress
 from roboeye.sim.emulator import FirmwareConfig, FirmwareEmulator
 from roboeye.sim.emulator_legacy import LegacyConfig, LegacyRoboEyeEmulator
 from roboeye.sim.faults import ByteFaults, FirmwareFaults
@@ -164,7 +165,7 @@ async def run(trajectories: list[Trajectory], seed: int, faulty: bool) -> Outcom
     await ensure_ready(mirror)
     recovered_resets = len(emulator.reset_times)
     start = loop.time()
-    for trajectory in trajectories:
+    for trajectory in progress(trajectories, "faulty link" if faulty else "clean link"):
         outcome.trajectories += 1
         try:
             await execute(mirror, trajectory)
@@ -228,7 +229,7 @@ async def run_legacy(trajectories: list[Trajectory], seed: int) -> Outcome:
     wall_start = time.perf_counter()
     await recover()
     start = loop.time()
-    for trajectory in trajectories:
+    for trajectory in progress(trajectories, "legacy link"):
         outcome.trajectories += 1
         try:
             await execute(driver, trajectory)
