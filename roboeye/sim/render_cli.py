@@ -91,7 +91,6 @@ def _run(args: argparse.Namespace) -> int:
     rng = np.random.default_rng(args.seed)
     writer = {"markers": _markers, "checkerboard": _board, "charuco": _board,
               "blocks": _blocks, "robot-poses": _robot_poses}[args.kind]
-    args.out_dir.mkdir(parents=True, exist_ok=True)
     truth_file, truth = writer(args, camera, rng)
     save_camera_ros(args.out_dir / "camera.yaml", camera)
     _write_json(args.out_dir / truth_file, truth)

@@ -17,6 +17,7 @@ from numpy.typing import NDArray
 
 from roboeye.calibration.synthetic import ArmRig, visible_poses
 from roboeye.camera_model import CameraModel
+from roboeye.errors import UserError
 from roboeye.geometry import invert_transform, look_at, make_transform, rot_z, rpy_to_matrix
 from roboeye.kinematics.dh import DHChain, fk
 from roboeye.profiles import RobotProfile
@@ -76,8 +77,12 @@ class RobotCell:
     def poses(self, rng: np.random.Generator, n: int) -> Array:
         """n believed joint vectors (n, dof), inside the limits, with the marker in view."""
         margin = 0.15
-        return visible_poses(self.rig(), rng, n, self.profile.lower_limits_rad + margin,
-                             self.profile.upper_limits_rad - margin, margin_px=40.0)
+        try:
+            return visible_poses(self.rig(), rng, n, self.profile.lower_limits_rad + margin,
+                                 self.profile.upper_limits_rad - margin, margin_px=40.0)
+        except RuntimeError as error:  # a camera that sees too little of the workspace
+            raise UserError(f"camera {self.camera.name}: {error} (robot-poses places "
+                            "the camera as for the default webcam's field of view)") from None
 
     def layout_toml(self) -> str:
         """The layout file `calibrate extrinsics --markers` reads (docs in README.md)."""

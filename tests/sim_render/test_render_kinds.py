@@ -136,3 +136,17 @@ def test_bad_kind_options_are_one_line_errors(tmp_path: Path, capsys, args, expe
     assert main(["render-scenes", str(tmp_path / "out"), *args]) == 2
     error = capsys.readouterr().err
     assert expected in error and error.count("\n") == 1
+
+
+def test_robot_poses_with_a_camera_that_sees_too_little(tmp_path: Path, capsys) -> None:
+    webcam = default_camera()
+    K = webcam.K.copy()
+    K[:2, :2] *= 100.0  # a 1-degree field of view: the gripper marker is hardly ever in it
+    narrow = tmp_path / "tele.yaml"
+    save_camera_ros(narrow, CameraModel(webcam.width, webcam.height, K, webcam.dist,
+                                        name="tele"))
+    assert main(["render-scenes", str(tmp_path / "out"), "--kind", "robot-poses",
+                 "--camera", str(narrow), "--count", "30"]) == 2
+    error = capsys.readouterr().err
+    assert "camera tele: only" in error and error.count("\n") == 1
+    assert not (tmp_path / "out").exists()
