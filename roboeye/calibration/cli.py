@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from roboeye.errors import UserError
+from roboeye.progress import Progress, progress
 
 DEFAULT_LIVE_VIEWS = 15
 
@@ -26,33 +27,41 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     intr = commands.add_parser("intrinsics", help="camera matrix and distortion (Zhang)")
     _pattern_arguments(intr, required=True)
     intr.add_argument("--model", default="plumb_bob",
-                      choices=["plumb_bob", "rational_polynomial"])
+                      choices=["plumb_bob", "rational_polynomial"],
+                      help="distortion model: 5 coefficients (default) or 8 (wide-angle)")
     intr.add_argument("--format", default="ros", choices=["ros", "opencv"],
                       help="ROS camera_info YAML (default) or OpenCV FileStorage YAML")
     intr.add_argument("--report", type=Path, help="PNG report (default: OUT with .png)")
-    intr.add_argument("--min-views", type=int, default=4)
-    intr.add_argument("--camera", metavar="DEVICE", help="capture views live (index or path)")
+    intr.add_argument("--min-views", type=int, default=4,
+                      help="fewer views with the pattern found is an error (default 4)")
+    intr.add_argument("--device", metavar="DEVICE",
+                      help="capture views live from a video device (/dev/video0, an index or "
+                           "a video file) instead of IMAGE files")
     intr.add_argument("--views", type=int, default=DEFAULT_LIVE_VIEWS,
-                      help="views to capture with --camera")
+                      help="views to capture with --device")
     intr.add_argument("--name", default="camera", help="camera_name in the file")
-    intr.add_argument("-o", "--output", type=Path, required=True)
-    intr.add_argument("images", nargs="*", type=Path)
+    intr.add_argument("-o", "--output", type=Path, required=True,
+                      help="camera file to write (e.g. calib/camera.yaml)")
+    intr.add_argument("images", nargs="*", type=Path, help="views of the pattern (PNG, JPEG)")
     intr.set_defaults(handler=_intrinsics)
 
     extr = commands.add_parser("extrinsics", help="T_cam_world from a board or markers")
     extr.add_argument("--camera", type=Path, required=True, help="camera YAML")
     _pattern_arguments(extr, required=False)
     extr.add_argument("--markers", type=Path, help="LAYOUT.toml of markers at known poses")
-    extr.add_argument("--detector", default="opencv", choices=["opencv", "roboeye"])
-    extr.add_argument("-o", "--output", type=Path, required=True)
-    extr.add_argument("image", type=Path)
+    extr.add_argument("--detector", default="opencv", choices=["opencv", "roboeye"],
+                      help="marker detector for --markers (default opencv)")
+    extr.add_argument("-o", "--output", type=Path, required=True,
+                      help="extrinsics file to write (e.g. calib/extrinsics.yaml)")
+    extr.add_argument("image", type=Path, help="one view of the board or markers on the table")
     extr.set_defaults(handler=_extrinsics)
 
     robot = commands.add_parser("robot", help="robot <-> camera from a gripper marker")
     _robot_arguments(robot)
     _manual_arguments(robot, "RoboEye's manual method: the world origin in the robot frame "
                              "(axes aligned); needs --extrinsics, no observations")
-    robot.add_argument("-o", "--output", type=Path, required=True)
+    robot.add_argument("-o", "--output", type=Path, required=True,
+                       help="robot calibration to write (e.g. calib/robot.yaml)")
     robot.set_defaults(handler=_robot)
 
     offsets = commands.add_parser("joint-offsets", help="joint zero offsets by least squares")
@@ -62,19 +71,25 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     offsets.add_argument("--marker-mount-mm", type=_triple, metavar="X,Y,Z",
                          help="known T_gripper_marker translation: makes the last joint "
                               "observable")
-    offsets.add_argument("--marker-mount-rpy-deg", type=_triple, default=(0.0, 0.0, 0.0))
+    offsets.add_argument("--marker-mount-rpy-deg", type=_triple, default=(0.0, 0.0, 0.0),
+                         metavar="R,P,Y", help="known T_gripper_marker rotation (default 0,0,0)")
     offsets.add_argument("--link-lengths", action="store_true", help="also fit DH a and d")
     offsets.add_argument("--deflection", action="store_true",
                          help="also fit a gravity-deflection gain per joint")
-    offsets.add_argument("--dry-run", action="store_true", help="do not write the profile")
+    offsets.add_argument("-o", "--output", type=Path, metavar="PROFILE.toml",
+                         help="where the corrected copy of the robot profile goes (default: "
+                              "ROBOT.toml beside the --camera file, in the calibration "
+                              "directory); never one of the shipped profiles")
+    offsets.add_argument("--dry-run", action="store_true", help="print, write nothing")
     offsets.set_defaults(handler=_joint_offsets)
 
 
 def _pattern_arguments(parser: argparse.ArgumentParser, required: bool) -> None:
-    parser.add_argument("--pattern", choices=["checkerboard", "charuco"], required=required)
+    parser.add_argument("--pattern", choices=["checkerboard", "charuco"], required=required,
+                        help="calibration board type")
     parser.add_argument("--inner-corners", type=_size, metavar="COLSxROWS",
                         help="inner corners (ChArUco: squares - 1 each way)")
-    parser.add_argument("--square-mm", type=float)
+    parser.add_argument("--square-mm", type=float, help="board square side as printed")
     parser.add_argument("--marker-mm", type=float, help="ChArUco marker side")
     parser.add_argument("--dictionary", default="DICT_4X4_50", help="ChArUco dictionary")
 
@@ -135,18 +150,6 @@ def _read_image(path: Path) -> np.ndarray:
     return image
 
 
-def _progress(done: int, total: int, label: str) -> None:
-    """A one-line progress bar on stderr, drawn only on a terminal."""
-    if not sys.stderr.isatty():
-        return
-    width = 30
-    filled = round(width * done / max(total, 1))
-    end = "\n" if done == total else ""
-    bar = "#" * filled + "." * (width - filled)
-    sys.stderr.write(f"\r[{bar}] {done}/{total} {label[:40]:<40}{end}")
-    sys.stderr.flush()
-
-
 # ----------------------------------------------------------------------------- intrinsics
 def _intrinsics(args: argparse.Namespace) -> int:
     from roboeye.calibration.camera_file import save_camera_opencv, save_camera_ros
@@ -155,11 +158,11 @@ def _intrinsics(args: argparse.Namespace) -> int:
     from roboeye.fileio import atomic_write_bytes
 
     pattern = _pattern(args)
-    if args.camera is not None:
-        views, size = _capture_views(args.camera, pattern, args.views)
+    if args.device is not None:
+        views, size = _capture_views(args.device, pattern, args.views)
     else:
         if not args.images:
-            raise UserError("give IMAGE files or --camera DEVICE")
+            raise UserError("give IMAGE files or --device DEVICE")
         views, size = _detect_in_images(args.images, pattern)
     if all(view is None for _, view in views):
         raise UserError(
@@ -182,7 +185,7 @@ def _detect_in_images(paths: list[Path], pattern) -> tuple[list, tuple[int, int]
 
     views, size = [], None
     unique = len({path.name for path in paths}) == len(paths)  # views are named in reports
-    for index, path in enumerate(paths):
+    for path in progress(paths, "finding the pattern", piped_lines=False):
         image = _read_image(path)
         image_size = (image.shape[1], image.shape[0])
         if size is None:
@@ -193,7 +196,6 @@ def _detect_in_images(paths: list[Path], pattern) -> tuple[list, tuple[int, int]
                 f"{size[0]}x{size[1]}: all views must come from one camera mode"
             )
         views.append((path.name if unique else str(path), pattern.detect(to_gray(image))))
-        _progress(index + 1, len(paths), path.name)
     assert size is not None
     return views, size
 
@@ -207,9 +209,11 @@ def _capture_views(device: str, pattern, n_views: int) -> tuple[list, tuple[int,
     source: int | str = int(device) if device.isdigit() else device
     capture = cv2.VideoCapture(source)
     if not capture.isOpened():
-        raise UserError(f"--camera {device}: cannot open the video device")
+        raise UserError(f"--device {device}: cannot open the video device")
     views: list = []
     size = (0, 0)
+    # Its one-line errors are stderr's only content when piped: the bar is for terminals.
+    bar = Progress(n_views, "views (move the board to a new place / angle)", piped_lines=False)
     try:
         misses = 0
         while len(views) < n_views:
@@ -217,15 +221,16 @@ def _capture_views(device: str, pattern, n_views: int) -> tuple[list, tuple[int,
             if not ok:
                 misses += 1
                 if misses > 100:
-                    raise UserError(f"--camera {device}: the device gives no frames")
+                    raise UserError(f"--device {device}: the device gives no frames")
                 continue
             size = (frame.shape[1], frame.shape[0])
             view = pattern.detect(to_gray(frame))
             if view is None or not _is_new_view(view, [v for _, v in views], size):
                 continue
             views.append((f"live_{len(views):02d}", view))
-            _progress(len(views), n_views, "move the board to a new place / angle")
+            bar.update(len(views))
     finally:
+        bar.close()
         capture.release()
     return views, size
 
@@ -384,6 +389,8 @@ def _joint_offsets(args: argparse.Namespace) -> int:
     from roboeye.kinematics.dh import fk
     from roboeye.profiles import resolve_robot_profile_path, write_joint_zero_offsets
 
+    source = resolve_robot_profile_path(args.robot)
+    output = args.output or args.camera.parent / f"{source.stem}.toml"
     camera, profile, chain, extrinsics = _load_robot_inputs(args)
     loaded = _observations(args, camera, profile)
     A, B = closed_form(camera, loaded.observations, lambda Q: fk(chain, Q), loaded.mount)
@@ -416,9 +423,8 @@ def _joint_offsets(args: argparse.Namespace) -> int:
         print(f"  deflection gains deg/m {np.degrees(result.deflection_gains_rad_per_m).round(3)}"
               " (not written to the profile)")
     if args.dry_run:
-        print("dry run: profile not written")
+        print(f"dry run: {output} not written")
     else:
-        path = resolve_robot_profile_path(args.robot)
-        write_joint_zero_offsets(path, [float(z) for z in zero_deg])
-        print(f"wrote servo_zero_deg into {path}")
+        write_joint_zero_offsets(source, [float(z) for z in zero_deg], output)
+        print(f"wrote {output} ({source} with the new servo_zero_deg; use --robot {output})")
     return 0

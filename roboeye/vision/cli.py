@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
+import os
 import sys
 from pathlib import Path
 from typing import Any
@@ -17,7 +19,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     detect = subparsers.add_parser(
         "detect", help="detect markers in images (and their poses with --camera and a length)"
     )
-    detect.add_argument("images", nargs="+", metavar="IMAGE")
+    detect.add_argument("images", nargs="+", metavar="IMAGE", help="image files (PNG, JPEG)")
     detect.add_argument("--camera", metavar="FILE", help="ROS camera_info or OpenCV YAML")
     detect.add_argument(
         "--dictionary",
@@ -37,18 +39,28 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="per-marker lengths from object profiles (file or directory); markers without "
         "a profile get no pose; overrides --marker-length",
     )
-    detect.add_argument("--method", choices=("roboeye", "opencv"), default="roboeye")
+    detect.add_argument("--method", choices=("roboeye", "opencv"), default="roboeye",
+                        help="RoboEye's pipeline (default) or OpenCV's ArucoDetector")
     detect.add_argument(
-        "--extraction", choices=("adaptth-moore", "canny-dfs"), default="adaptth-moore"
+        "--extraction", choices=("adaptth-moore", "canny-dfs"), default="adaptth-moore",
+        help="roboeye ROI extraction: adaptive threshold + boundary tracing (default), or Canny "
+        "edges + connected components",
     )
-    detect.add_argument("--refinement", choices=("geometric", "rdp"), default="geometric")
+    detect.add_argument("--refinement", choices=("geometric", "rdp"), default="geometric",
+                        help="roboeye corner finding per ROI: extreme points (default) or "
+                        "Ramer-Douglas-Peucker")
     detect.add_argument(
         "--opencv-refinement",
         choices=("none", "subpix", "contour", "apriltag"),
         default="subpix",
         help="corner refinement of --method opencv",
     )
-    detect.add_argument("--json", action="store_true", help="one JSON line per image")
+    detect.add_argument("--json", action="store_true",
+                        help='one JSON line per image, with "t", its capture time in seconds '
+                        "(`roboeye track` reads these lines)")
+    detect.add_argument("--fps", type=float, metavar="F",
+                        help='the images are frames at F per second, in the order given: "t" '
+                        "is index / F (default: each file's modification time)")
     detect.add_argument("--draw", metavar="OUT_DIR", help="write annotated images here")
     detect.set_defaults(handler=run_detect)
 
@@ -57,7 +69,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     marker_commands = markers.add_subparsers(dest="markers_command", metavar="COMMAND")
     marker_commands.required = True
     printing = marker_commands.add_parser("print", help="write printable markers (PNG or PDF)")
-    printing.add_argument("--dictionary", required=True, metavar="NAME")
+    printing.add_argument("--dictionary", required=True, metavar="NAME",
+                          help="e.g. DICT_4X4_50, DICT_APRILTAG_36h11, or a JSON dictionary")
     printing.add_argument("--ids", required=True, help="ids and ranges, e.g. 0-3,7")
     printing.add_argument(
         "--length-mm",
@@ -65,8 +78,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         required=True,
         help="outer black border edge when printed at 100 %%",
     )
-    printing.add_argument("--margin-mm", type=float, default=5.0, help="white margin (PNG)")
-    printing.add_argument("--dpi", type=float, default=300.0)
+    printing.add_argument("--margin-mm", type=float, default=5.0,
+                          help="white margin around each marker (default 5)")
+    printing.add_argument("--dpi", type=float, default=300.0,
+                          help="raster resolution of the markers (default 300)")
     printing.add_argument(
         "--output",
         required=True,
@@ -100,6 +115,14 @@ def _human(path: str, result: Any) -> str:
             )
         lines.append(line)
     return "\n".join(lines)
+
+
+def capture_time_s(path: str, index: int, fps: float | None) -> float:
+    """When image `index` was taken: index / fps for a frame sequence, else the file's
+    modification time (seconds since the epoch; a camera or a copy with -p keeps it)."""
+    if fps is not None:
+        return round(index / fps, 6)
+    return os.stat(path).st_mtime
 
 
 def _read_image(path: str) -> Any:
@@ -136,9 +159,11 @@ def run_detect(args: argparse.Namespace) -> int:
         roi_extraction_method=args.extraction,
         roi_refinement_method=args.refinement,
     )
+    if args.fps is not None and not (math.isfinite(args.fps) and args.fps > 0):
+        raise UserError(f"--fps {args.fps}: expected a positive frame rate")
     out_dir = Path(args.draw) if args.draw else None
     status = 0
-    for path in args.images:
+    for index, path in enumerate(args.images):
         image = _read_image(path)
         if image is None:
             print(
@@ -162,6 +187,7 @@ def run_detect(args: argparse.Namespace) -> int:
                 json.dumps(
                     {
                         "image": path,
+                        "t": capture_time_s(path, index, args.fps),
                         "markers": [_marker_json(m) for m in result.markers],
                         "timing_ms": {k: round(v, 3) for k, v in result.timing_ms.items()},
                     }

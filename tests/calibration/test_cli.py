@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import re
-import shutil
 from pathlib import Path
 
 import cv2
@@ -69,7 +68,7 @@ def test_intrinsics_charuco_opencv_format_read_by_opencv(tmp_path: Path) -> None
         ("few", "only 3 usable view(s), at least 4 needed"),
         ("wrong-size", "9x7 checkerboard of 30 mm not found in any of the 2 images"),
         ("unreadable", "cannot read the image"),
-        ("device", "--camera /dev/no-such-video: cannot open the video device"),
+        ("device", "--device /dev/no-such-video: cannot open the video device"),
     ],
 )
 def test_intrinsics_bad_inputs_exit_2_and_write_nothing(tmp_path: Path, capsys, case, expected
@@ -84,7 +83,7 @@ def test_intrinsics_bad_inputs_exit_2_and_write_nothing(tmp_path: Path, capsys, 
         (tmp_path / "broken.png").write_bytes(b"\x89PNG\r\n\x1a\n truncated")
         images.append(str(tmp_path / "broken.png"))
     elif case == "device":
-        images, args = [], [*args, "--camera", "/dev/no-such-video"]
+        images, args = [], [*args, "--device", "/dev/no-such-video"]
     out = tmp_path / "out"
     assert main(["calibrate", "intrinsics", *args, "-o", str(out / "c.yaml"), *images]) == 2
     error = capsys.readouterr().err
@@ -218,7 +217,9 @@ def test_robot_manual_method_needs_extrinsics(tmp_path: Path, capsys, braccio_ri
     assert robot.method == "manual"
 
 
-def test_joint_offsets_written_into_the_profile(tmp_path: Path, braccio_rig, capsys) -> None:
+def test_joint_offsets_go_to_the_calibration_directory_never_to_the_shipped_profile(
+    tmp_path: Path, braccio_rig, capsys
+) -> None:
     rig, _ = braccio_rig
     offsets = np.radians([5.0, -4.0, 6.0, -3.0, 7.0])
     observations = _observation_file(tmp_path, braccio_rig, offsets)
@@ -227,29 +228,42 @@ def test_joint_offsets_written_into_the_profile(tmp_path: Path, braccio_rig, cap
 
     save_extrinsics(tmp_path / "extrinsics.yaml", Extrinsics(
         rig.T_cam_robot, 0.1, 54, rig.camera.width, rig.camera.height, "x"))
-    profile_copy = tmp_path / "braccio.toml"
-    shutil.copy(profiles_dir() / "robots" / "braccio.toml", profile_copy)
+    shipped = profiles_dir() / "robots" / "braccio.toml"
+    shipped_before = shipped.read_bytes()
     T = rig.T_gripper_marker
     from roboeye.geometry import matrix_to_rpy
 
     rpy = ",".join(str(np.degrees(a)) for a in matrix_to_rpy(T[:3, :3]))
     mount = ",".join(str(v * 1e3) for v in T[:3, 3])
     common = ["calibrate", "joint-offsets", "--camera", str(tmp_path / "camera.yaml"),
-              "--observations", str(observations), "--robot", str(profile_copy),
+              "--observations", str(observations), "--robot", "braccio",
               "--extrinsics", str(tmp_path / "extrinsics.yaml"), "--manual-origin-mm", "0,0,0",
               "--marker-mount-mm", mount, "--marker-mount-rpy-deg", rpy]
     assert main([*common, "--dry-run"]) == 0
-    assert profile_copy.read_text() == (profiles_dir() / "robots" / "braccio.toml").read_text()
+    assert not (tmp_path / "braccio.toml").exists()
+    # Default: ROBOT.toml beside camera.yaml, i.e. in the calibration directory.
     assert main(common) == 0
-    fixed = load_robot_profile(profile_copy)
+    assert shipped.read_bytes() == shipped_before
+    fixed = load_robot_profile(tmp_path / "braccio.toml")
     zero = np.array([joint.servo_zero_deg for joint in fixed.joints])
     np.testing.assert_allclose(zero, 90.0 - np.degrees(offsets), atol=0.3)
     printed = capsys.readouterr().out
-    assert "before" in printed and "after" in printed and str(profile_copy) in printed
+    assert "before" in printed and "after" in printed and str(tmp_path / "braccio.toml") in printed
+    # -o names the copy; a copy can be calibrated again in place (--robot COPY -o COPY).
+    named = tmp_path / "mine" / "arm-2.toml"
+    assert main([*common, "-o", str(named)]) == 0
+    assert load_robot_profile(named).joints[1].servo_zero_deg == pytest.approx(zero[1], abs=1e-6)
+    assert main([*common[:6], "--robot", str(named), *common[8:], "-o", str(named)]) == 0
+    # The shipped profile as the target: one line, exit 2, nothing written.
+    capsys.readouterr()
+    assert main([*common, "-o", str(shipped)]) == 2
+    error = capsys.readouterr().err.strip()
+    assert "is a shipped profile" in error and len(error.splitlines()) == 1
+    assert shipped.read_bytes() == shipped_before
 
 
 def test_live_capture_from_a_video_device_path(tmp_path: Path, capsys) -> None:
-    """--camera takes anything cv2.VideoCapture opens: a video file stands in for /dev/video0;
+    """--device takes anything cv2.VideoCapture opens: a video file stands in for /dev/video0;
     repeated frames (the board not moved) are not counted twice."""
     _, _, images = rendered_views(CHECKERBOARD, 640, 360, 10)
     video = tmp_path / "board.avi"
@@ -260,12 +274,12 @@ def test_live_capture_from_a_video_device_path(tmp_path: Path, capsys) -> None:
         writer.write(image)
     writer.release()
     out = tmp_path / "c.yaml"
-    assert main(["calibrate", "intrinsics", *BOARD_ARGS, "--camera", str(video),
+    assert main(["calibrate", "intrinsics", *BOARD_ARGS, "--device", str(video),
                  "--views", "6", "-o", str(out)]) == 0
     printed = capsys.readouterr().out
     assert len(re.findall(r"^  live_\d\d ", printed, re.MULTILINE)) == 6
     assert abs(load_camera(out).K[0, 0] / make_camera(640, 360).K[0, 0] - 1) < 0.03
-    assert main(["calibrate", "intrinsics", *BOARD_ARGS, "--camera", str(video),
+    assert main(["calibrate", "intrinsics", *BOARD_ARGS, "--device", str(video),
                  "--views", "7", "-o", str(tmp_path / "d.yaml")]) == 2
     assert "gives no frames" in capsys.readouterr().err
 

@@ -38,7 +38,7 @@ def test_json_line_format(capsys, sample) -> None:
     )
     assert status == 0
     (line,), _ = _lines(capsys)
-    assert set(line) == {"image", "markers", "timing_ms"} and line["image"] == IMAGE
+    assert set(line) == {"image", "t", "markers", "timing_ms"} and line["image"] == IMAGE
     assert {"total", "roi_extraction", "roi_refinement", "roi_matching", "pose_estimation"} <= set(
         line["timing_ms"]
     )
@@ -186,7 +186,8 @@ def test_markers_print_png_and_pdf(capsys, tmp_path) -> None:
         )
         == 0
     )
-    assert pdf.read_bytes().startswith(b"%PDF") and pdf.read_bytes().count(b"/Type /Page\n") == 3
+    # Three 50 mm markers share one page.
+    assert pdf.read_bytes().startswith(b"%PDF") and pdf.read_bytes().count(b"/Type /Page\n") == 1
     assert (
         main(
             [
@@ -205,3 +206,74 @@ def test_markers_print_png_and_pdf(capsys, tmp_path) -> None:
         == 2
     )
     assert "ids 0..49" in capsys.readouterr().err
+
+
+def test_json_lines_carry_the_capture_time_and_feed_track_directly(tmp_path) -> None:
+    """"t" is the file's modification time, or index / --fps; `detect --json | track` needs
+    no jq (real processes and a real pipe)."""
+    import os
+    import shutil
+    import subprocess
+    import sys
+
+    frames = []
+    for index, mtime in enumerate((1_700_000_000.25, 1_700_000_000.5, 1_700_000_001.0)):
+        frame = tmp_path / f"frame_{index}.jpg"
+        shutil.copy(IMAGE, frame)
+        os.utime(frame, (mtime, mtime))
+        frames.append(str(frame))
+    base = [sys.executable, "-m", "roboeye.cli", "detect", *frames, "--camera", CAMERA,
+            "--dictionary", "DICT_4X4_50", "--marker-length", "0.04", "--json"]
+    by_mtime = subprocess.run(base, capture_output=True, text=True, timeout=120, check=True)
+    assert [json.loads(x)["t"] for x in by_mtime.stdout.splitlines()] == [
+        1_700_000_000.25, 1_700_000_000.5, 1_700_000_001.0]
+    detect = subprocess.Popen([*base, "--fps", "8"], stdout=subprocess.PIPE)
+    track = subprocess.run([sys.executable, "-m", "roboeye.cli", "track", "--camera", CAMERA],
+                           stdin=detect.stdout, capture_output=True, text=True, timeout=120)
+    assert detect.wait(timeout=120) == 0 and track.returncode == 0, track.stderr
+    records = [json.loads(x) for x in track.stdout.splitlines()]
+    assert [r["t"] for r in records] == [0.0, 0.125, 0.25]
+    assert {t["state"] for t in records[-1]["tracks"]} == {"confirmed"}
+    assert len(records[-1]["tracks"]) == len(json.loads(by_mtime.stdout.splitlines()[0])["markers"])
+
+
+def test_fps_must_be_positive(capsys) -> None:
+    assert main(["detect", IMAGE, "--dictionary", "DICT_4X4_50", "--json", "--fps", "0"]) == 2
+    assert "--fps 0.0: expected a positive frame rate" in capsys.readouterr().err
+
+
+def test_markers_are_tiled_on_a4_pages_at_their_size(tmp_path) -> None:
+    from roboeye.vision.dictionary import load_dictionary
+    from roboeye.vision.markers_print import A4_MM, marker_sheets
+
+    dictionary = load_dictionary("DICT_4X4_50")
+    ids = list(range(3, 27))  # 24 markers of 35 mm: 4 x 5 on the first page, 4 on the next
+    pages = marker_sheets(dictionary, ids, 35.0, 5.0, 150.0)
+    assert len(pages) == 2
+    found = []
+    for page, dpi in pages:
+        assert abs(page.width / dpi * 25.4 - A4_MM[0]) < 0.3
+        pixels = np.asarray(page)
+        markers = MarkerDetector("DICT_4X4_50").detect(pixels).markers
+        for marker in markers:
+            side_px = np.linalg.norm(marker.corners_px[1] - marker.corners_px[0])
+            assert abs(side_px / dpi * 25.4 - 35.0) < 0.5
+        found += sorted(m.marker_id for m in markers)
+    assert found == ids
+    pdf = tmp_path / "sheet.pdf"
+    assert main(["markers", "print", "--dictionary", "DICT_4X4_50", "--ids", "3-26",
+                 "--length-mm", "35", "--dpi", "150", "--output", str(pdf)]) == 0
+    assert pdf.read_bytes().count(b"/Type /Page\n") == 2
+
+
+def test_a_marker_larger_than_the_page_is_an_error(capsys, tmp_path) -> None:
+    pdf = tmp_path / "big.pdf"
+    assert main(["markers", "print", "--dictionary", "DICT_4X4_50", "--ids", "1",
+                 "--length-mm", "300", "--output", str(pdf)]) == 2
+    error = capsys.readouterr().err
+    assert "--length-mm 300: a marker that large does not fit on an A4 page" in error
+    assert error.count("\n") == 1 and not pdf.exists()
+    # The largest size it names does fit.
+    largest = float(error.split("at most ")[1].split(" mm")[0])
+    assert main(["markers", "print", "--dictionary", "DICT_4X4_50", "--ids", "1",
+                 "--length-mm", f"{largest:g}", "--dpi", "100", "--output", str(pdf)]) == 0
