@@ -30,7 +30,7 @@ if TYPE_CHECKING:
 
 MAX_LINE_BYTES = 1 << 20
 MAX_DEPTH = 32
-OFFSET_FIELDS = ("offset_r_mm", "offset_z_mm", "offset_ef_mm")
+OFFSET_FIELDS = ("offset_r_mm", "offset_z_mm", "offset_ef_mm", "marker_length_mm")
 
 
 class ApiError(Exception):
@@ -264,8 +264,11 @@ class ApiServer:
             "arm": {"servo_deg": servo, "joints_deg": joints_deg, "ee_xyz_mm": ee_mm,
                     "moving": arm.moving},
             "robot": {"profile": d.profile.name, "joints": [
-                {"name": j.name, "min_deg": j.servo_limits_deg[0], "max_deg": j.servo_limits_deg[1]}
-                for j in d.profile.joints]},
+                *({"name": j.name, "min_deg": j.servo_limits_deg[0],
+                   "max_deg": j.servo_limits_deg[1]} for j in d.profile.joints),
+                {"name": "gripper", "min_deg": min(d.profile.gripper.servo_limits_deg),
+                 "max_deg": max(d.profile.gripper.servo_limits_deg)}]},
+            "places": {name: list(xyz) for name, xyz in d.config.places_mm.items()},
             "task": task,
             "health": {name: h.to_json(now) for name, h in d.health.tasks.items()},
             "ready": d.ready,
@@ -307,9 +310,11 @@ class ApiServer:
                                + ", ".join(OFFSET_FIELDS))
             if (not isinstance(value, (int, float)) or isinstance(value, bool)
                     or not math.isfinite(value) or abs(value) > 200
-                    or (key == "offset_ef_mm" and value < 0)):
+                    or (key == "offset_ef_mm" and value < 0)
+                    or (key == "marker_length_mm" and value < 1)):
                 raise ApiError("bad_request", f"field 'fields.{key}' = {value!r}: expected a "
-                               "number within +-200 mm (offset_ef_mm >= 0)")
+                               "number within +-200 mm (offset_ef_mm >= 0, "
+                               "marker_length_mm >= 1)")
         update_object_profile(self.d.objects[name].path, name, fields)
         from roboeye.profiles import load_object_profiles
 
@@ -379,6 +384,7 @@ class ApiServer:
                 or not math.isfinite(step) or abs(step) > 45):
             raise ApiError("bad_request", f"field 'step_deg' = {step!r}: expected a number "
                            "within +-45")
+        await self.d.arm.ensure_ready()
         state = await self.d.arm.jog(joint, float(step))
         return {"servo_deg": list(state.servo_deg or ())}
 

@@ -77,6 +77,7 @@ async def test_operator_session(daemon: LiveDaemon) -> None:
         await pilot.press("f5")
         joints = app.query_one("#manual-joints", DataTable)
         await choose_row(pilot, joints, "0")
+        await daemon.request("home")  # READY at a known pose (a jog would initialise too)
         before = (await daemon.request("status"))["arm"]["servo_deg"][0]
         await pilot.press("plus", "plus")
         await until(pilot, lambda: _servo(daemon, 0, before + 2), "the base jogged by 2 deg")
