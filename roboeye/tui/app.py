@@ -12,7 +12,7 @@ from textual import on, work
 from textual.app import App, ComposeResult
 from textual.binding import Binding, BindingType
 from textual.containers import Horizontal
-from textual.widgets import Button, Footer, Header, Static, TabbedContent, TabPane
+from textual.widgets import Button, DataTable, Footer, Header, Static, TabbedContent, TabPane
 
 from roboeye.tui.client import ConsoleLink, DaemonUnreachable, RequestFailed
 from roboeye.tui.dashboard import Dashboard
@@ -67,6 +67,7 @@ class ConsoleApp(App[None]):
             self.poll_daemon()
 
     async def on_unmount(self) -> None:
+        self.workers.cancel_group(self, "poll")  # before the link closes under its request
         await self.client.close()
 
     # -- the daemon's state, down to the panes ---------------------------------------------
@@ -145,7 +146,13 @@ class ConsoleApp(App[None]):
         await self.action_estop()
 
     def action_show_pane(self, pane: str) -> None:
+        # Let go of the focus first: a focused widget left in a hidden pane would take the
+        # focus back there (TabbedContent shows the pane of the focused widget).
+        self.set_focus(None)
         self.query_one(TabbedContent).active = pane
+        tables = self.query_one(f"TabPane#{pane}").query(DataTable)
+        if tables:
+            tables.first().focus()
 
     async def on_profile_save(self, message: ProfileSave) -> None:
         pane = self.query_one(ProfilesPane)

@@ -12,7 +12,12 @@ from textual.widgets import ProgressBar, Static
 from roboeye.tui.snapshot import DaemonSnapshot, number
 
 #: How many FSM transitions the dashboard lists, newest first.
-TRANSITIONS_SHOWN = 6
+TRANSITIONS_SHOWN = 4
+
+
+def short_state(name: object) -> str:
+    """KEYPOINTS_TRAJECTORY -> KEYPOINTS: a transition fits one line at 80 columns."""
+    return str(name or "?").removesuffix("_TRAJECTORY")
 
 
 def fsm_text(snapshot: DaemonSnapshot) -> Text:
@@ -24,8 +29,8 @@ def fsm_text(snapshot: DaemonSnapshot) -> Text:
     for item in list(reversed(transitions))[:TRANSITIONS_SHOWN]:
         acked = item.get("acked")
         mark = ("ack", "green") if acked else ("evt", "yellow") if acked is None else ("NAK", "red")
-        text.append(f"{number(item.get('t_s'), 1):>7}s {item.get('from', '?')}>"
-                    f"{item.get('to', '?')} ")
+        text.append(f"{number(item.get('t_s'), 1):>7}s {short_state(item.get('from'))}>"
+                    f"{short_state(item.get('to'))} ")
         text.append(*mark)
         text.append("\n")
     return text

@@ -66,15 +66,22 @@ def task_for(action: str, object_key: str | None, place: str | None) -> dict[str
 
 
 def result_summary(task: dict[str, Any]) -> str:
+    """One short line: why a task failed, or what it achieved (objects placed, worst error)."""
     result = task.get("result")
-    if isinstance(result, dict):
-        for key in ("error", "reason", "summary"):
-            if result.get(key):
-                return str(result[key])
-        placed = result.get("placed")
-        if placed is not None:
-            return f"placed {placed}"
-    return "" if result is None else str(result)[:60]
+    if not isinstance(result, dict):
+        return ""
+    if result.get("reason"):
+        return str(result["reason"])
+    objects = [o for o in result.get("objects") or [] if isinstance(o, dict)]
+    if objects:
+        placed = sum(bool(o.get("ok")) for o in objects)
+        errors = [o["placement_error_mm"] for o in objects
+                  if isinstance(o.get("placement_error_mm"), int | float)]
+        worst = f", worst {max(errors):.1f} mm off" if errors else ""
+        return f"{placed}/{len(objects)} placed{worst}"
+    if "waypoints" in result:
+        return f"{result.get('name', '')}: {result['waypoints']} waypoints"
+    return f"arm {result['state']}" if result.get("state") else ""
 
 
 class TasksPane(Vertical):

@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 
 from roboeye.tui.preview import decode_jpeg_b64, half_block_text
 from roboeye.tui.profiles_pane import FIELDS, parse_fields
-from roboeye.tui.tasks_pane import ACTIONS, object_target, task_for
+from roboeye.tui.tasks_pane import ACTIONS, object_target, result_summary, task_for
 
 finite = st.floats(min_value=-1e6, max_value=1e6, allow_nan=False)
 
@@ -86,3 +86,19 @@ def test_frames_that_are_not_jpeg_are_refused() -> None:
     assert decode_jpeg_b64(base64.b64encode(b"GIF89a....").decode()) is None
     ok, jpeg = cv2.imencode(".jpg", np.zeros((8, 8, 3), np.uint8))
     assert ok and decode_jpeg_b64(base64.b64encode(jpeg.tobytes()).decode()).shape == (8, 8, 3)
+
+
+@given(st.lists(st.tuples(st.booleans(), st.floats(0, 500, allow_nan=False)), min_size=1,
+                max_size=8))
+def test_a_task_result_is_summed_up_in_one_line(objects: list[tuple[bool, float]]) -> None:
+    task = {"result": {"objects": [{"ok": ok, "placement_error_mm": e} for ok, e in objects]}}
+    summary = result_summary(task)
+    assert summary.startswith(f"{sum(ok for ok, _ in objects)}/{len(objects)} placed")
+    assert f"{max(e for _, e in objects):.1f} mm" in summary and "\n" not in summary
+
+
+def test_a_failed_task_says_why() -> None:
+    task = {"result": {"objects": [{"ok": False}], "reason": "marker:2: not seen"}}
+    assert result_summary(task) == "marker:2: not seen"
+    assert result_summary({"result": {"state": "READY", "servo_deg": [90] * 6}}) == "arm READY"
+    assert result_summary({"result": None}) == ""
