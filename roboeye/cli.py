@@ -8,9 +8,12 @@ status). Heavy imports (OpenCV, SciPy) stay inside the handlers so `roboeye --he
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import os
+import signal
 import sys
+import threading
 from collections.abc import Sequence
 
 from roboeye.errors import UserError
@@ -29,6 +32,7 @@ COMMAND_MODULES: tuple[str, ...] = (
 )
 
 EXIT_USAGE = 2
+EXIT_SIGINT = 130
 
 
 class _Parser(argparse.ArgumentParser):
@@ -47,18 +51,66 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+class Terminated(BaseException):
+    """SIGTERM (or SIGHUP) during a command: unwinds like Ctrl-C, so outputs stay whole."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
+def _terminate(signum: int, _frame: object) -> None:
+    raise Terminated(signum)
+
+
+def _silence_stdout() -> None:
+    """Point stdout at /dev/null so the interpreter's final flush of what could not be
+    written (a closed pipe, a full disk) stays silent."""
+    with contextlib.suppress(OSError, ValueError):  # not a file: captured in tests
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+
+
+def _run(args: argparse.Namespace) -> int:
+    status = int(args.handler(args) or 0)
+    sys.stdout.flush()  # a full disk on stdout fails here, inside the error handling
+    return status
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    where = f"roboeye {args.command}"
+    in_main_thread = threading.current_thread() is threading.main_thread()
+    previous = {}
+    if in_main_thread:
+        for signum in (signal.SIGTERM, signal.SIGHUP):
+            previous[signum] = signal.signal(signum, _terminate)
     try:
-        return int(args.handler(args) or 0)
+        return _run(args)
     except UserError as error:
-        print(f"roboeye {args.command}: {error}", file=sys.stderr)
+        print(f"{where}: {error}", file=sys.stderr)
         return EXIT_USAGE
+    except KeyboardInterrupt:
+        print(f"{where}: interrupted (SIGINT)", file=sys.stderr)
+        return EXIT_SIGINT
+    except Terminated as stop:
+        print(f"{where}: interrupted ({stop})", file=sys.stderr)
+        return 128 + stop.signum
     except BrokenPipeError:
         # The reader has gone (`roboeye detect ... | head`): stop quietly, as the Python docs
-        # advise, with stdout pointed at /dev/null so the interpreter's final flush is silent.
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        # advise.
+        _silence_stdout()
         return 1
+    except OSError as error:
+        # A path the command did not check itself (an unreadable input, a full disk on
+        # stdout): one line naming it, as for every other bad input.
+        name = error.filename if error.filename is not None else "stdout"
+        print(f"{where}: {name}: {error.strerror or error}", file=sys.stderr)
+        if error.filename is None:
+            _silence_stdout()
+        return EXIT_USAGE
+    finally:
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
 
 
 if __name__ == "__main__":

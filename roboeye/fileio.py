@@ -1,31 +1,152 @@
-"""Atomic file writes: a crash or a full disk never leaves a half-written file behind."""
+"""Atomic file writes: a crash, a full disk or Ctrl-C never leaves a half-written file behind.
+
+Every output of every command goes through here, so the rules hold everywhere:
+- an output path that exists and is not a regular file (a FIFO, a socket, a device, a
+  directory) is refused, never replaced; a symlink to a regular file is written through;
+- an existing file keeps its mode; a new file gets the umask's mode (0666 & ~umask);
+- `OutputSet` writes several files as one step: each is staged beside its target as it is
+  produced, and all are renamed into place only when everything has been computed; an error
+  or an interrupt before that removes the staged files and leaves the old outputs alone;
+- every failure (read-only folder, a parent that is a file, a full disk) is a UserError that
+  names the path.
+"""
 
 from __future__ import annotations
 
+import contextlib
 import os
+import stat
 import tempfile
+from collections.abc import Iterable
 from pathlib import Path
+
+from roboeye.errors import UserError
+
+
+class OutputError(UserError):
+    """An output path cannot be written (its message names the path and why)."""
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+def describe_os_error(path: str | os.PathLike[str], error: OSError) -> str:
+    """One line naming `path` and the reason, without Python's exception syntax."""
+    reason = error.strerror or str(error)
+    return f"{os.fspath(path)}: {reason}"
+
+
+def output_target(path: str | os.PathLike[str]) -> Path:
+    """Where a write to `path` lands: the path itself, or the regular file a symlink names.
+    Refuses what exists and is not a regular file (FIFO, socket, device, directory)."""
+    given = Path(path)
+    target = Path(os.path.realpath(given)) if given.is_symlink() else given
+    try:
+        mode = target.stat().st_mode
+    except FileNotFoundError:
+        return target
+    except OSError as error:
+        raise OutputError(describe_os_error(given, error)) from None
+    if stat.S_ISDIR(mode):
+        raise OutputError(f"{given}: is a directory, expected a file path")
+    if not stat.S_ISREG(mode):
+        raise OutputError(
+            f"{given}: exists and is not a regular file (a FIFO, socket or device): refused"
+        )
+    return target
+
+
+class OutputSet:
+    """Files written all or nothing: `add` stages, `commit` renames every staged file.
+
+    Use as a context manager: leaving it normally commits, an exception (or an interrupt)
+    discards what was staged. `remove` names stale files deleted at commit time (a used
+    output folder's old images do not survive as if they were new)."""
+
+    def __init__(self) -> None:
+        self._staged: list[tuple[Path, Path, int]] = []  # (temp file, target, mode)
+        self._remove: list[Path] = []
+        self._umask = _umask()
+
+    def add(self, path: str | os.PathLike[str], data: bytes) -> None:
+        given = Path(path)
+        target = output_target(given)
+        if any(target == staged for _, staged, _ in self._staged):
+            raise OutputError(f"{given}: written twice by one command")
+        try:
+            mode = stat.S_IMODE(target.stat().st_mode)
+        except FileNotFoundError:
+            mode = 0o666 & ~self._umask
+        except OSError as error:
+            raise OutputError(describe_os_error(given, error)) from None
+        try:
+            target.parent.mkdir(parents=True, exist_ok=True)
+            fd, tmp_name = tempfile.mkstemp(prefix=f".{target.name}.", dir=target.parent)
+        except OSError as error:
+            where = error.filename or target.parent
+            raise OutputError(describe_os_error(where, error)) from None
+        temp = Path(tmp_name)
+        self._staged.append((temp, target, mode))
+        try:
+            with os.fdopen(fd, "wb") as handle:
+                handle.write(data)
+                handle.flush()
+                os.fsync(handle.fileno())
+            os.chmod(temp, mode)
+        except OSError as error:
+            raise OutputError(describe_os_error(given, error)) from None
+
+    def remove(self, paths: Iterable[str | os.PathLike[str]]) -> None:
+        self._remove += [Path(p) for p in paths]
+
+    def discard(self) -> None:
+        for temp, _, _ in self._staged:
+            temp.unlink(missing_ok=True)
+        self._staged.clear()
+        self._remove.clear()
+
+    def commit(self) -> None:
+        targets = {target for _, target, _ in self._staged}
+        try:
+            for stale in self._remove:
+                if stale not in targets:
+                    stale.unlink(missing_ok=True)
+            for temp, target, _ in self._staged:
+                os.replace(temp, target)
+        except OSError as error:
+            self.discard()
+            raise OutputError(describe_os_error(error.filename or "output", error)) from None
+        for directory in {target.parent for target in targets}:
+            _fsync_dir(directory)
+        self._staged.clear()
+        self._remove.clear()
+
+    def __enter__(self) -> OutputSet:
+        return self
+
+    def __exit__(self, kind: object, *rest: object) -> None:
+        if kind is None:
+            self.commit()
+        else:
+            self.discard()
+
+
+def _fsync_dir(directory: Path) -> None:
+    with contextlib.suppress(OSError):  # some file systems cannot fsync a directory
+        dir_fd = os.open(directory, os.O_RDONLY)
+        try:
+            os.fsync(dir_fd)
+        finally:
+            os.close(dir_fd)
 
 
 def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> None:
-    """Write to a temp file beside `path`, fsync it, then rename it over `path`."""
-    target = Path(path)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp_name = tempfile.mkstemp(prefix=f".{target.name}.", dir=target.parent)
-    try:
-        with os.fdopen(fd, "wb") as handle:
-            handle.write(data)
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(tmp_name, target)
-    except BaseException:
-        Path(tmp_name).unlink(missing_ok=True)
-        raise
-    dir_fd = os.open(target.parent, os.O_RDONLY)
-    try:
-        os.fsync(dir_fd)
-    finally:
-        os.close(dir_fd)
+    """Write one file: a temp file beside the target, fsynced, renamed over it."""
+    with OutputSet() as outputs:
+        outputs.add(path, data)
 
 
 def atomic_write_text(path: str | os.PathLike[str], text: str) -> None:

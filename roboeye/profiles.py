@@ -22,6 +22,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from roboeye.errors import ProfileError
 from roboeye.fileio import atomic_write_text
+from roboeye.validation.documents import load_toml
 
 Array = NDArray[np.float64]
 
@@ -228,13 +229,7 @@ _REQUIRED = object()
 
 
 def _read_toml(path: Path) -> dict[str, Any]:
-    try:
-        with path.open("rb") as handle:
-            return tomllib.load(handle)
-    except FileNotFoundError as error:
-        raise ProfileError(f"{path}: no such profile file") from error
-    except tomllib.TOMLDecodeError as error:
-        raise ProfileError(f"{path}: not valid TOML: {error}") from error
+    return load_toml(path, "profile file", error=ProfileError)
 
 
 def resolve_robot_profile_path(name_or_path: str | os.PathLike[str]) -> Path:

@@ -26,6 +26,7 @@ from roboeye.camera_model import CameraModel
 from roboeye.errors import CalibrationFileError
 from roboeye.fileio import atomic_write_text
 from roboeye.geometry import rotation_angle_between
+from roboeye.validation.documents import load_yaml
 
 Array = NDArray[np.float64]
 
@@ -57,16 +58,7 @@ def _write_yaml(path: Path, doc: dict[str, object]) -> None:
 
 
 def _read_yaml(file: Path) -> object:
-    try:
-        return yaml.safe_load(file.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise CalibrationFileError(f"{file}: file not found") from None
-    except (OSError, UnicodeDecodeError) as error:
-        raise CalibrationFileError(f"{file}: cannot read ({error})") from None
-    except yaml.YAMLError as error:
-        mark = getattr(error, "problem_mark", None)
-        line = f" at line {mark.line + 1}" if mark is not None else ""
-        raise CalibrationFileError(f"{file}: not valid YAML{line} (truncated?)") from None
+    return load_yaml(file, "calibration file", error=CalibrationFileError)
 
 
 def save_extrinsics(path: str | os.PathLike[str], extrinsics: Extrinsics) -> None:

@@ -2,8 +2,11 @@
 
     roboeye arm --port /dev/ttyACM0 --driver roboeye initialize move:90,80,100,90,90,40 release
 
-Each line is {"command", "ok", "state", "servo_deg", "error"}; after a failure the remaining
-commands are not run (their lines say so) and the exit status is 2.
+Each line is {"command", "ok", "state", "servo_deg", "error", "firmware_error"}: `error` says
+why the command failed, `firmware_error` why the arm is in ERROR_STATE (WATCHDOG, ESTOP...).
+After a failure the remaining commands are not run (their lines say so), stderr says what
+failed and the exit status is 2. SIGINT or SIGTERM stops the arm (an e-stop where the
+firmware has one), answers the interrupted command's line and exits 130 or 143.
 """
 
 from __future__ import annotations
@@ -11,15 +14,21 @@ from __future__ import annotations
 import argparse
 import asyncio
 import json
+import signal
 import sys
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 from roboeye.errors import UserError
+from roboeye.validation.arguments import float_in, int_in, port_url
 
 DRIVERS = ("roboeye", "visarm", "roboeye-legacy")
 SIMPLE = ("status", "initialize", "home", "release", "estop")
 EXIT_FAILED = 2
+#: Exit status after a signal, as a shell reports it (128 + the signal number).
+EXIT_SIGNAL = {signal.SIGINT: 130, signal.SIGTERM: 143, signal.SIGHUP: 129}
+#: How long the e-stop after an interrupt may take before the command gives up on it.
+STOP_TIMEOUT_S = 2.0
 
 
 @dataclass(frozen=True)
@@ -132,50 +141,101 @@ def _line(command: str, ok: bool, state=None, error: str | None = None) -> str:
             "state": state.state if state else None,
             "servo_deg": list(state.servo_deg) if state and state.servo_deg else None,
             "error": error,
+            "firmware_error": state.error if state else None,
         }
     )
 
 
+async def _run_one(driver, command: ArmCommand, delta_t_ms: int):
+    if command.name == "wait":
+        await asyncio.sleep(command.seconds)
+        return await driver.status()
+    if command.name == "move":
+        return await driver.execute_keypoints(command.points, delta_t_ms)
+    if command.name == "pointwise":
+        return await driver.execute_pointwise(command.points, delta_t_ms)
+    return await getattr(driver, command.name)()
+
+
+async def _stop_after_signal(driver, signum: int) -> tuple[object, str]:
+    """E-stop (the nearest thing each firmware has); the state after it and what was done."""
+    from roboeye.control.errors import ArmError, NotSupported
+
+    name = signal.Signals(signum).name
+    try:
+        state = await asyncio.wait_for(driver.estop(), STOP_TIMEOUT_S)
+        return state, f"interrupted by {name}: e-stop sent"
+    except NotSupported as error:
+        return None, f"interrupted by {name}: no further commands sent ({error})"
+    except (ArmError, TimeoutError) as error:
+        return None, f"interrupted by {name}: e-stop failed ({error or 'timed out'})"
+
+
 async def run_commands(
     driver, commands: Sequence[ArmCommand], delta_t_ms: int, out=None
-) -> bool:
+) -> int:
+    """Run `commands` in order; the exit status (0, 2, or 130 / 143 after a signal)."""
     from roboeye.control.errors import ArmError
 
     out = out or sys.stdout
+    loop = asyncio.get_running_loop()
+    task = asyncio.current_task()
+    assert task is not None
+    received: list[signal.Signals] = []
+
+    def on_signal(signum: signal.Signals) -> None:
+        if not received:  # a second Ctrl-C does not cut the e-stop short
+            received.append(signum)
+            task.cancel()
+
+    for signum in EXIT_SIGNAL:
+        loop.add_signal_handler(signum, on_signal, signum)
+    failure: str | None = None
     try:
-        state = await driver.connect()
-    except ArmError as error:
+        try:
+            await driver.connect()
+        except ArmError as error:
+            failure = f"cannot connect: {error}"
+            for command in commands:
+                print(_line(command.text, False, error=failure), file=out)
+            commands = ()
         for command in commands:
-            print(_line(command.text, False, error=f"cannot connect: {error}"), file=out)
-        return False
-    ok = True
-    try:
-        for command in commands:
-            if not ok:
-                print(_line(command.text, False, error="not run: an earlier command failed"),
-                      file=out)
+            if failure is not None:
+                print(_line(command.text, False, error="not run: an earlier command failed"
+                            if not received else f"not run: {failure}"), file=out)
                 continue
             try:
-                if command.name == "wait":
-                    await asyncio.sleep(command.seconds)
-                    state = await driver.status()
-                elif command.name == "move":
-                    state = await driver.execute_keypoints(command.points, delta_t_ms)
-                elif command.name == "pointwise":
-                    state = await driver.execute_pointwise(command.points, delta_t_ms)
-                else:
-                    state = await getattr(driver, command.name)()
+                state = await _run_one(driver, command, delta_t_ms)
                 print(_line(command.text, True, state), file=out, flush=True)
+            except asyncio.CancelledError:
+                if not received:
+                    raise
+                task.uncancel()
+                state, failure = await _stop_after_signal(driver, received[0])
+                print(_line(command.text, False, state, failure), file=out, flush=True)
             except (ArmError, ValueError) as error:
-                ok = False
+                failure = f"{command.text}: {error}"
                 try:
                     state = await driver.status()
                 except ArmError:
                     state = None
                 print(_line(command.text, False, state, str(error)), file=out, flush=True)
+    except asyncio.CancelledError:  # while connecting: nothing was sent that could move
+        if not received:
+            raise
+        task.uncancel()
+        failure = f"interrupted by {received[0].name} while connecting"
+        for command in commands:
+            print(_line(command.text, False, error=f"not run: {failure}"), file=out)
     finally:
+        for signum in EXIT_SIGNAL:
+            loop.remove_signal_handler(signum)
         await driver.close()
-    return ok
+    if failure is not None:
+        print(f"roboeye arm: {failure}", file=sys.stderr)
+    if received:
+        return EXIT_SIGNAL[received[0]]
+    return 0 if failure is None else EXIT_FAILED
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -184,20 +244,22 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="run arm commands over a serial port, one JSON line per command",
         description=__doc__.splitlines()[0],
     )
-    parser.add_argument("--port", required=True, help="serial URL: /dev/ttyACM0, a pty, socket://")
+    parser.add_argument("--port", required=True, type=port_url,
+                        help="serial URL: /dev/ttyACM0, a pty, socket://host:port")
     parser.add_argument("--driver", choices=DRIVERS, default="roboeye")
     parser.add_argument("--profile", help="robot profile (profiles/robots/NAME.toml): limits")
-    parser.add_argument("--delta-t-ms", type=int, help="step delay of move/pointwise")
+    parser.add_argument("--delta-t-ms", type=int_in(1, 1000),
+                        help="step delay of move/pointwise (default: the profile's, or 20)")
     parser.add_argument(
-        "--time-scale", type=float, default=1.0,
+        "--time-scale", type=float_in(0.01, 1000.0), default=1.0,
         help="stretch the expected motion times (a slow simulator)",
     )
     parser.add_argument(
-        "--connect-timeout-s", type=float, default=5.0,
+        "--connect-timeout-s", type=float_in(0.0, 600.0), default=5.0,
         help="roboeye: keep trying to open the port and get a STATUS this long",
     )
     parser.add_argument(
-        "--reset-wait-s", type=float, default=2.0,
+        "--reset-wait-s", type=float_in(0.0, 60.0), default=2.0,
         help="visarm / roboeye-legacy: wait for the board's reboot after opening the port",
     )
     parser.add_argument("commands", nargs="+", metavar="COMMAND",
@@ -206,23 +268,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(handler=_run)
 
 
-def check_port(url: str) -> None:
-    scheme, sep, _ = url.partition("://")
-    if sep and scheme not in ("socket", "rfc2217"):
-        hint = " (pyserial's loop:// does not work with asyncio; use a pty)"
-        hint = hint if scheme == "loop" else ""
-        raise UserError(
-            f"--port {url!r}: expected a device or pty path, or socket://host:port{hint}"
-        )
-
-
 def _run(args: argparse.Namespace) -> int:
-    check_port(args.port)
     commands = [parse_command(text) for text in args.commands]
     limits = load_limits(args.profile) if args.profile else None
     if limits is not None:
         for command in commands:
             limits.check(command)
-    delta_t_ms = args.delta_t_ms or (limits.delta_t_ms if limits else 20)
+    default_ms = limits.delta_t_ms if limits else 20
+    delta_t_ms = default_ms if args.delta_t_ms is None else args.delta_t_ms
     driver = make_driver(args, limits)
-    return 0 if asyncio.run(run_commands(driver, commands, delta_t_ms)) else EXIT_FAILED
+    return asyncio.run(run_commands(driver, commands, delta_t_ms))
