@@ -77,7 +77,10 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    try:
+        args = build_parser().parse_args(argv)
+    except SystemExit as stop:  # --help, or argparse's one-line usage error (status 2)
+        return stop.code if isinstance(stop.code, int) else EXIT_USAGE
     where = f"roboeye {args.command}"
     in_main_thread = threading.current_thread() is threading.main_thread()
     previous = {}

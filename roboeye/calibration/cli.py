@@ -14,8 +14,13 @@ from pathlib import Path
 import numpy as np
 
 from roboeye.errors import UserError
+from roboeye.validation.arguments import float_in, floats_in, int_in
 
 DEFAULT_LIVE_VIEWS = 15
+#: Bound of lengths and positions given in mm (10 m: beyond any table-top robot).
+MAX_MM = 10_000.0
+#: A marker on the gripper is within half a metre of the gripper frame.
+MAX_MOUNT_MM = 500.0
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -30,9 +35,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     intr.add_argument("--format", default="ros", choices=["ros", "opencv"],
                       help="ROS camera_info YAML (default) or OpenCV FileStorage YAML")
     intr.add_argument("--report", type=Path, help="PNG report (default: OUT with .png)")
-    intr.add_argument("--min-views", type=int, default=4)
+    intr.add_argument("--min-views", type=int_in(1, 1000), default=4)
     intr.add_argument("--camera", metavar="DEVICE", help="capture views live (index or path)")
-    intr.add_argument("--views", type=int, default=DEFAULT_LIVE_VIEWS,
+    intr.add_argument("--views", type=int_in(1, 1000), default=DEFAULT_LIVE_VIEWS,
                       help="views to capture with --camera")
     intr.add_argument("--name", default="camera", help="camera_name in the file")
     intr.add_argument("-o", "--output", type=Path, required=True)
@@ -59,10 +64,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     _robot_arguments(offsets)
     _manual_arguments(offsets, "known world origin in the robot frame (with --extrinsics): "
                                "makes the base offset observable")
-    offsets.add_argument("--marker-mount-mm", type=_triple, metavar="X,Y,Z",
+    offsets.add_argument("--marker-mount-mm", type=floats_in(3, -MAX_MOUNT_MM, MAX_MOUNT_MM),
+                         metavar="X,Y,Z",
                          help="known T_gripper_marker translation: makes the last joint "
                               "observable")
-    offsets.add_argument("--marker-mount-rpy-deg", type=_triple, default=(0.0, 0.0, 0.0))
+    offsets.add_argument("--marker-mount-rpy-deg", type=floats_in(3, -360.0, 360.0),
+                         default=(0.0, 0.0, 0.0))
     offsets.add_argument("--link-lengths", action="store_true", help="also fit DH a and d")
     offsets.add_argument("--deflection", action="store_true",
                          help="also fit a gravity-deflection gain per joint")
@@ -74,8 +81,8 @@ def _pattern_arguments(parser: argparse.ArgumentParser, required: bool) -> None:
     parser.add_argument("--pattern", choices=["checkerboard", "charuco"], required=required)
     parser.add_argument("--inner-corners", type=_size, metavar="COLSxROWS",
                         help="inner corners (ChArUco: squares - 1 each way)")
-    parser.add_argument("--square-mm", type=float)
-    parser.add_argument("--marker-mm", type=float, help="ChArUco marker side")
+    parser.add_argument("--square-mm", type=float_in(0.1, MAX_MM))
+    parser.add_argument("--marker-mm", type=float_in(0.1, MAX_MM), help="ChArUco marker side")
     parser.add_argument("--dictionary", default="DICT_4X4_50", help="ChArUco dictionary")
 
 
@@ -89,8 +96,9 @@ def _robot_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _manual_arguments(parser: argparse.ArgumentParser, origin_help: str) -> None:
-    parser.add_argument("--manual-origin-mm", type=_triple, metavar="X,Y,Z", help=origin_help)
-    parser.add_argument("--manual-yaw-deg", type=float, default=0.0,
+    parser.add_argument("--manual-origin-mm", type=floats_in(3, -MAX_MM, MAX_MM), metavar="X,Y,Z",
+                        help=origin_help)
+    parser.add_argument("--manual-yaw-deg", type=float_in(-360.0, 360.0), default=0.0,
                         help="world x axis turned by this yaw from the robot's x axis")
 
 
@@ -99,17 +107,9 @@ def _size(text: str) -> tuple[int, int]:
         cols, rows = (int(part) for part in text.lower().split("x"))
     except ValueError:
         raise argparse.ArgumentTypeError(f"{text!r}: expected COLSxROWS, e.g. 9x6") from None
-    if cols < 2 or rows < 2:
-        raise argparse.ArgumentTypeError(f"{text!r}: need at least 2x2 inner corners")
+    if not (2 <= cols <= 100 and 2 <= rows <= 100):
+        raise argparse.ArgumentTypeError(f"{text!r}: expected 2x2 to 100x100 inner corners")
     return cols, rows
-
-
-def _triple(text: str) -> tuple[float, float, float]:
-    try:
-        x, y, z = (float(part) for part in text.split(","))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r}: expected three numbers X,Y,Z") from None
-    return x, y, z
 
 
 def _pattern(args: argparse.Namespace):  # -> Pattern
@@ -149,10 +149,10 @@ def _progress(done: int, total: int, label: str) -> None:
 
 # ----------------------------------------------------------------------------- intrinsics
 def _intrinsics(args: argparse.Namespace) -> int:
-    from roboeye.calibration.camera_file import save_camera_opencv, save_camera_ros
+    from roboeye.calibration.camera_file import camera_opencv_bytes, camera_ros_bytes
     from roboeye.calibration.intrinsics import calibrate_intrinsics
     from roboeye.calibration.reports import intrinsics_report_png
-    from roboeye.fileio import atomic_write_bytes
+    from roboeye.fileio import OutputSet
 
     pattern = _pattern(args)
     if args.camera is not None:
@@ -169,10 +169,11 @@ def _intrinsics(args: argparse.Namespace) -> int:
     result = calibrate_intrinsics(views, size[0], size[1], args.model,
                                   min_views=args.min_views, name=args.name)
     png = intrinsics_report_png(result)
-    (save_camera_opencv if args.format == "opencv" else save_camera_ros)(args.output,
-                                                                         result.camera)
+    camera_bytes = camera_opencv_bytes if args.format == "opencv" else camera_ros_bytes
     report = args.report or args.output.with_suffix(".png")
-    atomic_write_bytes(report, png)
+    with OutputSet() as outputs:  # both files or neither
+        outputs.add(args.output, camera_bytes(result.camera))
+        outputs.add(report, png)
     _print_intrinsics(result, args.output, report)
     return 0
 

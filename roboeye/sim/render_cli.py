@@ -13,6 +13,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from roboeye.errors import UserError
+from roboeye.validation.arguments import float_in, int_in
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -21,15 +22,18 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         description=__doc__.splitlines()[0],
     )
     parser.add_argument("out_dir", type=Path, help="output directory (created if missing)")
-    parser.add_argument("--count", type=int, default=10, help="number of images (default 10)")
-    parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    parser.add_argument("--count", type=int_in(1, 100_000), default=10,
+                        help="number of images (default 10)")
+    parser.add_argument("--seed", type=int_in(0, 2**63 - 1), default=0,
+                        help="random seed (default 0)")
     parser.add_argument("--camera", type=Path, default=None,
                         help="camera file (default profiles/cameras/sim_webcam_1080p.yaml)")
     parser.add_argument("--dictionary", default="DICT_4X4_50", help="marker dictionary")
-    parser.add_argument("--markers", type=int, default=8, help="markers per image (default 8)")
-    parser.add_argument("--distractor-fraction", type=float, default=0.0,
+    parser.add_argument("--markers", type=int_in(0, 1000), default=8,
+                        help="markers per image (default 8)")
+    parser.add_argument("--distractor-fraction", type=float_in(0.0, 1.0), default=0.0,
                         help="fraction of marker-free distractor scenes (default 0)")
-    parser.add_argument("--max-tilt-deg", type=float, default=0.0,
+    parser.add_argument("--max-tilt-deg", type=float_in(0.0, 80.0), default=0.0,
                         help="markers on the table lean up to this angle (default 0: flat)")
     parser.set_defaults(handler=_run)
 
@@ -38,8 +42,8 @@ def _run(args: argparse.Namespace) -> int:
     import cv2
     import numpy as np
 
-    from roboeye.calibration.camera_file import load_camera, save_camera_ros
-    from roboeye.fileio import atomic_write_bytes, atomic_write_text
+    from roboeye.calibration.camera_file import camera_ros_bytes, load_camera
+    from roboeye.fileio import OutputSet
     from roboeye.sim import render, scenes
 
     if args.count < 1:
@@ -47,29 +51,32 @@ def _run(args: argparse.Namespace) -> int:
     if not 0.0 <= args.distractor_fraction <= 1.0:
         raise UserError(f"--distractor-fraction {args.distractor_fraction}: expected 0..1")
     camera = load_camera(args.camera) if args.camera else scenes.default_camera()
-    args.out_dir.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(args.seed)
     images = []
-    for index in range(args.count):
-        if rng.random() < args.distractor_fraction:
-            scene, T_cam_world, truth = scenes.random_distractor_scene(
-                rng, args.dictionary, camera=camera)
-        else:
-            scene, T_cam_world, truth = scenes.random_marker_scene(
-                rng, args.dictionary, args.markers, camera=camera,
-                max_marker_tilt_deg=args.max_tilt_deg)
-        effects = scenes.random_effects(rng)
-        # Encode once at the effect's JPEG quality, so the file is exactly the rendered image.
-        image = render.render(scene, camera, T_cam_world, replace(effects, jpeg_quality=None),
-                              rng).image
-        name = f"scene_{index:04d}.jpg"
-        ok, data = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, effects.jpeg_quality])
-        if not ok:
-            raise UserError(f"{name}: OpenCV could not encode the image")
-        atomic_write_bytes(args.out_dir / name, data.tobytes())
-        images.append(scenes.ground_truth_image(name, effects, T_cam_world, truth))
-        print(f"{name}: {len(truth)} markers")
-    save_camera_ros(args.out_dir / "camera.yaml", camera)
-    gt = {"camera": "camera.yaml", "dictionary": args.dictionary, "images": images}
-    atomic_write_text(args.out_dir / "gt.json", json.dumps(gt, indent=1) + "\n")
+    # Staged as rendered, renamed into place together at the end (or not at all).
+    with OutputSet() as outputs:
+        # A used folder's old images must not survive beside the new gt.json as if they were new.
+        outputs.remove(args.out_dir.glob("scene_*.jpg"))
+        for index in range(args.count):
+            if rng.random() < args.distractor_fraction:
+                scene, T_cam_world, truth = scenes.random_distractor_scene(
+                    rng, args.dictionary, camera=camera)
+            else:
+                scene, T_cam_world, truth = scenes.random_marker_scene(
+                    rng, args.dictionary, args.markers, camera=camera,
+                    max_marker_tilt_deg=args.max_tilt_deg)
+            effects = scenes.random_effects(rng)
+            # Encode once at the effect's JPEG quality, so the file is exactly the rendered image.
+            image = render.render(scene, camera, T_cam_world, replace(effects, jpeg_quality=None),
+                                  rng).image
+            name = f"scene_{index:04d}.jpg"
+            ok, data = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, effects.jpeg_quality])
+            if not ok:
+                raise UserError(f"{name}: OpenCV could not encode the image")
+            outputs.add(args.out_dir / name, data.tobytes())
+            images.append(scenes.ground_truth_image(name, effects, T_cam_world, truth))
+            print(f"{name}: {len(truth)} markers")
+        outputs.add(args.out_dir / "camera.yaml", camera_ros_bytes(camera))
+        gt = {"camera": "camera.yaml", "dictionary": args.dictionary, "images": images}
+        outputs.add(args.out_dir / "gt.json", (json.dumps(gt, indent=1) + "\n").encode())
     return 0

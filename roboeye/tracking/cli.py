@@ -14,6 +14,7 @@ import sys
 from typing import IO, Any
 
 from roboeye.errors import UserError
+from roboeye.validation.arguments import float_in
 
 DEFAULT_FOCAL_PX = 1000.0
 
@@ -30,13 +31,13 @@ def register(subparsers: Any) -> None:
     )
     parser.add_argument(
         "--focal-px",
-        type=float,
+        type=float_in(1.0, 1e6),
         default=None,
         help=f"focal length in pixels when no --camera is given (default {DEFAULT_FOCAL_PX:g})",
     )
     parser.add_argument(
         "--marker-length",
-        type=float,
+        type=float_in(1e-4, 10.0),
         default=None,
         help="marker side in metres (default: from the corners and the focal length)",
     )
@@ -61,22 +62,22 @@ def _focal_px(args: argparse.Namespace) -> float:
 
         camera = load_camera(args.camera)
         return float((camera.K[0, 0] + camera.K[1, 1]) / 2.0)
-    focal = DEFAULT_FOCAL_PX if args.focal_px is None else args.focal_px
-    if not focal > 0.0:
-        raise UserError(f"--focal-px: expected a positive number of pixels, got {focal}")
-    return focal
+    return DEFAULT_FOCAL_PX if args.focal_px is None else args.focal_px
 
 
 def track_stream(lines: IO[str], out: IO[str], err: IO[str], tracker: Any) -> int:
     """Run the tracker over a stream of lines; returns the number of bad lines."""
     from roboeye.tracking.detection_lines import parse_detection_line
+    from roboeye.validation.documents import MAX_LINE_CHARS, bounded_lines
 
     bad = 0
-    for number, line in enumerate(lines, start=1):
-        if not line.strip():
+    for number, line in bounded_lines(lines):
+        if line is not None and not line.strip():
             continue
         record: dict[str, Any]
         try:
+            if line is None:
+                raise UserError(f"longer than {MAX_LINE_CHARS} characters")
             t, markers = parse_detection_line(line)
             if tracker.t is not None and t < tracker.t:
                 raise UserError(f'"t" = {t} is before the previous line\'s {tracker.t}')
@@ -99,10 +100,6 @@ def run_track(args: argparse.Namespace) -> int:
     from roboeye.tracking.manager import MarkerTracker
     from roboeye.tracking.measurement import MarkerNoiseModel
 
-    if args.marker_length is not None and not args.marker_length > 0.0:
-        raise UserError(
-            f"--marker-length: expected a positive length in metres, got {args.marker_length}"
-        )
     tracker = MarkerTracker(
         noise=MarkerNoiseModel(focal_px=_focal_px(args)), marker_length_m=args.marker_length
     )

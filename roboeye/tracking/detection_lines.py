@@ -8,7 +8,6 @@ Markers without "rvec"/"tvec" (detected without a camera) are valid and simply n
 
 from __future__ import annotations
 
-import json
 import math
 from typing import Any
 
@@ -16,7 +15,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from roboeye.errors import UserError
+from roboeye.validation.documents import parse_json
+from roboeye.validation.numbers import check_array
 from roboeye.vision.detector import MarkerDetection
+
+#: Bound of every number in a line (pixels, metres, radians): larger is corruption, and would
+#: overflow the filter to NaN.
+MAX_ABS_VALUE = 1e6
 
 
 def _vector(value: Any, where: str, length: int) -> NDArray[np.float64]:
@@ -28,9 +33,7 @@ def _vector(value: Any, where: str, length: int) -> NDArray[np.float64]:
         raise UserError(f"{where}: expected {length} numbers, got {value!r}") from None
     if array.size != length:
         raise UserError(f"{where}: expected {length} numbers, got {array.size}")
-    if not np.all(np.isfinite(array)):
-        raise UserError(f"{where}: expected finite numbers, got {value!r}")
-    return array
+    return check_array(array, where, -MAX_ABS_VALUE, MAX_ABS_VALUE)
 
 
 def _optional_number(value: Any, where: str) -> float | None:
@@ -71,10 +74,7 @@ def _marker(item: Any, where: str) -> MarkerDetection:
 
 def parse_detection_line(text: str) -> tuple[float, list[MarkerDetection]]:
     """(capture time, markers) of one line; UserError naming the field when it is malformed."""
-    try:
-        record = json.loads(text)
-    except json.JSONDecodeError as error:
-        raise UserError(f"not JSON ({error.msg} at column {error.colno})") from None
+    record = parse_json(text, "not JSON", finite=False)  # each field is checked below
     if not isinstance(record, dict):
         raise UserError(f"expected a JSON object, got {type(record).__name__}")
     if "t" not in record:

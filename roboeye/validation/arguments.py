@@ -39,7 +39,8 @@ def _checked(text: str, check: Callable[[], object]) -> object:
     try:
         return check()
     except UserError as error:
-        raise argparse.ArgumentTypeError(f"'{text}': {str(error).partition(': ')[2]}") from None
+        expected = str(error).partition(": ")[2].rpartition(", got")[0]
+        raise argparse.ArgumentTypeError(f"'{text}': {expected}") from None
 
 
 def float_in(

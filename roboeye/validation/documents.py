@@ -77,9 +77,12 @@ def read_text(
         raise error(f"{path}: not UTF-8 text (byte {failure.start}), expected a {what}") from None
 
 
-def check_tree(doc: Any, where: str, *, error: ErrorType = UserError) -> Any:
-    """`doc` itself, once every float in it is finite, every int within 64 bits and the
-    nesting at most MAX_DEPTH deep (iterative: a deep document cannot exhaust the stack)."""
+def check_tree(
+    doc: Any, where: str, *, error: ErrorType = UserError, finite: bool = True
+) -> Any:
+    """`doc` itself, once every float in it is finite (unless `finite` is False: the caller
+    checks each field), every int within 64 bits and the nesting at most MAX_DEPTH deep
+    (iterative: a deep document cannot exhaust the stack)."""
     stack: list[tuple[Any, str, int]] = [(doc, "", 0)]
     while stack:
         node, key, depth = stack.pop()
@@ -89,7 +92,7 @@ def check_tree(doc: Any, where: str, *, error: ErrorType = UserError) -> Any:
             stack += [(v, f"{key}.{k}" if key else str(k), depth + 1) for k, v in node.items()]
         elif isinstance(node, list | tuple):
             stack += [(v, f"{key}[{i}]", depth + 1) for i, v in enumerate(node)]
-        elif isinstance(node, float) and not math.isfinite(node):
+        elif finite and isinstance(node, float) and not math.isfinite(node):
             raise error(f"{where}: field '{key}': expected a finite number, got {node}")
         elif isinstance(node, int) and not isinstance(node, bool) and abs(node) >= MAX_INT:
             raise error(f"{where}: field '{key}': integer too large (more than 64 bits)")
@@ -106,10 +109,14 @@ def _json_constant(text: str) -> float:
     raise ValueError(f"{text} is not a number JSON allows")
 
 
-def parse_json(text: str, where: str, *, error: ErrorType = UserError) -> Any:
-    """JSON text (one line or a file) checked by `check_tree`."""
+def parse_json(
+    text: str, where: str, *, error: ErrorType = UserError, finite: bool = True
+) -> Any:
+    """JSON text (one line or a file) checked by `check_tree`. With `finite` False, NaN and
+    Infinity (which Python's json writes) are read, for a caller that checks each field."""
+    constant = _json_constant if finite else None
     try:
-        doc = json.loads(text, parse_int=_json_int, parse_constant=_json_constant)
+        doc = json.loads(text, parse_int=_json_int, parse_constant=constant)
     except json.JSONDecodeError as failure:
         raise error(f"{where}: not valid JSON ({failure.msg} at line {failure.lineno} "
                     f"column {failure.colno})") from None
@@ -117,7 +124,7 @@ def parse_json(text: str, where: str, *, error: ErrorType = UserError) -> Any:
         raise error(f"{where}: not valid JSON ({failure})") from None
     except RecursionError:
         raise error(f"{where}: nested more than {MAX_DEPTH} levels deep") from None
-    return check_tree(doc, where, error=error)
+    return check_tree(doc, where, error=error, finite=finite)
 
 
 class _NoAliasLoader(yaml.SafeLoader):

@@ -72,7 +72,8 @@ def check_array(
         raise error(f"{where}: expected numbers, got {_short(values)}") from None
     bad = ~np.isfinite(array) | (array < lo) | (array > hi)
     if np.any(bad):
-        raise error(f"{where}: expected {_span(lo, hi)}s, got {float(array[bad].flat[0])!r}")
+        span = "" if math.isinf(lo) and math.isinf(hi) else f" in {lo:g}..{hi:g}"
+        raise error(f"{where}: expected finite numbers{span}, got {float(array[bad].flat[0])}")
     return array
 
 

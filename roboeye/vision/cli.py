@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from roboeye.errors import UserError
+from roboeye.validation.arguments import float_in
 
 EXIT_BAD_INPUT = 2
 
@@ -27,7 +27,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     detect.add_argument(
         "--marker-length",
-        type=float,
+        type=float_in(1e-4, 10.0),
         metavar="M",
         help="outer black border edge in metres (all markers)",
     )
@@ -61,12 +61,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     printing.add_argument("--ids", required=True, help="ids and ranges, e.g. 0-3,7")
     printing.add_argument(
         "--length-mm",
-        type=float,
+        type=float_in(1.0, 2000.0),
         required=True,
         help="outer black border edge when printed at 100 %%",
     )
-    printing.add_argument("--margin-mm", type=float, default=5.0, help="white margin (PNG)")
-    printing.add_argument("--dpi", type=float, default=300.0)
+    printing.add_argument("--margin-mm", type=float_in(0.0, 500.0), default=5.0,
+                          help="white margin (PNG)")
+    printing.add_argument("--dpi", type=float_in(10.0, 1200.0), default=300.0)
     printing.add_argument(
         "--output",
         required=True,
@@ -123,8 +124,6 @@ def run_detect(args: argparse.Namespace) -> int:
 
     camera = load_camera(args.camera) if args.camera else None
     lengths: float | dict[int, float] | None = args.marker_length
-    if args.marker_length is not None and args.marker_length <= 0:
-        raise UserError(f"--marker-length {args.marker_length}: expected a positive length (m)")
     if args.objects:
         lengths = marker_lengths_from_profiles(args.objects)
     detector = MarkerDetector(

@@ -19,6 +19,8 @@ from roboeye.vision.dictionary import Dictionary
 
 MM_PER_INCH = 25.4
 A4_MM = (210.0, 297.0)
+#: Longest page side drawn (an A4 page at 1200 dpi is 14031 px).
+MAX_PAGE_SIDE_PX = 20_000
 
 
 def parse_ids(text: str, dictionary: Dictionary) -> list[int]:
@@ -27,11 +29,14 @@ def parse_ids(text: str, dictionary: Dictionary) -> list[int]:
     try:
         for part in text.split(","):
             first, _, last = part.strip().partition("-")
-            ids += range(int(first), int(last or first) + 1)
+            lo, hi = int(first), int(last or first)
+            if not 0 <= lo <= hi < len(dictionary):  # checked before the range is built
+                ids = []
+                break
+            ids += range(lo, hi + 1)
     except ValueError:
         raise UserError(f"--ids {text!r}: expected ids and ranges like 0-3,7") from None
-    bad = [i for i in ids if not 0 <= i < len(dictionary)]
-    if bad or not ids:
+    if not ids:
         raise UserError(f"--ids {text!r}: {dictionary.name} has ids 0..{len(dictionary) - 1}")
     return ids
 
@@ -77,6 +82,10 @@ def write_markers(
     for one id ending in .png, or marker_<id>.png files in the directory `output`."""
     if length_mm <= 0 or margin_mm < 0 or dpi <= 0:
         raise UserError("--length-mm and --dpi must be positive, --margin-mm not negative")
+    side_px = max(A4_MM[1], length_mm + 2 * margin_mm) / MM_PER_INCH * dpi
+    if side_px > MAX_PAGE_SIDE_PX:
+        raise UserError(f"--dpi {dpi:g} with --length-mm {length_mm:g}: a page of "
+                        f"{side_px:.0f} px, more than {MAX_PAGE_SIDE_PX} px")
     out = Path(output)
     if out.suffix.lower() == ".pdf":
         pages = [marker_page(dictionary, i, length_mm, margin_mm, dpi, A4_MM) for i in ids]

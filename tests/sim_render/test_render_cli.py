@@ -41,6 +41,6 @@ def test_render_scenes_writes_images_camera_and_ground_truth(tmp_path, capsys):
 
 def test_render_scenes_reports_bad_input(tmp_path, capsys):
     assert main(["render-scenes", str(tmp_path), "--count", "0"]) == 2
-    assert "--count 0" in capsys.readouterr().err
+    assert "argument --count: '0'" in capsys.readouterr().err
     assert main(["render-scenes", str(tmp_path), "--camera", str(tmp_path / "no.yaml")]) == 2
     assert "no.yaml" in capsys.readouterr().err

@@ -119,7 +119,7 @@ def test_missing_camera_unknown_dictionary_bad_length(capsys, tmp_path) -> None:
     assert err.startswith("roboeye detect: unknown dictionary 'DICT_9X9_7'")
     assert err.count("\n") == 1
     assert _detect("--marker-length", "-1") == 2
-    assert "--marker-length -1.0" in capsys.readouterr().err
+    assert "argument --marker-length: '-1'" in capsys.readouterr().err
 
 
 def test_lengths_from_object_profiles(capsys) -> None:
