@@ -18,7 +18,6 @@ file) in which the marker is detected, or the marker's four corners TL, TR, BR, 
 
 from __future__ import annotations
 
-import json
 import os
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -31,6 +30,14 @@ from roboeye.calibration.patterns import detect_markers, square_corners
 from roboeye.calibration.robot_camera import PoseObservation
 from roboeye.errors import CalibrationFileError
 from roboeye.profiles import RobotProfile, servo_deg_to_joints
+from roboeye.validation.documents import load_json
+from roboeye.validation.numbers import check_array, check_integer, check_number
+
+#: A hand-eye calibration uses tens of poses; thousands are a mistake (and take minutes).
+MAX_POSES = 1000
+MAX_FILE_BYTES = 16 * 1024 * 1024
+MAX_JOINT_DEG = 720.0
+MAX_PIXEL = 1e5
 
 
 @dataclass(frozen=True)
@@ -51,29 +58,26 @@ def load_observations(
 ) -> ObservationSet:
     """Parse the file, detect the marker in its images and convert the joint readings."""
     file = Path(path)
-    try:
-        doc = json.loads(file.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise CalibrationFileError(f"{file}: observations file not found") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
-        raise CalibrationFileError(f"{file}: not valid JSON ({error})") from None
+    doc = load_json(file, "observations file", max_bytes=MAX_FILE_BYTES,
+                    error=CalibrationFileError)
     if not isinstance(doc, dict):
         raise CalibrationFileError(f"{file}: expected a JSON object")
     mount = doc.get("mount", "fixed")
     if mount not in ("fixed", "wrist"):
         raise CalibrationFileError(f"{file}: mount {mount!r}, expected 'fixed' or 'wrist'")
     marker = doc.get("marker")
-    try:
-        dictionary = str(marker["dictionary"])
-        marker_id = int(marker["id"])
-        length_m = float(marker["length_mm"]) / 1e3
-    except (TypeError, KeyError, ValueError):
-        raise CalibrationFileError(
-            f"{file}: field 'marker' needs dictionary, id and length_mm"
-        ) from None
+    if not isinstance(marker, dict) or not {"dictionary", "id", "length_mm"} <= marker.keys():
+        raise CalibrationFileError(f"{file}: field 'marker' needs dictionary, id and length_mm")
+    dictionary = str(marker["dictionary"])
+    marker_id = check_integer(marker["id"], f"{file}: field 'marker.id'", 0, 100_000,
+                              error=CalibrationFileError)
+    length_m = check_number(marker["length_mm"], f"{file}: field 'marker.length_mm'", 1.0,
+                            2000.0, error=CalibrationFileError) / 1e3
     poses = doc.get("poses")
-    if not isinstance(poses, list) or not poses:
-        raise CalibrationFileError(f"{file}: field 'poses' must be a non-empty list")
+    if not isinstance(poses, list) or not 0 < len(poses) <= MAX_POSES:
+        raise CalibrationFileError(
+            f"{file}: field 'poses' must be a list of 1..{MAX_POSES} poses"
+        )
     corners_marker = square_corners(length_m)
     observations, skipped = [], []
     for index, pose in enumerate(poses):
@@ -91,13 +95,11 @@ def _joints(where: str, pose: object, profile: RobotProfile) -> np.ndarray:
     if not isinstance(pose, dict):
         raise CalibrationFileError(f"{where}: expected an object")
     key = "servo_deg" if "servo_deg" in pose else "joints_deg"
-    try:
-        values = np.asarray(pose[key], dtype=float)
-    except KeyError:
-        raise CalibrationFileError(f"{where}: needs 'servo_deg' or 'joints_deg'") from None
-    except (TypeError, ValueError):
-        raise CalibrationFileError(f"{where}: '{key}' must be a list of numbers") from None
-    if values.shape != (profile.n_joints,) or not np.all(np.isfinite(values)):
+    if key not in pose:
+        raise CalibrationFileError(f"{where}: needs 'servo_deg' or 'joints_deg'")
+    values = check_array(pose[key], f"{where}: '{key}'", -MAX_JOINT_DEG, MAX_JOINT_DEG,
+                         error=CalibrationFileError)
+    if values.shape != (profile.n_joints,):
         raise CalibrationFileError(
             f"{where}: '{key}' has {values.size} values, robot {profile.name} has "
             f"{profile.n_joints} joints"
@@ -110,11 +112,9 @@ def _corners(
     image_size: tuple[int, int], detect: Callable[[np.ndarray, str], dict[int, np.ndarray]],
 ) -> np.ndarray | str:
     if "corners_px" in pose:
-        try:
-            corners = np.asarray(pose["corners_px"], dtype=float)
-        except (TypeError, ValueError):
-            raise CalibrationFileError(f"{where}: corners_px must be numbers") from None
-        if corners.shape != (4, 2) or not np.all(np.isfinite(corners)):
+        corners = check_array(pose["corners_px"], f"{where}: corners_px", -MAX_PIXEL, MAX_PIXEL,
+                              error=CalibrationFileError)
+        if corners.shape != (4, 2):
             raise CalibrationFileError(f"{where}: corners_px must be 4 [x, y] pairs")
         return corners
     if "image" not in pose:

@@ -16,16 +16,12 @@ from typing import Any
 import numpy as np
 
 from roboeye.errors import UserError
+from roboeye.validation.arguments import finite_float, float_in
 
-
-def finite_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"'{text}': expected a number") from None
-    if not math.isfinite(value):
-        raise argparse.ArgumentTypeError(f"'{text}': expected a finite number")
-    return value
+#: Bound of positions on the command line: 100 m is beyond any arm, and keeps the IK finite.
+MAX_MM = 1e5
+position_mm = float_in(-MAX_MM, MAX_MM)
+angle_deg = float_in(-720.0, 720.0)
 
 
 def _mm(values: Any, digits: int = 3) -> list[float]:
@@ -51,11 +47,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
     ik = subparsers.add_parser("ik", help="inverse kinematics of a tip position")
     ik.add_argument("--profile", required=True, help="robot profile name or path")
-    ik.add_argument("--xyz-mm", required=True, nargs=3, type=finite_float,
+    ik.add_argument("--xyz-mm", required=True, nargs=3, type=position_mm,
                     metavar=("X", "Y", "Z"), help="tip position in the robot frame")
-    ik.add_argument("--pitch-deg", type=finite_float,
+    ik.add_argument("--pitch-deg", type=angle_deg,
                     help="approach pitch: -90 points down, 0 horizontally away from the base")
-    ik.add_argument("--roll-deg", type=finite_float, help="wrist roll")
+    ik.add_argument("--roll-deg", type=angle_deg, help="wrist roll")
     ik.add_argument("--method", default="auto",
                     choices=["1", "2", "3", "auto", "visarm", "armlab", "numeric"])
     ik.add_argument("--json", action="store_true", help="one JSON object on stdout")
@@ -63,13 +59,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
     plan = subparsers.add_parser("plan", help="plan a pick (and place) with safety checks")
     plan.add_argument("--profile", required=True, help="robot profile name or path")
-    plan.add_argument("--pick", required=True, nargs=3, type=finite_float,
+    plan.add_argument("--pick", required=True, nargs=3, type=position_mm,
                       metavar=("X", "Y", "Z"), help="object reference point, mm")
-    plan.add_argument("--place", nargs=3, type=finite_float, metavar=("X", "Y", "Z"),
+    plan.add_argument("--place", nargs=3, type=position_mm, metavar=("X", "Y", "Z"),
                       help="where the object's reference point goes, mm")
     plan.add_argument("--object", help="object profile name or marker id")
-    plan.add_argument("--yaw-deg", type=finite_float, default=0.0, help="object yaw")
-    plan.add_argument("--delta-t-ms", type=finite_float, help="step delay (profile default)")
+    plan.add_argument("--yaw-deg", type=angle_deg, default=0.0, help="object yaw")
+    plan.add_argument("--delta-t-ms", type=float_in(0.1, 10_000.0),
+                      help="step delay (profile default)")
     plan.add_argument("--others-first", action="store_true",
                       help="move the other joints before the base in each segment")
     plan.add_argument("--json", action="store_true", help="one JSON object on stdout")

@@ -12,6 +12,8 @@ import asyncio
 import signal
 from pathlib import Path
 
+from roboeye.validation.arguments import float_in
+
 FIRMWARES = ("roboeye", "visarm", "roboeye-legacy")
 
 
@@ -29,17 +31,19 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="e.g. corrupt=0.01,drop=0.005,dup=0,delay=0,delay_s=0.05,reset=0.005,seed=1",
     )
     parser.add_argument(
-        "--soft-start-s", type=float, default=1.0, help="roboeye firmware soft start duration"
+        "--soft-start-s", type=float_in(0.0, 60.0), default=1.0,
+        help="roboeye firmware soft start duration"
     )
     parser.add_argument(
-        "--boot-s", type=float, default=2.0, help="visarm boot delay after a reset"
+        "--boot-s", type=float_in(0.0, 60.0), default=2.0, help="visarm boot delay after a reset"
     )
     parser.add_argument("--link-dir", type=Path, help="directory for the stable port symlink")
     parser.add_argument(
-        "--unplug-every-s", type=float, metavar="S",
+        "--unplug-every-s", type=float_in(0.01, 86400.0), metavar="S",
         help="pull the cable after random intervals of mean S seconds (the path stays)",
     )
-    parser.add_argument("--unplug-for-s", type=float, default=1.0, metavar="S")
+    parser.add_argument("--unplug-for-s", type=float_in(0.0, 3600.0), default=1.0, metavar="S",
+                        help="how long each unplug lasts")
     parser.set_defaults(handler=_run)
 
 
@@ -81,7 +85,9 @@ async def _serve(args: argparse.Namespace) -> None:
         )
     stop = asyncio.Event()
     loop = asyncio.get_running_loop()
-    for signum in (signal.SIGINT, signal.SIGTERM):
+    # SIGHUP too (a closed terminal): each stops the same way, removing the port symlink, so
+    # it never points at a pty that is later reused.
+    for signum in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
         loop.add_signal_handler(signum, stop.set)
     try:
         await stop.wait()

@@ -176,8 +176,10 @@ def parse_fault_spec(spec: str) -> tuple[ByteFaults, ByteFaults, FirmwareFaults]
             values[key] = float(raw)
         except ValueError:
             raise UserError(f"--faults: {key}={raw!r} is not a number") from None
-        if key != "seed" and not 0 <= values[key] <= (60 if key == "delay_s" else 1):
-            raise UserError(f"--faults: {key}={raw} out of range")
+        top = {"seed": 2**32 - 1, "delay_s": 60}.get(key, 1)
+        if not 0 <= values[key] <= top or (key == "seed" and not values[key].is_integer()):
+            kind = "an integer" if key == "seed" else "a number"
+            raise UserError(f"--faults: {key}={raw} out of range (expected {kind} in 0..{top})")
     seed = int(values.pop("seed", 0))
     reset_rate = values.pop("reset", 0.0)
     byte_kwargs = {_BYTE_KEYS[k]: v for k, v in values.items()}

@@ -9,6 +9,10 @@ from pathlib import Path
 from typing import Any
 
 from roboeye.errors import UserError
+from roboeye.validation.arguments import int_in
+
+#: More hue clusters than this cannot be told apart in OpenCV's 180 hue steps.
+MAX_CLUSTERS = 24
 
 
 def register(subparsers: Any) -> None:
@@ -30,7 +34,7 @@ def register(subparsers: Any) -> None:
     tune.add_argument("--name", help="the colour name of the --roi region")
     tune.add_argument(
         "--clusters",
-        type=int,
+        type=int_in(1, MAX_CLUSTERS),
         default=6,
         help="without --roi: the number of block colours to find (default 6)",
     )
@@ -87,8 +91,6 @@ def run_tune(args: argparse.Namespace) -> int:
     else:
         if args.name:
             raise UserError("--name only goes with --roi")
-        if args.clusters < 1:
-            raise UserError(f"--clusters {args.clusters}: expected at least 1")
         tuned = tune_by_clustering(image, profile, args.clusters)
         how = f"{args.clusters} hue clusters of {args.image}"
     out = Path(args.out) if args.out else resolve_colour_profile_path(args.profile)

@@ -17,6 +17,19 @@ from roboeye.errors import ProfileError
 from roboeye.fileio import atomic_write_text
 from roboeye.profiles import _read_toml, _Table, profiles_dir
 
+#: Upper bounds of the detection settings, checked at load time: a kernel or a tile larger
+#: than these is no longer a filter for a camera image of blocks on a table, and the work
+#: grows with their square (a median of 100001 px ran for more than ten minutes).
+DETECTION_MAXIMA = {
+    "min_area_mm2": 250_000.0,
+    "max_area_mm2": 250_000.0,  # half a metre squared: larger is not a block
+    "clahe_clip": 40.0,
+    "clahe_tile": 64,
+    "median_px": 31,
+    "opening_px": 31,
+}
+MAX_BLOCK_MM = 500.0
+
 
 @dataclass(frozen=True)
 class ColourRange:
@@ -78,7 +91,10 @@ def parse_colour_profile(data: dict, path: Path) -> ColourProfile:
     for key in sizes.data:
         if not key.endswith("_mm"):
             raise sizes.fail(key, "a key NAME_mm (the cube edge in millimetres)")
-        sizes_m[key[: -len("_mm")]] = sizes.number(key, positive=True) / 1000.0
+        edge_mm = sizes.number(key, positive=True)
+        if edge_mm > MAX_BLOCK_MM:
+            raise sizes.fail(key, f"a cube edge of at most {MAX_BLOCK_MM:g} mm", edge_mm)
+        sizes_m[key[: -len("_mm")]] = edge_mm / 1000.0
     table_bgr = None
     if "white_balance" in data:
         wb = root.table("white_balance")
@@ -98,6 +114,13 @@ def parse_colour_profile(data: dict, path: Path) -> ColourProfile:
         )
         if detection.median_px % 2 == 0:
             raise d.fail("median_px", "an odd number of pixels", detection.median_px)
+        for key, top in DETECTION_MAXIMA.items():
+            if getattr(detection, key) > top:
+                raise d.fail(key, f"at most {top:g} (a larger one only slows detection down)",
+                             getattr(detection, key))
+        if detection.min_area_mm2 >= detection.max_area_mm2:
+            raise d.fail("min_area_mm2", f"less than max_area_mm2 {detection.max_area_mm2:g}",
+                         detection.min_area_mm2)
     return ColourProfile(colours, sizes_m, table_bgr, detection, path)
 
 

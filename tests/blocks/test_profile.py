@@ -71,7 +71,7 @@ def test_bad_values_name_the_file_and_key(tmp_path, change, key) -> None:
 
 
 def test_missing_and_malformed_files(tmp_path) -> None:
-    with pytest.raises(ProfileError, match="no such profile"):
+    with pytest.raises(ProfileError, match="profile file not found"):
         load_colour_profile(tmp_path / "none.toml")
     bad = tmp_path / "bad.toml"
     bad.write_text("[colours\n")

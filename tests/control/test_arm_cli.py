@@ -45,7 +45,8 @@ def test_commands_run_in_order_one_json_line_each(port: str, capsys) -> None:
     assert [line["command"] for line in lines][:3] == [
         "status", "initialize", "move:100,80,100,90,90,40"
     ]
-    assert all(set(line) == {"command", "ok", "state", "servo_deg", "error"} for line in lines)
+    keys = {"command", "ok", "state", "servo_deg", "error", "firmware_error"}
+    assert all(set(line) == keys for line in lines)
     assert all(line["ok"] and line["error"] is None for line in lines)
     assert [line["state"] for line in lines] == [
         "NOP", "READY", "READY", "READY", "READY", "READY", "ERROR_STATE", "NOP"
@@ -61,7 +62,7 @@ def test_a_failed_command_stops_the_rest_and_exits_2(port: str, capsys) -> None:
     assert lines[0]["ok"] is False
     assert "BAD_STATE" in lines[0]["error"] and lines[0]["state"] == "NOP"
     assert lines[1] == {"command": "status", "ok": False, "state": None, "servo_deg": None,
-                        "error": "not run: an earlier command failed"}
+                        "error": "not run: an earlier command failed", "firmware_error": None}
 
 
 @pytest.mark.parametrize(
