@@ -127,12 +127,9 @@ def _pattern(args: argparse.Namespace):  # -> Pattern
 
 
 def _read_image(path: Path) -> np.ndarray:
-    import cv2
+    from roboeye.validation.images import read_image
 
-    image = cv2.imread(str(path), cv2.IMREAD_COLOR)
-    if image is None:
-        raise UserError(f"{path}: cannot read the image (missing, not an image, or corrupt)")
-    return image
+    return read_image(path)
 
 
 def _progress(done: int, total: int, label: str) -> None:

@@ -8,7 +8,6 @@ AprilTags). Either way the result is T_cam_world and its RMS reprojection error.
 from __future__ import annotations
 
 import os
-import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,6 +26,7 @@ from roboeye.geometry import (
     transform_points,
     transform_to_rvec_tvec,
 )
+from roboeye.validation.documents import load_toml
 
 Array = NDArray[np.float64]
 
@@ -86,12 +86,7 @@ def load_marker_layout(path: str | os.PathLike[str]) -> MarkerLayout:
     `length_mm`, `position_mm` = [x, y, z] of its centre in the world frame and optionally
     `rpy_deg` = [roll, pitch, yaw] (default [0, 0, 0]: lying on the table, face up)."""
     file = Path(path)
-    try:
-        doc = tomllib.loads(file.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise CalibrationFileError(f"{file}: marker layout not found") from None
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as error:
-        raise CalibrationFileError(f"{file}: not a valid TOML layout ({error})") from None
+    doc = load_toml(file, "marker layout", error=CalibrationFileError)
     dictionary = doc.get("dictionary")
     if not isinstance(dictionary, str):
         raise CalibrationFileError(f"{file}: missing string field 'dictionary'")

@@ -23,7 +23,6 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from roboeye.calibration.patterns import detect_markers, square_corners
@@ -31,6 +30,7 @@ from roboeye.calibration.robot_camera import PoseObservation
 from roboeye.errors import CalibrationFileError
 from roboeye.profiles import RobotProfile, servo_deg_to_joints
 from roboeye.validation.documents import load_json
+from roboeye.validation.images import read_image
 from roboeye.validation.numbers import check_array, check_integer, check_number
 
 #: A hand-eye calibration uses tens of poses; thousands are a mistake (and take minutes).
@@ -120,9 +120,7 @@ def _corners(
     if "image" not in pose:
         raise CalibrationFileError(f"{where}: needs 'image' or 'corners_px'")
     image_path = base / str(pose["image"])
-    image = cv2.imread(str(image_path), cv2.IMREAD_COLOR)
-    if image is None:
-        raise CalibrationFileError(f"{image_path}: cannot read the image (missing or corrupt)")
+    image = read_image(image_path, error=CalibrationFileError)
     if (image.shape[1], image.shape[0]) != image_size:
         raise CalibrationFileError(
             f"{image_path}: image is {image.shape[1]}x{image.shape[0]}, the camera file says "

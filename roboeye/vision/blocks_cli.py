@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import io
 import json
 import sys
 from pathlib import Path
@@ -13,6 +14,7 @@ from roboeye.validation.arguments import int_in
 
 #: More hue clusters than this cannot be told apart in OpenCV's 180 hue steps.
 MAX_CLUSTERS = 24
+MAX_DEPTH_BYTES = 512 * 1024 * 1024
 
 
 def register(subparsers: Any) -> None:
@@ -57,12 +59,9 @@ def register(subparsers: Any) -> None:
 
 
 def _read_image(path: str) -> Any:
-    import cv2
+    from roboeye.validation.images import read_image
 
-    image = cv2.imread(path, cv2.IMREAD_COLOR)
-    if image is None:
-        raise UserError(f"{path}: not a readable image")
-    return image
+    return read_image(path)
 
 
 def _parse_roi(text: str) -> tuple[int, int, int, int]:
@@ -108,14 +107,18 @@ def _read_depth(path: str) -> Any:
     import cv2
     import numpy as np
 
+    from roboeye.validation.documents import read_bytes
+    from roboeye.validation.images import read_image
+
     if path.endswith(".npy"):
+        data = read_bytes(path, ".npy depth image", max_bytes=MAX_DEPTH_BYTES)
         try:
-            depth = np.load(path)
-        except (OSError, ValueError) as error:
+            depth = np.load(io.BytesIO(data), allow_pickle=False)
+            return np.asarray(depth, dtype=float)
+        except (OSError, ValueError, TypeError, EOFError) as error:
             raise UserError(f"{path}: not a readable .npy depth image ({error})") from None
-        return np.asarray(depth, dtype=float)
-    depth = cv2.imread(path, cv2.IMREAD_UNCHANGED)
-    if depth is None or depth.dtype != np.uint16 or depth.ndim != 2:
+    depth = read_image(path, cv2.IMREAD_UNCHANGED)
+    if depth.dtype != np.uint16 or depth.ndim != 2:
         raise UserError(f"{path}: expected a 16-bit single-channel PNG of millimetres")
     metres = depth.astype(float) / 1000.0
     metres[depth == 0] = np.nan

@@ -105,14 +105,13 @@ def _human(path: str, result: Any) -> str:
 
 def _read_image(path: str) -> Any:
     """BGR image, or None when the file is missing or not an image (OpenCV stays quiet)."""
-    import cv2
-    import numpy as np
+    from roboeye.errors import UserError
+    from roboeye.validation.images import read_image
 
     try:
-        data = np.fromfile(path, dtype=np.uint8)
-    except OSError:
+        return read_image(path)
+    except UserError:
         return None
-    return cv2.imdecode(data, cv2.IMREAD_COLOR) if data.size else None
 
 
 def run_detect(args: argparse.Namespace) -> int:

@@ -18,7 +18,6 @@ Custom dictionary file (JSON, UTF-8)::
 
 from __future__ import annotations
 
-import json
 import os
 from dataclasses import dataclass, field
 from functools import cache
@@ -28,6 +27,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from roboeye.errors import UserError
+from roboeye.validation.documents import load_json
+
+#: Most markers a dictionary file may hold (OpenCV's largest predefined one has 2320).
+MAX_FILE_MARKERS = 4096
 
 #: OpenCV's predefined dictionaries, by the name of their cv2.aruco constant.
 PREDEFINED_NAMES: tuple[str, ...] = (
@@ -112,20 +115,15 @@ def _predefined(name: str) -> Dictionary:
 
 
 def _from_file(path: Path) -> Dictionary:
-    try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError) as error:
-        raise UserError(f"{path}: cannot read dictionary file ({error})") from None
-    except json.JSONDecodeError as error:
-        raise UserError(f"{path}: not valid JSON ({error})") from None
+    doc = load_json(path, "dictionary file")
     if not isinstance(doc, dict) or "markers" not in doc or "marker_size" not in doc:
         raise UserError(f"{path}: expected a JSON object with 'marker_size' and 'markers'")
     n = doc["marker_size"]
     if not isinstance(n, int) or not 2 <= n <= 16:
         raise UserError(f"{path}: 'marker_size' must be an integer 2..16, got {n!r}")
     markers = doc["markers"]
-    if not isinstance(markers, list) or not markers:
-        raise UserError(f"{path}: 'markers' must be a non-empty list")
+    if not isinstance(markers, list) or not 0 < len(markers) <= MAX_FILE_MARKERS:
+        raise UserError(f"{path}: 'markers' must be a list of 1..{MAX_FILE_MARKERS} markers")
     bits = np.zeros((len(markers), n, n), dtype=np.uint8)
     for i, rows in enumerate(markers):
         if (
