@@ -17,6 +17,7 @@ import contextlib
 import os
 import stat
 import tempfile
+import weakref
 from collections.abc import Iterable
 from pathlib import Path
 
@@ -62,14 +63,18 @@ def output_target(path: str | os.PathLike[str]) -> Path:
 class OutputSet:
     """Files written all or nothing: `add` stages, `commit` renames every staged file.
 
-    Use as a context manager: leaving it normally commits, an exception (or an interrupt)
-    discards what was staged. `remove` names stale files deleted at commit time (a used
-    output folder's old images do not survive as if they were new)."""
+    As a context manager, leaving it normally commits and an exception (or an interrupt)
+    discards what was staged. Without one, a set that is dropped uncommitted (its command
+    failed or was interrupted) discards itself when collected, or at exit. `remove` names
+    stale files deleted at commit time (a used output folder's old images do not survive as
+    if they were new)."""
 
     def __init__(self) -> None:
         self._staged: list[tuple[Path, Path, int]] = []  # (temp file, target, mode)
         self._remove: list[Path] = []
+        self._created: list[Path] = []  # folders made for the outputs, removed on discard
         self._umask = _umask()
+        weakref.finalize(self, _discard, self._staged, self._created)
 
     def add(self, path: str | os.PathLike[str], data: bytes) -> None:
         given = Path(path)
@@ -83,7 +88,7 @@ class OutputSet:
         except OSError as error:
             raise OutputError(describe_os_error(given, error)) from None
         try:
-            target.parent.mkdir(parents=True, exist_ok=True)
+            self._make_folders(target.parent)
             fd, tmp_name = tempfile.mkstemp(prefix=f".{target.name}.", dir=target.parent)
         except OSError as error:
             where = error.filename or target.parent
@@ -99,13 +104,20 @@ class OutputSet:
         except OSError as error:
             raise OutputError(describe_os_error(given, error)) from None
 
+    def _make_folders(self, folder: Path) -> None:
+        missing = []
+        while not folder.exists() and folder != folder.parent:
+            missing.append(folder)
+            folder = folder.parent
+        for path in reversed(missing):
+            path.mkdir()
+            self._created.append(path)
+
     def remove(self, paths: Iterable[str | os.PathLike[str]]) -> None:
         self._remove += [Path(p) for p in paths]
 
     def discard(self) -> None:
-        for temp, _, _ in self._staged:
-            temp.unlink(missing_ok=True)
-        self._staged.clear()
+        _discard(self._staged, self._created)
         self._remove.clear()
 
     def commit(self) -> None:
@@ -123,6 +135,7 @@ class OutputSet:
             _fsync_dir(directory)
         self._staged.clear()
         self._remove.clear()
+        self._created.clear()
 
     def __enter__(self) -> OutputSet:
         return self
@@ -132,6 +145,16 @@ class OutputSet:
             self.commit()
         else:
             self.discard()
+
+
+def _discard(staged: list[tuple[Path, Path, int]], created: list[Path]) -> None:
+    for temp, _, _ in staged:
+        temp.unlink(missing_ok=True)
+    for folder in reversed(created):
+        with contextlib.suppress(OSError):  # not empty: something else is in it now
+            folder.rmdir()
+    staged.clear()
+    created.clear()
 
 
 def _fsync_dir(directory: Path) -> None:

@@ -67,6 +67,22 @@ def closed_form(
 ) -> tuple[Array, Array]:
     """(A, B) from OpenCV's hand-eye solvers on per-pose PnP (Shah / Tsai)."""
     _check(observations, mount)
+    try:
+        return _closed_form(camera, observations, fk, mount)
+    except cv2.error as error:  # degenerate poses (too little rotation between them)
+        reason = str(error).strip().splitlines()[-1][:160]
+        raise UserError(
+            f"{len(observations)} poses: the hand-eye solver failed ({reason}); "
+            "use poses that rotate the gripper about different axes"
+        ) from None
+
+
+def _closed_form(
+    camera: CameraModel,
+    observations: Sequence[PoseObservation],
+    fk: ForwardKinematics,
+    mount: str,
+) -> tuple[Array, Array]:
     T_cam_target = [
         solve_pnp_refined(camera, o.object_points_m, o.image_points_px).T_cam_world
         for o in observations

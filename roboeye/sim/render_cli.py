@@ -15,6 +15,9 @@ from pathlib import Path
 from roboeye.errors import UserError
 from roboeye.validation.arguments import float_in, int_in
 
+#: Markers are placed at least 40 px from the border, on a table seen whole.
+MIN_IMAGE_SIDE_PX = 120
+
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
@@ -45,38 +48,42 @@ def _run(args: argparse.Namespace) -> int:
     from roboeye.calibration.camera_file import camera_ros_bytes, load_camera
     from roboeye.fileio import OutputSet
     from roboeye.sim import render, scenes
+    from roboeye.vision.dictionary import load_dictionary
 
-    if args.count < 1:
-        raise UserError(f"--count {args.count}: expected at least 1")
-    if not 0.0 <= args.distractor_fraction <= 1.0:
-        raise UserError(f"--distractor-fraction {args.distractor_fraction}: expected 0..1")
+    dictionary = load_dictionary(args.dictionary)  # checked even if no scene uses it
+    if args.markers > len(dictionary):
+        raise UserError(f"--markers {args.markers}: {dictionary.name} has {len(dictionary)}")
     camera = load_camera(args.camera) if args.camera else scenes.default_camera()
+    if min(camera.width, camera.height) < MIN_IMAGE_SIDE_PX:
+        raise UserError(f"{args.camera}: image {camera.width}x{camera.height} is too small to "
+                        f"render a table scene (at least {MIN_IMAGE_SIDE_PX} px a side)")
     rng = np.random.default_rng(args.seed)
     images = []
     # Staged as rendered, renamed into place together at the end (or not at all).
-    with OutputSet() as outputs:
-        # A used folder's old images must not survive beside the new gt.json as if they were new.
-        outputs.remove(args.out_dir.glob("scene_*.jpg"))
-        for index in range(args.count):
-            if rng.random() < args.distractor_fraction:
-                scene, T_cam_world, truth = scenes.random_distractor_scene(
-                    rng, args.dictionary, camera=camera)
-            else:
-                scene, T_cam_world, truth = scenes.random_marker_scene(
-                    rng, args.dictionary, args.markers, camera=camera,
-                    max_marker_tilt_deg=args.max_tilt_deg)
-            effects = scenes.random_effects(rng)
-            # Encode once at the effect's JPEG quality, so the file is exactly the rendered image.
-            image = render.render(scene, camera, T_cam_world, replace(effects, jpeg_quality=None),
-                                  rng).image
-            name = f"scene_{index:04d}.jpg"
-            ok, data = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, effects.jpeg_quality])
-            if not ok:
-                raise UserError(f"{name}: OpenCV could not encode the image")
-            outputs.add(args.out_dir / name, data.tobytes())
-            images.append(scenes.ground_truth_image(name, effects, T_cam_world, truth))
-            print(f"{name}: {len(truth)} markers")
-        outputs.add(args.out_dir / "camera.yaml", camera_ros_bytes(camera))
-        gt = {"camera": "camera.yaml", "dictionary": args.dictionary, "images": images}
-        outputs.add(args.out_dir / "gt.json", (json.dumps(gt, indent=1) + "\n").encode())
+    outputs = OutputSet()
+    # A used folder's old images must not survive beside the new gt.json as if they were new.
+    outputs.remove(args.out_dir.glob("scene_*.jpg"))
+    for index in range(args.count):
+        if rng.random() < args.distractor_fraction:
+            scene, T_cam_world, truth = scenes.random_distractor_scene(
+                rng, args.dictionary, camera=camera)
+        else:
+            scene, T_cam_world, truth = scenes.random_marker_scene(
+                rng, args.dictionary, args.markers, camera=camera,
+                max_marker_tilt_deg=args.max_tilt_deg)
+        effects = scenes.random_effects(rng)
+        # Encode once at the effect's JPEG quality, so the file is exactly the rendered image.
+        image = render.render(scene, camera, T_cam_world, replace(effects, jpeg_quality=None),
+                              rng).image
+        name = f"scene_{index:04d}.jpg"
+        ok, data = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, effects.jpeg_quality])
+        if not ok:
+            raise UserError(f"{name}: OpenCV could not encode the image")
+        outputs.add(args.out_dir / name, data.tobytes())
+        images.append(scenes.ground_truth_image(name, effects, T_cam_world, truth))
+        print(f"{name}: {len(truth)} markers")
+    outputs.add(args.out_dir / "camera.yaml", camera_ros_bytes(camera))
+    gt = {"camera": "camera.yaml", "dictionary": args.dictionary, "images": images}
+    outputs.add(args.out_dir / "gt.json", (json.dumps(gt, indent=1) + "\n").encode())
+    outputs.commit()
     return 0

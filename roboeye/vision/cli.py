@@ -118,6 +118,7 @@ def run_detect(args: argparse.Namespace) -> int:
     import cv2
 
     from roboeye.calibration.camera_file import load_camera
+    from roboeye.fileio import OutputSet
     from roboeye.vision.detector import MarkerDetector, marker_lengths_from_profiles
     from roboeye.vision.drawing import draw_detections
 
@@ -136,6 +137,7 @@ def run_detect(args: argparse.Namespace) -> int:
     )
     out_dir = Path(args.draw) if args.draw else None
     status = 0
+    drawings = OutputSet()  # kept only if every image was read: all or nothing
     for path in args.images:
         image = _read_image(path)
         if image is None:
@@ -169,11 +171,15 @@ def run_detect(args: argparse.Namespace) -> int:
         else:
             print(_human(path, result), flush=True)
         if out_dir is not None:
-            from roboeye.fileio import atomic_write_bytes
-
             drawn = draw_detections(image, result.markers, camera, detector.length_of)
             _, encoded = cv2.imencode(".png", drawn)
-            atomic_write_bytes(out_dir / (Path(path).stem + ".png"), encoded.tobytes())
+            drawings.add(out_dir / (Path(path).stem + ".png"), encoded.tobytes())
+    if status == 0:
+        drawings.commit()
+    else:
+        drawings.discard()
+        if out_dir is not None:
+            print(f"roboeye detect: --draw {out_dir}: nothing written", file=sys.stderr)
     return status
 
 
