@@ -17,6 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from roboeye.validation.arguments import int_in, port_url
+
 #: The plan-only scene, robot frame, mm: a 40 mm ArUco cube, turned by 30 degrees, carried to
 #: a spot on the other side of the base.
 DEMO_OBJECT = "aruco-cube-40"
@@ -32,10 +34,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     demo = subparsers.add_parser(
         "demo", help="simulated end-to-end pick-and-place (camera, vision, planning, firmware)")
     demo.add_argument("--profile", default="braccio", help="robot profile name or path")
-    demo.add_argument("--seed", type=int, default=7, help="seed of the simulated table")
-    demo.add_argument("--step-ms", type=int, default=None,
+    demo.add_argument("--seed", type=int_in(0, 2**32 - 1), default=7,
+                      help="seed of the simulated table")
+    demo.add_argument("--step-ms", type=int_in(1, 1000), default=None,
                       help="firmware step delay per degree (default: the profile's minimum)")
-    demo.add_argument("--port", metavar="URL",
+    demo.add_argument("--port", metavar="URL", type=port_url,
                       help="drive this firmware instead of the built-in emulator: a serial "
                            "port, a pty of `firmware/sim/run` (the real firmware in simavr) "
                            "or socket://host:port")

@@ -21,6 +21,8 @@ DEFAULT_LIVE_VIEWS = 15
 MAX_MM = 10_000.0
 #: A marker on the gripper is within half a metre of the gripper frame.
 MAX_MOUNT_MM = 500.0
+#: OpenCV's pattern detectors need a few pixels per square on a board of at least 3x3.
+MIN_VIEW_SIDE_PX = 32
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -129,7 +131,11 @@ def _pattern(args: argparse.Namespace):  # -> Pattern
 def _read_image(path: Path) -> np.ndarray:
     from roboeye.validation.images import read_image
 
-    return read_image(path)
+    image = read_image(path)
+    if min(image.shape[:2]) < MIN_VIEW_SIDE_PX:
+        raise UserError(f"{path}: image is {image.shape[1]}x{image.shape[0]}, too small for "
+                        f"a calibration view (at least {MIN_VIEW_SIDE_PX} px a side)")
+    return image
 
 
 def _progress(done: int, total: int, label: str) -> None:

@@ -169,6 +169,17 @@ def _png(width: int, height: int) -> bytes:
     return data.tobytes()
 
 
+def _downscaled_scene(factor: int) -> bytes:
+    import cv2
+
+    image = cv2.imread(str(DATA_DIR / "rendered-sample/rendered-sample_00.jpg"))
+    small = cv2.resize(image, (image.shape[1] // factor, image.shape[0] // factor),
+                       interpolation=cv2.INTER_AREA)
+    ok, data = cv2.imencode(".png", small)
+    assert ok
+    return data.tobytes()
+
+
 def _depth_png() -> bytes:
     import cv2
 
@@ -204,12 +215,14 @@ SEEDS = {
                 .read_bytes()),
     "scene": ("scene.jpg", lambda: (DATA_DIR / "rendered-sample/rendered-sample_00.jpg")
               .read_bytes()),
+    "scene-small": ("scene_small.png", lambda: _downscaled_scene(4)),
     "png-small": ("small.png", lambda: _png(64, 48)),
     "png-1x1": ("one.png", lambda: _png(1, 1)),
     "depth-png": ("depth.png", _depth_png),
     "depth-npy": ("depth.npy", _depth_npy),
 }
 _SEED_CACHE: dict[str, bytes] = {}
+IMAGE_SEEDS = ("scene", "scene-small", "png-small", "png-1x1", "depth-png")
 
 #: Broken kinds of an input (each must give exit 2), and the others.
 BAD_KINDS = ("missing", "empty", "truncated", "dir", "fifo", "socket", "not-utf8",
@@ -281,7 +294,7 @@ def _content(kind: str, data: bytes, detail: str, seed: str) -> bytes:
     if kind == "huge-int":
         return _mutate_number(data, "9" * 5000)
     if kind == "mislabelled":
-        other = "scene" if seed not in ("scene", "png-small", "png-1x1") else "camera"
+        other = "png-small" if seed not in IMAGE_SEEDS else "camera"
         return seed_bytes(other)
     if kind == "number":
         return _mutate_number(data, detail)
@@ -408,7 +421,7 @@ def run_in_process(argv: list[str], stdin: bytes = b"") -> tuple[int | None, str
         err.write("HANG\n")
     except SystemExit as stop:
         status = stop.code if isinstance(stop.code, int) else -1
-    except BaseException as error:  # noqa: BLE001 - anything escaping main() is a finding
+    except BaseException as error:
         import traceback
 
         status = -1

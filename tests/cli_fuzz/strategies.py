@@ -46,11 +46,13 @@ class Draw:
         if self.maybe(probability):
             self.add(flag, self.number(valid, bad))
 
-    def input(self, seed: str, *, valid_weight: float = 0.35) -> In:
+    def input(self, seed: str, *, valid_weight: float = 0.35,
+              fine: tuple[str, ...] = ()) -> In:
+        """A seed file, valid or broken; `fine` lists broken kinds the command accepts."""
         if self.maybe(valid_weight):
             return In(seed)
-        kind = self.draw(st.sampled_from(BAD_KINDS + ("number", "number", "symlink")))
-        if kind in BAD_KINDS:
+        kind = self.draw(st.sampled_from((*BAD_KINDS, "number", "number", "symlink")))
+        if kind in BAD_KINDS and kind not in fine:
             self.bad = True
         detail = ""
         if kind == "number":
@@ -107,9 +109,9 @@ def _pattern(d: Draw, required: bool) -> None:
             d.bad = True
             d.add("--inner-corners", d.draw(st.sampled_from(
                 ("1x1", "0x0", "-3x4", "9x", "x", "999999x3", "9" * 5000 + "x2", "nanxnan"))))
-    d.option("--square-mm", floats(5, 50), ("0", "-1", "1e-300") + HUGE_NUMBERS, 0.8)
+    d.option("--square-mm", floats(5, 50), ("0", "-1", "1e-300", *HUGE_NUMBERS), 0.8)
     if pattern == "charuco":
-        d.option("--marker-mm", floats(2, 4), ("0", "-3", "1e-300") + HUGE_NUMBERS, 0.8)
+        d.option("--marker-mm", floats(2, 4), ("0", "-3", "1e-300", *HUGE_NUMBERS), 0.8)
 
 
 @st.composite
@@ -220,7 +222,7 @@ def plan(draw: st.DrawFn) -> Case:
     if d.maybe(0.5):
         d.add("--place", *(d.number(floats(-250, 250), HUGE_NUMBERS) for _ in range(3)))
     d.option("--yaw-deg", floats(-180, 180), HUGE_NUMBERS, 0.3)
-    d.option("--delta-t-ms", floats(10, 30), ("0", "-5") + HUGE_NUMBERS, 0.3)
+    d.option("--delta-t-ms", floats(10, 30), ("0", "-5", *HUGE_NUMBERS), 0.3)
     if d.maybe(0.3):
         d.add("--object", d.draw(st.sampled_from(("blocks", "7", "nosuch", "-1", "9" * 50))))
     if d.maybe(0.5):
@@ -235,7 +237,7 @@ def demo(draw: st.DrawFn) -> Case:
     if d.maybe(0.7):
         d.add("--profile", _robot(d))
     d.option("--seed", ints(0, 5), ("-1", "1e3", "x"))
-    d.option("--step-ms", ints(10, 30), ("0", "-1") + HUGE_NUMBERS)
+    d.option("--step-ms", ints(10, 30), ("0", "-1", *HUGE_NUMBERS))
     return d.case()
 
 
@@ -244,7 +246,7 @@ def track(draw: st.DrawFn) -> Case:
     d = Draw(draw)
     d.add("track")
     if d.maybe(0.7):
-        d.add(d.input("lines"))
+        d.add(d.input("lines", fine=("empty",)))  # no lines: no tracks, not an error
     else:
         d.stdin = draw(st.sampled_from((
             b"", b"\n\n", b"{}\n", b"not json\n", b"[" * 10000 + b"\n",
@@ -255,8 +257,8 @@ def track(draw: st.DrawFn) -> Case:
     if d.maybe(0.3):
         d.add("--camera", d.input("camera"))
     else:
-        d.option("--focal-px", floats(100, 2000), ("0", "-1") + HUGE_NUMBERS, 0.3)
-    d.option("--marker-length", floats(0.01, 0.1), ("0", "-1", "1e-300") + HUGE_NUMBERS, 0.3)
+        d.option("--focal-px", floats(100, 2000), ("0", "-1", *HUGE_NUMBERS), 0.3)
+    d.option("--marker-length", floats(0.01, 0.1), ("0", "-1", "1e-300", *HUGE_NUMBERS), 0.3)
     return d.case()
 
 
@@ -302,8 +304,8 @@ def blocks_detect(draw: st.DrawFn) -> Case:
 def detect(draw: st.DrawFn) -> Case:
     d = Draw(draw)
     n = d.draw(st.integers(1, 2))
-    d.add("detect", *(d.input(d.draw(st.sampled_from(("scene", "png-small", "png-1x1"))))
-                      for _ in range(n)))
+    d.add("detect", *(d.input(d.draw(st.sampled_from(
+        ("scene-small", "scene-small", "scene", "png-small", "png-1x1")))) for _ in range(n)))
     if d.maybe(0.7):
         d.add("--dictionary", "DICT_4X4_50")
     elif d.maybe(0.5):
@@ -313,7 +315,7 @@ def detect(draw: st.DrawFn) -> Case:
         d.add("--dictionary", d.draw(st.sampled_from(("DICT_9X9_7", "", "x" * 500))))
     if d.maybe(0.5):
         d.add("--camera", d.input("camera"))
-    d.option("--marker-length", floats(0.01, 0.1), ("0", "-1", "1e-300") + HUGE_NUMBERS)
+    d.option("--marker-length", floats(0.01, 0.1), ("0", "-1", "1e-300", *HUGE_NUMBERS))
     if d.maybe(0.2):
         d.add("--objects", d.input("objects"))
     d.option("--method", st.sampled_from(("roboeye", "opencv")), ("x",), 0.3)
@@ -335,9 +337,9 @@ def markers_print(draw: st.DrawFn) -> Case:
         d.bad = True
         d.add("--ids", d.draw(st.sampled_from(
             ("0-100000000", "-1", "5-2", "", "x", "9" * 5000, "0-", ",", "49-50"))))
-    d.add("--length-mm", d.number(floats(20, 60), ("0", "-1", "1e-300") + HUGE_NUMBERS))
-    d.option("--margin-mm", floats(0, 10), ("-1",) + HUGE_NUMBERS, 0.3)
-    d.option("--dpi", floats(30, 150), ("0", "-1", "1e5") + HUGE_NUMBERS, 0.5)
+    d.add("--length-mm", d.number(floats(20, 60), ("0", "-1", "1e-300", *HUGE_NUMBERS)))
+    d.option("--margin-mm", floats(0, 10), ("-1", *HUGE_NUMBERS), 0.3)
+    d.option("--dpi", floats(30, 150), ("0", "-1", "1e5", *HUGE_NUMBERS), 0.5)
     name = d.draw(st.sampled_from(("m.pdf", "m.png", "markers")))
     d.add("--output", d.output(name, dir_ok=name == "markers"))
     return d.case()
@@ -347,12 +349,12 @@ def markers_print(draw: st.DrawFn) -> Case:
 def render_scenes(draw: st.DrawFn) -> Case:
     d = Draw(draw)
     d.add("render-scenes", d.output("scenes"), "--count", d.number(ints(1, 1), ("0", "-1")))
-    # Valid runs use the 64x48 camera: fast, and the renderer is exercised all the same.
+    # Valid runs use the 160x120 camera: fast, and the renderer is exercised all the same.
     d.add("--camera", d.input("camera-small", valid_weight=0.6))
-    d.option("--seed", ints(0, 2**31), ("-1", "1.5") + HUGE_NUMBERS)
+    d.option("--seed", ints(0, 2**31), ("-1", "1.5", *HUGE_NUMBERS))
     d.option("--markers", ints(0, 3), ("-1", "1e3", "51"))
-    d.option("--distractor-fraction", floats(0, 1), ("-0.1", "1.5") + HUGE_NUMBERS, 0.3)
-    d.option("--max-tilt-deg", floats(0, 30), ("-1", "90") + HUGE_NUMBERS, 0.3)
+    d.option("--distractor-fraction", floats(0, 1), ("-0.1", "1.5", *HUGE_NUMBERS), 0.3)
+    d.option("--max-tilt-deg", floats(0, 30), ("-1", "90", *HUGE_NUMBERS), 0.3)
     if d.maybe(0.2):
         d.bad = True
         d.add("--dictionary", d.draw(st.sampled_from(("DICT_9X9_7", "x"))))
@@ -381,9 +383,9 @@ def arm(draw: st.DrawFn) -> Case:
     if d.maybe(0.3):
         d.add("--profile", _robot(d))
     d.option("--delta-t-ms", ints(10, 30), ("0", "-1", "1e3", "99999"), 0.3)
-    d.option("--time-scale", floats(0.5, 2), ("0", "-1") + HUGE_NUMBERS, 0.3)
-    d.add("--connect-timeout-s", d.number(floats(0, 0.2), ("-1",) + HUGE_NUMBERS))
-    d.add("--reset-wait-s", d.number(floats(0, 0.1), ("-1",) + HUGE_NUMBERS))
+    d.option("--time-scale", floats(0.5, 2), ("0", "-1", *HUGE_NUMBERS), 0.3)
+    d.add("--connect-timeout-s", d.number(floats(0, 0.2), ("-1", *HUGE_NUMBERS)))
+    d.add("--reset-wait-s", d.number(floats(0, 0.1), ("-1", *HUGE_NUMBERS)))
     commands = d.draw(st.lists(st.sampled_from(ARM_COMMANDS_OK), min_size=1, max_size=3))
     if d.maybe(0.4):
         d.bad = True
@@ -406,13 +408,13 @@ def sim_firmware(draw: st.DrawFn) -> Case:
             ("seed=nan", "seed=-1", "seed=1.5", "drop=2", "corrupt=nan", "delay_s=1e308",
              "x=1", "drop", "seed=" + "9" * 5000))))
     elif choice == 1:
-        d.add("--soft-start-s", d.draw(st.sampled_from(NEVER_NUMBERS + ("-1", "1e308"))))
+        d.add("--soft-start-s", d.draw(st.sampled_from((*NEVER_NUMBERS, "-1", "1e308"))))
     elif choice == 2:
-        d.add("--boot-s", d.draw(st.sampled_from(NEVER_NUMBERS + ("-1", "1e308"))))
+        d.add("--boot-s", d.draw(st.sampled_from((*NEVER_NUMBERS, "-1", "1e308"))))
     elif choice == 3:
-        d.add("--unplug-every-s", d.draw(st.sampled_from(NEVER_NUMBERS + ("0", "-1"))))
+        d.add("--unplug-every-s", d.draw(st.sampled_from((*NEVER_NUMBERS, "0", "-1"))))
     elif choice == 4:
-        d.add("--unplug-for-s", d.draw(st.sampled_from(NEVER_NUMBERS + ("-1", "1e308"))))
+        d.add("--unplug-for-s", d.draw(st.sampled_from((*NEVER_NUMBERS, "-1", "1e308"))))
     else:
         d.add("--firmware", d.draw(st.sampled_from(("x", "", "ROBOEYE"))))
     return d.case()
