@@ -106,7 +106,7 @@ def _load_opencv(file: Path, text: str) -> CameraModel:
     flags = cv2.FILE_STORAGE_READ | cv2.FILE_STORAGE_FORMAT_YAML | cv2.FILE_STORAGE_MEMORY
     try:
         storage = cv2.FileStorage(text, flags)
-    except cv2.error as error:
+    except (cv2.error, SystemError) as error:  # SystemError wraps a parser error
         reason = str(error).strip().splitlines()[-1][:120]
         raise CalibrationFileError(f"{file}: not a valid OpenCV FileStorage file ({reason})"
                                    ) from None

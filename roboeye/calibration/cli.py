@@ -186,6 +186,9 @@ def _detect_in_images(paths: list[Path], pattern) -> tuple[list, tuple[int, int]
 
     views, size = [], None
     unique = len({path.name for path in paths}) == len(paths)  # views are named in reports
+    if len(set(paths)) != len(paths):
+        twice = next(path for path in paths if paths.count(path) > 1)
+        raise UserError(f"{twice}: the same view given twice")
     for index, path in enumerate(paths):
         image = _read_image(path)
         image_size = (image.shape[1], image.shape[0])

@@ -67,7 +67,10 @@ def check_array(
 ) -> NDArray[np.float64]:
     """A float array whose entries are all finite and within lo..hi."""
     try:
-        array = np.asarray(values, dtype=float)
+        array = np.asarray(values)
+        if array.dtype.kind not in "iuf":  # strings, None, bools, ragged lists
+            raise ValueError
+        array = array.astype(float)
     except (TypeError, ValueError, OverflowError):
         raise error(f"{where}: expected numbers, got {_short(values)}") from None
     bad = ~np.isfinite(array) | (array < lo) | (array > hi)

@@ -1,0 +1,284 @@
+"""Issue 11's classes, each with new cases: one line naming the thing on stderr, exit 2,
+nothing written; bounds checked at load time; quick refusals of unbounded work."""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from roboeye.calibration.camera_file import load_camera, save_camera_ros
+from roboeye.cli import main
+from roboeye.errors import CalibrationFileError, ProfileError
+from roboeye.vision.blocks_profile import load_colour_profile
+
+from .calibration.rendered import CHECKERBOARD, rendered_views
+
+ROS_CAMERA = """image_width: 640
+image_height: 480
+camera_matrix: {{rows: 3, cols: 3, data: [{fx}, 0, 320, 0, 500, 240, 0, 0, 1]}}
+distortion_model: plumb_bob
+distortion_coefficients: {{rows: 1, cols: 5, data: [{k1}, 0, 0, 0, 0]}}
+"""
+
+
+def run(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, str]:
+    status = main(list(argv))
+    captured = capsys.readouterr()
+    return status, captured.out, captured.err
+
+
+def one_line(err: str, *parts: str) -> bool:
+    return err.count("\n") == 1 and err.startswith("roboeye") and all(p in err for p in parts)
+
+
+# ------------------------------------------------------------------ numbers where they enter
+@pytest.mark.parametrize(("fx", "k1", "message"), [
+    (".nan", "0", "expected a finite number, got nan"),
+    ("2.0e+9", "0", "focal lengths"),
+    ("500", "1.0e+400", "expected a finite number, got inf"),
+    ("500", "5000.0", "distortion_coefficients"),
+    ("'500'", "0", "camera_matrix"),
+])
+def test_camera_files_with_bad_numbers_are_refused(tmp_path: Path, fx: str, k1: str,
+                                                   message: str) -> None:
+    path = tmp_path / "cam.yaml"
+    path.write_text(ROS_CAMERA.format(fx=fx, k1=k1))
+    with pytest.raises(CalibrationFileError, match=message):
+        load_camera(path)
+
+
+@pytest.mark.parametrize("text", [
+    "%YAML:1.0\n---\ncamera_matrix: !!opencv-matrix\n   rows: 3\n   cols: 3\n   dt: d\n"
+    "   data: [ 1., 0., 2.\n",
+    "%YAML:1.0\n---\nimage_width: 640\nimage_height: 480\ncamera_matrix: 7\n"
+    "distortion_coefficients: !!opencv-matrix\n   rows: 1\n   cols: 5\n   dt: d\n"
+    "   data: [ 0., 0., 0., 0., 0. ]\n",
+    "%YAML:1.0\n---\n" + "a: [" * 40,
+])
+def test_malformed_opencv_camera_files_are_one_line(tmp_path: Path, capsys, text: str) -> None:
+    path = tmp_path / "cv.yaml"
+    path.write_text(text)
+    status, _, err = run(capsys, "render-scenes", str(tmp_path / "out"), "--camera", str(path))
+    assert status == 2 and one_line(err, str(path))
+    assert not (tmp_path / "out").exists()
+
+
+def test_render_scenes_refuses_a_nan_camera_and_writes_nothing(tmp_path: Path, capsys) -> None:
+    camera = tmp_path / "cam.yaml"
+    camera.write_text(ROS_CAMERA.format(fx="500", k1=".nan"))
+    status, _, err = run(capsys, "render-scenes", str(tmp_path / "out"), "--camera", str(camera),
+                         "--count", "1")
+    assert status == 2 and one_line(err, "cam.yaml", "distortion_coefficients")
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("argv", [
+    ["detect", "x.png", "--dictionary", "DICT_4X4_50", "--marker-length", "-0.02"],
+    ["detect", "x.png", "--dictionary", "DICT_4X4_50", "--marker-length", "inf"],
+    ["markers", "print", "--dictionary", "DICT_4X4_50", "--ids", "1", "--length-mm", "30",
+     "--dpi", "5000", "--output", "m.pdf"],
+    ["calibrate", "intrinsics", "--pattern", "checkerboard", "--inner-corners", "9x6",
+     "--square-mm", "1e-200", "-o", "c.yaml", "v.png"],
+    ["calibrate", "robot", "--camera", "c.yaml", "--manual-origin-mm", "0,nan,0",
+     "-o", "r.yaml"],
+    ["calibrate", "robot", "--camera", "c.yaml", "--manual-yaw-deg", "-inf", "-o", "r.yaml"],
+    ["calibrate", "joint-offsets", "--camera", "c.yaml", "--marker-mount-mm", "0,0,600"],
+    ["render-scenes", "out", "--seed", "-5"],
+    ["render-scenes", "out", "--markers", "-2"],
+    ["render-scenes", "out", "--distractor-fraction", "nan"],
+    ["track", "--focal-px", "1e308"],
+    ["ik", "--profile", "braccio", "--xyz-mm", "1e300", "0", "0"],
+    ["plan", "--profile", "braccio", "--pick", "0", "1e200", "0"],
+    ["sim-firmware", "--faults", "seed=inf"],
+    ["sim-firmware", "--boot-s", "nan"],
+    ["demo", "--plan-only", "--step-ms", "0"],
+    ["arm", "--port", "socket://localhost:70000", "status"],
+    ["arm", "--port", "/dev/null", "--connect-timeout-s", "nan", "status"],
+    ["arm", "--port", "/dev/null", "--connect-timeout-s", "inf", "status"],
+    ["arm", "--port", "/dev/null", "--reset-wait-s", "inf", "status"],
+    ["arm", "--port", "/dev/null", "--delta-t-ms", "0", "status"],
+    ["arm", "--port", "/dev/null", "--time-scale", "-1", "status"],
+])
+def test_bad_numbers_are_refused_at_once(tmp_path: Path, capsys, argv: list[str]) -> None:
+    os.chdir(tmp_path)
+    start = time.monotonic()
+    status, out, err = run(capsys, *argv)
+    assert status == 2 and one_line(err), err
+    assert time.monotonic() - start < 5.0
+    assert out == "" and list(tmp_path.iterdir()) == []
+
+
+def test_profiles_bound_their_kernels_at_load_time(tmp_path: Path) -> None:
+    text = (Path(__file__).parent.parent / "profiles/colours/default.toml").read_text()
+    for key, value in (("median_px", "100001"), ("clahe_tile", "5000"), ("opening_px", "999"),
+                       ("max_area_mm2", "1e12")):
+        path = tmp_path / f"{key}.toml"
+        path.write_text(text.replace(f"{key} = ", f"{key} = {value}\n#", 1))
+        with pytest.raises(ProfileError, match=f"key 'detection.{key}': expected at most"):
+            load_colour_profile(path)
+    path = tmp_path / "nan.toml"
+    path.write_text(text.replace("clahe_clip = 2", "clahe_clip = nan"))
+    with pytest.raises(ProfileError, match="expected a finite number"):
+        load_colour_profile(path)
+
+
+@pytest.mark.parametrize("what", ["dir", "not-utf8", "fifo", "deep"])
+def test_bad_profile_files_are_one_line(tmp_path: Path, capsys, what: str) -> None:
+    path = tmp_path / "robot.toml"
+    if what == "dir":
+        path.mkdir()
+    elif what == "fifo":
+        os.mkfifo(path)
+    elif what == "deep":
+        path.write_text("x = " + "[" * 5000 + "]" * 5000)
+    else:
+        path.write_bytes(b"name = \"\xff\xfe\"\n")
+    status, _, err = run(capsys, "fk", "--profile", str(path), "--joints-deg", "0")
+    assert status == 2 and one_line(err, str(path))
+
+
+# ------------------------------------------------------------------ JSON inputs
+def test_observations_with_too_many_poses_or_huge_numbers_are_refused_fast(tmp_path: Path,
+                                                                          capsys) -> None:
+    camera = tmp_path / "camera.yaml"
+    camera.write_text(ROS_CAMERA.format(fx="500", k1="0"))
+    pose = {"servo_deg": [90, 80, 100, 90, 90], "corners_px": [[1, 1], [2, 1], [2, 2], [1, 2]]}
+    marker = {"dictionary": "DICT_4X4_50", "id": 3, "length_mm": 40}
+    cases = {
+        "many.json": {"marker": marker, "poses": [pose] * 20_000},
+        "id.json": {"marker": {**marker, "id": 10**40}, "poses": [pose]},
+        "length.json": {"marker": {**marker, "length_mm": -40}, "poses": [pose]},
+    }
+    for name, doc in cases.items():
+        (tmp_path / name).write_text(json.dumps(doc))
+    (tmp_path / "digits.json").write_text('{"marker": {"id": ' + "1" * 5000 + "}}")
+    for name in [*cases, "digits.json"]:
+        start = time.monotonic()
+        status, _, err = run(capsys, "calibrate", "robot", "--camera", str(camera),
+                             "--observations", str(tmp_path / name), "-o",
+                             str(tmp_path / "robot.yaml"))
+        assert status == 2 and one_line(err, name), err
+        assert time.monotonic() - start < 5.0
+    assert not (tmp_path / "robot.yaml").exists()
+
+
+def test_track_output_stays_json_for_extreme_and_huge_lines(tmp_path: Path, capsys) -> None:
+    corners = [[100, 100], [140, 100], [140, 140], [100, 140]]
+    good = {"t": 0.0, "markers": [{"id": 4, "corners": corners, "rvec": [0.1, 0, 0],
+                                   "tvec": [0, 0, 0.5]}]}
+    extreme = {"t": 0.1, "markers": [{"id": 4, "corners": corners, "rvec": [1e300, 0, 0],
+                                      "tvec": [0, 0, 0.5]}]}
+    path = tmp_path / "lines.jsonl"
+    path.write_text(json.dumps(good) + "\n" + json.dumps(extreme) + "\n"
+                    + '{"t": 0.2, "markers": [' + " " * 2_000_000 + "]}\n")
+    status, out, err = run(capsys, "track", str(path))
+    assert status == 2
+    records = [json.loads(line, parse_constant=lambda c: pytest.fail(c)) for line in
+               out.splitlines()]
+    assert len(records) == 3 and "error" in records[1] and "longer than" in records[2]["error"]
+    assert "line 2: markers[0] (id 4) rvec: expected finite numbers in" in err
+
+
+# ------------------------------------------------------------------ unbounded work
+def test_markers_print_refuses_a_huge_id_range_at_once(tmp_path: Path, capsys) -> None:
+    start = time.monotonic()
+    status, _, err = run(capsys, "markers", "print", "--dictionary", "DICT_4X4_1000", "--ids",
+                         "0-100000000", "--length-mm", "30", "--output", str(tmp_path / "m"))
+    assert status == 2 and one_line(err, "--ids")
+    assert time.monotonic() - start < 1.0
+
+
+def test_a_custom_dictionary_with_too_many_markers_is_refused(tmp_path: Path, capsys) -> None:
+    path = tmp_path / "dict.json"
+    path.write_text(json.dumps({"marker_size": 4, "markers": [["0000"] * 4] * 5000}))
+    status, _, err = run(capsys, "detect", "x.png", "--dictionary", str(path))
+    assert status == 2 and one_line(err, "1..4096 markers")
+
+
+# ------------------------------------------------------------------ paths and all or nothing
+def _views(folder: Path, n: int) -> list[str]:
+    _, _, images = rendered_views(CHECKERBOARD, 640, 360, 10)
+    paths = []
+    for index, image in enumerate(images[:n]):
+        cv2.imwrite(str(folder / f"v{index}.png"), image)
+        paths.append(str(folder / f"v{index}.png"))
+    return paths
+
+
+@pytest.mark.parametrize("report", ["dir", "under-file", "fifo"])
+def test_intrinsics_write_both_files_or_neither(tmp_path: Path, capsys, report: str) -> None:
+    images = _views(tmp_path, 6)
+    target = tmp_path / "report.png"
+    if report == "dir":
+        target.mkdir()
+    elif report == "fifo":
+        os.mkfifo(target)
+    else:
+        (tmp_path / "file").write_text("x")
+        target = tmp_path / "file" / "report.png"
+    out = tmp_path / "camera.yaml"
+    status, _, err = run(capsys, "calibrate", "intrinsics", "--pattern", "checkerboard",
+                         "--inner-corners", "9x6", "--square-mm", "30", "--report", str(target),
+                         "-o", str(out), *images)
+    assert status == 2 and one_line(err, str(target)), err
+    assert not out.exists()
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]
+
+
+def test_the_same_view_twice_and_a_tiny_view(tmp_path: Path, capsys) -> None:
+    images = _views(tmp_path, 5)
+    cv2.imwrite(str(tmp_path / "tiny.png"), np.zeros((2, 2, 3), np.uint8))
+    args = ["calibrate", "intrinsics", "--pattern", "checkerboard", "--inner-corners", "9x6",
+            "--square-mm", "30", "-o", str(tmp_path / "c.yaml")]
+    status, _, err = run(capsys, *args, *images, images[0])
+    assert status == 2 and one_line(err, images[0], "given twice")
+    status, _, err = run(capsys, *args, str(tmp_path / "tiny.png"), *images)
+    assert status == 2 and one_line(err, "tiny.png", "too small")
+
+
+def test_render_scenes_into_a_used_folder_replaces_the_old_set(tmp_path: Path, capsys) -> None:
+    camera = tmp_path / "cam.yaml"
+    camera.write_text(ROS_CAMERA.format(fx="500", k1="0"))
+    out = tmp_path / "scenes"
+    assert run(capsys, "render-scenes", str(out), "--count", "3", "--camera", str(camera))[0] == 0
+    assert run(capsys, "render-scenes", str(out), "--count", "1", "--camera", str(camera))[0] == 0
+    assert sorted(p.name for p in out.iterdir()) == ["camera.yaml", "gt.json", "scene_0000.jpg"]
+    assert [i["file"] for i in json.loads((out / "gt.json").read_text())["images"]] == [
+        "scene_0000.jpg"]
+
+
+def test_detect_draw_is_all_or_nothing(tmp_path: Path, capsys) -> None:
+    sample = Path(__file__).parent / "data/rendered-sample/rendered-sample_00.jpg"
+    small = tmp_path / "small.png"
+    cv2.imwrite(str(small), cv2.resize(cv2.imread(str(sample)), (480, 270)))
+    drawn = tmp_path / "drawn"
+    status, _, err = run(capsys, "detect", str(small), str(tmp_path / "missing.png"),
+                         "--dictionary", "DICT_4X4_50", "--draw", str(drawn))
+    assert status == 2 and "missing.png" in err and "nothing written" in err
+    assert not drawn.exists()
+    assert run(capsys, "detect", str(small), "--dictionary", "DICT_4X4_50", "--draw",
+               str(drawn))[0] == 0
+    assert [p.name for p in drawn.iterdir()] == ["small.png"]
+
+
+def test_an_arm_that_cannot_connect_says_so_on_stderr(capsys) -> None:
+    status, out, err = run(capsys, "arm", "--port", "/nonexistent/ttyUSB7",
+                           "--connect-timeout-s", "0.1", "status", "home")
+    assert status == 2 and len(out.splitlines()) == 2
+    assert one_line(err, "roboeye arm: cannot connect", "/nonexistent/ttyUSB7")
+
+
+def test_extreme_but_valid_cameras_print_no_warnings(tmp_path: Path, capsys) -> None:
+    camera = tmp_path / "cam.yaml"
+    camera.write_text(ROS_CAMERA.format(fx="999999", k1="999"))
+    save_camera_ros(tmp_path / "copy.yaml", load_camera(camera))
+    status, _, err = run(capsys, "render-scenes", str(tmp_path / "out"), "--count", "1",
+                         "--camera", str(camera), "--markers", "1")
+    assert status in (0, 2)
+    assert all(line.startswith("roboeye") for line in err.splitlines()), err
