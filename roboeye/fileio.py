@@ -79,8 +79,9 @@ class OutputSet:
     def add(self, path: str | os.PathLike[str], data: bytes) -> None:
         given = Path(path)
         target = output_target(given)
-        if any(target == staged for _, staged, _ in self._staged):
-            raise OutputError(f"{given}: written twice by one command")
+        for entry in [e for e in self._staged if e[1] == target]:  # written again: last wins
+            entry[0].unlink(missing_ok=True)
+            self._staged.remove(entry)
         try:
             mode = stat.S_IMODE(target.stat().st_mode)
         except FileNotFoundError:

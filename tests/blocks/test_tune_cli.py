@@ -77,7 +77,7 @@ def test_cli_tune_writes_a_loadable_profile(rendered, tmp_path, capsys) -> None:
     )
     assert "--roi '1,2,3'" in capsys.readouterr().err
     assert main(["blocks", "tune", str(tmp_path / "missing.png")]) == 2
-    assert "not a readable image" in capsys.readouterr().err
+    assert "missing.png: image not found" in capsys.readouterr().err
 
 
 def test_cli_detect_json(rendered, tmp_path, capsys) -> None:
@@ -103,7 +103,7 @@ def test_cli_detect_json(rendered, tmp_path, capsys) -> None:
         ]
     )
     out, err = capsys.readouterr()
-    assert status == 2 and "nope.png: not a readable image" in err
+    assert status == 2 and "nope.png: image not found" in err
     record = json.loads(out.splitlines()[0])
     assert len(record["blocks"]) == len(truths)
     first = record["blocks"][0]

@@ -104,7 +104,7 @@ def test_no_layout_marker_seen_is_a_clear_error(tmp_path: Path) -> None:
          r"markers\[1\]: missing field 'length_mm'"),
         (LAYOUT.replace("id = 3", "id = 0"), "marker id 0 listed twice"),
         (LAYOUT.replace("[300, 200, 0]", "[300, 200]"), r"markers\[3\]: position_mm"),
-        (LAYOUT[: LAYOUT.index("[0, 0, 0]") + 4], "not a valid TOML"),
+        (LAYOUT[: LAYOUT.index("[0, 0, 0]") + 4], "not valid TOML"),
     ],
 )
 def test_bad_layouts_are_named(tmp_path: Path, text: str, expected: str) -> None:

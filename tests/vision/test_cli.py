@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 
-import cv2
 import numpy as np
 from PIL import Image
 
@@ -102,9 +101,9 @@ def test_one_bad_image_among_good_ones(capsys, tmp_path) -> None:
         f"roboeye detect: {bad}: cannot read image (missing or not an image file)",
         f"roboeye detect: {tmp_path / 'missing.png'}: cannot read image (missing or not an "
         "image file)",
+        f"roboeye detect: --draw {tmp_path / 'out'}: nothing written",
     ]
-    drawn = cv2.imread(str(tmp_path / "out" / "rendered-sample_01.png"))
-    assert drawn.shape == (1080, 1920, 3)
+    assert not (tmp_path / "out").exists()  # a failed run writes no drawings (issue 11)
 
 
 def _detect(*args: str) -> int:
