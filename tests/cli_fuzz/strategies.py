@@ -336,7 +336,7 @@ def markers_print(draw: st.DrawFn) -> Case:
     else:
         d.bad = True
         d.add("--ids", d.draw(st.sampled_from(
-            ("0-100000000", "-1", "5-2", "", "x", "9" * 5000, "0-", ",", "49-50"))))
+            ("0-100000000", "-1", "5-2", "", "x", "9" * 5000, "0-", ",", "50-587"))))
     d.add("--length-mm", d.number(floats(20, 60), ("0", "-1", "1e-300", *HUGE_NUMBERS)))
     d.option("--margin-mm", floats(0, 10), ("-1", *HUGE_NUMBERS), 0.3)
     d.option("--dpi", floats(30, 150), ("0", "-1", "1e5", *HUGE_NUMBERS), 0.5)
