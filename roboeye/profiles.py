@@ -22,7 +22,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from roboeye.errors import ProfileError
 from roboeye.fileio import atomic_write_text
-from roboeye.validation.documents import load_toml
+from roboeye.validation.documents import load_document, parse_toml
 
 Array = NDArray[np.float64]
 
@@ -229,7 +229,7 @@ _REQUIRED = object()
 
 
 def _read_toml(path: Path) -> dict[str, Any]:
-    return load_toml(path, "profile file", error=ProfileError)
+    return load_document(path, "profile file", parse_toml, error=ProfileError)
 
 
 def resolve_robot_profile_path(name_or_path: str | os.PathLike[str]) -> Path:

@@ -17,7 +17,7 @@ from roboeye.validation.arguments import float_in, floats_in, int_in, port_url
 from roboeye.validation.documents import (
     MAX_DEPTH,
     bounded_lines,
-    load_json,
+    load_document,
     parse_json,
     parse_toml,
     parse_yaml,
@@ -117,7 +117,7 @@ def test_files_that_are_not_regular_utf8_or_small_are_refused(tmp_path: Path) ->
             read_text(tmp_path / name, "file", max_bytes=1000)
         assert time.monotonic() - start < 1.0  # a FIFO with no writer does not block
     with pytest.raises(UserError, match=r"big\.json: larger"):
-        load_json(tmp_path / "big.json", "observations file", max_bytes=1000)
+        load_document(tmp_path / "big.json", "observations file", parse_json, max_bytes=1000)
 
 
 def test_bounded_lines_skip_a_huge_line_without_holding_it(tmp_path: Path) -> None:

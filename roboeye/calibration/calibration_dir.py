@@ -26,7 +26,7 @@ from roboeye.camera_model import CameraModel
 from roboeye.errors import CalibrationFileError
 from roboeye.fileio import atomic_write_text
 from roboeye.geometry import rotation_angle_between
-from roboeye.validation.documents import load_yaml
+from roboeye.validation.documents import load_document, parse_yaml
 
 Array = NDArray[np.float64]
 
@@ -58,7 +58,7 @@ def _write_yaml(path: Path, doc: dict[str, object]) -> None:
 
 
 def _read_yaml(file: Path) -> object:
-    return load_yaml(file, "calibration file", error=CalibrationFileError)
+    return load_document(file, "calibration file", parse_yaml, error=CalibrationFileError)
 
 
 def save_extrinsics(path: str | os.PathLike[str], extrinsics: Extrinsics) -> None:

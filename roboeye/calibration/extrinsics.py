@@ -26,7 +26,7 @@ from roboeye.geometry import (
     transform_points,
     transform_to_rvec_tvec,
 )
-from roboeye.validation.documents import load_toml
+from roboeye.validation.documents import load_document, parse_toml
 
 Array = NDArray[np.float64]
 
@@ -86,7 +86,7 @@ def load_marker_layout(path: str | os.PathLike[str]) -> MarkerLayout:
     `length_mm`, `position_mm` = [x, y, z] of its centre in the world frame and optionally
     `rpy_deg` = [roll, pitch, yaw] (default [0, 0, 0]: lying on the table, face up)."""
     file = Path(path)
-    doc = load_toml(file, "marker layout", error=CalibrationFileError)
+    doc = load_document(file, "marker layout", parse_toml, error=CalibrationFileError)
     dictionary = doc.get("dictionary")
     if not isinstance(dictionary, str):
         raise CalibrationFileError(f"{file}: missing string field 'dictionary'")

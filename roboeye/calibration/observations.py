@@ -29,7 +29,7 @@ from roboeye.calibration.patterns import detect_markers, square_corners
 from roboeye.calibration.robot_camera import PoseObservation
 from roboeye.errors import CalibrationFileError
 from roboeye.profiles import RobotProfile, servo_deg_to_joints
-from roboeye.validation.documents import load_json
+from roboeye.validation.documents import load_document, parse_json
 from roboeye.validation.images import read_image
 from roboeye.validation.numbers import check_array, check_integer, check_number
 
@@ -58,8 +58,8 @@ def load_observations(
 ) -> ObservationSet:
     """Parse the file, detect the marker in its images and convert the joint readings."""
     file = Path(path)
-    doc = load_json(file, "observations file", max_bytes=MAX_FILE_BYTES,
-                    error=CalibrationFileError)
+    doc = load_document(file, "observations file", parse_json, max_bytes=MAX_FILE_BYTES,
+                        error=CalibrationFileError)
     if not isinstance(doc, dict):
         raise CalibrationFileError(f"{file}: expected a JSON object")
     mount = doc.get("mount", "fixed")

@@ -17,22 +17,13 @@ from roboeye.validation.numbers import check_integer, check_number
 MAX_NUMBER_CHARS = 40
 
 
-def _parse_float(text: str) -> float:
+def _parse(text: str, convert: Callable[[str], float], kind: str) -> float:
     if len(text) > MAX_NUMBER_CHARS:
-        raise argparse.ArgumentTypeError(f"'{text[:20]}...': expected a number")
+        raise argparse.ArgumentTypeError(f"'{text[:20]}...': expected {kind}")
     try:
-        return float(text)
+        return convert(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"'{text}': expected a number") from None
-
-
-def _parse_int(text: str) -> int:
-    if len(text) > MAX_NUMBER_CHARS:
-        raise argparse.ArgumentTypeError(f"'{text[:20]}...': expected an integer")
-    try:
-        return int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"'{text}': expected an integer") from None
+        raise argparse.ArgumentTypeError(f"'{text}': expected {kind}") from None
 
 
 def _checked(text: str, check: Callable[[], object]) -> object:
@@ -49,7 +40,7 @@ def float_in(
     """A finite float within lo..hi (and > 0 if `positive`)."""
 
     def parse(text: str) -> float:
-        value = _parse_float(text)
+        value = _parse(text, float, "a number")
         return _checked(text, lambda: check_number(value, "", lo, hi, positive=positive))  # type: ignore[return-value]
 
     parse.__name__ = "number"
@@ -60,7 +51,7 @@ def int_in(lo: int, hi: int) -> Callable[[str], int]:
     """An integer within lo..hi."""
 
     def parse(text: str) -> int:
-        value = _parse_int(text)
+        value = int(_parse(text, int, "an integer"))
         return _checked(text, lambda: check_integer(value, "", lo, hi))  # type: ignore[return-value]
 
     parse.__name__ = "integer"

@@ -14,7 +14,7 @@ import math
 import os
 import stat
 import tomllib
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import IO, Any
 
@@ -167,28 +167,12 @@ def parse_toml(text: str, where: str, *, error: ErrorType = UserError) -> dict[s
     return check_tree(doc, where, error=error)
 
 
-def load_json(
-    path: str | os.PathLike[str], what: str, *, max_bytes: int = MAX_BYTES,
-    error: ErrorType = UserError,
+def load_document(
+    path: str | os.PathLike[str], what: str, parse: Callable[..., Any], *,
+    max_bytes: int = MAX_BYTES, error: ErrorType = UserError,
 ) -> Any:
-    return parse_json(read_text(path, what, max_bytes=max_bytes, error=error), str(path),
-                      error=error)
-
-
-def load_yaml(
-    path: str | os.PathLike[str], what: str, *, max_bytes: int = MAX_BYTES,
-    error: ErrorType = UserError,
-) -> Any:
-    return parse_yaml(read_text(path, what, max_bytes=max_bytes, error=error), str(path),
-                      error=error)
-
-
-def load_toml(
-    path: str | os.PathLike[str], what: str, *, max_bytes: int = MAX_BYTES,
-    error: ErrorType = UserError,
-) -> dict[str, Any]:
-    return parse_toml(read_text(path, what, max_bytes=max_bytes, error=error), str(path),
-                      error=error)
+    """A file read by `read_text` and parsed by `parse_json`, `parse_yaml` or `parse_toml`."""
+    return parse(read_text(path, what, max_bytes=max_bytes, error=error), str(path), error=error)
 
 
 def bounded_lines(

@@ -27,7 +27,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from roboeye.errors import UserError
-from roboeye.validation.documents import load_json
+from roboeye.validation.documents import load_document, parse_json
 
 #: Most markers a dictionary file may hold (OpenCV's largest predefined one has 2320).
 MAX_FILE_MARKERS = 4096
@@ -115,7 +115,7 @@ def _predefined(name: str) -> Dictionary:
 
 
 def _from_file(path: Path) -> Dictionary:
-    doc = load_json(path, "dictionary file")
+    doc = load_document(path, "dictionary file", parse_json)
     if not isinstance(doc, dict) or "markers" not in doc or "marker_size" not in doc:
         raise UserError(f"{path}: expected a JSON object with 'marker_size' and 'markers'")
     n = doc["marker_size"]

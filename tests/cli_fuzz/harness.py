@@ -143,16 +143,9 @@ def _detection_lines() -> bytes:
 
 
 def _layout_toml() -> bytes:
-    return b"""dictionary = "DICT_4X4_50"
-[[markers]]
-id = 1
-length_mm = 40
-position_mm = [0, 0, 0]
-[[markers]]
-id = 2
-length_mm = 40
-position_mm = [100, 0, 0]
-"""
+    from ..calibration.test_extrinsics import LAYOUT
+
+    return LAYOUT.encode()
 
 
 def _dictionary_json() -> bytes:
