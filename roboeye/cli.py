@@ -81,6 +81,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         args = build_parser().parse_args(argv)
     except SystemExit as stop:  # --help, or argparse's one-line usage error (status 2)
         return stop.code if isinstance(stop.code, int) else EXIT_USAGE
+    except KeyboardInterrupt:  # while the command modules load
+        print("roboeye: interrupted (SIGINT)", file=sys.stderr)
+        return EXIT_SIGINT
     subcommand = getattr(args, f"{args.command}_command", None)  # calibrate intrinsics...
     where = " ".join(filter(None, ("roboeye", args.command, subcommand)))
     in_main_thread = threading.current_thread() is threading.main_thread()

@@ -90,10 +90,13 @@ class OutputSet:
             raise OutputError(describe_os_error(given, error)) from None
         try:
             self._make_folders(target.parent)
+        except OSError as error:
+            raise OutputError(describe_os_error(error.filename or target.parent, error)) from None
+        try:
             fd, tmp_name = tempfile.mkstemp(prefix=f".{target.name}.", dir=target.parent)
         except OSError as error:
-            where = error.filename or target.parent
-            raise OutputError(describe_os_error(where, error)) from None
+            raise OutputError(f"{given}: cannot write in {target.parent} "
+                              f"({error.strerror or error})") from None
         temp = Path(tmp_name)
         self._staged.append((temp, target, mode))
         try:

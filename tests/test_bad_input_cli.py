@@ -5,7 +5,12 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
+import subprocess
+import sys
+import tempfile
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import cv2
@@ -282,3 +287,40 @@ def test_extreme_but_valid_cameras_print_no_warnings(tmp_path: Path, capsys) -> 
                          "--camera", str(camera), "--markers", "1")
     assert status in (0, 2)
     assert all(line.startswith("roboeye") for line in err.splitlines()), err
+
+
+def _as_nobody(*argv: str) -> subprocess.CompletedProcess[str]:
+    """Root ignores file modes: a read-only folder or an unreadable file needs another user."""
+    if os.geteuid() != 0 or shutil.which("setpriv") is None:
+        pytest.skip("needs root and setpriv to run the command as another user")
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).parent.parent)}
+    return subprocess.run(["setpriv", "--reuid=65534", "--regid=65534", "--clear-groups",
+                           sys.executable, "-m", "roboeye.cli", *argv],
+                          capture_output=True, text=True, timeout=120, env=env)
+
+
+@pytest.fixture
+def shared_tmp() -> Iterator[Path]:
+    """A temporary folder other users can enter (pytest's own is private to root)."""
+    folder = Path(tempfile.mkdtemp(prefix="roboeye-ro-"))
+    folder.chmod(0o755)
+    yield folder
+    shutil.rmtree(folder)
+
+
+def test_a_read_only_folder_and_an_unreadable_profile_are_one_line(shared_tmp: Path) -> None:
+    tmp_path = shared_tmp
+    folder = tmp_path / "read-only"
+    folder.mkdir(mode=0o555)
+    done = _as_nobody("markers", "print", "--dictionary", "DICT_4X4_50", "--ids", "1",
+                      "--length-mm", "30", "--dpi", "50", "--output", str(folder / "m.pdf"))
+    assert done.returncode == 2
+    assert done.stderr == (f"roboeye markers print: {folder / 'm.pdf'}: cannot write in "
+                           f"{folder} (Permission denied)\n")
+    profile = tmp_path / "robot.toml"
+    profile.write_text("name = 'x'\n")
+    profile.chmod(0o600)
+    done = _as_nobody("fk", "--profile", str(profile), "--joints-deg", "0")
+    assert done.returncode == 2
+    assert done.stderr == (f"roboeye fk: {profile}: cannot read the profile file "
+                           "(Permission denied)\n")
