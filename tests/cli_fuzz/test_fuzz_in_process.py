@@ -8,10 +8,13 @@ the long run).
 
 from __future__ import annotations
 
+import argparse
 import os
 
 import pytest
 from hypothesis import HealthCheck, given, settings
+
+from roboeye.cli import build_parser
 
 from .harness import run_case
 from .strategies import COMMANDS
@@ -31,3 +34,16 @@ def test_bad_input_gets_a_clear_error(command: str) -> None:
         )
 
     check()
+
+
+def _leaf_commands(parser: argparse.ArgumentParser, prefix: str = "") -> list[str]:
+    actions = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+    if not actions:
+        return [prefix.strip()]
+    return [name for action in actions for key, sub in action.choices.items()
+            for name in _leaf_commands(sub, f"{prefix} {key}")]
+
+
+def test_every_subcommand_is_fuzzed() -> None:
+    """A new subcommand fails here until the suite has a strategy for it."""
+    assert sorted(_leaf_commands(build_parser())) == sorted(COMMANDS)
