@@ -34,13 +34,13 @@ def _umask() -> int:
     return mask
 
 
-def describe_os_error(path: str | os.PathLike[str], error: OSError) -> str:
+def _describe_os_error(path: str | os.PathLike[str], error: OSError) -> str:
     """One line naming `path` and the reason, without Python's exception syntax."""
     reason = error.strerror or str(error)
     return f"{os.fspath(path)}: {reason}"
 
 
-def output_target(path: str | os.PathLike[str]) -> Path:
+def _output_target(path: str | os.PathLike[str]) -> Path:
     """Where a write to `path` lands: the path itself, or the regular file a symlink names.
     Refuses what exists and is not a regular file (FIFO, socket, device, directory)."""
     given = Path(path)
@@ -50,7 +50,7 @@ def output_target(path: str | os.PathLike[str]) -> Path:
     except FileNotFoundError:
         return target
     except OSError as error:
-        raise OutputError(describe_os_error(given, error)) from None
+        raise OutputError(_describe_os_error(given, error)) from None
     if stat.S_ISDIR(mode):
         raise OutputError(f"{given}: is a directory, expected a file path")
     if not stat.S_ISREG(mode):
@@ -78,7 +78,7 @@ class OutputSet:
 
     def add(self, path: str | os.PathLike[str], data: bytes) -> None:
         given = Path(path)
-        target = output_target(given)
+        target = _output_target(given)
         for entry in [e for e in self._staged if e[1] == target]:  # written again: last wins
             entry[0].unlink(missing_ok=True)
             self._staged.remove(entry)
@@ -87,11 +87,11 @@ class OutputSet:
         except FileNotFoundError:
             mode = 0o666 & ~self._umask
         except OSError as error:
-            raise OutputError(describe_os_error(given, error)) from None
+            raise OutputError(_describe_os_error(given, error)) from None
         try:
             self._make_folders(target.parent)
         except OSError as error:
-            raise OutputError(describe_os_error(error.filename or target.parent, error)) from None
+            raise OutputError(_describe_os_error(error.filename or target.parent, error)) from None
         try:
             fd, tmp_name = tempfile.mkstemp(prefix=f".{target.name}.", dir=target.parent)
         except OSError as error:
@@ -106,7 +106,7 @@ class OutputSet:
                 os.fsync(handle.fileno())
             os.chmod(temp, mode)
         except OSError as error:
-            raise OutputError(describe_os_error(given, error)) from None
+            raise OutputError(_describe_os_error(given, error)) from None
 
     def _make_folders(self, folder: Path) -> None:
         missing = []
@@ -134,7 +134,7 @@ class OutputSet:
                 os.replace(temp, target)
         except OSError as error:
             self.discard()
-            raise OutputError(describe_os_error(error.filename or "output", error)) from None
+            raise OutputError(_describe_os_error(error.filename or "output", error)) from None
         for directory in {target.parent for target in targets}:
             _fsync_dir(directory)
         self._staged.clear()
