@@ -168,7 +168,7 @@ async def _stop_after_signal(driver, signum: int) -> tuple[object, str]:
     except NotSupported as error:
         return None, f"interrupted by {name}: no further commands sent ({error})"
     except (ArmError, TimeoutError) as error:
-        return None, f"interrupted by {name}: e-stop failed ({error or 'timed out'})"
+        return None, f"interrupted by {name}: e-stop failed ({str(error) or 'timed out'})"
 
 
 async def run_commands(
