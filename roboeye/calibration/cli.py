@@ -356,6 +356,9 @@ def _robot(args: argparse.Namespace) -> int:
     if args.manual_origin_mm is not None:
         if extrinsics is None:
             raise UserError("--manual-origin-mm needs --extrinsics (the camera's T_cam_world)")
+        if args.observations is not None:
+            raise UserError("--manual-origin-mm takes no --observations (the manual method "
+                            "uses none)")
         T_robot_world = _manual_T_robot_world(args)
         T_robot_cam = T_robot_world @ np.linalg.inv(extrinsics.T_cam_world)
         calibration = RobotCalibration("fixed", T_robot_cam, None, None, T_robot_world,

@@ -75,24 +75,26 @@ async def _serve(args: argparse.Namespace) -> None:
     to_firmware, to_host, _ = parse_fault_spec(args.faults)
     if args.link_dir is not None:
         args.link_dir.mkdir(parents=True, exist_ok=True)
-    pty = PtyFirmware(make_emulator_factory(args), to_firmware, to_host, link_dir=args.link_dir)
-    print(pty.path, flush=True)
-    if args.unplug_every_s:
-        from roboeye.sim.faults import unplug_at_rate
-
-        chaos = asyncio.ensure_future(
-            unplug_at_rate(pty, args.unplug_every_s, args.unplug_for_s, seed=1)
-        )
     stop = asyncio.Event()
     loop = asyncio.get_running_loop()
     # SIGHUP too (a closed terminal): each stops the same way, removing the port symlink, so
-    # it never points at a pty that is later reused.
+    # it never points at a pty that is later reused. Installed before the path is printed: a
+    # client that signals as soon as it reads it must find them.
     for signum in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
         loop.add_signal_handler(signum, stop.set)
+    pty = PtyFirmware(make_emulator_factory(args), to_firmware, to_host, link_dir=args.link_dir)
+    chaos = None
     try:
+        print(pty.path, flush=True)
+        if args.unplug_every_s:
+            from roboeye.sim.faults import unplug_at_rate
+
+            chaos = asyncio.ensure_future(
+                unplug_at_rate(pty, args.unplug_every_s, args.unplug_for_s, seed=1)
+            )
         await stop.wait()
     finally:
-        if args.unplug_every_s:
+        if chaos is not None:
             chaos.cancel()
         pty.close()
 

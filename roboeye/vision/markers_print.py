@@ -28,8 +28,8 @@ def parse_ids(text: str, dictionary: Dictionary) -> list[int]:
     ids: list[int] = []
     try:
         for part in text.split(","):
-            first, _, last = part.strip().partition("-")
-            lo, hi = int(first), int(last or first)
+            first, dash, last = part.strip().partition("-")
+            lo, hi = int(first), int(last if dash else first)  # "3-" is not an id
             if not 0 <= lo <= hi < len(dictionary):  # checked before the range is built
                 ids = []
                 break
