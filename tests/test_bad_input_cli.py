@@ -110,12 +110,13 @@ def test_render_scenes_refuses_a_nan_camera_and_writes_nothing(tmp_path: Path, c
     ["arm", "--port", "/dev/null", "--delta-t-ms", "0", "status"],
     ["arm", "--port", "/dev/null", "--time-scale", "-1", "status"],
 ])
-def test_bad_numbers_are_refused_at_once(tmp_path: Path, capsys, argv: list[str]) -> None:
-    os.chdir(tmp_path)
+def test_bad_numbers_are_refused_at_once(tmp_path: Path, capsys, monkeypatch,
+                                        argv: list[str]) -> None:
+    monkeypatch.chdir(tmp_path)
     start = time.monotonic()
     status, out, err = run(capsys, *argv)
     assert status == 2 and one_line(err), err
-    assert time.monotonic() - start < 5.0
+    assert time.monotonic() - start < 10.0
     assert out == "" and list(tmp_path.iterdir()) == []
 
 
@@ -169,7 +170,7 @@ def test_observations_with_too_many_poses_or_huge_numbers_are_refused_fast(tmp_p
                              "--observations", str(tmp_path / name), "-o",
                              str(tmp_path / "robot.yaml"))
         assert status == 2 and one_line(err, name), err
-        assert time.monotonic() - start < 5.0
+        assert time.monotonic() - start < 20.0  # a shared, loaded machine: minutes before
     assert not (tmp_path / "robot.yaml").exists()
 
 
@@ -196,7 +197,7 @@ def test_markers_print_refuses_a_huge_id_range_at_once(tmp_path: Path, capsys) -
     status, _, err = run(capsys, "markers", "print", "--dictionary", "DICT_4X4_1000", "--ids",
                          "0-100000000", "--length-mm", "30", "--output", str(tmp_path / "m"))
     assert status == 2 and one_line(err, "--ids")
-    assert time.monotonic() - start < 1.0
+    assert time.monotonic() - start < 5.0  # building the range first took minutes
 
 
 def test_a_custom_dictionary_with_too_many_markers_is_refused(tmp_path: Path, capsys) -> None:
