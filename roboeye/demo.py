@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from roboeye.errors import UserError
+from roboeye.validation.arguments import int_in, port_url
 
 #: The plan-only scene, robot frame, mm: a 40 mm ArUco cube, turned by 30 degrees, carried to
 #: a spot on the other side of the base.
@@ -46,16 +47,19 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                      "colour sort; per-object table and pictures")
     demo.add_argument("--profile", default="braccio",
                       help=f"robot profile (supported: {', '.join(SUPPORTED)})")
-    demo.add_argument("--seed", type=int, default=7, help="seed of the simulated table")
-    demo.add_argument("--objects", type=int, default=6, help="marked objects (RoboEye VII-B)")
-    demo.add_argument("--blocks", type=int, default=3, help="colour blocks to sort (0: none)")
+    demo.add_argument("--seed", type=int_in(0, 2**32 - 1), default=7,
+                      help="seed of the simulated table")
+    demo.add_argument("--objects", type=int_in(1, 6), default=6,
+                      help="marked objects (RoboEye VII-B)")
+    demo.add_argument("--blocks", type=int_in(0, 4), default=3,
+                      help="colour blocks to sort (0: none)")
     demo.add_argument("--resolution", default="1280x720", metavar="WxH",
                       help="simulated camera resolution (1920x1080 is slower)")
     demo.add_argument("--results", type=Path, default=Path("demo-results"),
                       help="folder for the pictures and results.json")
     demo.add_argument("--json", action="store_true",
                       help="print one JSON summary as the last line")
-    demo.add_argument("--port", metavar="URL",
+    demo.add_argument("--port", metavar="URL", type=port_url,
                       help="drive this firmware instead of the simulated world's emulator (the "
                            "real firmware in simavr: a pty of firmware/sim/run)")
     demo.add_argument("--real-arm", action="store_true",

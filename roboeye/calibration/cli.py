@@ -15,8 +15,15 @@ import numpy as np
 
 from roboeye.errors import UserError
 from roboeye.progress import Progress, progress
+from roboeye.validation.arguments import float_in, floats_in, int_in
 
 DEFAULT_LIVE_VIEWS = 15
+#: Bound of lengths and positions given in mm (10 m: beyond any table-top robot).
+MAX_MM = 10_000.0
+#: A marker on the gripper is within half a metre of the gripper frame.
+MAX_MOUNT_MM = 500.0
+#: OpenCV's pattern detectors need a few pixels per square on a board of at least 3x3.
+MIN_VIEW_SIDE_PX = 32
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -32,12 +39,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     intr.add_argument("--format", default="ros", choices=["ros", "opencv"],
                       help="ROS camera_info YAML (default) or OpenCV FileStorage YAML")
     intr.add_argument("--report", type=Path, help="PNG report (default: OUT with .png)")
-    intr.add_argument("--min-views", type=int, default=4,
+    intr.add_argument("--min-views", type=int_in(1, 1000), default=4,
                       help="fewer views with the pattern found is an error (default 4)")
     intr.add_argument("--device", metavar="DEVICE",
                       help="capture views live from a video device (/dev/video0, an index or "
                            "a video file) instead of IMAGE files")
-    intr.add_argument("--views", type=int, default=DEFAULT_LIVE_VIEWS,
+    intr.add_argument("--views", type=int_in(1, 1000), default=DEFAULT_LIVE_VIEWS,
                       help="views to capture with --device")
     intr.add_argument("--name", default="camera", help="camera_name in the file")
     intr.add_argument("-o", "--output", type=Path, required=True,
@@ -68,11 +75,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     _robot_arguments(offsets)
     _manual_arguments(offsets, "known world origin in the robot frame (with --extrinsics): "
                                "makes the base offset observable")
-    offsets.add_argument("--marker-mount-mm", type=_triple, metavar="X,Y,Z",
+    offsets.add_argument("--marker-mount-mm", type=floats_in(3, -MAX_MOUNT_MM, MAX_MOUNT_MM),
+                         metavar="X,Y,Z",
                          help="known T_gripper_marker translation: makes the last joint "
                               "observable")
-    offsets.add_argument("--marker-mount-rpy-deg", type=_triple, default=(0.0, 0.0, 0.0),
-                         metavar="R,P,Y", help="known T_gripper_marker rotation (default 0,0,0)")
+    offsets.add_argument("--marker-mount-rpy-deg", type=floats_in(3, -360.0, 360.0),
+                         default=(0.0, 0.0, 0.0), metavar="R,P,Y",
+                         help="known T_gripper_marker rotation (default 0,0,0)")
     offsets.add_argument("--link-lengths", action="store_true", help="also fit DH a and d")
     offsets.add_argument("--deflection", action="store_true",
                          help="also fit a gravity-deflection gain per joint")
@@ -89,8 +98,9 @@ def _pattern_arguments(parser: argparse.ArgumentParser, required: bool) -> None:
                         help="calibration board type")
     parser.add_argument("--inner-corners", type=_size, metavar="COLSxROWS",
                         help="inner corners (ChArUco: squares - 1 each way)")
-    parser.add_argument("--square-mm", type=float, help="board square side as printed")
-    parser.add_argument("--marker-mm", type=float, help="ChArUco marker side")
+    parser.add_argument("--square-mm", type=float_in(0.1, MAX_MM),
+                        help="board square side as printed")
+    parser.add_argument("--marker-mm", type=float_in(0.1, MAX_MM), help="ChArUco marker side")
     parser.add_argument("--dictionary", default="DICT_4X4_50", help="ChArUco dictionary")
 
 
@@ -104,8 +114,9 @@ def _robot_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _manual_arguments(parser: argparse.ArgumentParser, origin_help: str) -> None:
-    parser.add_argument("--manual-origin-mm", type=_triple, metavar="X,Y,Z", help=origin_help)
-    parser.add_argument("--manual-yaw-deg", type=float, default=0.0,
+    parser.add_argument("--manual-origin-mm", type=floats_in(3, -MAX_MM, MAX_MM), metavar="X,Y,Z",
+                        help=origin_help)
+    parser.add_argument("--manual-yaw-deg", type=float_in(-360.0, 360.0), default=0.0,
                         help="world x axis turned by this yaw from the robot's x axis")
 
 
@@ -114,17 +125,9 @@ def _size(text: str) -> tuple[int, int]:
         cols, rows = (int(part) for part in text.lower().split("x"))
     except ValueError:
         raise argparse.ArgumentTypeError(f"{text!r}: expected COLSxROWS, e.g. 9x6") from None
-    if cols < 2 or rows < 2:
-        raise argparse.ArgumentTypeError(f"{text!r}: need at least 2x2 inner corners")
+    if not (2 <= cols <= 100 and 2 <= rows <= 100):
+        raise argparse.ArgumentTypeError(f"{text!r}: expected 2x2 to 100x100 inner corners")
     return cols, rows
-
-
-def _triple(text: str) -> tuple[float, float, float]:
-    try:
-        x, y, z = (float(part) for part in text.split(","))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r}: expected three numbers X,Y,Z") from None
-    return x, y, z
 
 
 def _pattern(args: argparse.Namespace):  # -> Pattern
@@ -142,20 +145,21 @@ def _pattern(args: argparse.Namespace):  # -> Pattern
 
 
 def _read_image(path: Path) -> np.ndarray:
-    import cv2
+    from roboeye.validation.images import read_image
 
-    image = cv2.imread(str(path), cv2.IMREAD_COLOR)
-    if image is None:
-        raise UserError(f"{path}: cannot read the image (missing, not an image, or corrupt)")
+    image = read_image(path)
+    if min(image.shape[:2]) < MIN_VIEW_SIDE_PX:
+        raise UserError(f"{path}: image is {image.shape[1]}x{image.shape[0]}, too small for "
+                        f"a calibration view (at least {MIN_VIEW_SIDE_PX} px a side)")
     return image
 
 
 # ----------------------------------------------------------------------------- intrinsics
 def _intrinsics(args: argparse.Namespace) -> int:
-    from roboeye.calibration.camera_file import save_camera_opencv, save_camera_ros
+    from roboeye.calibration.camera_file import camera_opencv_bytes, camera_ros_bytes
     from roboeye.calibration.intrinsics import calibrate_intrinsics
     from roboeye.calibration.reports import intrinsics_report_png
-    from roboeye.fileio import atomic_write_bytes
+    from roboeye.fileio import OutputSet
 
     pattern = _pattern(args)
     if args.device is not None:
@@ -172,10 +176,11 @@ def _intrinsics(args: argparse.Namespace) -> int:
     result = calibrate_intrinsics(views, size[0], size[1], args.model,
                                   min_views=args.min_views, name=args.name)
     png = intrinsics_report_png(result)
-    (save_camera_opencv if args.format == "opencv" else save_camera_ros)(args.output,
-                                                                         result.camera)
+    camera_bytes = camera_opencv_bytes if args.format == "opencv" else camera_ros_bytes
     report = args.report or args.output.with_suffix(".png")
-    atomic_write_bytes(report, png)
+    with OutputSet() as outputs:  # both files or neither
+        outputs.add(args.output, camera_bytes(result.camera))
+        outputs.add(report, png)
     _print_intrinsics(result, args.output, report)
     return 0
 
@@ -185,6 +190,9 @@ def _detect_in_images(paths: list[Path], pattern) -> tuple[list, tuple[int, int]
 
     views, size = [], None
     unique = len({path.name for path in paths}) == len(paths)  # views are named in reports
+    if len(set(paths)) != len(paths):
+        twice = next(path for path in paths if paths.count(path) > 1)
+        raise UserError(f"{twice}: the same view given twice")
     for path in progress(paths, "finding the pattern", piped_lines=False):
         image = _read_image(path)
         image_size = (image.shape[1], image.shape[0])
@@ -354,6 +362,9 @@ def _robot(args: argparse.Namespace) -> int:
     if args.manual_origin_mm is not None:
         if extrinsics is None:
             raise UserError("--manual-origin-mm needs --extrinsics (the camera's T_cam_world)")
+        if args.observations is not None:
+            raise UserError("--manual-origin-mm takes no --observations (the manual method "
+                            "uses none)")
         T_robot_world = _manual_T_robot_world(args)
         T_robot_cam = T_robot_world @ np.linalg.inv(extrinsics.T_cam_world)
         calibration = RobotCalibration("fixed", T_robot_cam, None, None, T_robot_world,

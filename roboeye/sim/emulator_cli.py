@@ -12,6 +12,8 @@ import asyncio
 import signal
 from pathlib import Path
 
+from roboeye.validation.arguments import float_in
+
 FIRMWARES = ("roboeye", "visarm", "roboeye-legacy")
 
 
@@ -33,18 +35,19 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="e.g. corrupt=0.01,drop=0.005,dup=0,delay=0,delay_s=0.05,reset=0.005,seed=1",
     )
     parser.add_argument(
-        "--soft-start-s", type=float, default=1.0, help="roboeye firmware soft start duration"
+        "--soft-start-s", type=float_in(0.0, 60.0), default=1.0,
+        help="roboeye firmware soft start duration"
     )
     parser.add_argument(
-        "--boot-s", type=float, default=0.5,
+        "--boot-s", type=float_in(0.0, 60.0), default=0.5,
         help="visarm / roboeye-legacy: the bootloader's delay after a reset (port open)"
     )
     parser.add_argument("--link-dir", type=Path, help="directory for the stable port symlink")
     parser.add_argument(
-        "--unplug-every-s", type=float, metavar="S",
+        "--unplug-every-s", type=float_in(0.01, 86400.0), metavar="S",
         help="pull the cable after random intervals of mean S seconds (the path stays)",
     )
-    parser.add_argument("--unplug-for-s", type=float, default=1.0, metavar="S",
+    parser.add_argument("--unplug-for-s", type=float_in(0.0, 3600.0), default=1.0, metavar="S",
                         help="with --unplug-every-s: how long the cable stays out (default 1)")
     parser.set_defaults(handler=_run)
 
@@ -77,23 +80,27 @@ async def _serve(args: argparse.Namespace) -> None:
     to_firmware, to_host, _ = parse_fault_spec(args.faults)
     if args.link_dir is not None:
         args.link_dir.mkdir(parents=True, exist_ok=True)
-    pty = PtyFirmware(make_emulator_factory(args), to_firmware, to_host, link_dir=args.link_dir,
-                      reset_on_open=args.firmware != "roboeye")  # USB Unos reboot on open
-    print(pty.path, flush=True)
-    if args.unplug_every_s:
-        from roboeye.sim.faults import unplug_at_rate
-
-        chaos = asyncio.ensure_future(
-            unplug_at_rate(pty, args.unplug_every_s, args.unplug_for_s, seed=1)
-        )
     stop = asyncio.Event()
     loop = asyncio.get_running_loop()
-    for signum in (signal.SIGINT, signal.SIGTERM):
+    # SIGHUP too (a closed terminal): each stops the same way, removing the port symlink, so
+    # it never points at a pty that is later reused. Installed before the path is printed: a
+    # client that signals as soon as it reads it must find them.
+    for signum in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
         loop.add_signal_handler(signum, stop.set)
+    pty = PtyFirmware(make_emulator_factory(args), to_firmware, to_host, link_dir=args.link_dir,
+                      reset_on_open=args.firmware != "roboeye")  # USB Unos reboot on open
+    chaos = None
     try:
+        print(pty.path, flush=True)
+        if args.unplug_every_s:
+            from roboeye.sim.faults import unplug_at_rate
+
+            chaos = asyncio.ensure_future(
+                unplug_at_rate(pty, args.unplug_every_s, args.unplug_for_s, seed=1)
+            )
         await stop.wait()
     finally:
-        if args.unplug_every_s:
+        if chaos is not None:
             chaos.cancel()
         pty.close()
 

@@ -26,21 +26,28 @@ from pathlib import Path
 from typing import Any
 
 from roboeye.errors import UserError
+from roboeye.validation.arguments import float_in, int_in
 
+#: A camera smaller than this cannot show a table scene.
+MIN_IMAGE_SIDE_PX = 120
+#: What each kind writes, removed from a used folder when the new set is committed, so old
+#: images never sit beside a new ground-truth file as if they were new.
+OLD_OUTPUTS = ("scene_*.jpg", "scene_*.png", "depth_*.npy", "view_*.png", "pose_*.png")
 KINDS = ("markers", "checkerboard", "charuco", "blocks", "robot-poses")
 #: The options of each kind: flag, type, default, help.
-KIND_OPTIONS: dict[str, list[tuple[str, type, Any, str]]] = {
+KIND_OPTIONS: dict[str, list[tuple[str, Any, Any, str]]] = {
     "markers": [
-        ("--markers", int, 8, "markers per image"),
-        ("--distractor-fraction", float, 0.0, "fraction of marker-free distractor scenes"),
-        ("--max-tilt-deg", float, 0.0, "markers on the table lean up to this angle"),
+        ("--markers", int_in(0, 1000), 8, "markers per image"),
+        ("--distractor-fraction", float_in(0.0, 1.0), 0.0,
+         "fraction of marker-free distractor scenes"),
+        ("--max-tilt-deg", float_in(0.0, 80.0), 0.0, "markers on the table lean up to this angle"),
     ],
     "checkerboard, charuco": [
         ("--inner-corners", str, "9x6", "inner corners COLSxROWS (charuco: squares - 1)"),
-        ("--square-mm", float, 30.0, "square side"),
-        ("--marker-mm", float, 22.0, "charuco: marker side"),
+        ("--square-mm", float_in(0.1, 10_000.0), 30.0, "square side"),
+        ("--marker-mm", float_in(0.1, 10_000.0), 22.0, "charuco: marker side"),
     ],
-    "blocks": [("--blocks", int, 6, "blocks per scene")],
+    "blocks": [("--blocks", int_in(1, 50), 6, "blocks per scene")],
     "robot-poses": [
         ("--robot", str, "braccio", "robot profile name or path"),
         ("--joint-offsets-deg", str, None,
@@ -64,9 +71,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("out_dir", type=Path, help="output directory (created if missing)")
     parser.add_argument("--kind", choices=KINDS, default="markers",
                         help="what to render (default markers)")
-    parser.add_argument("--count", type=int, default=10,
+    parser.add_argument("--count", type=int_in(1, 100_000), default=10,
                         help="number of images (robot-poses: arm poses) (default 10)")
-    parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    parser.add_argument("--seed", type=int_in(0, 2**63 - 1), default=0,
+                        help="random seed (default 0)")
     parser.add_argument("--camera", type=Path, default=None,
                         help="camera file (default profiles/cameras/sim_webcam_1080p.yaml)")
     parser.add_argument("--dictionary", default="DICT_4X4_50",
@@ -82,50 +90,55 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def _run(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from roboeye.calibration.camera_file import load_camera, save_camera_ros
+    from roboeye.calibration.camera_file import camera_ros_bytes, load_camera
+    from roboeye.fileio import OutputSet
     from roboeye.sim import scenes
+    from roboeye.vision.dictionary import load_dictionary
 
-    if args.count < 1:
-        raise UserError(f"--count {args.count}: expected at least 1")
+    dictionary = load_dictionary(args.dictionary)  # checked even if no scene uses it
+    if args.kind == "markers" and args.markers > len(dictionary):
+        raise UserError(f"--markers {args.markers}: {dictionary.name} has {len(dictionary)}")
     camera = load_camera(args.camera) if args.camera else scenes.default_camera()
+    if min(camera.width, camera.height) < MIN_IMAGE_SIDE_PX:
+        raise UserError(f"{args.camera}: image {camera.width}x{camera.height} is too small to "
+                        f"render a table scene (at least {MIN_IMAGE_SIDE_PX} px a side)")
     rng = np.random.default_rng(args.seed)
     writer = {"markers": _markers, "checkerboard": _board, "charuco": _board,
               "blocks": _blocks, "robot-poses": _robot_poses}[args.kind]
-    truth_file, truth = writer(args, camera, rng)
-    save_camera_ros(args.out_dir / "camera.yaml", camera)
-    _write_json(args.out_dir / truth_file, truth)
+    # Staged as rendered, renamed into place together at the end (or not at all).
+    outputs = OutputSet()
+    outputs.remove(p for pattern in OLD_OUTPUTS for p in args.out_dir.glob(pattern))
+    truth_file, truth = writer(args, camera, rng, outputs)
+    outputs.add(args.out_dir / "camera.yaml", camera_ros_bytes(camera))
+    _add_json(outputs, args.out_dir / truth_file, truth)
+    outputs.commit()
     print(f"{args.out_dir}: {args.count} {args.kind} image(s), camera.yaml, {truth_file}")
     return 0
 
 
-def _write_json(path: Path, doc: Any) -> None:
-    from roboeye.fileio import atomic_write_text
-
-    atomic_write_text(path, json.dumps(doc, indent=1) + "\n")
+def _add_json(outputs: Any, path: Path, doc: Any) -> None:
+    outputs.add(path, (json.dumps(doc, indent=1) + "\n").encode())
 
 
-def _write_image(path: Path, image: Any, jpeg_quality: int | None = None) -> None:
+def _add_image(outputs: Any, path: Path, image: Any, jpeg_quality: int | None = None) -> None:
     import cv2
-
-    from roboeye.fileio import atomic_write_bytes
 
     params = [] if jpeg_quality is None else [cv2.IMWRITE_JPEG_QUALITY, jpeg_quality]
     ok, data = cv2.imencode(path.suffix, image, params)
     if not ok:
         raise UserError(f"{path}: OpenCV could not encode the image")
-    atomic_write_bytes(path, data.tobytes())
+    outputs.add(path, data.tobytes())
 
 
 def _matrix(T: Any) -> list[list[float]]:
     return [[round(float(v), 9) for v in row] for row in T]
 
 
-def _markers(args: argparse.Namespace, camera: Any, rng: Any) -> tuple[str, dict]:
+def _markers(args: argparse.Namespace, camera: Any, rng: Any, outputs: Any
+             ) -> tuple[str, dict]:
     from roboeye.progress import progress
     from roboeye.sim import render, scenes
 
-    if not 0.0 <= args.distractor_fraction <= 1.0:
-        raise UserError(f"--distractor-fraction {args.distractor_fraction}: expected 0..1")
     images = []
     for index in progress(range(args.count), "render-scenes"):
         if rng.random() < args.distractor_fraction:
@@ -140,7 +153,7 @@ def _markers(args: argparse.Namespace, camera: Any, rng: Any) -> tuple[str, dict
         image = render.render(scene, camera, T_cam_world, replace(effects, jpeg_quality=None),
                               rng).image
         name = f"scene_{index:04d}.jpg"
-        _write_image(args.out_dir / name, image, effects.jpeg_quality)
+        _add_image(outputs, args.out_dir / name, image, effects.jpeg_quality)
         images.append(scenes.ground_truth_image(name, effects, T_cam_world, truth))
     return "gt.json", {"camera": "camera.yaml", "dictionary": args.dictionary, "images": images}
 
@@ -155,14 +168,13 @@ def _inner_corners(text: str) -> tuple[int, int]:
     return cols, rows
 
 
-def _board(args: argparse.Namespace, camera: Any, rng: Any) -> tuple[str, dict]:
+def _board(args: argparse.Namespace, camera: Any, rng: Any, outputs: Any
+           ) -> tuple[str, dict]:
     from roboeye.progress import progress
     from roboeye.sim import render, scenes
 
     cols, rows = _inner_corners(args.inner_corners)
     square_m = args.square_mm / 1e3
-    if not square_m > 0:
-        raise UserError(f"--square-mm {args.square_mm}: expected > 0")
     if args.kind == "checkerboard":
         views = scenes.checkerboard_views(rng, args.count, cols, rows, square_m, camera)
         pattern = {"pattern": "checkerboard", "inner_corners": [cols, rows],
@@ -179,7 +191,7 @@ def _board(args: argparse.Namespace, camera: Any, rng: Any) -> tuple[str, dict]:
     images = []
     for index, view in enumerate(progress(views, "render-scenes")):
         name = f"view_{index:04d}.png"
-        _write_image(args.out_dir / name,
+        _add_image(outputs, args.out_dir / name,
                      render.render(view.scene, camera, view.T_cam_world, effects, rng).image)
         images.append({"file": name, "T_cam_board": _matrix(view.T_cam_board),
                        "corners_px": [[round(float(u), 4), round(float(v), 4)]
@@ -187,17 +199,15 @@ def _board(args: argparse.Namespace, camera: Any, rng: Any) -> tuple[str, dict]:
     return "gt.json", {"camera": "camera.yaml", **pattern, "images": images}
 
 
-def _blocks(args: argparse.Namespace, camera: Any, rng: Any) -> tuple[str, dict]:
+def _blocks(args: argparse.Namespace, camera: Any, rng: Any, outputs: Any
+            ) -> tuple[str, dict]:
     import numpy as np
+    import yaml
 
-    from roboeye.calibration.calibration_dir import save_extrinsics
-    from roboeye.calibration.extrinsics import Extrinsics
-    from roboeye.fileio import atomic_write_bytes
+    from roboeye.calibration.extrinsics import Extrinsics, extrinsics_to_dict
     from roboeye.progress import progress
     from roboeye.sim import render, scenes
 
-    if args.blocks < 1:
-        raise UserError(f"--blocks {args.blocks}: expected at least 1")
     effects = render.Effects(noise_std=1.5, blur_sigma_px=0.6)
     images, T_cam_world = [], None
     for index in progress(range(args.count), "render-scenes"):
@@ -205,22 +215,24 @@ def _blocks(args: argparse.Namespace, camera: Any, rng: Any) -> tuple[str, dict]
         T_cam_world = T_drawn if T_cam_world is None else T_cam_world  # one camera pose
         rendered = render.render(scene, camera, T_cam_world, effects, rng)
         name = f"scene_{index:04d}.png"
-        _write_image(args.out_dir / name, rendered.image)
+        _add_image(outputs, args.out_dir / name, rendered.image)
         depth = f"depth_{index:04d}.npy"
         buffer = io.BytesIO()  # np.save to memory, then one atomic write
         np.save(buffer, rendered.depth_m.astype(np.float32))
-        atomic_write_bytes(args.out_dir / depth, buffer.getvalue())
+        outputs.add(args.out_dir / depth, buffer.getvalue())
         images.append({"file": name, "depth": depth, "blocks": truth})
-    save_extrinsics(args.out_dir / "extrinsics.yaml", Extrinsics(
-        T_cam_world, 0.0, 0, camera.width, camera.height, "render-scenes --kind blocks"))
+    extrinsics = Extrinsics(T_cam_world, 0.0, 0, camera.width, camera.height,
+                            "render-scenes --kind blocks")
+    outputs.add(args.out_dir / "extrinsics.yaml",
+                yaml.safe_dump(extrinsics_to_dict(extrinsics), sort_keys=False).encode())
     return "gt.json", {"camera": "camera.yaml", "extrinsics": "extrinsics.yaml",
                        "T_cam_world": _matrix(T_cam_world), "images": images}
 
 
-def _robot_poses(args: argparse.Namespace, camera: Any, rng: Any) -> tuple[str, dict]:
+def _robot_poses(args: argparse.Namespace, camera: Any, rng: Any, outputs: Any
+                 ) -> tuple[str, dict]:
     import numpy as np
 
-    from roboeye.fileio import atomic_write_text
     from roboeye.profiles import joints_to_servo_deg, load_robot_profile
     from roboeye.progress import progress
     from roboeye.sim import render
@@ -249,15 +261,15 @@ def _robot_poses(args: argparse.Namespace, camera: Any, rng: Any) -> tuple[str, 
     for index, q in enumerate(progress(bar_items, "render-scenes")):
         if q is None:
             image = render.render(cell.table_scene(), camera, cell.T_cam_world, effects, rng)
-            _write_image(args.out_dir / "table.png", image.image)
+            _add_image(outputs, args.out_dir / "table.png", image.image)
             continue
         name = f"pose_{index - 1:02d}.png"
         rendered = render.render(cell.pose_scene(q), camera, cell.T_cam_world, effects, rng)
-        _write_image(args.out_dir / name, rendered.image)
+        _add_image(outputs, args.out_dir / name, rendered.image)
         poses.append({"servo_deg": [round(float(v), 4) for v in joints_to_servo_deg(profile, q)],
                       "image": name})
-    atomic_write_text(args.out_dir / "layout.toml", cell.layout_toml())
-    _write_json(args.out_dir / "poses.json", {
+    outputs.add(args.out_dir / "layout.toml", cell.layout_toml().encode())
+    _add_json(outputs, args.out_dir / "poses.json", {
         "mount": "fixed",
         "marker": {"dictionary": GRIPPER_DICTIONARY, "id": GRIPPER_MARKER_ID,
                    "length_mm": GRIPPER_MARKER_M * 1e3},

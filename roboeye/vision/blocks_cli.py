@@ -3,12 +3,18 @@
 from __future__ import annotations
 
 import argparse
+import io
 import json
 import sys
 from pathlib import Path
 from typing import Any
 
 from roboeye.errors import UserError
+from roboeye.validation.arguments import int_in
+
+#: More hue clusters than this cannot be told apart in OpenCV's 180 hue steps.
+MAX_CLUSTERS = 24
+MAX_DEPTH_BYTES = 512 * 1024 * 1024
 
 
 def register(subparsers: Any) -> None:
@@ -31,7 +37,7 @@ def register(subparsers: Any) -> None:
     tune.add_argument("--name", help="the colour name of the --roi region")
     tune.add_argument(
         "--clusters",
-        type=int,
+        type=int_in(1, MAX_CLUSTERS),
         default=6,
         help="without --roi: the number of block colours to find (default 6)",
     )
@@ -54,12 +60,9 @@ def register(subparsers: Any) -> None:
 
 
 def _read_image(path: str) -> Any:
-    import cv2
+    from roboeye.validation.images import read_image
 
-    image = cv2.imread(path, cv2.IMREAD_COLOR)
-    if image is None:
-        raise UserError(f"{path}: not a readable image")
-    return image
+    return read_image(path)
 
 
 def _parse_roi(text: str) -> tuple[int, int, int, int]:
@@ -89,8 +92,6 @@ def run_tune(args: argparse.Namespace) -> int:
     else:
         if args.name:
             raise UserError("--name only goes with --roi")
-        if args.clusters < 1:
-            raise UserError(f"--clusters {args.clusters}: expected at least 1")
         tuned = tune_by_clustering(image, profile, args.clusters)
         how = f"{args.clusters} hue clusters of {args.image}"
     out = Path(args.out) if args.out else resolve_colour_profile_path(args.profile)
@@ -109,14 +110,18 @@ def _read_depth(path: str) -> Any:
     import cv2
     import numpy as np
 
+    from roboeye.validation.documents import read_bytes
+    from roboeye.validation.images import read_image
+
     if path.endswith(".npy"):
+        data = read_bytes(path, ".npy depth image", max_bytes=MAX_DEPTH_BYTES)
         try:
-            depth = np.load(path)
-        except (OSError, ValueError) as error:
+            depth = np.load(io.BytesIO(data), allow_pickle=False)
+            return np.asarray(depth, dtype=float)
+        except (OSError, ValueError, TypeError, EOFError) as error:
             raise UserError(f"{path}: not a readable .npy depth image ({error})") from None
-        return np.asarray(depth, dtype=float)
-    depth = cv2.imread(path, cv2.IMREAD_UNCHANGED)
-    if depth is None or depth.dtype != np.uint16 or depth.ndim != 2:
+    depth = read_image(path, cv2.IMREAD_UNCHANGED)
+    if depth.dtype != np.uint16 or depth.ndim != 2:
         raise UserError(f"{path}: expected a 16-bit single-channel PNG of millimetres")
     metres = depth.astype(float) / 1000.0
     metres[depth == 0] = np.nan

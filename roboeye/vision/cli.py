@@ -4,13 +4,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import sys
 from pathlib import Path
 from typing import Any
 
-from roboeye.errors import UserError
+from roboeye.validation.arguments import float_in
 
 EXIT_BAD_INPUT = 2
 
@@ -29,7 +28,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     detect.add_argument(
         "--marker-length",
-        type=float,
+        type=float_in(1e-4, 10.0),
         metavar="M",
         help="outer black border edge in metres (all markers)",
     )
@@ -58,7 +57,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     detect.add_argument("--json", action="store_true",
                         help='one JSON line per image, with "t", its capture time in seconds '
                         "(`roboeye track` reads these lines)")
-    detect.add_argument("--fps", type=float, metavar="F",
+    detect.add_argument("--fps", type=float_in(1e-3, 1e5), metavar="F",
                         help='the images are frames at F per second, in the order given: "t" '
                         "is index / F (default: each file's modification time)")
     detect.add_argument("--draw", metavar="OUT_DIR", help="write annotated images here")
@@ -74,13 +73,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     printing.add_argument("--ids", required=True, help="ids and ranges, e.g. 0-3,7")
     printing.add_argument(
         "--length-mm",
-        type=float,
+        type=float_in(1.0, 2000.0),
         required=True,
         help="outer black border edge when printed at 100 %%",
     )
-    printing.add_argument("--margin-mm", type=float, default=5.0,
+    printing.add_argument("--margin-mm", type=float_in(0.0, 500.0), default=5.0,
                           help="white margin around each marker (default 5)")
-    printing.add_argument("--dpi", type=float, default=300.0,
+    printing.add_argument("--dpi", type=float_in(10.0, 1200.0), default=300.0,
                           help="raster resolution of the markers (default 300)")
     printing.add_argument(
         "--output",
@@ -127,27 +126,25 @@ def capture_time_s(path: str, index: int, fps: float | None) -> float:
 
 def _read_image(path: str) -> Any:
     """BGR image, or None when the file is missing or not an image (OpenCV stays quiet)."""
-    import cv2
-    import numpy as np
+    from roboeye.errors import UserError
+    from roboeye.validation.images import read_image
 
     try:
-        data = np.fromfile(path, dtype=np.uint8)
-    except OSError:
+        return read_image(path)
+    except UserError:
         return None
-    return cv2.imdecode(data, cv2.IMREAD_COLOR) if data.size else None
 
 
 def run_detect(args: argparse.Namespace) -> int:
     import cv2
 
     from roboeye.calibration.camera_file import load_camera
+    from roboeye.fileio import OutputSet
     from roboeye.vision.detector import MarkerDetector, marker_lengths_from_profiles
     from roboeye.vision.drawing import draw_detections
 
     camera = load_camera(args.camera) if args.camera else None
     lengths: float | dict[int, float] | None = args.marker_length
-    if args.marker_length is not None and args.marker_length <= 0:
-        raise UserError(f"--marker-length {args.marker_length}: expected a positive length (m)")
     if args.objects:
         lengths = marker_lengths_from_profiles(args.objects)
     detector = MarkerDetector(
@@ -159,10 +156,9 @@ def run_detect(args: argparse.Namespace) -> int:
         roi_extraction_method=args.extraction,
         roi_refinement_method=args.refinement,
     )
-    if args.fps is not None and not (math.isfinite(args.fps) and args.fps > 0):
-        raise UserError(f"--fps {args.fps}: expected a positive frame rate")
     out_dir = Path(args.draw) if args.draw else None
     status = 0
+    drawings = OutputSet()  # kept only if every image was read: all or nothing
     for index, path in enumerate(args.images):
         image = _read_image(path)
         if image is None:
@@ -197,11 +193,15 @@ def run_detect(args: argparse.Namespace) -> int:
         else:
             print(_human(path, result), flush=True)
         if out_dir is not None:
-            from roboeye.fileio import atomic_write_bytes
-
             drawn = draw_detections(image, result.markers, camera, detector.length_of)
             _, encoded = cv2.imencode(".png", drawn)
-            atomic_write_bytes(out_dir / (Path(path).stem + ".png"), encoded.tobytes())
+            drawings.add(out_dir / (Path(path).stem + ".png"), encoded.tobytes())
+    if status == 0:
+        drawings.commit()
+    else:
+        drawings.discard()
+        if out_dir is not None:
+            print(f"roboeye detect: --draw {out_dir}: nothing written", file=sys.stderr)
     return status
 
 
