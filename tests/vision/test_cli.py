@@ -238,7 +238,7 @@ def test_json_lines_carry_the_capture_time_and_feed_track_directly(tmp_path) -> 
 
 def test_fps_must_be_positive(capsys) -> None:
     assert main(["detect", IMAGE, "--dictionary", "DICT_4X4_50", "--json", "--fps", "0"]) == 2
-    assert "--fps 0.0: expected a positive frame rate" in capsys.readouterr().err
+    assert "argument --fps: '0': expected a number in" in capsys.readouterr().err
 
 
 def test_markers_are_tiled_on_a4_pages_at_their_size(tmp_path) -> None:
