@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 PROJECT_DIR = Path(__file__).resolve().parents[1]
-FAULTS = "corrupt=0.002,drop=0.001,dup=0.001,seed={seed}"
+FAULTS = "corrupt=0.002,drop=0.001,dup=0.001,reset=0.002,seed={seed}"
 
 
 def _env() -> dict[str, str]:
@@ -196,9 +196,11 @@ def main() -> None:
     if "placement" in parts:
         print("placement:", file=sys.stderr)
         out["placement"] = placement(seeds, objects, blocks, args.resolution, None)
+        print(json.dumps({"placement": out["placement"]}), file=sys.stderr, flush=True)
     if "faults" in parts:
         print("faults:", file=sys.stderr)
         out["faults"] = placement(seeds, objects, blocks, args.resolution, FAULTS)
+        print(json.dumps({"faults": out["faults"]}), file=sys.stderr, flush=True)
     if "latency" in parts:
         out["latency"] = latency(8 if args.quick else 30, 10.0 if args.quick else 30.0)
     print(json.dumps(out))

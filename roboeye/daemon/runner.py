@@ -280,8 +280,12 @@ class TaskRunner:
             self._checkpoint(f"{obj.key}: approach", lo + 0.2 * span)
             await arm.execute(keypoints[1: i_above + 1])
             self._checkpoint(f"{obj.key}: re-observe before the grasp", lo + 0.35 * span)
-            again = await self._find({"marker_id": obj.marker_id} if obj.marker_id is not None
-                                     else select)
+            try:
+                again = await self._find({"marker_id": obj.marker_id}
+                                         if obj.marker_id is not None else select)
+            except TaskFailed:  # hidden under the gripper, or a missed detection: no evidence
+                log.info("object not seen before the grasp: keeping the plan", object=obj.key)
+                break
             moved = float(np.linalg.norm(again.xyz_m[:2] - obj.xyz_m[:2]))
             obj = again
             if moved <= self.d.config.runner.moved_tolerance_mm / 1000.0:
@@ -428,10 +432,16 @@ class TaskRunner:
             if not marks:
                 raise TaskFailed(f"marker {params['marker_id']} not seen")
             target = marks[0].xyz_m + np.array([0, 0, APPROACH_HEIGHT_M])
-        try:
-            ik = solve_ik(self.d.profile, IKTarget(target), "auto", None)
-        except UserError as error:
-            raise TaskFailed(f"move_to {_mm(target)} mm: {error}") from None
+        ik, problem = None, None
+        for lift_m in (0.0, 0.03, -0.02):  # a little higher or lower when the first is out
+            try:
+                raised = target + np.array([0.0, 0.0, lift_m])
+                ik = solve_ik(self.d.profile, IKTarget(raised), "auto", None)
+                break
+            except UserError as error:
+                problem = problem or error
+        if ik is None:
+            raise TaskFailed(f"move_to {_mm(target)} mm: {problem}")
         servo = self.d.arm.servo_deg or self.d.profile.home_servo_deg
         kp = keypoint_servo_deg(self.d.profile, Keypoint("target", ik.joints_rad, servo[-1]))
         for _ in range(self.d.config.runner.replan_retries + 1):
