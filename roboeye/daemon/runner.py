@@ -36,7 +36,8 @@ if TYPE_CHECKING:
 SLOT_OFFSETS = ((0, 0), (1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (-1, 1), (1, -1), (-1, -1))
 #: Approach heights above the grasp point, tried in turn until one plan is reachable and safe.
 APPROACH_HEIGHTS_M = (APPROACH_HEIGHT_M, 0.035, 0.02)
-#: After the lift, an object less than this much higher than before was not lifted (metres).
+#: After the lift, a marker less than this much higher than before, or a block less than this
+#: far from where it was, was not lifted (metres).
 STILL_THERE_M = 0.012
 
 
@@ -304,10 +305,13 @@ class TaskRunner:
         result.achieved_grasp_mm = _mm(self._jaws_robot_m(obj.profile, closed))
         self._checkpoint(f"{obj.key}: verify the grasp", lo + 0.6 * span)
         await self.look()
-        # Missed: the object is still down on the table (where it was, or pushed aside), not
-        # lifted with the gripper.
+        # Missed: a marker still down on the table (where it was, or pushed aside), not lifted
+        # with the gripper; a block (located on the table plane, its height unknown without
+        # depth) still where it was.
         still = [o for o in self.d.perception.find(obj.marker_id, obj.colour, obj.block_class)
-                 if o.state == "confirmed" and o.xyz_m[2] < obj.xyz_m[2] + STILL_THERE_M]
+                 if o.state == "confirmed" and (
+                     o.xyz_m[2] < obj.xyz_m[2] + STILL_THERE_M if o.kind == "marker"
+                     else np.linalg.norm(o.xyz_m - obj.xyz_m) < STILL_THERE_M)]
         if still:
             open_gripper = keypoints[i_lift].copy()
             open_gripper[-1] = self.d.profile.gripper.servo_open_deg
