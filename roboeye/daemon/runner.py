@@ -142,6 +142,8 @@ class TaskRunner:
             state, reason, result = "failed", str(error), getattr(error, "result", {})
         except UserError as error:
             state, reason = "failed", str(error)
+        except ArmError as error:  # teach/replay: no re-plan, the task fails with the cause
+            state, reason = "failed", f"arm: {type(error).__name__}: {error}"
         result = {**result, "reason": reason} if reason else result
         result.setdefault("objects", [])
         store.set_state(record.id, state, self.d.now(), reason, result=result)

@@ -20,7 +20,7 @@ from typing import Any, Generic, TypeVar
 
 import numpy as np
 
-from roboeye.control.errors import ArmError, LinkLost, LinkTimeout, ProtocolError
+from roboeye.control.errors import ArmError, FirmwareReset, LinkLost, LinkTimeout, ProtocolError
 from roboeye.control.transport import LinkFactory
 from roboeye.daemon.arm import ArmLink
 from roboeye.daemon.config import DaemonConfig
@@ -36,6 +36,7 @@ from roboeye.vision.sources import CameraSource, Frame
 T = TypeVar("T")
 SHUTDOWN_MOTION_TIMEOUT_S = 60.0
 HEALTH_PERIOD_S = 0.5
+CONNECT_RESETS = 3  # firmware resets tolerated while connecting
 
 
 class LatestSlot(Generic[T]):
@@ -248,12 +249,19 @@ class Daemon:
 
     # ------------------------------------------------------------------ lifecycle
     async def connect_arm(self) -> None:
-        try:
-            state = await self.arm.connect()
-        except (LinkLost, LinkTimeout, ProtocolError) as error:
-            raise UserError(
-                f"arm port {self.config.arm.port!r} ({self.config.arm.driver} driver): "
-                f"{_why_not(error)}") from None
+        for attempt in range(CONNECT_RESETS + 1):
+            try:
+                state = await self.arm.connect()
+                break
+            except FirmwareReset:  # it rebooted while we synchronised: sync again
+                await self.arm.close()
+                if attempt == CONNECT_RESETS:
+                    raise UserError(f"arm port {self.config.arm.port!r}: the firmware reset "
+                                    f"{CONNECT_RESETS + 1} times while connecting") from None
+            except (LinkLost, LinkTimeout, ProtocolError) as error:
+                raise UserError(
+                    f"arm port {self.config.arm.port!r} ({self.config.arm.driver} driver): "
+                    f"{_why_not(error)}") from None
         log.info("arm connected", port=self.config.arm.port, fsm=state.state)
 
     async def run(self, on_ready: Callable[[Daemon], None] | None = None) -> int:
