@@ -36,7 +36,8 @@ if TYPE_CHECKING:
 SLOT_OFFSETS = ((0, 0), (1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (-1, 1), (1, -1), (-1, -1))
 #: Approach heights above the grasp point, tried in turn until one plan is reachable and safe.
 APPROACH_HEIGHTS_M = (APPROACH_HEIGHT_M, 0.035, 0.02)
-#: The object is still where it was grasped (the grasp missed) within this many metres.
+#: After the lift, a marker less than this much higher than before, or a block less than this
+#: far from where it was, was not lifted (metres).
 STILL_THERE_M = 0.012
 
 
@@ -141,6 +142,8 @@ class TaskRunner:
             state, reason, result = "failed", str(error), getattr(error, "result", {})
         except UserError as error:
             state, reason = "failed", str(error)
+        except ArmError as error:  # teach/replay: no re-plan, the task fails with the cause
+            state, reason = "failed", f"arm: {type(error).__name__}: {error}"
         result = {**result, "reason": reason} if reason else result
         result.setdefault("objects", [])
         store.set_state(record.id, state, self.d.now(), reason, result=result)
@@ -280,8 +283,12 @@ class TaskRunner:
             self._checkpoint(f"{obj.key}: approach", lo + 0.2 * span)
             await arm.execute(keypoints[1: i_above + 1])
             self._checkpoint(f"{obj.key}: re-observe before the grasp", lo + 0.35 * span)
-            again = await self._find({"marker_id": obj.marker_id} if obj.marker_id is not None
-                                     else select)
+            try:
+                again = await self._find({"marker_id": obj.marker_id}
+                                         if obj.marker_id is not None else select)
+            except TaskFailed:  # hidden under the gripper, or a missed detection: no evidence
+                log.info("object not seen before the grasp: keeping the plan", object=obj.key)
+                break
             moved = float(np.linalg.norm(again.xyz_m[:2] - obj.xyz_m[:2]))
             obj = again
             if moved <= self.d.config.runner.moved_tolerance_mm / 1000.0:
@@ -300,8 +307,13 @@ class TaskRunner:
         result.achieved_grasp_mm = _mm(self._jaws_robot_m(obj.profile, closed))
         self._checkpoint(f"{obj.key}: verify the grasp", lo + 0.6 * span)
         await self.look()
+        # Missed: a marker still down on the table (where it was, or pushed aside), not lifted
+        # with the gripper; a block (located on the table plane, its height unknown without
+        # depth) still where it was.
         still = [o for o in self.d.perception.find(obj.marker_id, obj.colour, obj.block_class)
-                 if np.linalg.norm(o.xyz_m - obj.xyz_m) < STILL_THERE_M and o.state == "confirmed"]
+                 if o.state == "confirmed" and (
+                     o.xyz_m[2] < obj.xyz_m[2] + STILL_THERE_M if o.kind == "marker"
+                     else np.linalg.norm(o.xyz_m - obj.xyz_m) < STILL_THERE_M)]
         if still:
             open_gripper = keypoints[i_lift].copy()
             open_gripper[-1] = self.d.profile.gripper.servo_open_deg
@@ -428,10 +440,16 @@ class TaskRunner:
             if not marks:
                 raise TaskFailed(f"marker {params['marker_id']} not seen")
             target = marks[0].xyz_m + np.array([0, 0, APPROACH_HEIGHT_M])
-        try:
-            ik = solve_ik(self.d.profile, IKTarget(target), "auto", None)
-        except UserError as error:
-            raise TaskFailed(f"move_to {_mm(target)} mm: {error}") from None
+        ik, problem = None, None
+        for lift_m in (0.0, 0.03, -0.02):  # a little higher or lower when the first is out
+            try:
+                raised = target + np.array([0.0, 0.0, lift_m])
+                ik = solve_ik(self.d.profile, IKTarget(raised), "auto", None)
+                break
+            except UserError as error:
+                problem = problem or error
+        if ik is None:
+            raise TaskFailed(f"move_to {_mm(target)} mm: {problem}")
         servo = self.d.arm.servo_deg or self.d.profile.home_servo_deg
         kp = keypoint_servo_deg(self.d.profile, Keypoint("target", ik.joints_rad, servo[-1]))
         for _ in range(self.d.config.runner.replan_retries + 1):
