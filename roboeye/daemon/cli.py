@@ -72,25 +72,25 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     config = subparsers.add_parser("config", help="check a daemon configuration file")
     config_sub = config.add_subparsers(dest="config_command", required=True)
     check = config_sub.add_parser("check", help="load the file and everything it points at")
-    check.add_argument("file", type=Path)
+    check.add_argument("file", type=Path, help="the daemon's TOML configuration")
     check.set_defaults(handler=_config_check)
 
     _client(subparsers, "status", "the daemon's state (arm, camera, task)", _status) \
-        .add_argument("--json", action="store_true")
+        .add_argument("--json", action="store_true", help="the status reply as one JSON object")
     tasks = subparsers.add_parser("tasks", help="the daemon's task queue")
     tasks_sub = tasks.add_subparsers(dest="tasks_command", required=True)
     _client(tasks_sub, "add", "queue the [[tasks]] of a TOML file", _tasks_add) \
-        .add_argument("file", type=Path)
+        .add_argument("file", type=Path, help="task file ([[tasks]] tables, docs/API.md)")
     _client(tasks_sub, "list", "every task (--json: one object per line)", _tasks_list) \
-        .add_argument("--json", action="store_true")
+        .add_argument("--json", action="store_true", help="one JSON object per task per line")
     _client(tasks_sub, "cancel", "cancel a queued or running task", _tasks_cancel) \
-        .add_argument("task_id", type=int)
+        .add_argument("task_id", type=int, help="the task's id (roboeye tasks list)")
     headless = tasks_sub.add_parser(
         "run", help="headless: start the daemon, run the tasks, exit 1 if one failed")
-    headless.add_argument("file", type=Path)
+    headless.add_argument("file", type=Path, help="task file ([[tasks]] tables, docs/API.md)")
     where = headless.add_mutually_exclusive_group(required=True)
-    where.add_argument("--config", type=Path)
-    where.add_argument("--sim", action="store_true")
+    where.add_argument("--config", type=Path, help="daemon configuration (docs/CONFIG.md)")
+    where.add_argument("--sim", action="store_true", help="on the simulated world")
     _sim_args(headless)
     headless.set_defaults(handler=_tasks_run)
 
