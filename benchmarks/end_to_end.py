@@ -11,7 +11,7 @@
    the bare MarkerDetector.detect on the same frames in this process (no daemon around it).
 
 Usage: benchmarks/end_to_end.py [--quick] [--seeds N] [--parts placement,faults,latency]
-(last line: JSON). ROBOEYE_SIM_WORLD selects the world class as for `roboeye run --sim`.
+(last line: JSON).
 """
 
 from __future__ import annotations
@@ -99,11 +99,12 @@ def latency(n_frames: int, window_s: float) -> dict:
     """The daemon on the wall clock over a replay of rendered 1080p frames at 30 fps."""
     import cv2
 
-    from roboeye.daemon.simrun import world_classes, write_sim_config
+    from roboeye.daemon.simrun import write_sim_config
     from roboeye.profiles import load_robot_profile
+    from roboeye.sim.world import SimWorld as World
+    from roboeye.sim.world import SimWorldSpec as Spec
     from roboeye.vision.detector import MarkerDetector
 
-    World, Spec = world_classes()
     profile = load_robot_profile("braccio")
     with tempfile.TemporaryDirectory() as tmp_name:
         tmp = Path(tmp_name)

@@ -81,10 +81,7 @@ def run_demo(args: argparse.Namespace) -> int:
                         f"for it; the demo supports {', '.join(SUPPORTED)}")
     if args.objects < 1 or args.blocks < 0:
         raise UserError("--objects must be >= 1 and --blocks >= 0")
-    if args.port:
-        from roboeye.control.cli import check_port
-
-        check_port(args.port)
+    if args.port:  # its form is checked by the argument's type (port_url)
         if args.port.startswith(REAL_DEVICE_PREFIXES) and not args.real_arm:
             raise UserError(f"--port {args.port}: a real device would move a real arm from "
                             "SIMULATED vision; add --real-arm if that is really what you want")

@@ -66,6 +66,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="on the simulated world; needs nothing else")
     run.add_argument("--socket", type=Path, help="--sim: API socket path")
     run.add_argument("--state-dir", type=Path, help="--sim: where the task queue is kept")
+    run.add_argument("--record", type=Path, metavar="FILE.rrd",
+                     help="record the run for the Rerun viewer (needs roboeye[rerun])")
     _sim_args(run)
     run.set_defaults(handler=_run)
 
@@ -107,7 +109,8 @@ def _sim_options(args: argparse.Namespace):
                       resolution=args.resolution, port=args.port,
                       time_scale=args.time_scale, camera_fps=args.camera_fps,
                       socket=getattr(args, "socket", None),
-                      state_dir=getattr(args, "state_dir", None))
+                      state_dir=getattr(args, "state_dir", None),
+                      record=getattr(args, "record", None))
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -123,7 +126,7 @@ def _run(args: argparse.Namespace) -> int:
 
     config = load_config(args.config)
     check_config(config)
-    return asyncio.run(Daemon(config).run())
+    return asyncio.run(Daemon(config, record_path=args.record).run())
 
 
 def _config_check(args: argparse.Namespace) -> int:

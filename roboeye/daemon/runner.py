@@ -88,6 +88,8 @@ class TaskRunner:
         self.step: str | None = None
         self.progress = 0.0
         self._cancel: set[int] = set()
+        #: Keypoints that put a grasped, not yet released object back where it was picked.
+        self._put_back: list[np.ndarray] | None = None
 
     # ----------------------------------------------------------------- queue loop
     async def run(self) -> None:
@@ -201,6 +203,10 @@ class TaskRunner:
         for _ in range(20):
             try:
                 await self.d.arm.ensure_ready()
+                if self.d.arm.state == "READY" and self._put_back is not None:
+                    log.info("putting the held object back", object=result.key)
+                    await self.d.arm.execute(self._put_back)
+                    self._put_back = None
                 if self.d.arm.state == "READY":
                     return
             except ArmError:
@@ -279,6 +285,9 @@ class TaskRunner:
             result.planned_grasp_mm = _mm(plan.keypoints[labels.index("object (closed)")].target_m)
             tip_world_m = transform_points(self.d.perception.T_world_robot, plan.tip_path_m())
             result.path_world_mm = [_mm(p) for p in tip_world_m[:: max(1, len(tip_world_m) // 40)]]
+            if self.d.recording is not None:
+                self.d.recording.planned_path(self.d.now(), transform_points(
+                    self.d.perception.T_robot_world, np.array(result.path_world_mm) / 1000.0))
             i_above = labels.index("above object")
             self._checkpoint(f"{obj.key}: approach", lo + 0.2 * span)
             await arm.execute(keypoints[1: i_above + 1])
@@ -301,6 +310,10 @@ class TaskRunner:
         i_lift = labels.index("lift")
         result.attempts += 1
         self._checkpoint(f"{obj.key}: grasp", lo + 0.5 * span)
+        # Until it is released at the target, a fault leaves the object in the closed gripper:
+        # the recovery puts it back where it was grasped (a spot known to be free).
+        self._put_back = [keypoints[labels.index(label)] for label in
+                          ("lift", "object (closed)", "object (open)", "above object")]
         await arm.execute(keypoints[i_above + 1: i_lift + 1])
         assert obj.profile is not None
         closed = np.rint(keypoints[labels.index("object (closed)")])
@@ -318,9 +331,11 @@ class TaskRunner:
             open_gripper = keypoints[i_lift].copy()
             open_gripper[-1] = self.d.profile.gripper.servo_open_deg
             await arm.execute([open_gripper])
+            self._put_back = None
             raise _Retry(f"{obj.key} still on the table after the lift")
         self._checkpoint(f"{obj.key}: carry", lo + 0.7 * span)
         await arm.execute(keypoints[i_lift + 1:])
+        self._put_back = None
         self._checkpoint(f"{obj.key}: check the placement", lo + 0.9 * span)
         await self.look()
         landed = self.d.perception.find(obj.marker_id, obj.colour, obj.block_class)

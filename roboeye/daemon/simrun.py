@@ -14,8 +14,6 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import dataclasses
-import importlib
-import os
 import shutil
 import tempfile
 from dataclasses import dataclass
@@ -25,9 +23,6 @@ from typing import Any
 from roboeye.daemon.config import DaemonConfig, load_config
 from roboeye.errors import UserError
 
-#: Which world class runs the simulation ("module:Class"); tests may name a stand-in.
-WORLD_ENV = "ROBOEYE_SIM_WORLD"
-DEFAULT_WORLD = "roboeye.sim.world:SimWorld"
 DRIVER_OF_PROTOCOL = {"roboeye-fsm": "roboeye", "visarm-ascii": "visarm"}
 #: Camera frames per second of simulated time under --fast (a look takes 3 of them).
 FAST_CAMERA_FPS = 3.0
@@ -48,17 +43,14 @@ class SimOptions:
     port: str | None = None  # drive this firmware instead of the world's emulator
     time_scale: float = 1.0  # the link's timeouts stretched (a slow firmware simulation)
     camera_fps: float | None = None  # None: the world's own rate
+    record: Path | None = None  # --record FILE.rrd
 
 
 def world_classes() -> tuple[type, type]:
-    """(SimWorld, SimWorldSpec) of the configured world module."""
-    name = os.environ.get(WORLD_ENV, DEFAULT_WORLD)
-    module_name, _, class_name = name.partition(":")
-    try:
-        module = importlib.import_module(module_name)
-    except ImportError as error:
-        raise UserError(f"simulated world {name!r} is not available ({error})") from None
-    return getattr(module, class_name or "SimWorld"), module.SimWorldSpec
+    """(SimWorld, SimWorldSpec): one place to name the world (a test may wrap the class)."""
+    from roboeye.sim.world import SimWorld, SimWorldSpec
+
+    return SimWorld, SimWorldSpec
 
 
 def _spec_fields(Spec: type, profile: Any, options: SimOptions) -> dict[str, Any]:
@@ -161,7 +153,7 @@ async def run_sim(options: SimOptions, announce=print, on_ready=None) -> int:
         config: DaemonConfig = load_config(config_file)
         announce(f"roboeye run --sim: runtime directory {runtime}, socket {socket_path}")
         daemon = Daemon(config, camera_source=world.camera_source(), link_factory=factory,
-                        sim_truth=world.truth)
+                        sim_truth=world.truth, record_path=options.record)
         return await daemon.run(on_ready)
     finally:
         with contextlib.suppress(Exception):

@@ -16,7 +16,8 @@ import signal
 from collections import deque
 from collections.abc import Awaitable, Callable
 from dataclasses import dataclass, field
-from typing import Any, Generic, TypeVar
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Generic, TypeVar
 
 import numpy as np
 
@@ -32,6 +33,9 @@ from roboeye.daemon.service import log, sd_notify, watchdog_interval_s
 from roboeye.daemon.sources import offload, open_source
 from roboeye.errors import SourceLost, UserError
 from roboeye.vision.sources import CameraSource, Frame
+
+if TYPE_CHECKING:
+    from roboeye.daemon.record import DaemonRecording
 
 T = TypeVar("T")
 SHUTDOWN_MOTION_TIMEOUT_S = 60.0
@@ -97,7 +101,8 @@ class Health:
 class Daemon:
     def __init__(self, config: DaemonConfig, *, camera_source: CameraSource | None = None,
                  link_factory: LinkFactory | None = None,
-                 sim_truth: Callable[[], dict] | None = None) -> None:
+                 sim_truth: Callable[[], dict] | None = None,
+                 record_path: Path | None = None) -> None:
         from roboeye.calibration.calibration_dir import load_calibration_dir
         from roboeye.calibration.extrinsics import load_marker_layout
         from roboeye.profiles import load_object_profiles, load_robot_profile
@@ -128,6 +133,11 @@ class Daemon:
         self.ready = False
         self._tasks: dict[str, asyncio.Task[None]] = {}
         self.server = None
+        self.recording: DaemonRecording | None = None  # `roboeye run --record FILE.rrd`
+        if record_path is not None:
+            from roboeye.daemon.record import DaemonRecording
+
+            self.recording = DaemonRecording(record_path, self)
 
     def now(self) -> float:
         return asyncio.get_running_loop().time()
@@ -286,6 +296,8 @@ class Daemon:
             self._start("tracking", self._tracking)
             self._start("runner", self.runner.run)
             self._start("health", self._health)
+            if self.recording is not None:
+                self._start("recorder", self.recording.run)
             log.info("daemon up", socket=str(self.config.socket_path),
                      state_dir=str(self.config.state_dir))
             if on_ready is not None:
@@ -303,6 +315,8 @@ class Daemon:
                 await self.source.close()
             await self.arm.close()
             self.store.close()
+            if self.recording is not None:
+                self.recording.close()
             for sig in (signal.SIGTERM, signal.SIGINT):
                 with contextlib.suppress(NotImplementedError, RuntimeError):
                     loop.remove_signal_handler(sig)

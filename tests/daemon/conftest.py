@@ -16,35 +16,15 @@ from pathlib import Path
 import pytest
 
 PROJECT_DIR = Path(__file__).resolve().parents[2]
-STANDIN = "tests.daemon.standin_world:SimWorld"
 #: A small camera and few objects keep a wall-clock daemon cheap on a shared 2-core machine
 #: (1280x720: the 24 mm markers of the smallest cubes need it at 0.7 m).
 RESOLUTION = "1280x720"
 SMALL = ["--resolution", RESOLUTION, "--objects", "2", "--blocks", "0"]
 
 
-def world_classes() -> tuple[type, type]:
-    """(SimWorld, SimWorldSpec) the daemon's tests run on (ROBOEYE_SIM_WORLD, else the
-    stand-in until roboeye.sim.world lands)."""
-    import os
-
-    from roboeye.daemon import simrun
-
-    previous = os.environ.get(simrun.WORLD_ENV)
-    os.environ[simrun.WORLD_ENV] = daemon_env()[simrun.WORLD_ENV]
-    try:
-        return simrun.world_classes()
-    finally:
-        if previous is None:
-            del os.environ[simrun.WORLD_ENV]
-        else:
-            os.environ[simrun.WORLD_ENV] = previous
-
-
 def daemon_env(**extra: str) -> dict[str, str]:
     env = dict(os.environ)
     env["PYTHONPATH"] = str(PROJECT_DIR) + os.pathsep + env.get("PYTHONPATH", "")
-    env.setdefault("ROBOEYE_SIM_WORLD", STANDIN)
     env.update(extra)
     return env
 

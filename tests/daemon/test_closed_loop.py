@@ -4,24 +4,15 @@ share one loop, so a test can move an object or reset the firmware at a chosen s
 from __future__ import annotations
 
 import asyncio
-import os
 from collections.abc import Awaitable, Callable
 from pathlib import Path
 
 import numpy as np
-import pytest
 
 from roboeye.daemon.simrun import SimOptions, run_sim
 from roboeye.sim.virtual_time import run_virtual
 
-from .conftest import STANDIN
-
 Meddle = Callable[["object", "object"], Awaitable[None]]
-
-
-@pytest.fixture(autouse=True)
-def _standin_world(monkeypatch) -> None:
-    monkeypatch.setenv("ROBOEYE_SIM_WORLD", os.environ.get("ROBOEYE_SIM_WORLD", STANDIN))
 
 
 def run_tasks(tmp_path: Path, tasks: list[dict], meddle: Meddle | None = None,

@@ -19,8 +19,9 @@ from roboeye.daemon.server import ApiError, parse_request
 from roboeye.daemon.simrun import write_sim_config
 from roboeye.daemon.supervisor import LatestSlot
 from roboeye.profiles import load_robot_profile
+from roboeye.sim.world import SimWorld, SimWorldSpec
 
-from .conftest import PROJECT_DIR, daemon_env, world_classes
+from .conftest import PROJECT_DIR, daemon_env
 
 
 def roboeye(*args: str) -> subprocess.CompletedProcess:
@@ -31,7 +32,6 @@ def roboeye(*args: str) -> subprocess.CompletedProcess:
 @pytest.fixture(scope="module")
 def good_config(tmp_path_factory) -> Path:
     tmp = tmp_path_factory.mktemp("config")
-    SimWorld, SimWorldSpec = world_classes()
     world = SimWorld(SimWorldSpec(load_robot_profile("braccio"), n_marker_cubes=2, n_blocks=1,
                                   resolution=(960, 540)))
     setup = world.write_setup(tmp / "setup")

@@ -11,8 +11,9 @@ import cv2
 
 from roboeye.daemon.simrun import write_sim_config
 from roboeye.profiles import load_robot_profile
+from roboeye.sim.world import SimWorld, SimWorldSpec
 
-from .conftest import PROJECT_DIR, DaemonProcess, daemon_env, wait_until, world_classes
+from .conftest import PROJECT_DIR, DaemonProcess, daemon_env, wait_until
 
 
 def rendered_frame(world):
@@ -23,7 +24,6 @@ def rendered_frame(world):
 
 
 def test_run_with_a_config_file_a_replay_camera_and_a_pty_firmware(tmp_path) -> None:
-    SimWorld, SimWorldSpec = world_classes()
     world = SimWorld(SimWorldSpec(load_robot_profile("braccio"), n_marker_cubes=2, n_blocks=0,
                                   resolution=(1280, 720)))
     setup = world.write_setup(tmp_path / "setup")
