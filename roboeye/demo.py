@@ -81,10 +81,10 @@ def run_demo(args: argparse.Namespace) -> int:
                         f"for it; the demo supports {', '.join(SUPPORTED)}")
     if args.objects < 1 or args.blocks < 0:
         raise UserError("--objects must be >= 1 and --blocks >= 0")
-    if args.port:  # its form is checked by the argument's type (port_url)
-        if args.port.startswith(REAL_DEVICE_PREFIXES) and not args.real_arm:
-            raise UserError(f"--port {args.port}: a real device would move a real arm from "
-                            "SIMULATED vision; add --real-arm if that is really what you want")
+    # The port's form is checked by its argument type (port_url).
+    if args.port and args.port.startswith(REAL_DEVICE_PREFIXES) and not args.real_arm:
+        raise UserError(f"--port {args.port}: a real device would move a real arm from "
+                        "SIMULATED vision; add --real-arm if that is really what you want")
     return asyncio.run(_demo(args))
 
 

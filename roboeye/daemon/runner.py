@@ -35,7 +35,9 @@ if TYPE_CHECKING:
 #: Slots of a place that takes several objects (a box, a bin), in units of the slot spacing.
 SLOT_OFFSETS = ((0, 0), (1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (-1, 1), (1, -1), (-1, -1))
 #: Approach heights above the grasp point, tried in turn until one plan is reachable and safe.
-APPROACH_HEIGHTS_M = (APPROACH_HEIGHT_M, 0.035, 0.02)
+#: 8 cm first: from the planner's 5 cm a tilted gripper's lower open finger sweeps into the
+#: top of a 50 mm cube on the way down (and pushes it).
+APPROACH_HEIGHTS_M = (0.08, APPROACH_HEIGHT_M, 0.035, 0.02)
 #: After the lift, a marker less than this much higher than before, or a block less than this
 #: far from where it was, was not lifted (metres).
 STILL_THERE_M = 0.012

@@ -184,7 +184,7 @@ class SimWorld:
         elif self.driver == "roboeye-legacy":
             home = tuple(int(v) for v in np.rint(profile.home_servo_deg))
             emulator = LegacyRoboEyeEmulator(send, LegacyConfig(home=home))
-            start = emulator.joints
+            start = home  # the arm rests there until the sketch first writes its servos
         else:
             emulator = FirmwareEmulator(send, firmware_config(profile),
                                         faults=self.spec.firmware_faults)
@@ -315,12 +315,15 @@ class SimWorld:
         }
 
     def _nearest_place(self, position_world: Array) -> tuple[str | None, float | None]:
-        """The place whose mat the point is on (within the mat), and the horizontal distance
+        """The place whose (square, rotated) mat the point is on, and the horizontal distance
         from the place's centre in mm."""
         best: tuple[str | None, float | None] = (None, None)
         for name, place in self.layout.places.items():
-            off = float(np.linalg.norm(position_world[:2] - place.centre_world_m[:2]))
-            if off <= place.side_m / 2 and (best[1] is None or off < best[1] / 1000):
+            d = position_world[:2] - place.centre_world_m[:2]
+            c, s = math.cos(place.yaw_rad), math.sin(place.yaw_rad)
+            on_mat = max(abs(c * d[0] + s * d[1]), abs(-s * d[0] + c * d[1])) <= place.side_m / 2
+            off = float(np.linalg.norm(d))
+            if on_mat and (best[1] is None or off < best[1] / 1000):
                 best = (name, round(1000 * off, 3))
         return best
 

@@ -38,7 +38,7 @@ BOARD_MARKERS_ROBOT_M = {20: (0.37, 0.22), 21: (0.37, -0.22), 22: (0.03, 0.37), 
 OBJECT_RADII_M = (0.145, 0.25)
 PLACE_RADIUS_M = 0.30
 AZIMUTH_LIMIT_RAD = math.radians(80)
-BOX_SIDE_M = 0.10
+BOX_SIDE_M = 0.15  # six cubes on the daemon's 50 mm slots (RoboEye VII-B: six objects)
 BIN_SIDE_M = 0.06
 #: Centre-to-centre room beyond the larger half diagonal (the open jaws reach 36 mm out).
 OBJECT_CLEARANCE_M = 0.03
@@ -110,8 +110,9 @@ class Place:
     accent_bgr: tuple[int, int, int] | None = None
 
     def plane(self) -> R.TexturedPlane:
-        """A mat with a darker border; a colour bin has a small dot of its colour (under the
-        colour detector's minimum area, so it is never taken for a block)."""
+        """A mat with a darker border; a colour bin has a small corner of its colour in the
+        border (under the colour detector's minimum area, so it is never taken for a block,
+        and farther from the centre than a block on the mat reaches, so it never joins one)."""
         n = 60
         base = np.array(MAT_BGR["box" if self.name == "box" else "bin"], np.uint8)
         texture = np.empty((n, n, 3), np.uint8)
@@ -119,7 +120,8 @@ class Place:
         texture[3:-3, 3:-3] = base
         if self.accent_bgr is not None:
             dot = max(2, round(n * 0.009 / self.side_m))
-            texture[5 : 5 + dot, 5 : 5 + dot] = self.accent_bgr
+            texture[:3, :dot] = self.accent_bgr
+            texture[:dot, :3] = self.accent_bgr
         T = make_transform(rot_z(self.yaw_rad), [*self.centre_world_m[:2], PAPER_THICKNESS_M / 2])
         return R.TexturedPlane(texture, self.side_m, self.side_m, T)
 

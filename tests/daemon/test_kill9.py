@@ -53,7 +53,8 @@ def test_kill_9_during_a_pick_loses_no_task_and_replans_the_interrupted_one(tmp_
         assert states == ["queued", "running", "interrupted", "running", "done"]
         assert "re-planned" in first_task["history"][3]["note"]
         assert first_task["attempts"] == 2
-        assert final[ids[1]]["state"] == "done" and final[ids[2]]["state"] == "done"
+        assert final[ids[1]]["state"] == "done" and final[ids[2]]["state"] == "done", \
+            [final[i]["result"] for i in ids[1:]]
         placed = first_task["result"]["objects"][0]
         assert placed["ok"] and placed["placement_error_mm"] < 10
     finally:

@@ -395,3 +395,34 @@ def test_fast_mode_one_clock_for_motion_and_frames() -> None:
     assert duration < len(times) * 0.25 + 0.5
     assert ("drop", cube.name) in world.gripper.events
     print(f"{len(frames)} frames over {duration:.2f} virtual s in {real_s:.1f} real s")
+
+
+@pytest.mark.parametrize("seed", [2, 7])
+def test_truth_counts_an_object_on_its_square_mat_up_to_the_mat_edge(seed: int) -> None:
+    from hypothesis import given, settings
+    from hypothesis import strategies as st
+
+    world = _world(seed=seed, n_blocks=0, calibrate_extrinsics=False)
+    box = world.layout.places["box"]
+    cube = world.layout.objects[0]
+    c, s = np.cos(box.yaw_rad), np.sin(box.yaw_rad)
+    half = box.side_m / 2
+
+    @settings(max_examples=40, deadline=None)
+    @given(st.floats(-1.3, 1.3), st.floats(-1.3, 1.3))
+    def check(u: float, v: float) -> None:
+        mat = np.array([u * half, v * half])  # in the mat's own axes
+        xy = box.centre_world_m[:2] + np.array([c * mat[0] - s * mat[1], s * mat[0] + c * mat[1]])
+        T = cube.T_world_obj.copy()
+        T[:2, 3] = xy
+        cube.move_to(T)
+        truth = next(o for o in world.truth()["objects"] if o["name"] == cube.name)
+        inside = max(abs(u), abs(v)) <= 0.999
+        outside = max(abs(u), abs(v)) >= 1.001
+        if inside:
+            assert truth["place"] == "box"
+            assert truth["off_place_mm"] == pytest.approx(1000 * np.linalg.norm(mat), abs=0.01)
+        elif outside:
+            assert truth["place"] != "box"
+
+    check()
