@@ -8,7 +8,6 @@ Paths are relative to the file's directory. Units as everywhere at the edge: mm 
 from __future__ import annotations
 
 import os
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -288,15 +287,11 @@ def parse_config(doc: dict[str, Any], file: Path) -> DaemonConfig:
 
 
 def read_toml(file: Path, error: type[UserError], what: str) -> dict[str, Any]:
-    """A TOML file's table; `error(one line)` when it is missing, unreadable or not TOML."""
-    try:
-        return tomllib.loads(file.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise error(f"{file}: {what} not found") from None
-    except (OSError, UnicodeDecodeError) as problem:
-        raise error(f"{file}: cannot read ({problem})") from None
-    except tomllib.TOMLDecodeError as problem:
-        raise error(f"{file}: not valid TOML ({problem})") from None
+    """A TOML file's table through the shared bounded reader (a regular file only: a FIFO or
+    a folder is refused without blocking); `error(one line)` when it is not one."""
+    from roboeye.validation.documents import load_document, parse_toml
+
+    return load_document(file, what, parse_toml, error=error)
 
 
 def load_config(path: str | os.PathLike[str]) -> DaemonConfig:

@@ -191,8 +191,17 @@ def _opencv_camera() -> bytes:
     return camera_opencv_bytes(load_camera(DATA_DIR / "rendered-sample" / "camera.yaml"))
 
 
+def _daemon_config() -> bytes:
+    """The example of docs/CONFIG.md (its calibration folder does not exist here)."""
+    text = (PROJECT_DIR / "docs/CONFIG.md").read_text()
+    return text.split("```toml\n", 1)[1].split("```", 1)[0].encode()
+
+
 #: name -> (file name, bytes) of each valid seed file.
 SEEDS = {
+    "daemon-config": ("roboeye.toml", _daemon_config),
+    "tasks": ("tasks.toml", lambda: b'[[tasks]]\nkind = "sort"\nby = "marker"\n'
+                                    b'[[tasks]]\nkind = "home"\n'),
     "camera": ("camera.yaml", _camera_text),
     "camera-opencv": ("camera_cv.yaml", _opencv_camera),
     "camera-small": ("tiny.yaml", _small_camera_yaml),

@@ -236,8 +236,53 @@ def demo(draw: st.DrawFn) -> Case:
     d.add("demo", "--plan-only")
     if d.maybe(0.7):
         d.add("--profile", _robot(d))
-    d.option("--seed", ints(0, 5), ("-1", "1e3", "x"))
-    d.option("--step-ms", ints(10, 30), ("0", "-1", *HUGE_NUMBERS))
+    d.option("--seed", ints(0, 5), ("-1", "x", *HUGE_NUMBERS))
+    d.option("--objects", ints(1, 6), ("0", "-1", "7", *HUGE_NUMBERS))
+    d.option("--blocks", ints(0, 4), ("-1", "5", *HUGE_NUMBERS))
+    return d.case()
+
+
+def _no_daemon(d: Draw) -> None:
+    """--socket where no daemon listens (a file, a folder, a FIFO, nothing): one clear line."""
+    d.add("--socket", d.input("tasks", valid_weight=0.3, fine=BAD_KINDS))
+    d.bad = True
+
+
+@st.composite
+def daemon_client(draw: st.DrawFn, command: tuple[str, ...]) -> Case:
+    d = Draw(draw)
+    d.add(*command)
+    if command == ("tasks", "add"):
+        d.add(d.input("tasks"))
+    if command == ("tasks", "cancel"):
+        d.add(d.number(ints(1, 100), ("-1", "0x1", *HUGE_NUMBERS)))
+    if command in (("status",), ("tasks", "list")) and d.maybe(0.5):
+        d.add("--json")
+    _no_daemon(d)
+    return d.case()
+
+
+@st.composite
+def daemon_config(draw: st.DrawFn, command: tuple[str, ...]) -> Case:
+    """`config check`, `run --config`, `tasks run --config` with configs that cannot start a
+    daemon here (no calibration folder, or a broken file): each stops with one line."""
+    d = Draw(draw)
+    d.add(*command)
+    if command == ("tasks", "run"):
+        d.add(d.input("tasks"))
+    d.add(*(() if command == ("config", "check") else ("--config",)))
+    d.add(d.input("daemon-config", valid_weight=0.3))
+    d.bad = True
+    return d.case()
+
+
+@st.composite
+def tui(draw: st.DrawFn) -> Case:
+    """Only argument errors: a console with good arguments needs a terminal."""
+    d = Draw(draw)
+    d.add("tui", *draw(st.sampled_from((("--socket",), ("--bogus",), ("extra",),
+                                        ("--socket", "a", "--socket")))))
+    d.bad = True
     return d.case()
 
 
@@ -438,4 +483,14 @@ COMMANDS = {
     "sim-firmware": sim_firmware(),
     "render-scenes": render_scenes(),
     "arm": arm(),
+    "config check": daemon_config(("config", "check")),
+    "run": daemon_config(("run",)),
+    "tasks run": daemon_config(("tasks", "run")),
+    "status": daemon_client(("status",)),
+    "estop": daemon_client(("estop",)),
+    "watch": daemon_client(("watch",)),
+    "tasks add": daemon_client(("tasks", "add")),
+    "tasks list": daemon_client(("tasks", "list")),
+    "tasks cancel": daemon_client(("tasks", "cancel")),
+    "tui": tui(),
 }
