@@ -71,6 +71,7 @@ from roboeye.geometry import (
 )
 from roboeye.kinematics.dh import DHChain, fk
 from roboeye.profiles import load_robot_profile
+from roboeye.progress import progress
 from roboeye.sim.calibration_views import (
     board_plane_and_points,
     render_board_views,
@@ -185,7 +186,7 @@ def session_case(pattern, camera: CameraModel, seed: int, n_views: int, supersam
     found: dict[str, list] = {name: [] for name in sources}
     seconds = dict.fromkeys(sources, 0.0)
     steps = np.zeros(2)
-    for i, view in enumerate(views):
+    for i, view in enumerate(progress(views, "calibration: views")):
         gray = to_gray(view.image)
         for name, detect in sources.items():  # interleaved: the machine's load hits all alike
             start = time.perf_counter()

@@ -43,6 +43,7 @@ from roboeye.kinematics.ik_common import IKTarget
 from roboeye.kinematics.ik_roboeye import method2_batch, method3_batch
 from roboeye.kinematics.ik_visarm import visarm_batch
 from roboeye.profiles import RobotProfile, load_robot_profile
+from roboeye.progress import progress
 
 POS_TOL_M = 1e-5
 ROT_TOL_RAD = 1e-4
@@ -259,7 +260,7 @@ def main() -> None:
           f"{n_numeric}, ikpy: first {n_ikpy})")
     print(f"{'profile':<8} {'method':<23} {'targets':>7} {'solves/s':>11} {'x ikine_LM':>10} "
           f"{'success':>8} {'outside':>7}")
-    for name in args.profiles:
+    for name in progress(args.profiles, "kinematics: profiles"):
         results = bench_profile(load_robot_profile(name), n, n_numeric, n_ikpy, args.seed)
         report["profiles"][name] = results
         report.setdefault("min_per_call_speedup_vs_ikine_LM", {})[name] = min(

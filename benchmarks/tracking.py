@@ -45,6 +45,7 @@ from roboeye.geometry import (
     rotation_angle_between,
     rvec_to_matrix,
 )
+from roboeye.progress import progress
 from roboeye.sim import render as R
 from roboeye.sim.marker_detections import simulate_marker_detection
 from roboeye.sim.scenes import look_at
@@ -418,7 +419,7 @@ def main() -> int:
     sigma = float(np.sqrt(np.mean(np.var(corners, axis=0))))
     passes, n = (10, 600) if args.quick else (40, 2400)
     figures = {}
-    for factor in FACTORS:
+    for factor in progress(FACTORS, "tracking: stated-noise factors"):
         static = static_rendered(frames, factor)
         parts = []
         for k, sig in enumerate((sigma, NOISY_SIGMA_PX)):
