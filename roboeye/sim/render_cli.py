@@ -155,6 +155,7 @@ def _markers(args: argparse.Namespace, camera: Any, rng: Any, outputs: Any
         name = f"scene_{index:04d}.jpg"
         _add_image(outputs, args.out_dir / name, image, effects.jpeg_quality)
         images.append(scenes.ground_truth_image(name, effects, T_cam_world, truth))
+        print(f"{name}: {len(truth)} markers", flush=True)
     return "gt.json", {"camera": "camera.yaml", "dictionary": args.dictionary, "images": images}
 
 

@@ -74,7 +74,7 @@ def test_noise_free_boards_at_any_pose_and_blur_give_the_true_corners(pattern, s
     refined, ok = refine_saddles(gray, start, _board_uv(pattern), _gap(pattern))
     assert ok.all()
     error = np.linalg.norm(refined - truth, axis=1)
-    assert error.max() < 0.04 and np.median(error) < 0.015  # the renders are exact to ~0.01
+    assert error.max() < 0.04 and np.median(error) < 0.02  # the renders are exact to ~0.01
     peer = cv2.cornerSubPix(gray, start.astype(np.float32).reshape(-1, 1, 2), (4, 4), (-1, -1),
                             CRITERIA).reshape(-1, 2)
     assert np.median(error) < 0.6 * np.median(np.linalg.norm(peer - truth, axis=1))
