@@ -13,6 +13,7 @@ from textual.widgets import DataTable, Static
 
 from roboeye.tui.preview import decode_jpeg_b64, half_block_text
 from roboeye.tui.snapshot import DaemonSnapshot, number, vector
+from roboeye.tui.tables import cursor_key
 
 COLUMNS = ("object", "x mm", "y mm", "z mm", "yaw", "age s", "conf", "state")
 
@@ -65,11 +66,7 @@ class ObjectsPane(Horizontal):
 
     @property
     def selected_key(self) -> str | None:
-        table = self.query_one("#objects-table", DataTable)
-        if not table.row_count:
-            return None
-        row_key, _ = table.coordinate_to_cell_key(table.cursor_coordinate)
-        return row_key.value
+        return cursor_key(self.query_one("#objects-table", DataTable))
 
     def show(self, snapshot: DaemonSnapshot) -> None:
         table = self.query_one("#objects-table", DataTable)

@@ -12,6 +12,7 @@ from textual.message import Message
 from textual.widgets import Button, DataTable, Select, Static
 
 from roboeye.tui.snapshot import DaemonSnapshot
+from roboeye.tui.tables import cursor_key
 
 #: Button id -> (label, whether it needs a selected object).
 ACTIONS = {"task-home": ("Home", False), "task-move": ("Move to", True),
@@ -125,11 +126,7 @@ class TasksPane(Vertical):
 
     @property
     def highlighted_task(self) -> str | None:
-        table = self.query_one("#tasks-table", DataTable)
-        if not table.row_count:
-            return None
-        row_key, _ = table.coordinate_to_cell_key(table.cursor_coordinate)
-        return row_key.value
+        return cursor_key(self.query_one("#tasks-table", DataTable))
 
     def on_button_pressed(self, event: Button.Pressed) -> None:
         event.stop()
