@@ -145,8 +145,10 @@ async def run_sim(options: SimOptions, announce=print, on_ready=None) -> int:
         else:
             factory = None
             port = await world.start_firmware_pty()
-        state_dir = options.state_dir or runtime / "state"
-        socket_path = options.socket or runtime / "roboeye.sock"
+        # Paths in the written config are read relative to it (the runtime directory): the
+        # command line's are the user's, relative to where the command was typed.
+        state_dir = options.state_dir.absolute() if options.state_dir else runtime / "state"
+        socket_path = options.socket.absolute() if options.socket else runtime / "roboeye.sock"
         config_file = write_sim_config(runtime, setup, options.profile, driver, port,
                                        state_dir, socket_path, int(profile.step_delay_ms_min),
                                        options.blocks > 0, options.time_scale)
