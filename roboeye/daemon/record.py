@@ -43,12 +43,11 @@ class DaemonRecording:
         try:
             while True:
                 await asyncio.sleep(RECORD_PERIOD_S)
-                events = []
-                while not subscriber.queue.empty():
-                    events.append(subscriber.queue.get_nowait())
-                await offload(self._write, self._sample(), events)
+                await offload(self._write, self._sample(), _drain(subscriber.queue))
         finally:
             self.d.bus.unsubscribe(subscriber)
+            # At shutdown: the events since the last sample (a task's end, the last faults).
+            self._write_events(_drain(subscriber.queue))
 
     def _sample(self) -> dict[str, Any]:
         """What to write, taken on the loop (references only: the writing is off it)."""
@@ -82,11 +81,21 @@ class DaemonRecording:
             rec.joints(sample["t_s"], servo_deg_to_joints(self.d.profile, np.asarray(servo[:n])))
         for t_s, points in sample["paths"]:
             rec.path(t_s, "planned", points)
+        self._write_events(events)
+
+    def _write_events(self, events: list[dict[str, Any]]) -> None:
         for event in events:
-            rec.event(event["t_s"], event["event"], _event_text(event["data"]))
+            self.recorder.event(event["t_s"], event["event"], _event_text(event["data"]))
 
     def close(self) -> None:
         self.recorder.close()
+
+
+def _drain(queue: asyncio.Queue) -> list[dict[str, Any]]:
+    events = []
+    while not queue.empty():
+        events.append(queue.get_nowait())
+    return events
 
 
 def _event_text(data: dict[str, Any]) -> str:
