@@ -353,10 +353,11 @@ def _top_view(path: Path, rows: list[dict], truth: dict) -> None:
 
     cv2.circle(image, px((0, 0)), 12, (60, 60, 60), -1)
     for name, xyz in (truth.get("places_mm") or {}).items():
-        cv2.rectangle(image, px((xyz[0] - 30, xyz[1] - 30)), px((xyz[0] + 30, xyz[1] + 30)),
-                      (150, 120, 90), 1)
-        cv2.putText(image, name, px((xyz[0] - 30, xyz[1] + 34)), cv2.FONT_HERSHEY_SIMPLEX,
-                    0.4, (120, 90, 60), 1, cv2.LINE_AA)
+        half = truth.get("place_sides_mm", {}).get(name, 60.0) / 2
+        cv2.rectangle(image, px((xyz[0] - half, xyz[1] - half)),
+                      px((xyz[0] + half, xyz[1] + half)), (150, 120, 90), 1)
+        cv2.putText(image, name, px((xyz[0] - half, xyz[1] + half + 4)),
+                    cv2.FONT_HERSHEY_SIMPLEX, 0.4, (120, 90, 60), 1, cv2.LINE_AA)
     for r in rows:
         colour = (40, 140, 40) if r["placed"] else (40, 40, 200)
         path_mm = r.get("path_world_mm") or []

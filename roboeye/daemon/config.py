@@ -65,7 +65,10 @@ class RunnerConfig:
     moved_tolerance_mm: float = 8.0  # re-plan when the object moved more than this
     look_frames: int = 3  # fresh frames in one look at the scene
     look_timeout_s: float = 10.0
-    slot_spacing_mm: float = 50.0  # objects sent to one place go to slots this far apart
+    #: Objects sent to one place go to slots this far apart: the Braccio's open jaws reach
+    #: 45 mm out from the object's centre, so a neighbour's face must be farther than that.
+    slot_spacing_mm: float = 70.0
+    place_tolerance_mm: float = 10.0  # a placement seen farther off than this is done again
 
 
 @dataclass(frozen=True)
@@ -261,14 +264,15 @@ def parse_config(doc: dict[str, Any], file: Path) -> DaemonConfig:
 
     r = _Section(doc.get("runner", {}), file, "runner")
     r.unknown({"grasp_retries", "replan_retries", "moved_tolerance_mm", "look_frames",
-               "look_timeout_s", "slot_spacing_mm"})
+               "look_timeout_s", "slot_spacing_mm", "place_tolerance_mm"})
     runner = RunnerConfig(
         grasp_retries=r.integer("grasp_retries", 2),
         replan_retries=r.integer("replan_retries", 3),
         moved_tolerance_mm=r.number("moved_tolerance_mm", 8.0, above=0.0),
         look_frames=r.integer("look_frames", 3, minimum=1),
         look_timeout_s=r.number("look_timeout_s", 10.0, above=0.0),
-        slot_spacing_mm=r.number("slot_spacing_mm", 50.0, above=0.0),
+        slot_spacing_mm=r.number("slot_spacing_mm", 70.0, above=0.0),
+        place_tolerance_mm=r.number("place_tolerance_mm", 10.0, above=0.0),
     )
     return DaemonConfig(
         path=file,

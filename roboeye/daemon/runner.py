@@ -22,6 +22,7 @@ from roboeye.control.errors import ArmError
 from roboeye.daemon.perception import SeenObject
 from roboeye.daemon.queue import TaskRecord
 from roboeye.daemon.service import log
+from roboeye.daemon.slots import PlacedMemory, on_place
 from roboeye.errors import UserError
 from roboeye.fileio import atomic_write_text
 from roboeye.geometry import transform_points
@@ -32,8 +33,6 @@ from roboeye.profiles import ObjectProfile, servo_deg_to_joints
 if TYPE_CHECKING:
     from roboeye.daemon.supervisor import Daemon
 
-#: Slots of a place that takes several objects (a box, a bin), in units of the slot spacing.
-SLOT_OFFSETS = ((0, 0), (1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (-1, 1), (1, -1), (-1, -1))
 #: Approach heights above the grasp point, tried in turn until one plan is reachable and safe.
 #: 8 cm first: from the planner's 5 cm a tilted gripper's lower open finger sweeps into the
 #: top of a 50 mm cube on the way down (and pushes it).
@@ -92,6 +91,7 @@ class TaskRunner:
         self._cancel: set[int] = set()
         #: Keypoints that put a grasped, not yet released object back where it was picked.
         self._put_back: list[np.ndarray] | None = None
+        self.placed = PlacedMemory()
 
     # ----------------------------------------------------------------- queue loop
     async def run(self) -> None:
@@ -175,16 +175,9 @@ class TaskRunner:
         p = np.asarray(xyz_world_mm, float).reshape(1, 3) / 1000.0
         return transform_points(self.d.perception.T_robot_world, p)[0]
 
-    def free_slot_m(self, centre_robot_m: np.ndarray, world: list[SeenObject],
-                    exclude: str | None) -> np.ndarray:
-        """The first slot of a place with no object seen on it (the centre if free)."""
-        spacing = self.d.config.runner.slot_spacing_mm / 1000.0
-        for dx, dy in SLOT_OFFSETS:
-            slot = centre_robot_m + np.array([dx * spacing, dy * spacing, 0.0])
-            if all(o.key == exclude or np.linalg.norm(o.xyz_m[:2] - slot[:2]) > spacing / 2
-                   for o in world):
-                return slot
-        raise TaskFailed("no free slot left in the place")
+    @property
+    def slot_spacing_m(self) -> float:
+        return self.d.config.runner.slot_spacing_mm / 1000.0
 
     def _jaws_robot_m(self, obj: ObjectProfile, servo_deg: np.ndarray) -> np.ndarray:
         """Where the jaws hold `obj` at these (whole-degree, firmware-confirmed) servo angles."""
@@ -251,22 +244,25 @@ class TaskRunner:
             raise TaskFailed(f"{select}: not seen (the camera sees {seen})")
         return found[0]
 
-    def _target_m(self, target: dict[str, Any], obj: SeenObject, world: list[SeenObject]
-                  ) -> np.ndarray:
-        """The reference point (top face centre) the object is placed at, robot frame."""
+    def _targets_m(self, target: dict[str, Any], obj: SeenObject, world: list[SeenObject]
+                   ) -> list[np.ndarray]:
+        """Where the object may be placed (its top face centre, robot frame), best first: a
+        place offers its free slots, the first one the arm reaches is taken."""
         assert obj.profile is not None
         if "xyz_mm" in target:
-            base = self.world_to_robot_m(target["xyz_mm"])
+            bases = [self.world_to_robot_m(target["xyz_mm"])]
         elif "to_marker_id" in target:
             marks = self.d.perception.find(marker_id=target["to_marker_id"])
             if not marks:
                 raise TaskFailed(f"target marker {target['to_marker_id']} not seen")
-            base = marks[0].xyz_m.copy()
-            base[2] = 0.0
+            bases = [marks[0].xyz_m * [1.0, 1.0, 0.0]]
         else:
-            base = self.free_slot_m(self.world_to_robot_m(self.place_world_mm(target["place"])),
-                                    world, obj.key)
-        return base + np.array([0.0, 0.0, object_height_m(obj.profile) + target.get("z_m", 0.0)])
+            centre = self.world_to_robot_m(self.place_world_mm(target["place"]))
+            bases = self.placed.free_slots_m(centre, self.slot_spacing_m, world, obj.key)
+            if not bases:
+                raise TaskFailed(f"no free slot left in the place {target['place']!r}")
+        lift = np.array([0.0, 0.0, object_height_m(obj.profile) + target.get("z_m", 0.0)])
+        return [base + lift for base in bases]
 
     async def _attempt(self, select: dict[str, Any], target: dict[str, Any],
                        result: ObjectResult, progress: tuple[float, float]) -> ObjectResult:
@@ -275,13 +271,12 @@ class TaskRunner:
         await arm.ensure_ready()
         obj = await self._find(select)
         result.key = obj.key
-        world = self.d.perception.world
-        place_m = self._target_m(target, obj, world)
-        result.target_mm = _mm(place_m)
-        result.target_world_mm = _mm(transform_points(self.d.perception.T_world_robot,
-                                                      place_m[None])[0])
+        targets_m = self._targets_m(target, obj, self.d.perception.world)
         for _ in range(3):  # re-plan while the object moves between the looks
-            plan = self._plan(obj, place_m)
+            plan, place_m = self._plan_to_first(obj, targets_m)
+            result.target_mm = _mm(place_m)
+            result.target_world_mm = _mm(transform_points(self.d.perception.T_world_robot,
+                                                          place_m[None])[0])
             labels = plan.labels
             keypoints = plan.servo_keypoints
             result.planned_grasp_mm = _mm(plan.keypoints[labels.index("object (closed)")].target_m)
@@ -315,7 +310,7 @@ class TaskRunner:
         # Until it is released at the target, a fault leaves the object in the closed gripper:
         # the recovery puts it back where it was grasped (a spot known to be free).
         self._put_back = [keypoints[labels.index(label)] for label in
-                          ("lift", "object (closed)", "object (open)", "above object")]
+                          ("lift", "object (closed)", "object (open)", "open above object")]
         await arm.execute(keypoints[i_above + 1: i_lift + 1])
         assert obj.profile is not None
         closed = np.rint(keypoints[labels.index("object (closed)")])
@@ -335,37 +330,52 @@ class TaskRunner:
             await arm.execute([open_gripper])
             self._put_back = None
             raise _Retry(f"{obj.key} still on the table after the lift")
+        self.placed.forget(obj.key)
         self._checkpoint(f"{obj.key}: carry", lo + 0.7 * span)
         await arm.execute(keypoints[i_lift + 1:])
         self._put_back = None
         self._checkpoint(f"{obj.key}: check the placement", lo + 0.9 * span)
         await self.look()
-        landed = self.d.perception.find(obj.marker_id, obj.colour, obj.block_class)
-        landed = sorted(landed, key=lambda o: float(np.linalg.norm(o.xyz_m[:2] - place_m[:2])))
+        landed = [self._at_height(o, place_m[2]) for o in
+                  self.d.perception.find(obj.marker_id, obj.colour, obj.block_class)]
+        landed.sort(key=lambda xyz: float(np.linalg.norm(xyz[:2] - place_m[:2])))
         if not landed:
             raise _Retry(f"{obj.key} not seen after the release")
-        error_m = float(np.linalg.norm(landed[0].xyz_m[:2] - place_m[:2]))
-        result.placed_mm = _mm(landed[0].xyz_m)
+        error_m = float(np.linalg.norm(landed[0][:2] - place_m[:2]))
+        result.placed_mm = _mm(landed[0])
         result.placement_error_mm = round(1000 * error_m, 2)
-        if error_m > 0.5 * self.d.config.runner.slot_spacing_mm / 1000.0:
+        self.placed.remember(obj.key, landed[0])
+        if error_m > self.d.config.runner.place_tolerance_mm / 1000.0:
             raise _Retry(f"{obj.key} landed {1000 * error_m:.0f} mm from its target")
         result.ok = True
         return result
 
-    def _plan(self, obj: SeenObject, place_m: np.ndarray):
+    def _at_height(self, seen: SeenObject, top_z_m: float) -> np.ndarray:
+        """Where the object is, its top face at `top_z_m`: a marker's pose is measured in 3D;
+        a block is located on the plane of its top as it stands on the table, so a block on
+        another one is moved along the camera ray to its real height."""
+        if seen.kind != "block" or self.d.latest_detections is None:
+            return seen.xyz_m.copy()
+        camera_m = self.d.latest_detections.T_robot_cam[:3, 3]
+        along = (top_z_m - camera_m[2]) / (seen.xyz_m[2] - camera_m[2])
+        return camera_m + along * (seen.xyz_m - camera_m)
+
+    def _plan_to_first(self, obj: SeenObject, targets_m: list[np.ndarray]):
+        """The plan to the first target the arm reaches safely, and that target."""
         assert obj.profile is not None
         problem = None
-        for approach_m in APPROACH_HEIGHTS_M:  # close to the base a lower approach may fit
-            try:
-                plan = plan_pick_place(self.d.profile, obj.xyz_m, place_m, obj.profile,
-                                       object_yaw_rad=obj.yaw_rad,
-                                       current_servo_deg=self.d.arm.servo_deg,
-                                       approach_height_m=approach_m,
-                                       delta_t_ms=self.d.arm.delta_t_ms)
-                plan.safety.require_ok()
-                return plan
-            except UserError as error:  # unreachable, or refused by the safety checks
-                problem = problem or error
+        for place_m in targets_m:
+            for approach_m in APPROACH_HEIGHTS_M:  # close to the base a lower one may fit
+                try:
+                    plan = plan_pick_place(self.d.profile, obj.xyz_m, place_m, obj.profile,
+                                           object_yaw_rad=obj.yaw_rad,
+                                           current_servo_deg=self.d.arm.servo_deg,
+                                           approach_height_m=approach_m,
+                                           delta_t_ms=self.d.arm.delta_t_ms)
+                    plan.safety.require_ok()
+                    return plan, place_m
+                except UserError as error:  # unreachable, or refused by the safety checks
+                    problem = problem or error
         raise TaskFailed(f"{obj.key}: {problem}")
 
     # ----------------------------------------------------------------- task kinds
@@ -401,8 +411,7 @@ class TaskRunner:
             if place is None or o.profile is None:
                 continue
             centre = self.world_to_robot_m(self.place_world_mm(place))
-            spacing = self.d.config.runner.slot_spacing_mm / 1000.0
-            if np.linalg.norm(o.xyz_m[:2] - centre[:2]) < 1.6 * spacing:
+            if on_place(o.xyz_m, centre, self.slot_spacing_m):
                 continue  # already in its bin
             select = {"marker_id": o.marker_id} if by == "marker" else {"colour": o.colour}
             todo.append((select, place))

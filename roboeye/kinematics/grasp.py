@@ -136,8 +136,12 @@ def plan_pick_place(
     g_open, g_closed = profile.gripper.servo_open_deg, profile.gripper.servo_closed_deg
     up = np.array([0.0, 0.0, approach_height_m])
     pick = grasp_point(pick_m, obj)
+    # The jaws travel closed and open only at rest above the object: open, a reaching grasp's
+    # tilted jaw axis puts the lower fingertip 30 mm below the jaws' centre, low enough to
+    # sweep into the objects it passes over.
     wanted: list[tuple[str, Array, float, float]] = [
-        ("above object", pick + up, g_open, object_yaw_rad),
+        ("above object", pick + up, g_closed, object_yaw_rad),
+        ("open above object", pick + up, g_open, object_yaw_rad),
         ("object (open)", pick, g_open, object_yaw_rad),
         ("object (closed)", pick, g_closed, object_yaw_rad),
         ("lift", pick + up, g_closed, object_yaw_rad),
@@ -150,6 +154,7 @@ def plan_pick_place(
             ("target (closed)", place, g_closed, yaw),
             ("target (open)", place, g_open, yaw),
             ("retreat", place + up, g_open, yaw),
+            ("retreat (closed)", place + up, g_closed, yaw),
         ]
     planned = [PlannedKeypoint(start, keypoint_servo_deg(profile, start), None, None, 0.0)]
     q_prev: Array | None = None

@@ -311,6 +311,8 @@ class SimWorld:
             "objects": objects,
             "places_mm": {n: [round(1000 * float(v), 3) for v in p.centre_world_m]
                           for n, p in self.layout.places.items()},
+            "place_sides_mm": {n: round(1000 * p.side_m, 1)
+                               for n, p in self.layout.places.items()},
             "gripper_events": [list(e) for e in self.gripper.events],
         }
 

@@ -38,8 +38,8 @@ BOARD_MARKERS_ROBOT_M = {20: (0.37, 0.22), 21: (0.37, -0.22), 22: (0.03, 0.37), 
 OBJECT_RADII_M = (0.145, 0.25)
 PLACE_RADIUS_M = 0.30
 AZIMUTH_LIMIT_RAD = math.radians(80)
-BOX_SIDE_M = 0.15  # six cubes on the daemon's 50 mm slots (RoboEye VII-B: six objects)
-BIN_SIDE_M = 0.06
+BOX_SIDE_M = 0.20  # six cubes on the daemon's 70 mm slots (RoboEye VII-B: six objects)
+BIN_SIDE_M = 0.05  # a bin takes one object (the box and ten bins share the place arc)
 #: Centre-to-centre room beyond the larger half diagonal (the open jaws reach 36 mm out).
 OBJECT_CLEARANCE_M = 0.03
 #: Marker cubes are neutral (the colour detector must not take them for blocks).
@@ -108,6 +108,14 @@ class Place:
     side_m: float
     yaw_rad: float
     accent_bgr: tuple[int, int, int] | None = None
+
+    def clear_of(self, centre_world_m: Array, radius_m: float) -> bool:
+        """A footprint within this circle (in plan) does not reach onto the mat."""
+        c, s = math.cos(self.yaw_rad), math.sin(self.yaw_rad)
+        dx, dy = np.subtract(centre_world_m[:2], self.centre_world_m[:2])
+        local = np.array([c * dx + s * dy, -s * dx + c * dy])
+        outside = np.maximum(np.abs(local) - self.side_m / 2, 0.0)
+        return bool(np.linalg.norm(outside) > radius_m)
 
     def plane(self) -> R.TexturedPlane:
         """A mat with a darker border; a colour bin has a small corner of its colour in the
@@ -192,7 +200,14 @@ def make_layout(
     place_specs += [(f"bin-{c.marker_id}", BIN_SIDE_M, None) for c in cubes]
     place_specs += [(f"bin-{colour}", BIN_SIDE_M, BLOCK_COLOURS_BGR[colour])
                     for colour in dict.fromkeys(colour for colour, _ in blocks)]
-    places = _places_on_arc(rng, [place_specs[i] for i in rng.permutation(len(place_specs))])
+    for _ in range(500):  # an order and random gaps where no mat covers a board marker
+        order = [place_specs[i] for i in rng.permutation(len(place_specs))]
+        places = _places_on_arc(rng, order)
+        if all(p.clear_of(T[:3, 3], BOARD_MARKER_LENGTH_M / math.sqrt(2))
+               for p in places.values() for T in board.values()):
+            break
+    else:
+        raise UserError("the box and the bins cannot be put off the board markers")
     specs = [(f"cube-{c.marker_id}", "marker_cube", c, footprint_polygon("cube", c.grasp_width_m),
               c.grasp_width_m, CUBE_BGR, None) for c in cubes]
     for k, (colour, obj) in enumerate(blocks):
@@ -218,6 +233,8 @@ def make_layout(
                    < max(half, o.half_width_m * math.sqrt(2)) + OBJECT_CLEARANCE_M
                    for o in objects):
                 continue
+            if not all(p.clear_of(centre, half) for p in places.values()):
+                continue  # off the mats: a place starts empty
             candidate = WorldObject(name, kind, obj, polygon, height, bgr, colour,
                                     make_transform(rot_z(rng.uniform(-math.pi / 4, math.pi / 4)),
                                                    centre))

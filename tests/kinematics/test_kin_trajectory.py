@@ -152,9 +152,9 @@ def test_pick_and_place_plan_braccio() -> None:
     cube = OBJECTS["aruco-cube-40"]
     plan = plan_pick_place(BRACCIO, [0.20, 0.05, 0.04], [0.05, -0.22, 0.04], cube,
                            object_yaw_rad=math.radians(30))
-    assert plan.labels == ["current", "above object", "object (open)", "object (closed)",
-                           "lift", "above target", "target (closed)", "target (open)",
-                           "retreat"]
+    assert plan.labels == ["current", "above object", "open above object", "object (open)",
+                           "object (closed)", "lift", "above target", "target (closed)",
+                           "target (open)", "retreat", "retreat (closed)"]
     chain = DHChain.from_profile(BRACCIO, cube.offset_ef_m)
     for k in plan.keypoints[1:]:
         assert BRACCIO.within_limits(k.keypoint.joints_rad)
@@ -162,7 +162,7 @@ def test_pick_and_place_plan_braccio() -> None:
         assert grasp == pytest.approx(k.target_m, abs=1e-6)
         assert k.quantisation_error_m < 0.006  # whole servo degrees
     gripper = plan.servo_keypoints[:, -1]
-    assert list(gripper[1:]) == [10, 10, 73, 73, 73, 73, 10, 10]
+    assert list(gripper[1:]) == [73, 10, 10, 73, 73, 73, 73, 10, 10, 73]  # closed in transit
     # The path starts at home and ends at the last keypoint, 1 degree per step.
     assert np.allclose(plan.path.servo_deg[0], BRACCIO.home_servo_deg)
     assert np.allclose(plan.path.servo_deg[-1], plan.servo_keypoints[-1])
@@ -188,7 +188,7 @@ def test_jaws_follow_the_object_yaw(yaw_deg: float) -> None:
     rx200 = load_robot_profile("rx200")
     plan = plan_pick_place(rx200, [0.22, 0.08, 0.038], obj=OBJECTS["block-large"],
                            object_yaw_rad=math.radians(yaw_deg))
-    grasp = plan.keypoints[2]
+    grasp = plan.keypoints[3]
     assert grasp.keypoint.label == "object (open)"
     T = fk(DHChain.from_profile(rx200), grasp.keypoint.joints_rad)
     assert abs(T[2, 2]) > 0.3  # a steep approach, where the jaw yaw is well defined

@@ -26,6 +26,7 @@ from roboeye.kinematics.dh import DHChain, fk
 from roboeye.kinematics.grasp import plan_pick_place
 from roboeye.profiles import load_object_profiles, load_robot_profile, servo_deg_to_joints
 from roboeye.sim import render as R
+from roboeye.sim.gripper import OPEN_HALF_WIDTH_M
 from roboeye.sim.scenes import PAPER_THICKNESS_M
 from roboeye.sim.virtual_time import run_virtual
 from roboeye.sim.world import SimWorld, SimWorldSpec
@@ -147,8 +148,8 @@ def test_a_grasp_within_tolerance_carries_the_cube_to_where_the_jaws_open() -> N
     assert not cube.held and truth[cube.name]["place"] == "bin-2"
     assert truth[cube.name]["off_place_mm"] < 12.0  # 1-degree servo steps at 0.3 m
     assert abs(truth[cube.name]["position_mm"][2]) < 1e-6  # on the table
-    # Dropped straight down where the jaws opened ("target (open)", the last but one).
-    jaws = _tip_world(world, keypoints[-2])
+    # Dropped straight down where the jaws opened ("target (open)", the last but two).
+    jaws = _tip_world(world, keypoints[-3])
     assert np.linalg.norm(cube.centre_world()[:2] - jaws[:2]) < 0.012
     assert np.linalg.norm(cube.T_world_obj[:2, 3] - start[:2]) > 0.05
     # And the camera sees its marker there.
@@ -181,14 +182,29 @@ def test_a_miss_leaves_the_cube_and_nothing_is_carried() -> None:
             next(o for o in world.layout.objects if o.name == name).T_world_obj, T, atol=1e-9)
 
 
+def _a_fingertip_inside(world: SimWorld, cube, servo_deg, depth_m: float = 0.006) -> bool:
+    """At these servo angles an open fingertip is inside the cube, `depth_m` in from its sides
+    (the jaw frame is the gripper model's: fingers along x, OPEN_HALF_WIDTH_M out)."""
+    T_cube_jaws = invert_transform(cube.T_world_obj) @ world.gripper.T_world_jaws(
+        servo_deg=servo_deg)
+    fingers = (T_cube_jaws @ np.array([[-OPEN_HALF_WIDTH_M, 0, 0, 1],
+                                       [OPEN_HALF_WIDTH_M, 0, 0, 1]]).T).T[:, :3]
+    return bool(np.any((np.abs(fingers[:, :2]) < cube.half_width_m - depth_m).all(axis=1)
+                       & (fingers[:, 2] > 0.0) & (fingers[:, 2] < cube.height_m)))
+
+
 def test_a_fingertip_coming_down_on_a_cube_pushes_it() -> None:
     world = _world()
     cube = next(o for o in world.layout.objects if o.marker_id == 1)
     start = cube.T_world_obj.copy()
-    # The jaws' centre 55 mm off along the cube's face normal (the jaw axis is aligned with
-    # it): one open fingertip (45 mm out) comes down 10 mm from the cube's centre.
-    face_normal = (world.T_robot_world @ cube.T_world_obj)[:2, 0]
-    keypoints = _pick_place(world, cube, "bin-1", offset_robot_m=0.055 * face_normal)
+    # The jaws' centre off along a face normal of the cube (the jaw axis is aligned with one),
+    # so far that one open fingertip runs into the cube when the jaws come down.
+    normals = (world.T_robot_world @ cube.T_world_obj)[:2, :2].T
+    keypoints = next(k for k in (
+        _pick_place(world, cube, "bin-1", offset_robot_m=d * sign * normal)
+        for d in np.arange(0.09, 0.02, -0.002) for normal in normals for sign in (1, -1))
+        if any(_a_fingertip_inside(world, cube, np.add(k[1], f * np.subtract(k[2], k[1])))
+               for f in np.linspace(0.0, 1.0, 21)))  # on the way down
     run_virtual(_run_keypoints(world, keypoints))
     assert ("push", cube.name) in world.gripper.events
     assert not any(e == "grasp" for e, _ in world.gripper.events)
