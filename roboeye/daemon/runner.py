@@ -37,6 +37,8 @@ if TYPE_CHECKING:
 #: 8 cm first: from the planner's 5 cm a tilted gripper's lower open finger sweeps into the
 #: top of a 50 mm cube on the way down (and pushes it).
 APPROACH_HEIGHTS_M = (0.08, APPROACH_HEIGHT_M, 0.035, 0.02)
+#: The lowest the jaws' centre may be above an object's top before they come down on it.
+APPROACH_CLEARANCE_M = 0.015
 #: After the lift, a marker less than this much higher than before, or a block less than this
 #: far from where it was, was not lifted (metres).
 STILL_THERE_M = 0.012
@@ -231,18 +233,23 @@ class TaskRunner:
             except ArmError as error:
                 await self._recover(error, result)
 
-    async def _find(self, select: dict[str, Any], exclude_near: np.ndarray | None = None
-                    ) -> SeenObject:
-        world = await self.look()
-        found = self.d.perception.find(select.get("marker_id"), select.get("colour"),
-                                       select.get("block_class"))
-        found = [o for o in found if o.profile is not None]
-        if exclude_near is not None:  # an object already in its place is not picked again
-            found = [o for o in found if np.linalg.norm(o.xyz_m[:2] - exclude_near[:2]) > 0.01]
-        if not found:
-            seen = ", ".join(o.key for o in world) or "nothing"
-            raise TaskFailed(f"{select}: not seen (the camera sees {seen})")
-        return found[0]
+    async def _find(self, select: dict[str, Any], clear_view: bool = True) -> SeenObject:
+        """The object, from a fresh look; when it is not seen and `clear_view`, the arm (which
+        may hide it from the camera) goes home and the scene is looked at once more."""
+        for homed in (False, True) if clear_view else (False,):
+            if homed:
+                log.info("object not seen: looking again from home", object=str(select))
+                await self.d.arm.ensure_ready()
+                await self.d.arm.home()
+            world = await self.look()
+            found = [o for o in self.d.perception.find(select.get("marker_id"),
+                                                       select.get("colour"),
+                                                       select.get("block_class"))
+                     if o.profile is not None]
+            if found:
+                return found[0]
+        seen = ", ".join(o.key for o in world) or "nothing"
+        raise TaskFailed(f"{select}: not seen (the camera sees {seen})")
 
     def _targets_m(self, target: dict[str, Any], obj: SeenObject, world: list[SeenObject]
                    ) -> list[np.ndarray]:
@@ -291,7 +298,8 @@ class TaskRunner:
             self._checkpoint(f"{obj.key}: re-observe before the grasp", lo + 0.35 * span)
             try:
                 again = await self._find({"marker_id": obj.marker_id}
-                                         if obj.marker_id is not None else select)
+                                         if obj.marker_id is not None else select,
+                                         clear_view=False)
             except TaskFailed:  # hidden under the gripper, or a missed detection: no evidence
                 log.info("object not seen before the grasp: keeping the plan", object=obj.key)
                 break
@@ -364,8 +372,11 @@ class TaskRunner:
         """The plan to the first target the arm reaches safely, and that target."""
         assert obj.profile is not None
         problem = None
+        # The jaws come down from above the object's top, never beside it.
+        heights = [h for h in APPROACH_HEIGHTS_M
+                   if h + obj.profile.offset_z_m >= APPROACH_CLEARANCE_M]
         for place_m in targets_m:
-            for approach_m in APPROACH_HEIGHTS_M:  # close to the base a lower one may fit
+            for approach_m in heights:  # close to the base a lower one may fit
                 try:
                     plan = plan_pick_place(self.d.profile, obj.xyz_m, place_m, obj.profile,
                                            object_yaw_rad=obj.yaw_rad,
