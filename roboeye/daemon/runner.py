@@ -479,6 +479,11 @@ class TaskRunner:
                 last = error
         raise TaskFailed(f"move_to: {last}")
 
+    async def _do_calibrate(self, params: dict[str, Any]) -> dict[str, Any]:
+        from roboeye.daemon.calibrate_task import calibrate
+
+        return await calibrate(self, params)
+
     def _taught_file(self):
         return self.d.config.state_dir / "taught.json"
 

@@ -9,9 +9,14 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+from roboeye.calibration.robot_camera import MIN_POSES
 from roboeye.errors import UserError
 
-KINDS = ("home", "move_to", "pick_and_place", "sort", "stack", "teach", "replay")
+KINDS = ("home", "move_to", "pick_and_place", "sort", "stack", "teach", "replay", "calibrate")
+#: A calibrate task's poses: enough for the hand-eye solve, few enough to finish in minutes.
+CALIBRATE_POSES = (MIN_POSES, 60)
+#: Its marker's edge (mm): a print that fits a gripper.
+CALIBRATE_MARKER_MM = (5.0, 200.0)
 _FIELDS: dict[str, set[str]] = {
     "home": set(),
     "move_to": {"marker_id", "place", "xyz_mm"},
@@ -20,6 +25,7 @@ _FIELDS: dict[str, set[str]] = {
     "stack": {"place", "colours"},
     "teach": {"name"},
     "replay": {"name"},
+    "calibrate": {"poses", "marker_id", "marker_length_mm"},
 }
 
 
@@ -84,7 +90,22 @@ def check_task(task: Any, where: str, places: dict[str, Any] | None = None) -> d
             raise TaskError(f"{where}: field 'colours' = {colours!r}: expected a list of names")
     elif kind in ("teach", "replay") and "name" not in task:
             raise TaskError(f"{where}: field 'name' is missing (the taught sequence's name)")
+    elif kind == "calibrate":
+        _check_calibrate(where, task)
     return dict(task)
+
+
+def _check_calibrate(where: str, task: dict[str, Any]) -> None:
+    low, high = CALIBRATE_POSES
+    poses = task.get("poses", low)
+    if not _is_int(poses) or not low <= poses <= high:
+        raise TaskError(f"{where}: field 'poses' = {poses!r}: expected an integer {low}..{high}")
+    low_mm, high_mm = CALIBRATE_MARKER_MM
+    length = task.get("marker_length_mm", low_mm)
+    if (not isinstance(length, (int, float)) or isinstance(length, bool)
+            or not low_mm <= length <= high_mm):
+        raise TaskError(f"{where}: field 'marker_length_mm' = {length!r}: expected a number "
+                        f"{low_mm:g}..{high_mm:g} (the marker's black edge in mm)")
 
 
 def check_tasks(tasks: Any, where: str, places: dict[str, Any] | None = None) -> list[dict]:

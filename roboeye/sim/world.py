@@ -10,7 +10,8 @@ same world runs at wall-clock speed or on `roboeye.sim.virtual_time.VirtualTimeL
 
 The interface agreed with the daemon is SimWorldSpec, SimSetup and SimWorld's public methods;
 additions to it, all with defaults: `SimWorldSpec.firmware_faults` (resets), `camera_fps`,
-`driver`, `calibrate_extrinsics`; `SimWorld.driver` names the driver for the config.
+`driver`, `calibrate_extrinsics`, `gripper_marker_id`; `SimWorld.driver` names the driver
+for the config.
 Call `write_setup` before the camera source is in use (it renders a frame to calibrate).
 """
 
@@ -69,6 +70,7 @@ from roboeye.sim.world_layout import (
     T_TIP_CAM,
     Layout,
     fixed_camera_pose,
+    gripper_marker_prism,
     make_layout,
 )
 from roboeye.vision.detector import MarkerDetector
@@ -104,6 +106,9 @@ class SimWorldSpec:
     #: True: extrinsics.yaml comes from our marker-layout calibration on a rendered frame of
     #: the board; False: the exact simulated pose.
     calibrate_extrinsics: bool = True
+    #: A calibration marker of this id (DICTIONARY, 40 mm) on the back of the gripper, for the
+    #: daemon's `calibrate` task (world_layout.T_TIP_GRIPPER_PLATE); None: no marker.
+    gripper_marker_id: int | None = None
 
 
 @dataclass(frozen=True)
@@ -168,11 +173,15 @@ class SimWorld:
                                       self.layout.static_planes(), R.Lighting(),
                                       seed=spec.seed, moving_camera=not fixed)
         self.emulator: object | None = None
+        self._arm_moves = 0  # the gripper marker's version (the renderer's cache key)
         self._link: PtyFirmware | InProcessFirmware | None = None
 
     # ------------------------------------------------------------------ the arm
     def on_servo_write(self, servo_deg: Sequence[float]) -> None:
         """The emulator's observer: the arm is where its servos were last written."""
+        n = self.profile.n_joints
+        if tuple(float(v) for v in servo_deg[:n]) != self.gripper.servo_deg[:n]:
+            self._arm_moves += 1
         self.gripper.update(servo_deg)
 
     def _make_emulator(self, send):
@@ -225,8 +234,11 @@ class SimWorld:
         return invert_transform(self.gripper.T_world_jaws() @ T_TIP_CAM)
 
     def snapshot(self) -> Snapshot:
-        return Snapshot(self.T_cam_world().copy(),
-                        tuple((o.name, o.version, o.prism()) for o in self.layout.objects))
+        objects = tuple((o.name, o.version, o.prism()) for o in self.layout.objects)
+        if self.spec.gripper_marker_id is not None:
+            plate = gripper_marker_prism(self.gripper.T_world_jaws(), self.spec.gripper_marker_id)
+            objects += (("gripper-marker", self._arm_moves, plate),)
+        return Snapshot(self.T_cam_world().copy(), objects)
 
     def camera_source(self) -> CameraSource:
         """Renders the world as it is at capture time, on the running loop's clock."""

@@ -52,6 +52,15 @@ FIXED_CAMERA_TARGET_ROBOT_M = (0.19, 0.0, 0.0)
 #: at the approach axis 120 mm ahead of the tip, image x along the jaw axis (tip frame x).
 T_TIP_CAM = invert_transform(look_at([0.0, 0.045, -0.09], [0.0, 0.0, 0.12], up_world=[0, -1, 0]))
 MARGIN_PX = 40
+#: The calibration marker a user sticks on the gripper for `calibrate` (SimWorldSpec's
+#: gripper_marker_id): a 40 mm marker printed on a white plate on an arm off the gripper's
+#: side, 20 mm behind the tip and 70 mm beside the approach axis (off the jaw axis), facing
+#: back along the approach axis (up when the gripper points down at the table, towards the
+#: fixed camera); that far out it does not hide what is between the jaws from the camera.
+GRIPPER_MARKER_LENGTH_M = 0.04
+GRIPPER_PLATE_M = (0.056, 0.004)  # side, thickness
+T_TIP_GRIPPER_PLATE = make_transform(np.diag([1.0, -1.0, -1.0]), [0.0, 0.07, -0.02])
+GRIPPER_PLATE_BGR = (235, 235, 232)
 
 
 @dataclass
@@ -138,6 +147,15 @@ class Layout:
         boards = [R.marker_plane(DICTIONARY, i, BOARD_MARKER_LENGTH_M, T)
                   for i, T in sorted(self.board.items())]
         return boards + [p.plane() for p in self.places.values()]
+
+
+def gripper_marker_prism(T_world_tip: Array, marker_id: int) -> R.Prism:
+    """The gripper's calibration plate, with its marker, where the tip is."""
+    side, thickness = GRIPPER_PLATE_M
+    top = R.marker_plane(DICTIONARY, marker_id, GRIPPER_MARKER_LENGTH_M,
+                         make_transform(np.eye(3), [0.0, 0.0, PAPER_THICKNESS_M]))
+    return R.Prism(np.array([[-side, -side], [side, -side], [side, side], [-side, side]]) / 2,
+                   thickness, T_world_tip @ T_TIP_GRIPPER_PLATE, GRIPPER_PLATE_BGR, top)
 
 
 def fixed_camera_pose() -> Array:

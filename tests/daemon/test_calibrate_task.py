@@ -1,0 +1,148 @@
+"""The daemon's `calibrate` task on the simulated world (`--fast`, in process), started with a
+robot.yaml that is off by centimetres and degrees, as a user's first rough one would be.
+
+The world carries a calibration marker on the gripper (SimWorldSpec.gripper_marker_id); the
+truth (the simulated camera's pose) is read on the test side only.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from roboeye.calibration.calibration_dir import (
+    EXTRINSICS_FILE,
+    ROBOT_FILE,
+    load_extrinsics,
+    load_robot_calibration,
+    save_robot_calibration,
+)
+from roboeye.daemon import simrun
+from roboeye.daemon.calibrate_task import DEFAULT_MARKER_ID
+from roboeye.daemon.tasks import CALIBRATE_POSES, TaskError, check_task
+from roboeye.geometry import invert_transform, make_transform, rotation_angle_between, rpy_to_matrix
+from roboeye.sim.world_layout import GRIPPER_PLATE_M, T_TIP_GRIPPER_PLATE
+from tests.daemon.test_closed_loop import run_tasks
+
+#: The error put into robot.yaml's T_robot_cam (robot frame): 36 mm and 3 degrees.
+T_ERROR = make_transform(rpy_to_matrix(math.radians(1.0), math.radians(-1.5), math.radians(2.5)),
+                         [0.03, -0.02, 0.01])
+#: Tolerances on the recovered T_robot_cam. The pipeline's own floor (rendered frames, the
+#: same solve off line) is 0.05 mm / 0.002 deg; JPEG and sensor noise on 4 corners x 12 poses
+#: may raise it tenfold. 2 mm / 0.2 deg (0.2 deg is 2 mm at the camera's 0.6 m) is a tenth of
+#: the error put in and far inside a grasp's 15 mm tolerance.
+TOLERANCE_M = 0.002
+TOLERANCE_RAD = math.radians(0.2)
+
+
+def _off(T: np.ndarray, T_true: np.ndarray) -> tuple[float, float]:
+    return (float(np.linalg.norm(T[:3, 3] - T_true[:3, 3])),
+            float(rotation_angle_between(T[:3, :3], T_true[:3, :3])))
+
+
+def _rough_setup_world_classes(real):
+    """The world with the gripper marker, whose robot.yaml is off by T_ERROR."""
+
+    def classes():
+        World, Spec = real()
+
+        class RoughlyCalibrated(World):
+            def __init__(self, spec) -> None:
+                super().__init__(dataclasses.replace(spec, gripper_marker_id=DEFAULT_MARKER_ID))
+
+            def write_setup(self, directory):
+                setup = super().write_setup(directory)
+                file = setup.calibration_dir / ROBOT_FILE
+                robot = load_robot_calibration(file)
+                T_cam_world = load_extrinsics(setup.calibration_dir / EXTRINSICS_FILE).T_cam_world
+                T_robot_cam = T_ERROR @ robot.T_robot_cam
+                save_robot_calibration(file, dataclasses.replace(
+                    robot, T_robot_cam=T_robot_cam, T_robot_world=T_robot_cam @ T_cam_world,
+                    method="rough: by hand"))
+                return setup
+
+        return RoughlyCalibrated, Spec
+
+    return classes
+
+
+def test_calibrate_recovers_the_camera_pose_and_a_pick_works(tmp_path, monkeypatch) -> None:
+    files: dict = {}
+
+    async def watch_files(daemon, world) -> None:
+        """What the calibration directory and the perception hold once the task saved."""
+        while not daemon.calibration.robot.method.startswith("daemon calibrate"):
+            await asyncio.sleep(0.2)
+        directory = daemon.config.calibration_dir
+        files["robot"] = load_robot_calibration(directory / ROBOT_FILE)
+        files["backup"] = load_robot_calibration(directory / (ROBOT_FILE + ".bak"))
+        files["perception_T_robot_world"] = daemon.perception.T_robot_world.copy()
+
+    monkeypatch.setattr(simrun, "world_classes", _rough_setup_world_classes(simrun.world_classes))
+    records, world = run_tasks(tmp_path, [
+        {"kind": "calibrate", "poses": 5, "marker_id": 33},  # no such marker: refused
+        {"kind": "calibrate"},
+        {"kind": "pick_and_place", "marker_id": 1, "place": "box"},
+    ], meddle=watch_files)
+    refused, calibrated, pick = records
+
+    assert refused.state == "failed", refused.result
+    reason = refused.result["reason"]
+    assert "marker 33 seen in 0 of" in reason and "at least 5 needed" in reason
+    assert refused.result["poses_observed"] == 0
+
+    assert calibrated.state == "done", calibrated.result
+    result = calibrated.result
+    T_true = world.T_robot_world @ invert_transform(world.T_cam_world())
+    T_robot_cam = np.array(result["T_robot_cam"])
+    moved, turned = _off(T_robot_cam, T_true)
+    print(f"calibrate: {result['poses_observed']} poses, rms {result['rms_px']} px, off by "
+          f"{moved * 1e3:.2f} mm, {math.degrees(turned):.3f} deg")
+    assert moved < TOLERANCE_M and turned < TOLERANCE_RAD
+    assert result["poses_observed"] == 12 and result["rms_px"] < 1.0
+    assert len(result["per_pose_rms_px"]) == 12
+    # The marker's centre on the gripper (its in-plane rotation is the print's convention).
+    centre_tip = T_TIP_GRIPPER_PLATE @ [0.0, 0.0, GRIPPER_PLATE_M[1] + 0.0005, 1.0]
+    assert np.linalg.norm(np.array(result["T_gripper_marker"])[:3, 3] - centre_tip[:3]) < 0.003
+    # The error put in is what the task reports as the change.
+    assert result["change"]["moved_mm"] > 25
+    # T_robot_world (what every frame's board re-localisation builds on) is the world's too.
+    moved_w, turned_w = _off(np.array(result["T_robot_world"]), world.T_robot_world)
+    assert moved_w < 2 * TOLERANCE_M and turned_w < 2 * TOLERANCE_RAD
+
+    # Saved, the rough one kept as the backup, and in use without a restart.
+    assert np.allclose(files["robot"].T_robot_cam, T_robot_cam, atol=1e-5)
+    assert files["robot"].n_poses == 12
+    assert files["backup"].method == "rough: by hand"
+    assert np.allclose(files["perception_T_robot_world"], files["robot"].T_robot_world)
+
+    assert pick.state == "done", pick.result
+    cube = next(o for o in world.truth()["objects"] if o["marker_id"] == 1)
+    assert cube["place"] == "box" and not cube["held"]
+
+
+@pytest.mark.parametrize(("fields", "message"), [
+    ({"poses": CALIBRATE_POSES[0] - 1}, "field 'poses' = 4: expected an integer 5..60"),
+    ({"poses": 61}, "field 'poses' = 61"),
+    ({"poses": "12"}, "field 'poses' = '12'"),
+    ({"poses": True}, "field 'poses' = True"),
+    ({"marker_id": -2}, "field 'marker_id' = -2: expected an integer >= 0"),
+    ({"marker_id": 4.0}, "field 'marker_id' = 4.0"),
+    ({"marker_length_mm": 0}, "field 'marker_length_mm' = 0: expected a number 5..200"),
+    ({"marker_length_mm": "40"}, "field 'marker_length_mm' = '40'"),
+    ({"place": "box"}, "field 'place': not a field of kind calibrate"),
+])
+def test_bad_calibrate_fields_are_refused(fields, message) -> None:
+    with pytest.raises(TaskError) as error:
+        check_task({"kind": "calibrate", **fields}, "tasks.toml: tasks[0]")
+    assert message in str(error.value) and "tasks.toml: tasks[0]" in str(error.value)
+
+
+def test_good_calibrate_fields_pass() -> None:
+    for task in ({"kind": "calibrate"}, {"kind": "calibrate", "poses": 20, "marker_id": 7,
+                                         "marker_length_mm": 35.5}):
+        assert check_task(task, "api") == task
