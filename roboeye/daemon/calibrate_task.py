@@ -1,27 +1,31 @@
-"""The daemon's `calibrate` task: the fixed camera's robot <-> camera calibration, done by the
-arm itself, with a calibration marker stuck on its gripper.
+"""The daemon's `calibrate` task: the robot <-> camera calibration done by the arm itself.
 
-The arm visits well-spread poses (sampled in joint space within the limits, the tip above
-the objects and pointing down, so that a marker on the back of the wrist faces the camera;
-a move is refused unless its path passes the planner's safety checks), waits at each
-for `look_frames` fresh frames, and averages the marker's corners over the frames that saw
-it. With the firmware-confirmed joint angles these make the PoseObservations of
-roboeye.calibration.robot_camera: the closed form, then the joint refinement, give
-T_robot_cam and T_gripper_marker. The result (and the residuals) goes into the task result;
-unless the fit is poor (over MAX_RMS_PX) it replaces robot.yaml atomically, after the previous
-file is copied to robot.yaml.bak, and the perception uses it from the next frame on (the
-trackers restart: what they hold is in the old robot frame). The arm goes home before the
-solve, so it is home whatever the outcome.
+Fixed camera: the target is a calibration marker stuck on the gripper; wrist camera: the
+fixed board markers of [vision] board_layout. The arm visits well-spread poses (sampled in
+joint space within the limits, the tip above the objects, kept when the calibration in use
+expects the target in view; a move is refused unless its path passes the planner's safety
+checks), waits at each for `look_frames` fresh frames, and averages the target's corners over
+the frames that saw them. With the firmware-confirmed joint angles these make the
+PoseObservations of roboeye.calibration.robot_camera: the closed form, then the joint
+refinement, give T_robot_cam and T_gripper_marker (fixed) or T_gripper_cam and T_robot_world
+(wrist). The result (and the residuals) goes into the task result; unless the fit is poor
+(over MAX_RMS_PX) it replaces robot.yaml atomically, after the previous file is copied to
+robot.yaml.bak, and the perception uses it from the next frame on (the trackers restart: what
+they hold is in the old robot frame). The arm goes home before the solve, so it is home
+whatever the outcome.
 
-T_robot_world is written as T_robot_cam @ T_cam_world of extrinsics.yaml (the chain the
-calibration directory checks on load); it is what the board re-localisation of every frame
-builds on.
+A fixed camera's T_robot_world is written as T_robot_cam @ T_cam_world of extrinsics.yaml
+(the chain the calibration directory checks on load); it is what the board re-localisation
+of every frame builds on.
 """
 
 from __future__ import annotations
 
+import asyncio
 import dataclasses
 import math
+from collections.abc import Callable
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -33,6 +37,7 @@ from roboeye.calibration.calibration_dir import (
     RobotCalibration,
     save_robot_calibration,
 )
+from roboeye.calibration.extrinsics import MarkerLayout
 from roboeye.calibration.patterns import square_corners
 from roboeye.calibration.robot_camera import MIN_POSES, PoseObservation, calibrate_robot_camera
 from roboeye.camera_model import CameraModel
@@ -44,6 +49,7 @@ from roboeye.kinematics.safety import check_path
 from roboeye.kinematics.trajectory import Keypoint, keypoint_servo_deg, roboeye_path
 from roboeye.profiles import RobotProfile, servo_deg_to_joints
 from roboeye.tracking.manager import BlockTracker, MarkerTracker
+from roboeye.vision.detector import MarkerDetector
 
 if TYPE_CHECKING:
     from roboeye.daemon.runner import TaskRunner
@@ -65,24 +71,68 @@ MIN_TIP_Z_M = 0.10
 BASE_RAD = math.radians(35)
 ROLL_RAD = math.radians(60)
 LIMIT_MARGIN_RAD = math.radians(10)
-#: The tip at most this high; the back of the wrist (where the marker goes, facing back along
-#: the approach axis) turned at most this far from the camera, and the tip inside the image
-#: less this fraction of its size at each side, both by the calibration in use.
+#: The tip at most this high. Fixed camera: the back of the wrist (where the marker goes,
+#: facing back along the approach axis) turned at most MAX_FACING_RAD from the camera, the
+#: tip inside the image less TIP_MARGIN of its size at each side; wrist camera: one board
+#: marker or more inside the image less BOARD_MARGIN. Both by the calibration in use.
 MAX_TIP_Z_M = 0.30
 MAX_FACING_RAD = math.radians(60)
-IMAGE_MARGIN = 0.1
-#: Candidates sampled per wanted pose (most miss the constraints), and the planned poses
-#: tried per wanted one (the marker is not seen in every pose).
-CANDIDATES_PER_POSE = 200
+TIP_MARGIN = 0.1
+BOARD_MARGIN = 0.04
+#: Candidates sampled per wanted pose (most miss the constraints: a wrist camera sees a board
+#: marker in about 1 of 60), and the planned poses tried per wanted one (the marker is not
+#: seen in every pose).
+CANDIDATES_PER_POSE = 400
 SPARE_FACTOR = 2
 
+#: Which of N tip poses T_robot_tip (N, 4, 4) would see the target.
+ViewCheck = Callable[[Array], NDArray[np.bool_]]
 
-def plan_poses(profile: RobotProfile, n: int, camera: CameraModel, T_robot_cam: Array,
-               seed: int = 0) -> list[Array]:
+
+def _in_image(camera: CameraModel, points_cam: Array, margin: float) -> NDArray[np.bool_]:
+    """(...) True where all K points of (..., K, 3) (camera frame) are in front of the camera
+    and inside the image less `margin` of its size at each side."""
+    in_front = np.all(points_cam[..., 2] > 0.05, axis=-1)
+    safe = np.where(points_cam[..., 2:] > 0.05, points_cam, [0.0, 0.0, 1.0])
+    uv = camera.project_points(safe.reshape(-1, 3)).reshape(*safe.shape[:-1], 2)
+    size = np.array([camera.width, camera.height])
+    inside = np.all((uv >= margin * size) & (uv <= (1 - margin) * size), axis=(-2, -1))
+    return in_front & inside
+
+
+def fixed_view(camera: CameraModel, T_robot_cam: Array) -> ViewCheck:
+    """A fixed camera sees the gripper's marker: the tip in view, the wrist's back facing it."""
+    def check(T: Array) -> NDArray[np.bool_]:
+        tip, approach = T[:, :3, 3], T[:, :3, 2]
+        to_camera = T_robot_cam[:3, 3] - tip
+        to_camera /= np.linalg.norm(to_camera, axis=1, keepdims=True)
+        tip_cam = transform_points(invert_transform(T_robot_cam), tip)
+        facing = np.sum(-approach * to_camera, axis=1) >= math.cos(MAX_FACING_RAD)
+        return facing & _in_image(camera, tip_cam[:, None], TIP_MARGIN)
+    return check
+
+
+def wrist_view(camera: CameraModel, T_gripper_cam: Array, T_robot_world: Array,
+               layout: MarkerLayout) -> ViewCheck:
+    """A wrist camera sees one board marker or more, whole."""
+    corners_world = np.array([m.corners_world() for m in layout.markers.values()])  # (M, 4, 3)
+    corners_robot = transform_points(T_robot_world, corners_world.reshape(-1, 3))
+
+    def check(T: Array) -> NDArray[np.bool_]:
+        T_cam_robot = np.linalg.inv(T @ T_gripper_cam)  # (N, 4, 4)
+        points = np.einsum("nij,kj->nki", T_cam_robot[:, :3, :3], corners_robot) \
+            + T_cam_robot[:, None, :3, 3]
+        per_marker = _in_image(camera, points.reshape(len(T), *corners_world.shape),
+                               BOARD_MARGIN)
+        return np.any(per_marker, axis=1)
+    return check
+
+
+def plan_poses(profile: RobotProfile, n: int, in_view: ViewCheck, seed: int = 0) -> list[Array]:
     """Up to SPARE_FACTOR * n servo keypoints, the most spread first (farthest-point order in
-    joint space), within the joint limits, the tip between MIN_TIP_Z_M and MAX_TIP_Z_M and
-    in view, the back of the wrist facing the camera (by T_robot_cam, the calibration in use:
-    a few centimetres off only changes which poses are picked)."""
+    joint space), within the joint limits, the tip between MIN_TIP_Z_M and MAX_TIP_Z_M, that
+    `in_view` expects to see the target (by the calibration in use: a few centimetres off only
+    changes which poses are picked)."""
     rng = np.random.default_rng(seed)
     chain = DHChain.from_profile(profile)
     gripper = float(profile.home_servo_deg[profile.n_joints])
@@ -92,17 +142,8 @@ def plan_poses(profile: RobotProfile, n: int, camera: CameraModel, T_robot_cam: 
     low[-1], high[-1] = max(low[-1], -ROLL_RAD), min(high[-1], ROLL_RAD)
     Q = rng.uniform(low, high, (CANDIDATES_PER_POSE * n, profile.n_joints))
     T = fk(chain, Q)
-    tip, approach = T[:, :3, 3], T[:, :3, 2]
-    to_camera = T_robot_cam[:3, 3] - tip
-    to_camera /= np.linalg.norm(to_camera, axis=1, keepdims=True)
-    tip_cam = transform_points(invert_transform(T_robot_cam), tip)
-    in_front = tip_cam[:, 2] > 0.05
-    uv = camera.project_points(np.where(in_front[:, None], tip_cam, [0.0, 0.0, 1.0]))
-    size = np.array([camera.width, camera.height])
-    in_view = in_front & np.all((uv >= IMAGE_MARGIN * size) & (uv <= (1 - IMAGE_MARGIN) * size),
-                                axis=1)
-    keep = ((tip[:, 2] >= MIN_TIP_Z_M) & (tip[:, 2] <= MAX_TIP_Z_M) & in_view
-            & (np.sum(-approach * to_camera, axis=1) >= math.cos(MAX_FACING_RAD)))
+    keep = (T[:, 2, 3] >= MIN_TIP_Z_M) & (T[:, 2, 3] <= MAX_TIP_Z_M)
+    keep[keep] = in_view(T[keep])
     candidates = Q[keep]
     if not len(candidates):
         return []
@@ -124,24 +165,25 @@ def _safe_move(profile: RobotProfile, start_servo: Array, servo: Array,
     return None if report.ok else report.violations[0].describe()
 
 
-async def _corners_px(d: Daemon, marker_id: int, frames: int, timeout_s: float) -> Array | None:
-    """The marker's corners (4, 2) averaged over `frames` frames captured from now on, or None
-    when fewer than half of them saw it."""
+async def _seen_corners(d: Daemon, detector: MarkerDetector, ids: set[int], frames: int,
+                        timeout_s: float) -> dict[int, Array]:
+    """Corners (4, 2) of the markers of `ids` averaged over `frames` frames captured from now
+    on, for each marker seen in half of them or more."""
     t0 = d.now()
-    seen: list[Array] = []
+    seen: dict[int, list[Array]] = {}
     counted: set[int] = set()
     while len(counted) < frames:
         remaining = t0 + timeout_s - d.now()
         await d.fresh_world(1, max(remaining, 1e-3))  # TaskFailed when the camera stalls
-        detections = d.latest_detections
-        if detections is None or detections.t_capture_s < t0 \
-                or detections.frame_index in counted:
+        frame = d.latest_frame
+        if frame is None or frame.t_capture_s < t0 or frame.index in counted:
             continue
-        counted.add(detections.frame_index)
-        seen += [m.corners_px for m in detections.markers if m.marker_id == marker_id]
-    if 2 * len(seen) < frames:
-        return None
-    return np.mean(seen, axis=0)
+        counted.add(frame.index)
+        found = await asyncio.to_thread(detector.detect, frame.image_bgr)
+        for marker in found.markers:
+            if marker.marker_id in ids:
+                seen.setdefault(marker.marker_id, []).append(marker.corners_px)
+    return {i: np.mean(c, axis=0) for i, c in sorted(seen.items()) if 2 * len(c) >= frames}
 
 
 def _mat(T: Array | None) -> list[list[float]] | None:
@@ -173,12 +215,47 @@ def save_with_backup(d: Daemon, robot: RobotCalibration) -> dict[str, str | None
     return {"saved": str(file), "backup": None if backup is None else str(backup)}
 
 
-async def _visit(runner: TaskRunner, poses: list[Array], wanted: int, marker_id: int,
-                 corners_m: Array) -> tuple[list[PoseObservation], list[str]]:
-    """Move through the poses until `wanted` saw the marker; the observations and why the
+@dataclass(frozen=True)
+class Target:
+    """What the camera measures at each pose: the gripper marker (fixed camera; its frame) or
+    the board markers (wrist camera; the world frame)."""
+
+    corners_m: dict[int, Array]  # marker id -> its corners (4, 3) TL, TR, BR, BL
+    name: str  # for people: "marker 40", "the board markers"
+
+
+def _target(d: Daemon, mount: str, params: dict[str, Any]) -> tuple[Target, ViewCheck]:
+    """The target and which poses would see it, by the calibration in use."""
+    from roboeye.daemon.runner import TaskFailed
+
+    p, camera = d.perception, d.calibration.camera
+    if mount == "fixed":
+        marker_id = int(params.get("marker_id", DEFAULT_MARKER_ID))
+        length_m = float(params.get("marker_length_mm", DEFAULT_MARKER_LENGTH_MM)) / 1000.0
+        T_robot_cam = (p.T_robot_cam_calibrated if p.T_cam_world is None
+                       else p.T_robot_world @ invert_transform(p.T_cam_world))
+        return (Target({marker_id: square_corners(length_m)}, f"marker {marker_id}"),
+                fixed_view(camera, T_robot_cam))
+    given = sorted({"marker_id", "marker_length_mm"} & set(params))
+    if given:
+        raise TaskFailed(f"calibrate: field '{given[0]}' is for a fixed camera's gripper "
+                         "marker; a wrist camera's target is the board markers")
+    if p.layout is None or p.T_gripper_cam is None:
+        raise TaskFailed("calibrate: a wrist camera calibrates on the board markers: the "
+                         "config needs [vision] board_layout")
+    corners = {i: m.corners_world() for i, m in sorted(p.layout.markers.items())}
+    return (Target(corners, "the board markers"),
+            wrist_view(camera, p.T_gripper_cam, p.T_robot_world, p.layout))
+
+
+async def _visit(runner: TaskRunner, poses: list[Array], wanted: int,
+                 target: Target) -> tuple[list[PoseObservation], list[str]]:
+    """Move through the poses until `wanted` saw the target; the observations and why the
     other poses gave none."""
     d = runner.d
     profile = d.profile
+    detector = MarkerDetector(d.config.vision.dictionary, method=d.config.vision.detector,
+                              camera=d.calibration.camera)
     observations: list[PoseObservation] = []
     skipped: list[str] = []
     faults = 0
@@ -202,75 +279,81 @@ async def _visit(runner: TaskRunner, poses: list[Array], wanted: int, marker_id:
                 raise
             continue
         reached = np.asarray(state.servo_deg or servo, float)[: profile.n_joints]
-        corners = await _corners_px(d, marker_id, d.config.runner.look_frames,
-                                    d.config.runner.look_timeout_s)
-        if corners is None:
-            skipped.append(f"pose {i + 1}: marker {marker_id} not seen")
+        seen = await _seen_corners(d, detector, set(target.corners_m),
+                                   d.config.runner.look_frames, d.config.runner.look_timeout_s)
+        if not seen:
+            skipped.append(f"pose {i + 1}: {target.name} not seen")
             continue
-        observations.append(PoseObservation(servo_deg_to_joints(profile, reached), corners_m,
-                                            corners))
+        observations.append(PoseObservation(
+            servo_deg_to_joints(profile, reached),
+            np.vstack([target.corners_m[i] for i in seen]), np.vstack(list(seen.values()))))
     return observations, skipped
+
+
+def _change(T_new: Array | None, T_old: Array | None) -> dict[str, float] | None:
+    if T_new is None or T_old is None:
+        return None
+    return {"moved_mm": round(1000 * float(np.linalg.norm(T_new[:3, 3] - T_old[:3, 3])), 2),
+            "turned_deg": round(math.degrees(rotation_angle_between(T_new[:3, :3],
+                                                                    T_old[:3, :3])), 3)}
+
+
+def _failed(message: str, result: dict[str, Any]) -> Exception:
+    from roboeye.daemon.runner import TaskFailed
+
+    error = TaskFailed(message)
+    error.result = result  # type: ignore[attr-defined]  # the runner keeps it as the result
+    return error
 
 
 async def calibrate(runner: TaskRunner, params: dict[str, Any]) -> dict[str, Any]:
     """The `calibrate` task (docs/API.md): poses, observations, solve, save, apply."""
-    from roboeye.daemon.runner import TaskFailed
-
     d = runner.d
     previous = d.calibration.robot
-    if previous is not None and previous.mount != "fixed":
-        raise TaskFailed(f"calibrate: robot.yaml's mount is {previous.mount}: the daemon "
-                         "calibrates a fixed camera (marker on the gripper); calibrate a "
-                         "wrist camera with `roboeye calibrate robot`")
+    assert previous is not None  # the perception does not start without robot.yaml
+    mount = previous.mount
     wanted = int(params.get("poses", DEFAULT_POSES))
-    marker_id = int(params.get("marker_id", DEFAULT_MARKER_ID))
-    length_m = float(params.get("marker_length_mm", DEFAULT_MARKER_LENGTH_MM)) / 1000.0
-    poses = plan_poses(d.profile, wanted, d.calibration.camera,
-                       d.perception.T_robot_world @ invert_transform(d.perception.T_cam_world)
-                       if d.perception.T_cam_world is not None
-                       else d.perception.T_robot_cam_calibrated)
+    target, in_view = _target(d, mount, params)
+    poses = plan_poses(d.profile, wanted, in_view)
     try:
-        observations, skipped = await _visit(runner, poses, wanted, marker_id,
-                                             square_corners(length_m))
+        observations, skipped = await _visit(runner, poses, wanted, target)
     finally:  # home, also when cancelled (after the current motion) or failed
         if not d.stopping:
             await d.arm.ensure_ready()
             await d.arm.home()
-    result: dict[str, Any] = {"mount": "fixed", "marker_id": marker_id,
+    result: dict[str, Any] = {"mount": mount, "target": target.name,
                               "poses_tried": len(observations) + len(skipped),
                               "poses_observed": len(observations), "skipped": skipped}
     if len(observations) < MIN_POSES:
-        error = TaskFailed(f"calibrate: marker {marker_id} seen in {len(observations)} of "
-                           f"{result['poses_tried']} poses, at least {MIN_POSES} needed (is "
-                           "the marker on the gripper and in view?)")
-        error.result = result  # type: ignore[attr-defined]
-        raise error
+        raise _failed(f"calibrate: {target.name} seen in {len(observations)} of "
+                      f"{result['poses_tried']} poses, at least {MIN_POSES} needed (is the "
+                      "target in view? a marker on the gripper?)", result)
     runner._checkpoint("calibrate: solve", 0.95)
     chain = DHChain.from_profile(d.profile)
-    fit = calibrate_robot_camera(d.calibration.camera, observations, lambda Q: fk(chain, Q))
-    T_robot_cam = invert_transform(fit.A)
-    extrinsics = d.calibration.extrinsics
-    T_robot_world = None if extrinsics is None else T_robot_cam @ extrinsics.T_cam_world
+    fit = calibrate_robot_camera(d.calibration.camera, observations, lambda Q: fk(chain, Q),
+                                 mount)
+    method = (f"daemon calibrate task: {target.name}, {len(observations)} poses, closed form "
+              "+ refinement")
+    if mount == "fixed":
+        T_robot_cam = invert_transform(fit.A)
+        extrinsics = d.calibration.extrinsics
+        T_robot_world = None if extrinsics is None else T_robot_cam @ extrinsics.T_cam_world
+        robot = RobotCalibration("fixed", T_robot_cam, None, fit.B, T_robot_world, fit.rms_px,
+                                 len(observations), method)
+    else:
+        robot = RobotCalibration("wrist", None, invert_transform(fit.A), None, fit.B,
+                                 fit.rms_px, len(observations), method)
     result.update({
         "rms_px": round(fit.rms_px, 4), "initial_rms_px": round(fit.initial_rms_px, 4),
         "per_pose_rms_px": [round(float(v), 4) for v in fit.per_pose_rms_px],
-        "T_robot_cam": _mat(T_robot_cam), "T_gripper_marker": _mat(fit.B),
-        "T_robot_world": _mat(T_robot_world)})
-    old = d.perception.T_robot_world
-    if T_robot_world is not None:
-        result["change"] = {
-            "moved_mm": round(1000 * float(np.linalg.norm(T_robot_world[:3, 3] - old[:3, 3])), 2),
-            "turned_deg": round(math.degrees(rotation_angle_between(T_robot_world[:3, :3],
-                                                                    old[:3, :3])), 3)}
+        "T_robot_cam": _mat(robot.T_robot_cam), "T_gripper_cam": _mat(robot.T_gripper_cam),
+        "T_gripper_marker": _mat(robot.T_gripper_marker),
+        "T_robot_world": _mat(robot.T_robot_world),
+        "change": _change(robot.T_robot_world, d.perception.T_robot_world)})
     if fit.rms_px > MAX_RMS_PX:
-        error = TaskFailed(f"calibrate: reprojection RMS {fit.rms_px:.2f} px over "
-                           f"{MAX_RMS_PX:g} px: not saved (marker_length_mm right? the marker "
-                           "firmly on the gripper?)")
-        error.result = result  # type: ignore[attr-defined]
-        raise error
-    robot = RobotCalibration("fixed", T_robot_cam, None, fit.B, T_robot_world, fit.rms_px,
-                             len(observations), f"daemon calibrate task: marker {marker_id}, "
-                             f"{len(observations)} poses, closed form + refinement")
+        raise _failed(f"calibrate: reprojection RMS {fit.rms_px:.2f} px over {MAX_RMS_PX:g} px: "
+                      "not saved (marker_length_mm right? the marker firmly on the gripper?)",
+                      result)
     result.update(save_with_backup(d, robot))
     use_calibration(d, robot)
     return result

@@ -1,8 +1,9 @@
 """The daemon's `calibrate` task on the simulated world (`--fast`, in process), started with a
 robot.yaml that is off by centimetres and degrees, as a user's first rough one would be.
 
-The world carries a calibration marker on the gripper (SimWorldSpec.gripper_marker_id); the
-truth (the simulated camera's pose) is read on the test side only.
+Fixed camera: the world carries a calibration marker on the gripper
+(SimWorldSpec.gripper_marker_id). Wrist camera: the target is the board markers. The truth
+(the simulated camera's pose, the robot's place in the world) is read on the test side only.
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ from roboeye.daemon import simrun
 from roboeye.daemon.calibrate_task import DEFAULT_MARKER_ID
 from roboeye.daemon.tasks import CALIBRATE_POSES, TaskError, check_task
 from roboeye.geometry import invert_transform, make_transform, rotation_angle_between, rpy_to_matrix
-from roboeye.sim.world_layout import GRIPPER_PLATE_M, T_TIP_GRIPPER_PLATE
+from roboeye.sim.world_layout import GRIPPER_PLATE_M, T_TIP_CAM, T_TIP_GRIPPER_PLATE
 from tests.daemon.test_closed_loop import run_tasks
 
 #: The error put into robot.yaml's T_robot_cam (robot frame): 36 mm and 3 degrees.
@@ -44,30 +45,45 @@ def _off(T: np.ndarray, T_true: np.ndarray) -> tuple[float, float]:
             float(rotation_angle_between(T[:3, :3], T_true[:3, :3])))
 
 
-def _rough_setup_world_classes(real):
-    """The world with the gripper marker, whose robot.yaml is off by T_ERROR."""
+def _rough_setup_world_classes(real, mount: str = "fixed"):
+    """The world (fixed camera: with the gripper marker) whose robot.yaml is off by T_ERROR
+    (wrist camera: T_robot_world off by it, T_gripper_cam by a third of it)."""
 
     def classes():
         World, Spec = real()
 
         class RoughlyCalibrated(World):
             def __init__(self, spec) -> None:
-                super().__init__(dataclasses.replace(spec, gripper_marker_id=DEFAULT_MARKER_ID))
+                super().__init__(dataclasses.replace(spec, camera_mount=mount,
+                                                     gripper_marker_id=DEFAULT_MARKER_ID
+                                                     if mount == "fixed" else None))
 
             def write_setup(self, directory):
                 setup = super().write_setup(directory)
                 file = setup.calibration_dir / ROBOT_FILE
                 robot = load_robot_calibration(file)
-                T_cam_world = load_extrinsics(setup.calibration_dir / EXTRINSICS_FILE).T_cam_world
-                T_robot_cam = T_ERROR @ robot.T_robot_cam
-                save_robot_calibration(file, dataclasses.replace(
-                    robot, T_robot_cam=T_robot_cam, T_robot_world=T_robot_cam @ T_cam_world,
-                    method="rough: by hand"))
+                if mount == "fixed":
+                    T_cam_world = load_extrinsics(
+                        setup.calibration_dir / EXTRINSICS_FILE).T_cam_world
+                    T_robot_cam = T_ERROR @ robot.T_robot_cam
+                    rough = dataclasses.replace(robot, T_robot_cam=T_robot_cam,
+                                                T_robot_world=T_robot_cam @ T_cam_world)
+                else:
+                    T_third = make_transform(rpy_to_matrix(*_rpy(T_ERROR) / 3), T_ERROR[:3, 3] / 3)
+                    rough = dataclasses.replace(robot, T_gripper_cam=robot.T_gripper_cam @ T_third,
+                                                T_robot_world=T_ERROR @ robot.T_robot_world)
+                save_robot_calibration(file, dataclasses.replace(rough, method="rough: by hand"))
                 return setup
 
         return RoughlyCalibrated, Spec
 
     return classes
+
+
+def _rpy(T: np.ndarray) -> np.ndarray:
+    from roboeye.geometry import matrix_to_rpy
+
+    return np.array(matrix_to_rpy(T[:3, :3]))
 
 
 def test_calibrate_recovers_the_camera_pose_and_a_pick_works(tmp_path, monkeypatch) -> None:
@@ -123,6 +139,30 @@ def test_calibrate_recovers_the_camera_pose_and_a_pick_works(tmp_path, monkeypat
     assert pick.state == "done", pick.result
     cube = next(o for o in world.truth()["objects"] if o["marker_id"] == 1)
     assert cube["place"] == "box" and not cube["held"]
+
+
+def test_calibrate_a_wrist_camera_on_the_board_markers(tmp_path, monkeypatch) -> None:
+    monkeypatch.setattr(simrun, "world_classes",
+                        _rough_setup_world_classes(simrun.world_classes, "wrist"))
+    records, world = run_tasks(tmp_path, [
+        {"kind": "calibrate", "marker_id": 40},  # a fixed camera's field: refused
+        {"kind": "calibrate", "poses": 6},  # 6 poses: each wrist frame is a whole render
+    ])
+    wrong, calibrated = records
+    assert wrong.state == "failed" and "field 'marker_id' is for a fixed camera" \
+        in wrong.result["reason"]
+    assert calibrated.state == "done", calibrated.result
+    result = calibrated.result
+    assert result["mount"] == "wrist" and result["T_robot_cam"] is None
+    assert result["poses_observed"] == 6 and result["rms_px"] < 1.0
+    moved, turned = _off(np.array(result["T_gripper_cam"]), T_TIP_CAM)
+    moved_w, turned_w = _off(np.array(result["T_robot_world"]), world.T_robot_world)
+    print(f"calibrate wrist: rms {result['rms_px']} px, T_gripper_cam off by "
+          f"{moved * 1e3:.2f} mm, {math.degrees(turned):.3f} deg; T_robot_world by "
+          f"{moved_w * 1e3:.2f} mm, {math.degrees(turned_w):.3f} deg")
+    assert moved < TOLERANCE_M and turned < TOLERANCE_RAD
+    assert moved_w < TOLERANCE_M and turned_w < TOLERANCE_RAD
+    assert result["change"]["moved_mm"] > 25  # the T_ERROR put into T_robot_world
 
 
 @pytest.mark.parametrize(("fields", "message"), [
