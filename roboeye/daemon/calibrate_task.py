@@ -141,20 +141,28 @@ def plan_poses(profile: RobotProfile, n: int, in_view: ViewCheck, seed: int = 0)
     low[0], high[0] = max(low[0], -BASE_RAD), min(high[0], BASE_RAD)
     low[-1], high[-1] = max(low[-1], -ROLL_RAD), min(high[-1], ROLL_RAD)
     Q = rng.uniform(low, high, (CANDIDATES_PER_POSE * n, profile.n_joints))
-    T = fk(chain, Q)
-    keep = (T[:, 2, 3] >= MIN_TIP_Z_M) & (T[:, 2, 3] <= MAX_TIP_Z_M)
-    keep[keep] = in_view(T[keep])
-    candidates = Q[keep]
-    if not len(candidates):
+
+    def usable(Q: Array) -> NDArray[np.bool_]:
+        T = fk(chain, Q)
+        keep = (T[:, 2, 3] >= MIN_TIP_Z_M) & (T[:, 2, 3] <= MAX_TIP_Z_M)
+        keep[keep] = in_view(T[keep])
+        return keep
+
+    Q = Q[usable(Q)]
+    # What is sent is whole servo steps: the checks again on those.
+    servo = np.array([keypoint_servo_deg(profile, Keypoint("pose", q, gripper)) for q in Q])
+    if len(servo):
+        keep = usable(servo_deg_to_joints(profile, servo[:, : profile.n_joints]))
+        Q, servo = Q[keep], servo[keep]
+    if not len(Q):
         return []
-    points = (candidates - low) / (high - low)
+    points = (Q - low) / (high - low)
     order = [int(np.argmin(np.linalg.norm(points - 0.5, axis=1)))]
     distance = np.linalg.norm(points - points[order[0]], axis=1)
-    while len(order) < min(SPARE_FACTOR * n, len(candidates)):
+    while len(order) < min(SPARE_FACTOR * n, len(Q)):
         order.append(int(np.argmax(distance)))
         distance = np.minimum(distance, np.linalg.norm(points - points[order[-1]], axis=1))
-    return [keypoint_servo_deg(profile, Keypoint("pose", candidates[i], gripper))
-            for i in order]
+    return [servo[i] for i in order]
 
 
 def _safe_move(profile: RobotProfile, start_servo: Array, servo: Array,

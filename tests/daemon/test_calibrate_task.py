@@ -14,6 +14,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from roboeye.calibration.calibration_dir import (
     EXTRINSICS_FILE,
@@ -23,9 +25,28 @@ from roboeye.calibration.calibration_dir import (
     save_robot_calibration,
 )
 from roboeye.daemon import simrun
-from roboeye.daemon.calibrate_task import DEFAULT_MARKER_ID
+from roboeye.daemon.calibrate_task import (
+    DEFAULT_MARKER_ID,
+    MAX_FACING_RAD,
+    MAX_TIP_Z_M,
+    MIN_TIP_Z_M,
+    SPARE_FACTOR,
+    TIP_MARGIN,
+    fixed_view,
+    plan_poses,
+)
 from roboeye.daemon.tasks import CALIBRATE_POSES, TaskError, check_task
-from roboeye.geometry import invert_transform, make_transform, rotation_angle_between, rpy_to_matrix
+from roboeye.geometry import (
+    invert_transform,
+    look_at,
+    make_transform,
+    rotation_angle_between,
+    rpy_to_matrix,
+)
+from roboeye.kinematics.dh import DHChain, fk
+from roboeye.kinematics.trajectory import servo_ranges
+from roboeye.profiles import load_robot_profile, servo_deg_to_joints
+from roboeye.sim.scenes import default_camera
 from roboeye.sim.world_layout import GRIPPER_PLATE_M, T_TIP_CAM, T_TIP_GRIPPER_PLATE
 from tests.daemon.test_closed_loop import run_tasks
 
@@ -163,6 +184,41 @@ def test_calibrate_a_wrist_camera_on_the_board_markers(tmp_path, monkeypatch) ->
     assert moved < TOLERANCE_M and turned < TOLERANCE_RAD
     assert moved_w < TOLERANCE_M and turned_w < TOLERANCE_RAD
     assert result["change"]["moved_mm"] > 25  # the T_ERROR put into T_robot_world
+
+
+@settings(max_examples=25, deadline=None)
+@given(profile=st.sampled_from(["braccio", "rx200", "visarm"]), n=st.integers(5, 15),
+       seed=st.integers(0, 1000),
+       eye=st.tuples(st.floats(-0.3, 0.3), st.floats(-0.4, 0.4), st.floats(0.4, 0.9)),
+       look=st.tuples(st.floats(0.05, 0.3), st.floats(-0.15, 0.15)))
+def test_planned_poses_are_in_limits_above_the_table_and_in_view(profile, n, seed, eye,
+                                                                 look) -> None:
+    """Every planned pose, as the whole servo degrees sent: inside the servo ranges and joint
+    limits, the tip in its height band, inside the image less the margin and the back of the
+    wrist facing the camera (recomputed here from angles and pixels); poses distinct."""
+    robot = load_robot_profile(profile)
+    camera = default_camera()
+    T_robot_cam = invert_transform(look_at(eye, [*look, 0.0]))
+    poses = plan_poses(robot, n, fixed_view(camera, T_robot_cam), seed)
+    assert len(poses) <= SPARE_FACTOR * n
+    assert len({tuple(p) for p in poses}) == len(poses)
+    ranges = servo_ranges(robot)
+    chain = DHChain.from_profile(robot)
+    for servo in poses:
+        assert np.all(servo >= ranges[:, 0] - 1e-9) and np.all(servo <= ranges[:, 1] + 1e-9)
+        q = servo_deg_to_joints(robot, servo[: robot.n_joints])
+        assert np.all(q >= robot.lower_limits_rad - 1e-9)
+        assert np.all(q <= robot.upper_limits_rad + 1e-9)
+        T = fk(chain, q)
+        assert MIN_TIP_Z_M <= T[2, 3] <= MAX_TIP_Z_M
+        tip_cam = invert_transform(T_robot_cam) @ np.append(T[:3, 3], 1.0)
+        u, v = camera.project_points(tip_cam[None, :3])[0]
+        assert tip_cam[2] > 0
+        assert TIP_MARGIN * camera.width <= u <= (1 - TIP_MARGIN) * camera.width
+        assert TIP_MARGIN * camera.height <= v <= (1 - TIP_MARGIN) * camera.height
+        to_camera = T_robot_cam[:3, 3] - T[:3, 3]
+        cos = -T[:3, 2] @ to_camera / np.linalg.norm(to_camera)
+        assert math.acos(min(cos, 1.0)) <= MAX_FACING_RAD + 1e-9
 
 
 @pytest.mark.parametrize(("fields", "message"), [
