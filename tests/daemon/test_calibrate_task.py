@@ -48,6 +48,7 @@ from roboeye.kinematics.trajectory import servo_ranges
 from roboeye.profiles import load_robot_profile, servo_deg_to_joints
 from roboeye.sim.scenes import default_camera
 from roboeye.sim.world_layout import GRIPPER_PLATE_M, T_TIP_CAM, T_TIP_GRIPPER_PLATE
+from tests.daemon.conftest import SMALL, start_daemon, wait_until
 from tests.daemon.test_closed_loop import run_tasks
 
 #: The error put into robot.yaml's T_robot_cam (robot frame): 36 mm and 3 degrees.
@@ -184,6 +185,36 @@ def test_calibrate_a_wrist_camera_on_the_board_markers(tmp_path, monkeypatch) ->
     assert moved < TOLERANCE_M and turned < TOLERANCE_RAD
     assert moved_w < TOLERANCE_M and turned_w < TOLERANCE_RAD
     assert result["change"]["moved_mm"] > 25  # the T_ERROR put into T_robot_world
+
+
+def test_over_the_api_a_bad_calibrate_is_refused_and_one_without_a_marker_fails(
+        tmp_path) -> None:
+    """`roboeye run --sim --fast` in a subprocess (its world has no gripper marker): a bad
+    field is refused before queueing; a calibrate then fails with its reason, the arm home."""
+    daemon = start_daemon(tmp_path, *SMALL, "--fast")
+    try:
+        bad = daemon.request("tasks_add", tasks=[{"kind": "calibrate", "poses": 2}])
+        assert not bad["ok"] and "field 'poses' = 2" in bad["error"]["message"], bad
+        reply = daemon.request("tasks_add", tasks=[{"kind": "calibrate", "poses": 5}])
+        assert reply["ok"], reply
+        task_id = reply["result"]["ids"][0]
+
+        def ended() -> dict | None:
+            tasks = daemon.request("tasks_list")["result"]["tasks"]
+            task = next(t for t in tasks if t["id"] == task_id)
+            return task if task["state"] in ("done", "failed") else None
+
+        task = wait_until(ended, 120, "the calibrate task to end")
+        status = daemon.request("status")["result"]
+    finally:
+        code = daemon.stop()
+    assert code == 0, daemon.log.read_text()[-2000:]
+    assert task["state"] == "failed", task
+    assert task["result"]["reason"].startswith(
+        f"calibrate: marker {DEFAULT_MARKER_ID} seen in 0 of 10 poses, at least 5 needed")
+    assert task["result"]["poses_tried"] == 10 and "saved" not in task["result"]
+    home = load_robot_profile("braccio").home_servo_deg
+    assert status["arm"]["servo_deg"] == pytest.approx(list(home))
 
 
 @settings(max_examples=25, deadline=None)
