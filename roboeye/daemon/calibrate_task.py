@@ -198,8 +198,10 @@ def _mat(T: Array | None) -> list[list[float]] | None:
     return None if T is None else [[round(float(v), 6) for v in row] for row in T]
 
 
-def use_calibration(d: Daemon, robot: RobotCalibration) -> CalibrationDir:
-    """The daemon and its perception on the new robot.yaml from the next frame on."""
+async def use_calibration(d: Daemon, robot: RobotCalibration) -> CalibrationDir:
+    """The daemon and its perception on the new robot.yaml: frames captured from now on are
+    detected with it; once one of them is tracked, the trackers restart (a frame detected
+    before the switch is not carried into the new robot frame)."""
     calibration = dataclasses.replace(d.calibration, robot=robot)
     p = d.perception
     T_robot_world = calibration.T_robot_world()
@@ -207,6 +209,7 @@ def use_calibration(d: Daemon, robot: RobotCalibration) -> CalibrationDir:
     p.T_robot_world = np.eye(4) if T_robot_world is None else T_robot_world
     p.mount, p.T_robot_cam_calibrated, p.T_gripper_cam = (robot.mount, robot.T_robot_cam,
                                                           robot.T_gripper_cam)
+    await d.fresh_world(1, d.config.runner.look_timeout_s)
     p.marker_tracker = MarkerTracker(marker_length_m=p.marker_lengths)
     p.block_tracker = BlockTracker()
     return calibration
@@ -363,5 +366,5 @@ async def calibrate(runner: TaskRunner, params: dict[str, Any]) -> dict[str, Any
                       "not saved (marker_length_mm right? the marker firmly on the gripper?)",
                       result)
     result.update(save_with_backup(d, robot))
-    use_calibration(d, robot)
+    await use_calibration(d, robot)
     return result
