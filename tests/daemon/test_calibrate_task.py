@@ -111,11 +111,22 @@ def _rpy(T: np.ndarray) -> np.ndarray:
 def test_calibrate_recovers_the_camera_pose_and_a_pick_works(tmp_path, monkeypatch) -> None:
     files: dict = {}
 
-    async def watch_files(daemon, world) -> None:
-        """What the calibration directory and the perception hold once the task saved."""
+    async def meddle(daemon, world) -> None:
+        """Cancel the first full calibrate at its third pose and see the arm home and robot.yaml
+        untouched; then what the calibration directory and the perception hold once the
+        second one saved."""
+        directory = daemon.config.calibration_dir
+        while not (daemon.runner.current is not None and daemon.runner.current.params == {}
+                   and "pose 3" in (daemon.runner.step or "")):
+            await asyncio.sleep(0.05)
+        cancelled_id = daemon.runner.current.id
+        daemon.runner.cancel(cancelled_id)
+        while daemon.runner.current is not None and daemon.runner.current.id == cancelled_id:
+            await asyncio.sleep(0.05)
+        files["servo_after_cancel"] = daemon.arm.servo_deg
+        files["method_after_cancel"] = load_robot_calibration(directory / ROBOT_FILE).method
         while not daemon.calibration.robot.method.startswith("daemon calibrate"):
             await asyncio.sleep(0.2)
-        directory = daemon.config.calibration_dir
         files["robot"] = load_robot_calibration(directory / ROBOT_FILE)
         files["backup"] = load_robot_calibration(directory / (ROBOT_FILE + ".bak"))
         files["perception_T_robot_world"] = daemon.perception.T_robot_world.copy()
@@ -123,10 +134,15 @@ def test_calibrate_recovers_the_camera_pose_and_a_pick_works(tmp_path, monkeypat
     monkeypatch.setattr(simrun, "world_classes", _rough_setup_world_classes(simrun.world_classes))
     records, world = run_tasks(tmp_path, [
         {"kind": "calibrate", "poses": 5, "marker_id": 33},  # no such marker: refused
+        {"kind": "calibrate"},  # cancelled
         {"kind": "calibrate"},
         {"kind": "pick_and_place", "marker_id": 1, "place": "box"},
-    ], meddle=watch_files)
-    refused, calibrated, pick = records
+    ], meddle=meddle)
+    refused, cancelled, calibrated, pick = records
+    assert cancelled.state == "cancelled", cancelled.result
+    assert files["servo_after_cancel"] == pytest.approx(
+        list(load_robot_profile("braccio").home_servo_deg))
+    assert files["method_after_cancel"] == "rough: by hand"
 
     assert refused.state == "failed", refused.result
     reason = refused.result["reason"]
