@@ -35,6 +35,7 @@ from roboeye.daemon.calibrate_task import (
     fixed_view,
     plan_poses,
 )
+from roboeye.daemon.queue import FINAL
 from roboeye.daemon.tasks import CALIBRATE_POSES, TaskError, check_task
 from roboeye.geometry import (
     invert_transform,
@@ -215,12 +216,11 @@ def test_over_the_api_a_bad_calibrate_is_refused_and_one_without_a_marker_fails(
         assert reply["ok"], reply
         task_id = reply["result"]["ids"][0]
 
-        def ended() -> dict | None:
-            tasks = daemon.request("tasks_list")["result"]["tasks"]
-            task = next(t for t in tasks if t["id"] == task_id)
-            return task if task["state"] in ("done", "failed") else None
+        def final() -> dict | None:
+            task = daemon.request("task_result", task_id=task_id)["result"]
+            return task if task["state"] in FINAL else None
 
-        task = wait_until(ended, 120, "the calibrate task to end")
+        task = wait_until(final, 120, "the calibrate task to end")
         status = daemon.request("status")["result"]
     finally:
         code = daemon.stop()
