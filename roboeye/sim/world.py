@@ -106,7 +106,7 @@ class SimWorldSpec:
     #: True: extrinsics.yaml comes from our marker-layout calibration on a rendered frame of
     #: the board; False: the exact simulated pose.
     calibrate_extrinsics: bool = True
-    #: A calibration marker of this id (DICTIONARY, 40 mm) on the back of the gripper, for the
+    #: A calibration marker of this id (DICTIONARY, 40 mm) on a side arm of the gripper, for the
     #: daemon's `calibrate` task (world_layout.T_TIP_GRIPPER_PLATE); None: no marker.
     gripper_marker_id: int | None = None
 
