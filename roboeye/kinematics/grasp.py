@@ -110,6 +110,25 @@ def _solve(profile: RobotProfile, target_m: Array, obj: ObjectProfile | None, ya
     return IKResult(q, result.method, result.position_error_m, notes)
 
 
+def _add_retreat(add, released: PlannedKeypoint, chain: DHChain, distance_m: float,
+                 g_open: float, g_closed: float, yaw: float) -> None:
+    """Back out along the approach axis with the jaws open, then close them: straight up, a
+    reaching grasp's tilted jaws would drag the lower finger through a released object that
+    sits a few mm off their centre. Straight up when the way back is out of reach."""
+    assert released.ik is not None and released.target_m is not None
+    approach = fk(chain, released.ik.joints_rad)[:3, 2]
+    for target in (released.target_m - distance_m * approach,
+                   np.add(released.target_m, [0.0, 0.0, distance_m])):
+        try:
+            add("retreat", target, g_open, yaw)
+        except UnreachableError:
+            continue
+        add("retreat (closed)", target, g_closed, yaw)
+        return
+    raise UnreachableError(f"keypoint 'retreat': no way back from {released.target_m} m",
+                           "out of reach")
+
+
 def plan_pick_place(
     profile: RobotProfile,
     pick_m: ArrayLike,
@@ -153,20 +172,19 @@ def plan_pick_place(
             ("above target", place + up, g_closed, yaw),
             ("target (closed)", place, g_closed, yaw),
             ("target (open)", place, g_open, yaw),
-            ("retreat", place + up, g_open, yaw),
-            ("retreat (closed)", place + up, g_closed, yaw),
         ]
     planned = [PlannedKeypoint(start, keypoint_servo_deg(profile, start), None, None, 0.0)]
-    q_prev: Array | None = None
     chain = DHChain.from_profile(profile)
-    for label, target, gripper, yaw in wanted:
-        same = planned[-1].target_m is not None and np.allclose(planned[-1].target_m, target)
-        if same:  # only the gripper changes
-            ik = planned[-1].ik
+
+    def add(label: str, target: Array, gripper: float, yaw: float) -> None:
+        previous = planned[-1]
+        if previous.target_m is not None and np.allclose(previous.target_m, target):
+            ik = previous.ik  # only the gripper changes
             assert ik is not None
         else:
             try:
-                ik = _solve(profile, target, obj, yaw, q_prev, method)
+                ik = _solve(profile, target, obj, yaw, previous.ik.joints_rad
+                            if previous.ik is not None else None, method)
             except UnreachableError as error:
                 raise UnreachableError(f"keypoint '{label}': {error}", error.reason) from error
         kp = Keypoint(label, ik.joints_rad, gripper)
@@ -174,7 +192,11 @@ def plan_pick_place(
         q_sent = servo_deg_to_joints(profile, servo[: profile.n_joints])
         err = float(np.linalg.norm(fk(chain, q_sent)[:3, 3] - fk(chain, ik.joints_rad)[:3, 3]))
         planned.append(PlannedKeypoint(kp, servo, target, ik, err))
-        q_prev = ik.joints_rad
+
+    for label, target, gripper, yaw in wanted:
+        add(label, target, gripper, yaw)
+    if place_m is not None:
+        _add_retreat(add, planned[-1], chain, approach_height_m, g_open, g_closed, yaw)
     if place_m is None:
         planned.append(PlannedKeypoint(Keypoint("return", start.joints_rad, g_closed),
                                        np.append(planned[0].servo_deg[:-1], g_closed),

@@ -8,6 +8,7 @@ from collections.abc import Awaitable, Callable
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from roboeye.daemon.simrun import SimOptions, run_sim
 from roboeye.sim.virtual_time import run_virtual
@@ -180,3 +181,62 @@ def test_a_bumped_camera_is_re_localised_from_the_board_markers(tmp_path) -> Non
     result = records[0].result["objects"][0]
     truth = next(o for o in world.truth()["objects"] if o["marker_id"] == 1)
     assert np.linalg.norm(np.subtract(truth["top_mm"][:2], result["target_world_mm"][:2])) < 8
+
+
+def test_a_placed_object_hidden_from_the_camera_keeps_its_slot(tmp_path) -> None:
+    """Once cube 1 is in the box the camera stops seeing it (as a short cube between taller
+    ones can be hidden): cube 2 still goes to another slot, not on top of it."""
+    import dataclasses
+
+    async def hide_cube_1_once_placed(daemon, world) -> None:
+        await _wait_step(daemon, "marker:2")
+        real = daemon.perception.detect
+
+        def without_cube_1(frame, servo=None):
+            seen = real(frame, servo)
+            return dataclasses.replace(seen, markers=[m for m in seen.markers
+                                                      if m.marker_id != 1])
+
+        daemon.perception.detect = without_cube_1
+
+    records, world = run_tasks(tmp_path, [
+        {"kind": "pick_and_place", "marker_id": i, "place": "box"} for i in (1, 2)],
+        hide_cube_1_once_placed)
+    assert [r.state for r in records] == ["done", "done"], [r.result for r in records]
+    truth = {o["marker_id"]: o for o in world.truth()["objects"] if o["marker_id"]}
+    assert truth[1]["place"] == truth[2]["place"] == "box"
+    assert truth[1]["position_mm"][2] == truth[2]["position_mm"][2] == 0.0  # both on the floor
+    gap_mm = np.linalg.norm(np.subtract(truth[1]["top_mm"][:2], truth[2]["top_mm"][:2]))
+    assert gap_mm > 60.0  # a slot apart (70 mm)
+
+
+def test_a_placement_seen_off_by_more_than_the_tolerance_is_done_again(tmp_path) -> None:
+    async def nudge_after_release(daemon, world) -> None:
+        await _wait_step(daemon, "check the placement")
+        _shift(world, 1, dx_m=0.02)
+
+    records, world = run_tasks(tmp_path, [{"kind": "pick_and_place", "marker_id": 1,
+                                           "place": "box"}], nudge_after_release)
+    task = records[0]
+    assert task.state == "done", task.result
+    result = task.result["objects"][0]
+    assert result["attempts"] == 2 and result["placement_error_mm"] < 10.0
+    truth = next(o for o in world.truth()["objects"] if o["marker_id"] == 1)
+    assert np.linalg.norm(np.subtract(truth["top_mm"][:2], result["target_world_mm"][:2])) < 8
+
+
+def test_stack_puts_the_blocks_on_top_of_each_other(tmp_path) -> None:
+    """Armlab's stack: the larger block first, the next one on it, both over the place."""
+    records, world = run_tasks(tmp_path, [{"kind": "stack", "place": "box"}], objects=1,
+                               blocks=2)
+    assert records[0].state == "done", records[0].result
+    truth = world.truth()
+    blocks = sorted((o for o in truth["objects"] if o["kind"] == "block"),
+                    key=lambda o: o["position_mm"][2])
+    assert len(blocks) == 2 and len(records[0].result["objects"]) == 2
+    bottom, top = blocks
+    assert bottom["position_mm"][2] == 0.0
+    assert top["position_mm"][2] == pytest.approx(bottom["top_mm"][2], abs=1e-6)  # resting on it
+    box = truth["places_mm"]["box"]
+    for block in blocks:
+        assert np.linalg.norm(np.subtract(block["top_mm"][:2], box[:2])) < 12.0
