@@ -46,6 +46,9 @@ def _sim_args(parser: argparse.ArgumentParser) -> None:
                         help="frames per second of the simulated camera (on the loop's clock)")
     parser.add_argument("--faults", metavar="SPEC",
                         help="emulator byte faults and resets, e.g. corrupt=0.01,reset=0.002")
+    parser.add_argument("--gripper-marker", type=int, metavar="ID", dest="gripper_marker_id",
+                        help="stick marker ID (40 mm) on the simulated gripper, for a "
+                             "`calibrate` task (the task's default marker_id is 40)")
 
 
 def _resolution(text: str) -> tuple[int, int]:
@@ -110,7 +113,8 @@ def _sim_options(args: argparse.Namespace):
                       time_scale=args.time_scale, camera_fps=args.camera_fps,
                       socket=getattr(args, "socket", None),
                       state_dir=getattr(args, "state_dir", None),
-                      record=getattr(args, "record", None))
+                      record=getattr(args, "record", None),
+                      gripper_marker_id=args.gripper_marker_id)
 
 
 def _run(args: argparse.Namespace) -> int:

@@ -44,6 +44,7 @@ class SimOptions:
     time_scale: float = 1.0  # the link's timeouts stretched (a slow firmware simulation)
     camera_fps: float | None = None  # None: the world's own rate
     record: Path | None = None  # --record FILE.rrd
+    gripper_marker_id: int | None = None  # a marker on the gripper (the calibrate task's)
 
 
 def world_classes() -> tuple[type, type]:
@@ -71,6 +72,8 @@ def _spec_fields(Spec: type, profile: Any, options: SimOptions) -> dict[str, Any
                 raise UserError(f"--faults {options.faults!r}: this simulated world cannot "
                                 "reset its firmware")
             fields["firmware_faults"] = firmware_faults
+    if options.gripper_marker_id is not None:
+        fields["gripper_marker_id"] = options.gripper_marker_id
     if options.camera_fps is not None:
         if "camera_fps" not in offered:
             raise UserError("--camera-fps: this simulated world has a fixed frame rate")

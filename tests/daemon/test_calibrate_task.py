@@ -233,6 +233,27 @@ def test_over_the_api_a_bad_calibrate_is_refused_and_one_without_a_marker_fails(
     assert status["arm"]["servo_deg"] == pytest.approx(list(home))
 
 
+def test_run_sim_with_a_gripper_marker_calibrates_over_the_api(tmp_path) -> None:
+    """`roboeye run --sim --fast --gripper-marker 40`: what a user tries first works."""
+    daemon = start_daemon(tmp_path, *SMALL, "--fast", "--gripper-marker",
+                          str(DEFAULT_MARKER_ID))
+    try:
+        reply = daemon.request("tasks_add", tasks=[{"kind": "calibrate", "poses": 6}])
+        assert reply["ok"], reply
+        task_id = reply["result"]["ids"][0]
+
+        def final() -> dict | None:
+            task = daemon.request("task_result", task_id=task_id)["result"]
+            return task if task["state"] in FINAL else None
+
+        task = wait_until(final, 240, "the calibrate task to end")
+    finally:
+        code = daemon.stop()
+    assert code == 0, daemon.log.read_text()[-2000:]
+    assert task["state"] == "done", task
+    assert task["result"]["rms_px"] < 0.5 and task["result"]["change"]["moved_mm"] < 2.0
+
+
 @settings(max_examples=25, deadline=None)
 @given(profile=st.sampled_from(["braccio", "rx200", "visarm"]), n=st.integers(5, 15),
        seed=st.integers(0, 1000),
