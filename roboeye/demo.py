@@ -292,7 +292,21 @@ def _measure(records: list[dict], truth: dict) -> list[dict]:
                 "placement_error_mm": error,
                 "true_place": None if true is None else true.get("place"),
                 "placed": _placed(true, error, record.get("params", {}).get("place"))})
-    return rows
+    return rows + _left_out(rows, used, truth)
+
+
+def _left_out(rows: list[dict], used: set[int], truth: dict) -> list[dict]:
+    """A row (not placed) for every object of the table that no task reported on: the demo
+    counts the whole table, not only what the daemon saw."""
+    reported = {r["marker_id"] for r in rows if r["marker_id"] is not None}
+    return [{"key": o["name"], "marker_id": o.get("marker_id"), "colour": o.get("colour"),
+             "planned_grasp_mm": None, "achieved_grasp_mm": None, "target_world_mm": None,
+             "attempts": 0, "replans": 0, "ok": False, "reason": "in no task's result",
+             "path_world_mm": [], "camera_error_mm": None, "true_xyz_mm": o["top_mm"],
+             "placement_error_mm": None, "true_place": o.get("place"), "placed": False}
+            for i, o in enumerate(truth.get("objects", []))
+            if (o.get("marker_id") is None and i not in used)
+            or (o.get("marker_id") is not None and o["marker_id"] not in reported)]
 
 
 def _placed(true: dict | None, error_mm: float | None, place: str | None) -> bool:

@@ -233,15 +233,19 @@ class TaskRunner:
             except ArmError as error:
                 await self._recover(error, result)
 
+    async def _survey(self) -> list[SeenObject]:
+        """The whole scene, looked at from home: the arm hides nothing from the camera."""
+        await self.d.arm.ensure_ready()
+        await self.d.arm.home()
+        return await self.look()
+
     async def _find(self, select: dict[str, Any], clear_view: bool = True) -> SeenObject:
         """The object, from a fresh look; when it is not seen and `clear_view`, the arm (which
         may hide it from the camera) goes home and the scene is looked at once more."""
         for homed in (False, True) if clear_view else (False,):
             if homed:
                 log.info("object not seen: looking again from home", object=str(select))
-                await self.d.arm.ensure_ready()
-                await self.d.arm.home()
-            world = await self.look()
+            world = await (self._survey() if homed else self.look())
             found = [o for o in self.d.perception.find(select.get("marker_id"),
                                                        select.get("colour"),
                                                        select.get("block_class"))
@@ -414,7 +418,7 @@ class TaskRunner:
         bins = self.d.config.bins_by_marker if by == "marker" else self.d.config.bins_by_colour
         if not bins:
             raise TaskFailed(f"sort by {by}: no [bins.by_{by}] in the config")
-        world = await self.look()
+        world = await self._survey()
         todo: list[tuple[dict[str, Any], str]] = []
         for o in world:
             key = o.marker_id if by == "marker" else o.colour
@@ -446,7 +450,7 @@ class TaskRunner:
 
     async def _do_stack(self, params: dict[str, Any]) -> dict[str, Any]:
         """Armlab's stacking: the blocks (largest first) on top of each other at a place."""
-        world = await self.look()
+        world = await self._survey()
         colours = params.get("colours") or sorted({o.colour for o in world if o.kind == "block"})
         blocks = [o for c in colours for o in self.d.perception.find(colour=c)
                   if o.profile is not None]
