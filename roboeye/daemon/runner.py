@@ -22,7 +22,7 @@ from roboeye.control.errors import ArmError
 from roboeye.daemon.perception import SeenObject
 from roboeye.daemon.queue import TaskRecord
 from roboeye.daemon.service import log
-from roboeye.daemon.slots import PlacedMemory, on_place
+from roboeye.daemon.slots import PlacedMemory
 from roboeye.errors import UserError
 from roboeye.fileio import atomic_write_text
 from roboeye.geometry import transform_points
@@ -420,17 +420,22 @@ class TaskRunner:
             raise TaskFailed(f"sort by {by}: no [bins.by_{by}] in the config")
         world = await self._survey()
         todo: list[tuple[dict[str, Any], str]] = []
+        unknown: list[str] = []
         for o in world:
             key = o.marker_id if by == "marker" else o.colour
             place = bins.get(key)  # type: ignore[arg-type]
-            if place is None or o.profile is None:
+            if place is None:
                 continue
             centre = self.world_to_robot_m(self.place_world_mm(place))
-            if on_place(o.xyz_m, centre, self.slot_spacing_m):
+            if (np.linalg.norm(o.xyz_m[:2] - centre[:2]) <= self.slot_spacing_m / 2
+                    or self.placed.put_on(o.key, centre, self.slot_spacing_m)):
                 continue  # already in its bin
+            if o.profile is None:
+                unknown.append(f"{o.key}: no object profile to grasp it by")
+                continue
             select = {"marker_id": o.marker_id} if by == "marker" else {"colour": o.colour}
             todo.append((select, place))
-        results, failures = [], []
+        results, failures = [], list(unknown)
         for i, (select, place) in enumerate(todo):
             try:
                 result = await self.pick_and_place(select, {"place": place},
@@ -444,8 +449,8 @@ class TaskRunner:
             self.d.store.save_result(self.current.id, {"objects": [r.to_json() for r in results]})
         out = {"objects": [r.to_json() for r in results]}
         if failures:
-            raise _FailedWith(out, f"{len(failures)} of {len(todo)} objects not sorted: "
-                              f"{failures[0]}")
+            raise _FailedWith(out, f"{len(failures)} of {len(todo) + len(unknown)} objects not "
+                              f"sorted: {failures[0]}")
         return out
 
     async def _do_stack(self, params: dict[str, Any]) -> dict[str, Any]:

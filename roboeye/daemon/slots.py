@@ -27,12 +27,6 @@ def slot_centres_m(centre_robot_m: Array, spacing_m: float) -> list[Array]:
             for dx, dy in SLOT_OFFSETS]
 
 
-def on_place(xyz_robot_m: Array, centre_robot_m: Array, spacing_m: float) -> bool:
-    """The point lies on one of the place's slots (within half a slot)."""
-    return any(np.linalg.norm(xyz_robot_m[:2] - slot[:2]) <= spacing_m / 2
-               for slot in slot_centres_m(centre_robot_m, spacing_m))
-
-
 class PlacedMemory:
     """Where this daemon put objects (robot frame), by world-model key, since it started."""
 
@@ -44,6 +38,12 @@ class PlacedMemory:
 
     def forget(self, key: str) -> None:
         self._placed_robot_m.pop(key, None)
+
+    def put_on(self, key: str, centre_robot_m: Array, spacing_m: float) -> bool:
+        """This daemon put the object on one of the place's slots."""
+        xyz = self._placed_robot_m.get(key)
+        return xyz is not None and any(np.linalg.norm(xyz[:2] - slot[:2]) <= spacing_m / 2
+                                       for slot in slot_centres_m(centre_robot_m, spacing_m))
 
     def taken_xy_m(self, world: Iterable[SeenObject], exclude: str | None) -> list[Array]:
         """Where objects stand: those seen, and those placed here and not seen since."""
