@@ -22,7 +22,7 @@ from roboeye.control.errors import ArmError
 from roboeye.daemon.perception import SeenObject
 from roboeye.daemon.queue import TaskRecord
 from roboeye.daemon.service import log
-from roboeye.daemon.slots import PlacedMemory
+from roboeye.daemon.slots import Footprint, PlacedMemory, footprint_of
 from roboeye.errors import UserError
 from roboeye.fileio import atomic_write_text
 from roboeye.geometry import transform_points
@@ -269,7 +269,13 @@ class TaskRunner:
             bases = [marks[0].xyz_m * [1.0, 1.0, 0.0]]
         else:
             centre = self.world_to_robot_m(self.place_world_mm(target["place"]))
-            bases = self.placed.free_slots_m(centre, self.slot_spacing_m, world, obj.key)
+            top = (object_height_m(obj.profile),
+                   (obj.profile.marker_length_m or obj.profile.grasp_width_m) / 2)
+            camera = (None if self.d.latest_detections is None
+                      or self.d.perception.mount == "wrist"  # it moves: seen from elsewhere
+                      else self.d.latest_detections.T_robot_cam[:3, 3])
+            bases = self.placed.free_slots_m(centre, self.slot_spacing_m, world, obj.key, top,
+                                             camera)
             if not bases:
                 raise TaskFailed(f"no free slot left in the place {target['place']!r}")
         lift = np.array([0.0, 0.0, object_height_m(obj.profile) + target.get("z_m", 0.0)])
@@ -351,12 +357,13 @@ class TaskRunner:
         landed = [self._at_height(o, place_m[2]) for o in
                   self.d.perception.find(obj.marker_id, obj.colour, obj.block_class)]
         landed.sort(key=lambda xyz: float(np.linalg.norm(xyz[:2] - place_m[:2])))
-        if not landed:
+        if not landed:  # hidden? it is most likely where it was let go: keep its slot taken
+            self.placed.remember(obj.key, Footprint(place_m, footprint_of(obj).radius_m))
             raise _Retry(f"{obj.key} not seen after the release")
         error_m = float(np.linalg.norm(landed[0][:2] - place_m[:2]))
         result.placed_mm = _mm(landed[0])
         result.placement_error_mm = round(1000 * error_m, 2)
-        self.placed.remember(obj.key, landed[0])
+        self.placed.remember(obj.key, Footprint(landed[0], footprint_of(obj).radius_m))
         if error_m > self.d.config.runner.place_tolerance_mm / 1000.0:
             raise _Retry(f"{obj.key} landed {1000 * error_m:.0f} mm from its target")
         result.ok = True
