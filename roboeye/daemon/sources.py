@@ -123,8 +123,14 @@ class V4L2Source:
 
 class ReplaySource:
     """Recorded frames of a folder (sorted image files, optional timestamps.json) or of a
-    video file, delivered at their recorded pace; each frame is stamped with the time it is
-    delivered (capture time on the daemon's clock). At the end: SourceLost, or loop again."""
+    video file, delivered at their recorded pace. At the end: SourceLost, or loop again.
+
+    Pacing is a fixed schedule: frame k is due at t0 + (its recorded offset), so a late
+    wake-up is not added to the next period (the rate stays the asked one). A frame is stamped
+    with its due time (its capture time on the daemon's clock; a late delivery counts in the
+    daemon's latency, as a real camera's frame waiting in its buffer would). When delivery
+    falls more than a period behind (the reader was busy), the schedule restarts from now and
+    `resyncs` counts it. A looped replay continues the schedule."""
 
     def __init__(self, path: Path, camera: CameraModel, fps: float = 30.0,
                  loop: bool = False, preload: bool = True) -> None:
@@ -138,7 +144,8 @@ class ReplaySource:
         self._periods_s: list[float] = []
         self._video = None
         self._index = 0
-        self._next_t: float | None = None
+        self._due_t: float | None = None  # when the next frame is due (loop.time())
+        self.resyncs = 0
 
     async def open(self) -> None:
         import cv2
@@ -159,7 +166,7 @@ class ReplaySource:
             video_fps = self._video.get(cv2.CAP_PROP_FPS)
             self.fps = video_fps if video_fps and video_fps > 0 else self.fps
         self._index = 0
-        self._next_t = None
+        self._due_t = None
 
     def _timestamps(self, n: int) -> np.ndarray:
         file = self.path / TIMESTAMPS_FILE
@@ -183,22 +190,38 @@ class ReplaySource:
             return None
         return self._images[i] if self._images else cv2.imread(str(self._files[i]))
 
+    async def _image(self, i: int) -> np.ndarray | None:
+        """Frame i: straight from memory when preloaded (no thread hop), else decoded off
+        the loop."""
+        if self._images:
+            return self._images[i] if i < len(self._images) else None
+        return await offload(self._load, i)
+
+    def _period_s(self, i: int) -> float:
+        return self._periods_s[i] if i < len(self._periods_s) else 1.0 / self.fps
+
     async def read(self) -> Frame:
         loop = asyncio.get_running_loop()
-        if self._next_t is not None:
-            await asyncio.sleep(max(0.0, self._next_t - loop.time()))
-        image = await offload(self._load, self._index)
+        if self._due_t is not None:
+            await asyncio.sleep(max(0.0, self._due_t - loop.time()))
+        image = await self._image(self._index)
         if image is None and self.loop and self._index > 0:
-            await self.close()
-            await self.open()
-            image = await offload(self._load, self._index)
+            due_t = self._due_t
+            if self._video is not None:
+                await self.close()
+                await self.open()
+            self._index, self._due_t = 0, due_t
+            image = await self._image(0)
         if image is None:
             raise SourceLost(f"{self.path}: end of the replay after {self._index} frames")
         now = loop.time()
-        period = (self._periods_s[self._index] if self._periods_s
-                  and self._index < len(self._periods_s) else 1.0 / self.fps)
-        self._next_t = max(now, (self._next_t or now)) + period
-        frame = Frame(image, now, self._index)
+        period = self._period_s(self._index)
+        if self._due_t is None or now - self._due_t > period:
+            if self._due_t is not None:
+                self.resyncs += 1
+            self._due_t = now
+        frame = Frame(image, min(self._due_t, now), self._index)
+        self._due_t += period
         self._index += 1
         return frame
 

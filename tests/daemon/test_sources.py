@@ -59,3 +59,72 @@ def test_bad_timestamps_name_the_file(tmp_path) -> None:
     (folder / "timestamps.json").write_text(json.dumps({"t_s": [0.3, 0.1]}))
     with pytest.raises(ConfigError, match=r"timestamps\.json: expected 2 non-decreasing"):
         asyncio.run(ReplaySource(folder, CAMERA).open())
+
+
+def _paced(folder, fps, n, busy_s=0.0, stall_at=None, stall_s=0.0, **kwargs):
+    """Read n frames as a consumer would: `busy_s` of blocking work after each frame (the
+    loop held, as a slow tracking stage holds it), one longer stall at frame `stall_at`."""
+    import time
+
+    async def run():
+        source = ReplaySource(folder, CAMERA, fps=fps, loop=True, **kwargs)
+        await source.open()
+        frames, delivered = [], []
+        for i in range(n):
+            frame = await source.read()
+            frames.append(frame)
+            delivered.append(asyncio.get_running_loop().time())
+            time.sleep(stall_s if i == stall_at else busy_s)
+        return source, frames, np.array(delivered)
+
+    return asyncio.run(run())
+
+
+@pytest.mark.parametrize("fps,busy_fraction", [(30.0, 0.0), (30.0, 0.7), (45.0, 0.4)])
+def test_a_replay_holds_the_asked_rate_on_a_fixed_schedule(tmp_path, fps, busy_fraction) -> None:
+    for i in range(5):  # no timestamps.json: the asked fps sets the pace
+        cv2.imwrite(str(tmp_path / f"{i:03d}.png"), np.full((48, 64, 3), i, np.uint8))
+    n = int(2 * fps)
+    source, frames, delivered = _paced(tmp_path, fps, n, busy_s=busy_fraction / fps)
+    stamps = np.array([f.t_capture_s for f in frames])
+    rate = (n - 1) / (stamps[-1] - stamps[0])
+    delivered_rate = (n - 1) / (delivered[-1] - delivered[0])
+    assert abs(rate / fps - 1) < 0.03 and abs(delivered_rate / fps - 1) < 0.03
+    assert np.all(np.diff(stamps) > 0) and np.all(stamps <= delivered)
+    assert [(f.index, int(f.image_bgr[0, 0, 0])) for f in frames[4:7]] == [(4, 4), (0, 0), (1, 1)]
+    assert source.resyncs == 0
+
+
+def test_a_replay_behind_by_more_than_a_period_resyncs_and_counts_it(tmp_path) -> None:
+    folder = _folder(tmp_path, [0.0, 0.04, 0.08])
+    source, frames, _ = _paced(folder, 25.0, 12, stall_at=4, stall_s=0.2)
+    stamps = np.array([f.t_capture_s for f in frames])
+    gaps = np.diff(stamps)
+    assert source.resyncs == 1
+    assert gaps[4] > 0.19  # the stall: the next frame is stamped when it could be delivered
+    # No burst to catch up: after the resync the recorded 40 ms pace goes on.
+    assert np.all(np.abs(gaps[5:] - 0.04) < 0.015) and np.all(gaps > 0)
+
+
+def test_a_preloaded_replay_reads_without_a_thread(tmp_path, monkeypatch) -> None:
+    folder = _folder(tmp_path, [0.0, 0.01, 0.02])
+
+    async def run():
+        source = ReplaySource(folder, CAMERA, loop=True)
+        await source.open()
+
+        def no_thread(*args, **kwargs):
+            raise AssertionError("a preloaded frame went through a worker thread")
+
+        monkeypatch.setattr(asyncio, "to_thread", no_thread)
+        return [int((await source.read()).image_bgr[0, 0, 0]) for _ in range(4)]
+
+    assert asyncio.run(run()) == [0, 10, 20, 0]
+
+
+def test_an_unloaded_replay_decodes_off_the_loop_at_the_same_pace(tmp_path) -> None:
+    folder = _folder(tmp_path, [0.0, 0.03, 0.06, 0.09])
+    _, frames, _ = _paced(folder, 30.0, 8, preload=False)
+    assert [int(f.image_bgr[0, 0, 0]) for f in frames] == [0, 10, 20, 30, 0, 10, 20, 30]
+    gaps = np.diff([f.t_capture_s for f in frames])
+    assert np.all(np.abs(gaps - 0.03) < 0.01)
