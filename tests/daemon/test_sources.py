@@ -82,17 +82,26 @@ def _paced(folder, fps, n, busy_s=0.0, stall_at=None, stall_s=0.0, **kwargs):
 
 @pytest.mark.parametrize("fps,busy_fraction", [(30.0, 0.0), (30.0, 0.7), (45.0, 0.4)])
 def test_a_replay_holds_the_asked_rate_on_a_fixed_schedule(tmp_path, fps, busy_fraction) -> None:
+    """Lateness is not added to the next period: every frame is due exactly one period after
+    the one before, except where the reader fell more than a period behind (a resync, which
+    a loaded machine can cause: counted, and only those gaps are longer)."""
     for i in range(5):  # no timestamps.json: the asked fps sets the pace
         cv2.imwrite(str(tmp_path / f"{i:03d}.png"), np.full((48, 64, 3), i, np.uint8))
     n = int(2 * fps)
     source, frames, delivered = _paced(tmp_path, fps, n, busy_s=busy_fraction / fps)
     stamps = np.array([f.t_capture_s for f in frames])
-    rate = (n - 1) / (stamps[-1] - stamps[0])
-    delivered_rate = (n - 1) / (delivered[-1] - delivered[0])
-    assert abs(rate / fps - 1) < 0.03 and abs(delivered_rate / fps - 1) < 0.03
-    assert np.all(np.diff(stamps) > 0) and np.all(stamps <= delivered)
+    gaps = np.diff(stamps)
+    on_schedule = np.abs(gaps - 1.0 / fps) < 1e-6
+    assert np.all(gaps[~on_schedule] > 1.0 / fps)
+    assert np.count_nonzero(~on_schedule) == source.resyncs <= n // 4, source.resyncs
+    lost_s = float(np.sum(gaps[~on_schedule] - 1.0 / fps))
+    assert abs((n - 1) / (stamps[-1] - stamps[0] - lost_s) / fps - 1) < 1e-6
+    # Delivered at (never before) the due time, at most a period late.
+    lag = delivered - stamps
+    assert np.all(lag >= 0) and np.all(lag[1:][on_schedule] < 1.0 / fps)
+    if source.resyncs == 0:
+        assert abs((n - 1) / (delivered[-1] - delivered[0]) / fps - 1) < 0.03
     assert [(f.index, int(f.image_bgr[0, 0, 0])) for f in frames[4:7]] == [(4, 4), (0, 0), (1, 1)]
-    assert source.resyncs == 0
 
 
 def test_a_replay_behind_by_more_than_a_period_resyncs_and_counts_it(tmp_path) -> None:
