@@ -32,6 +32,19 @@ from roboeye.vision.sources import Frame
 Array = NDArray[np.float64]
 #: Board re-localisation is trusted below this reprojection error.
 RELOCALISE_MAX_RMS_PX = 3.0
+#: OpenCV's own worker threads in a daemon on the wall clock. The vision stage already runs
+#: beside the event loop (tracking) and the ROI extraction's second trace; on a small machine
+#: (2 cores here) OpenCV's pool on top only splits small crops and spins waiting for work (its
+#: worker alone took 0.19 core in the 1080p replay benchmark). Not under --sim, whose renderer
+#: runs in the daemon and does use the cores.
+OPENCV_THREADS = 1
+
+
+def bound_opencv_threads() -> None:
+    """Process-wide: OpenCV's thread pool down to OPENCV_THREADS (the daemon calls it)."""
+    import cv2
+
+    cv2.setNumThreads(OPENCV_THREADS)
 
 
 @dataclass(frozen=True)

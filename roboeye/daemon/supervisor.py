@@ -26,7 +26,7 @@ from roboeye.control.transport import LinkFactory
 from roboeye.daemon.arm import ArmLink
 from roboeye.daemon.config import DaemonConfig
 from roboeye.daemon.events import EventBus
-from roboeye.daemon.perception import Detections, Perception, SeenObject
+from roboeye.daemon.perception import Detections, Perception, SeenObject, bound_opencv_threads
 from roboeye.daemon.queue import TaskStore
 from roboeye.daemon.runner import TaskFailed, TaskRunner
 from roboeye.daemon.service import log, sd_notify, watchdog_interval_s
@@ -278,6 +278,8 @@ class Daemon:
         from roboeye.daemon.server import ApiServer
 
         loop = asyncio.get_running_loop()
+        if self.config.camera.source != "sim":
+            bound_opencv_threads()
         self.config.state_dir.mkdir(parents=True, exist_ok=True)
         self.store = TaskStore(self.config.state_dir / "tasks.sqlite")
         interrupted = self.store.recover(self.now())
