@@ -150,10 +150,8 @@ def latency(n_frames: int, window_s: float) -> dict:
             cpu1, t1 = _cpu_s(daemon.pid), time.monotonic()
             status = _wait_status(tmp / "api.sock", 30)
         finally:
-            daemon.terminate()
-            daemon.wait(60)
-            firmware.terminate()
-            firmware.wait(30)
+            _stop(daemon, 60)
+            _stop(firmware, 30)
     p95 = status["camera"]["frame_to_track_ms_p95"]
     bare_p95 = float(np.percentile(bare_ms, 95))
     return {
@@ -165,6 +163,16 @@ def latency(n_frames: int, window_s: float) -> dict:
         "tracked_hz": status["health"].get("tracking", {}).get("rate_hz"),
         "camera_fps": status["camera"]["fps"], "dropped": status["camera"]["dropped"],
     }
+
+
+def _stop(proc: subprocess.Popen, timeout_s: float) -> None:
+    """SIGTERM, then SIGKILL if it has not exited within timeout_s (never left behind)."""
+    proc.terminate()
+    try:
+        proc.wait(timeout_s)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
 
 
 def _wait_status(socket: Path, timeout_s: float) -> dict:
