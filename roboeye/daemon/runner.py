@@ -37,6 +37,9 @@ if TYPE_CHECKING:
 #: 8 cm first: from the planner's 5 cm a tilted gripper's lower open finger sweeps into the
 #: top of a 50 mm cube on the way down (and pushes it).
 APPROACH_HEIGHTS_M = (0.08, APPROACH_HEIGHT_M, 0.035, 0.02)
+#: The jaws travel this high above the table between the object and the target: over the
+#: tallest objects (50 mm cubes, or a short stack) with a held cube hanging below them.
+TRAVEL_HEIGHT_M = 0.13
 #: The lowest the jaws' centre may be above an object's top before they come down on it.
 APPROACH_CLEARANCE_M = 0.015
 #: After the lift, a marker less than this much higher than before, or a block less than this
@@ -393,7 +396,8 @@ class TaskRunner:
                                            object_yaw_rad=obj.yaw_rad,
                                            current_servo_deg=self.d.arm.servo_deg,
                                            approach_height_m=approach_m,
-                                           delta_t_ms=self.d.arm.delta_t_ms)
+                                           delta_t_ms=self.d.arm.delta_t_ms,
+                                           travel_height_m=TRAVEL_HEIGHT_M)
                     plan.safety.require_ok()
                     return plan, place_m
                 except UserError as error:  # unreachable, or refused by the safety checks

@@ -12,6 +12,7 @@ frame x) to the object's yaw, modulo its symmetry.
 
 from __future__ import annotations
 
+import contextlib
 import math
 from dataclasses import dataclass
 
@@ -142,8 +143,14 @@ def plan_pick_place(
     delta_t_ms: float | None = None,
     base_first: bool = True,
     method: str = "auto",
+    travel_height_m: float | None = None,
 ) -> Plan:
     """The keypoints, RoboEye-interpolated path and safety report of a pick (and place).
+
+    With `travel_height_m` (above the table), the arm goes up to it before it travels and
+    travels at it, down to the approach only over the object or the target: a joint-space
+    move between two low poses can pass through what stands between them. A travel keypoint
+    out of reach is left out (the move is then the direct one).
 
     IK: the first keypoint by the method's own preference, every later one closest to the one
     before (RoboEye's method 3 with a previous configuration). UnreachableError if a keypoint
@@ -193,7 +200,21 @@ def plan_pick_place(
         err = float(np.linalg.norm(fk(chain, q_sent)[:3, 3] - fk(chain, ik.joints_rad)[:3, 3]))
         planned.append(PlannedKeypoint(kp, servo, target, ik, err))
 
+    def travel(label: str, xy_from: Array, gripper: float, yaw: float) -> None:
+        if travel_height_m is None or xy_from[2] >= travel_height_m:
+            return
+        with contextlib.suppress(UnreachableError):
+            add(label, np.array([xy_from[0], xy_from[1], travel_height_m]), gripper, yaw)
+
+    tip_now = fk(DHChain.from_profile(profile, obj.offset_ef_m if obj else 0.0),
+                 start.joints_rad)[:3, 3]
     for label, target, gripper, yaw in wanted:
+        if label == "above object":
+            travel("depart", tip_now, float(current[profile.n_joints]), yaw)
+            travel("over object", target, gripper, yaw)
+        elif label == "above target":
+            travel("up with the object", planned[-1].target_m, gripper, yaw)
+            travel("over target", target, gripper, yaw)
         add(label, target, gripper, yaw)
     if place_m is not None:
         _add_retreat(add, planned[-1], chain, approach_height_m, g_open, g_closed, yaw)

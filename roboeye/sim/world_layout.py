@@ -221,11 +221,14 @@ def make_layout(
     for _ in range(500):  # an order and random gaps where no mat covers a board marker
         order = [place_specs[i] for i in rng.permutation(len(place_specs))]
         places = _places_on_arc(rng, order)
-        if all(p.clear_of(T[:3, 3], BOARD_MARKER_LENGTH_M / math.sqrt(2))
-               for p in places.values() for T in board.values()):
-            break
+        mats = list(places.values())
+        if (all(p.clear_of(T[:3, 3], BOARD_MARKER_LENGTH_M / math.sqrt(2))
+                for p in mats for T in board.values())
+                and all(p.clear_of(q.centre_world_m, q.side_m / math.sqrt(2))
+                        for p in mats for q in mats if p.side_m > q.side_m)):
+            break  # and no bin on the box
     else:
-        raise UserError("the box and the bins cannot be put off the board markers")
+        raise UserError("the box and the bins cannot be put apart and off the board markers")
     specs = [(f"cube-{c.marker_id}", "marker_cube", c, footprint_polygon("cube", c.grasp_width_m),
               c.grasp_width_m, CUBE_BGR, None) for c in cubes]
     for k, (colour, obj) in enumerate(blocks):
@@ -281,6 +284,8 @@ def _places_on_arc(rng: np.random.Generator,
     for (name, side, accent), start, width in zip(specs, starts, widths, strict=True):
         az = start + width / 2
         xy = PLACE_RADIUS_M * np.array([math.cos(az), math.sin(az)])
-        places[name] = Place(name, _world_of_robot_xy(xy), side, float(rng.uniform(-0.2, 0.2)),
-                             accent)
+        # Square to the arc (a square's yaw is modulo 90 degrees, as the robot-world turn),
+        # so neighbours on the arc stay apart.
+        places[name] = Place(name, _world_of_robot_xy(xy), side,
+                             float(az + rng.uniform(-0.05, 0.05)), accent)
     return places

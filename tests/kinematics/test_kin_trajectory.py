@@ -195,3 +195,24 @@ def test_jaws_follow_the_object_yaw(yaw_deg: float) -> None:
     jaw_yaw = math.degrees(math.atan2(T[1, 0], T[0, 0]))
     off = (jaw_yaw - yaw_deg) % 90.0
     assert min(off, 90.0 - off) < 1e-6
+
+
+def test_with_a_travel_height_the_arm_goes_up_before_it_travels() -> None:
+    """The tip rises to the travel height over where it is, travels there, and comes down
+    only over the object and over the target."""
+    cube = OBJECTS["aruco-cube-40"]
+    low = plan_pick_place(BRACCIO, [0.2, 0.05, 0.04], [0.05, 0.25, 0.04], cube)
+    plan = plan_pick_place(BRACCIO, [0.22, -0.1, 0.04], [0.15, 0.2, 0.04], cube,
+                           current_servo_deg=low.servo_keypoints[-1],  # left low, retreated
+                           travel_height_m=0.13)
+    labels = plan.labels
+    assert labels[:5] == ["current", "depart", "over object", "above object",
+                          "open above object"]
+    assert labels[labels.index("lift") + 1: labels.index("above target")] == [
+        "up with the object", "over target"]
+    by_label = {k.keypoint.label: k for k in plan.keypoints}
+    for label in ("depart", "over object", "up with the object", "over target"):
+        assert by_label[label].target_m[2] == pytest.approx(0.13)
+    assert by_label["over object"].target_m[:2] == pytest.approx(by_label["above object"]
+                                                                 .target_m[:2])
+    assert plan.safety.ok
