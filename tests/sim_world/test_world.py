@@ -16,6 +16,7 @@ from roboeye.calibration.calibration_dir import load_calibration_dir
 from roboeye.calibration.extrinsics import load_marker_layout
 from roboeye.control.mirror import FirmwareMirror
 from roboeye.control.transport import serial_factory
+from roboeye.errors import UnreachableError
 from roboeye.geometry import (
     invert_transform,
     make_transform,
@@ -182,6 +183,13 @@ def test_a_miss_leaves_the_cube_and_nothing_is_carried() -> None:
             next(o for o in world.layout.objects if o.name == name).T_world_obj, T, atol=1e-9)
 
 
+def _reachable_pick_place(world: SimWorld, obj, place_name: str, **kw):
+    try:
+        return _pick_place(world, obj, place_name, **kw)
+    except UnreachableError:
+        return None
+
+
 def _a_fingertip_inside(world: SimWorld, cube, servo_deg, depth_m: float = 0.006) -> bool:
     """At these servo angles an open fingertip is inside the cube, `depth_m` in from its sides
     (the jaw frame is the gripper model's: fingers along x, OPEN_HALF_WIDTH_M out)."""
@@ -201,10 +209,11 @@ def test_a_fingertip_coming_down_on_a_cube_pushes_it() -> None:
     # so far that one open fingertip runs into the cube when the jaws come down.
     normals = (world.T_robot_world @ cube.T_world_obj)[:2, :2].T
     keypoints = next(k for k in (
-        _pick_place(world, cube, "bin-1", offset_robot_m=d * sign * normal)
+        _reachable_pick_place(world, cube, "bin-1", offset_robot_m=d * sign * normal)
         for d in np.arange(0.09, 0.02, -0.002) for normal in normals for sign in (1, -1))
-        if any(_a_fingertip_inside(world, cube, np.add(k[1], f * np.subtract(k[2], k[1])))
-               for f in np.linspace(0.0, 1.0, 21)))  # on the way down
+        if k is not None and any(  # on the way down
+            _a_fingertip_inside(world, cube, np.add(k[1], f * np.subtract(k[2], k[1])))
+            for f in np.linspace(0.0, 1.0, 21)))
     run_virtual(_run_keypoints(world, keypoints))
     assert ("push", cube.name) in world.gripper.events
     assert not any(e == "grasp" for e, _ in world.gripper.events)
@@ -247,19 +256,22 @@ def test_incremental_render_matches_a_full_render_after_objects_move() -> None:
 
 def test_wrist_camera_follows_the_arm_and_sees_markers_where_the_truth_says() -> None:
     world = _world(seed=4, camera_mount="wrist")
-    cube = next(o for o in world.layout.objects if o.marker_id == 5)
-    above = _pick_place(world, cube, "bin-5", approach_height_m=0.15)[0]  # a survey pose
-    world.on_servo_write(above)
-    T_world_cam = invert_transform(world.T_cam_world())
-    expected = invert_transform(world.T_robot_world) @ fk(
-        DHChain.from_profile(BRACCIO), servo_deg_to_joints(BRACCIO, above[:5])) @ T_TIP_CAM
-    np.testing.assert_allclose(T_world_cam, expected, atol=1e-9)
-    image = _frame(world)
-    detected = _detect(world, image)
-    truth = _marker_truth_px(world, world.T_cam_world())
-    assert detected
-    for marker_id, corners in detected.items():
-        assert np.abs(corners - truth[marker_id]).max() < 2.0, marker_id
+    seen_any = False
+    for cube in (o for o in world.layout.objects if o.marker_id is not None):
+        # A survey pose high over each cube in turn: the camera is where FK puts it, and
+        # the markers it sees are where the truth projects them.
+        above = _pick_place(world, cube, f"bin-{cube.marker_id}", approach_height_m=0.15)[0]
+        world.on_servo_write(above)
+        T_world_cam = invert_transform(world.T_cam_world())
+        expected = invert_transform(world.T_robot_world) @ fk(
+            DHChain.from_profile(BRACCIO), servo_deg_to_joints(BRACCIO, above[:5])) @ T_TIP_CAM
+        np.testing.assert_allclose(T_world_cam, expected, atol=1e-9)
+        detected = _detect(world, _frame(world))
+        truth = _marker_truth_px(world, world.T_cam_world())
+        for marker_id, corners in detected.items():
+            assert np.abs(corners - truth[marker_id]).max() < 2.0, marker_id
+        seen_any |= bool(detected)
+    assert seen_any
     world.on_servo_write([above[0] + 15, *above[1:]])  # the base turns: so does the view
     assert not np.allclose(invert_transform(world.T_cam_world()), T_world_cam)
 
