@@ -175,16 +175,6 @@ def _stop(proc: subprocess.Popen, timeout_s: float) -> None:
         proc.wait()
 
 
-def _stop(proc: subprocess.Popen, timeout_s: float) -> None:
-    """SIGTERM, then SIGKILL if it has not exited within timeout_s (never left behind)."""
-    proc.terminate()
-    try:
-        proc.wait(timeout_s)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.wait()
-
-
 def _wait_status(socket: Path, timeout_s: float) -> dict:
     import asyncio
 

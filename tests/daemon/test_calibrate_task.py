@@ -204,6 +204,19 @@ def test_calibrate_a_wrist_camera_on_the_board_markers(tmp_path, monkeypatch) ->
     assert result["change"]["moved_mm"] > 25  # the T_ERROR put into T_robot_world
 
 
+def _calibrate_over_the_api(daemon, poses: int, timeout_s: float) -> dict:
+    """Queue a calibrate task through the API and wait for its final record."""
+    reply = daemon.request("tasks_add", tasks=[{"kind": "calibrate", "poses": poses}])
+    assert reply["ok"], reply
+    task_id = reply["result"]["ids"][0]
+
+    def final() -> dict | None:
+        task = daemon.request("task_result", task_id=task_id)["result"]
+        return task if task["state"] in FINAL else None
+
+    return wait_until(final, timeout_s, "the calibrate task to end")
+
+
 def test_over_the_api_a_bad_calibrate_is_refused_and_one_without_a_marker_fails(
         tmp_path) -> None:
     """`roboeye run --sim --fast` in a subprocess (its world has no gripper marker): a bad
@@ -212,15 +225,7 @@ def test_over_the_api_a_bad_calibrate_is_refused_and_one_without_a_marker_fails(
     try:
         bad = daemon.request("tasks_add", tasks=[{"kind": "calibrate", "poses": 2}])
         assert not bad["ok"] and "field 'poses' = 2" in bad["error"]["message"], bad
-        reply = daemon.request("tasks_add", tasks=[{"kind": "calibrate", "poses": 5}])
-        assert reply["ok"], reply
-        task_id = reply["result"]["ids"][0]
-
-        def final() -> dict | None:
-            task = daemon.request("task_result", task_id=task_id)["result"]
-            return task if task["state"] in FINAL else None
-
-        task = wait_until(final, 120, "the calibrate task to end")
+        task = _calibrate_over_the_api(daemon, 5, 120)
         status = daemon.request("status")["result"]
     finally:
         code = daemon.stop()
@@ -238,15 +243,7 @@ def test_run_sim_with_a_gripper_marker_calibrates_over_the_api(tmp_path) -> None
     daemon = start_daemon(tmp_path, *SMALL, "--fast", "--gripper-marker",
                           str(DEFAULT_MARKER_ID))
     try:
-        reply = daemon.request("tasks_add", tasks=[{"kind": "calibrate", "poses": 6}])
-        assert reply["ok"], reply
-        task_id = reply["result"]["ids"][0]
-
-        def final() -> dict | None:
-            task = daemon.request("task_result", task_id=task_id)["result"]
-            return task if task["state"] in FINAL else None
-
-        task = wait_until(final, 240, "the calibrate task to end")
+        task = _calibrate_over_the_api(daemon, 6, 240)
     finally:
         code = daemon.stop()
     assert code == 0, daemon.log.read_text()[-2000:]

@@ -90,19 +90,25 @@ def _bump_camera(world, T_new_old) -> None:
     world._version += 1
 
 
+def _pick_cube_1_into_the_box(tmp_path: Path, meddle: Meddle) -> dict:
+    """Cube 1 into the box with `meddle` beside it: done, and by the truth within 8 mm of its
+    target. Returns its result."""
+    records, world = run_tasks(tmp_path, [{"kind": "pick_and_place", "marker_id": 1,
+                                           "place": "box"}], meddle)
+    assert records[0].state == "done", records[0].result
+    result = records[0].result["objects"][0]
+    truth = next(o for o in world.truth()["objects"] if o["marker_id"] == 1)
+    assert np.linalg.norm(np.subtract(truth["top_mm"][:2], result["target_world_mm"][:2])) < 8
+    return result
+
+
 def test_an_object_moved_before_the_grasp_is_re_planned_and_placed(tmp_path) -> None:
     async def push(daemon, world) -> None:
         await _wait_step(daemon, "approach")
         _shift(world, 1, scale=1.12)
 
-    records, world = run_tasks(tmp_path, [{"kind": "pick_and_place", "marker_id": 1,
-                                           "place": "box"}], push)
-    task = records[0]
-    assert task.state == "done", task.result
-    result = task.result["objects"][0]
+    result = _pick_cube_1_into_the_box(tmp_path, push)
     assert result["ok"] and result["moved_replans"] >= 1  # (a push may cost a retry too)
-    truth = next(o for o in world.truth()["objects"] if o["marker_id"] == 1)
-    assert np.linalg.norm(np.subtract(truth["top_mm"][:2], result["target_world_mm"][:2])) < 8
 
 
 def test_a_missed_grasp_is_seen_after_the_lift_and_retried(tmp_path) -> None:
@@ -175,12 +181,7 @@ def test_a_bumped_camera_is_re_localised_from_the_board_markers(tmp_path) -> Non
     async def bump(daemon, world) -> None:
         _bump_camera(world, make_transform(rot_x(np.radians(1.5)), [0.01, 0.0, 0.0]))
 
-    records, world = run_tasks(tmp_path, [{"kind": "pick_and_place", "marker_id": 1,
-                                           "place": "box"}], bump)
-    assert records[0].state == "done", records[0].result
-    result = records[0].result["objects"][0]
-    truth = next(o for o in world.truth()["objects"] if o["marker_id"] == 1)
-    assert np.linalg.norm(np.subtract(truth["top_mm"][:2], result["target_world_mm"][:2])) < 8
+    _pick_cube_1_into_the_box(tmp_path, bump)
 
 
 def test_a_placed_object_hidden_from_the_camera_keeps_its_slot(tmp_path) -> None:
@@ -215,14 +216,8 @@ def test_a_placement_seen_off_by_more_than_the_tolerance_is_done_again(tmp_path)
         await _wait_step(daemon, "check the placement")
         _shift(world, 1, dx_m=0.02)
 
-    records, world = run_tasks(tmp_path, [{"kind": "pick_and_place", "marker_id": 1,
-                                           "place": "box"}], nudge_after_release)
-    task = records[0]
-    assert task.state == "done", task.result
-    result = task.result["objects"][0]
+    result = _pick_cube_1_into_the_box(tmp_path, nudge_after_release)
     assert result["attempts"] == 2 and result["placement_error_mm"] < 10.0
-    truth = next(o for o in world.truth()["objects"] if o["marker_id"] == 1)
-    assert np.linalg.norm(np.subtract(truth["top_mm"][:2], result["target_world_mm"][:2])) < 8
 
 
 def test_stack_puts_the_blocks_on_top_of_each_other(tmp_path) -> None:
