@@ -276,11 +276,12 @@ def _measure(records: list[dict], truth: dict) -> list[dict]:
         for result in objects:
             true = _truth_of(truth, result)
             target = result.get("target_world_mm")
-            if true is None and result.get("colour") is not None and target:
+            if true is None and result.get("colour") is not None:
                 candidates = [(i, o) for i, o in enumerate(truth.get("objects", []))
                               if o.get("colour") == result["colour"] and i not in used]
-                if candidates:
-                    i, true = min(candidates, key=lambda c: _dist(c[1]["top_mm"], target))
+                if candidates:  # the nearest to its target; any of its colour if it had none
+                    i, true = min(candidates, key=lambda c: _dist(c[1]["top_mm"], target)
+                                  if target else 0.0)
                     used.add(i)
             error = None if true is None or not target else round(_dist(true["top_mm"], target), 2)
             rows.append({**{k: result.get(k) for k in (

@@ -139,3 +139,31 @@ def test_a_held_cube_keeps_its_offset_and_turns_with_the_base() -> None:
     assert np.isclose(np.degrees(cube.yaw_rad - yaw_before), 30.0)
     radius_before = np.hypot(jaws[0, 3] + 0.002, jaws[1, 3])
     assert np.isclose(np.hypot(*cube.position_world_m[:2]), radius_before, atol=1e-9)
+
+
+def test_the_measurement_counts_every_object_of_the_table_once() -> None:
+    """A cube placed, a cube no task reported, a sorted block and a block the sort failed on
+    before it had a target: four rows, one per object, only the placed ones counted placed."""
+    from roboeye.demo import _measure
+
+    truth = {"objects": [
+        {"name": "cube-1", "marker_id": 1, "colour": None, "top_mm": [10.0, 0.0, 30.0],
+         "place": "box"},
+        {"name": "cube-2", "marker_id": 2, "colour": None, "top_mm": [90.0, 0.0, 40.0],
+         "place": None},
+        {"name": "block-red-0", "marker_id": None, "colour": "red", "top_mm": [50.0, 50.0, 25.0],
+         "place": "bin-red"},
+        {"name": "block-red-1", "marker_id": None, "colour": "red",
+         "top_mm": [-80.0, 0.0, 25.0], "place": None}]}
+    records = [
+        {"kind": "pick_and_place", "params": {"marker_id": 1, "place": "box"}, "result": {
+            "objects": [{"key": "marker:1", "marker_id": 1, "target_world_mm": [12.0, 0.0, 30.0],
+                         "attempts": 1}]}},
+        {"kind": "sort", "params": {"by": "colour"}, "result": {"objects": [
+            {"key": "block:red#1", "colour": "red", "target_world_mm": [50.0, 52.0, 25.0]},
+            {"key": "{'colour': 'red'}", "colour": "red", "target_world_mm": None,
+             "reason": "not seen"}]}}]
+    rows = _measure(records, truth)
+    assert len(rows) == len(truth["objects"])
+    assert sorted(r["key"] for r in rows if r["placed"]) == ["block:red#1", "marker:1"]
+    assert next(r for r in rows if r["key"] == "cube-2")["reason"] == "in no task's result"
