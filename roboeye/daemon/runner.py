@@ -22,7 +22,7 @@ from roboeye.control.errors import ArmError
 from roboeye.daemon.perception import SeenObject
 from roboeye.daemon.queue import TaskRecord
 from roboeye.daemon.service import log
-from roboeye.daemon.slots import Footprint, PlacedMemory, footprint_of
+from roboeye.daemon.slots import Footprint, PlacedMemory, SlotCamera, footprint_of
 from roboeye.errors import UserError
 from roboeye.fileio import atomic_write_text
 from roboeye.geometry import transform_points
@@ -276,7 +276,8 @@ class TaskRunner:
                    (obj.profile.marker_length_m or obj.profile.grasp_width_m) / 2)
             camera = (None if self.d.latest_detections is None
                       or self.d.perception.mount == "wrist"  # it moves: seen from elsewhere
-                      else self.d.latest_detections.T_robot_cam[:3, 3])
+                      else SlotCamera(self.d.latest_detections.T_robot_cam,
+                                      self.d.perception.calibration.camera))
             bases = self.placed.free_slots_m(centre, self.slot_spacing_m, world, obj.key, top,
                                              camera)
             if not bases:

@@ -38,7 +38,7 @@ BOARD_MARKERS_ROBOT_M = {20: (0.37, 0.22), 21: (0.37, -0.22), 22: (0.03, 0.37), 
 OBJECT_RADII_M = (0.145, 0.25)
 PLACE_RADIUS_M = 0.30
 AZIMUTH_LIMIT_RAD = math.radians(80)
-BOX_SIDE_M = 0.20  # six cubes on the daemon's 70 mm slots (RoboEye VII-B: six objects)
+BOX_SIDE_M = 0.22  # six cubes on the daemon's 70 mm slots, the corner ones too (RoboEye VII-B)
 BIN_SIDE_M = 0.05  # a bin takes one object (the box and ten bins share the place arc)
 #: Centre-to-centre room beyond the larger half diagonal (the open jaws reach 36 mm out).
 OBJECT_CLEARANCE_M = 0.03

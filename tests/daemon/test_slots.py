@@ -6,11 +6,21 @@ import numpy as np
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from roboeye.daemon.slots import Footprint, PlacedMemory, visible_top
+from roboeye.calibration.camera_file import load_camera
+from roboeye.daemon.slots import Footprint, PlacedMemory, SlotCamera, visible_top
+from roboeye.geometry import invert_transform, look_at
+from roboeye.profiles import profiles_dir
 
 CAMERA_M = np.array([-0.12, 0.0, 0.62])  # above and behind the base, as the simulated webcam
 CENTRE_M = np.array([0.30, 0.05, 0.0])
 SPACING_M = 0.07
+
+
+def _camera(target_m=(0.19, 0.0, 0.0)) -> SlotCamera:
+    """The simulated 1080p webcam at CAMERA_M looking at `target_m` (robot frame)."""
+    model = load_camera(profiles_dir() / "cameras" / "sim_webcam_1080p.yaml")
+    T_cam_robot = look_at(CAMERA_M, target_m)  # robot -> camera, as T_cam_world
+    return SlotCamera(invert_transform(T_cam_robot), model)
 
 
 def test_a_remembered_object_keeps_its_slot_until_seen_elsewhere() -> None:
@@ -31,11 +41,20 @@ def test_slots_the_camera_sees_come_before_hidden_ones() -> None:
     camera) for a short cube: that slot goes last."""
     memory = PlacedMemory()
     memory.remember("tall", Footprint(np.add(CENTRE_M, [0, 0, 0.08]), 0.035))
-    free = memory.free_slots_m(CENTRE_M, SPACING_M, [], "short", (0.025, 0.01), CAMERA_M)
+    free = memory.free_slots_m(CENTRE_M, SPACING_M, [], "short", (0.025, 0.01), _camera())
     behind = np.add(CENTRE_M, [SPACING_M, 0.0, 0.0])  # farther from the camera along x
     assert np.allclose(free[-1], behind)
     assert not visible_top(CAMERA_M, np.add(behind, [0, 0, 0.025]), 0.01,
                            [Footprint(np.add(CENTRE_M, [0, 0, 0.08]), 0.035)])
+
+
+def test_slots_out_of_the_image_come_last() -> None:
+    """The camera looks away to the left of the place: slots off the image's edge go last."""
+    camera = _camera(target_m=(0.30, 0.60, 0.0))
+    free = PlacedMemory().free_slots_m(CENTRE_M, SPACING_M, [], "cube", (0.03, 0.012), camera)
+    framed = [camera.sees_top(np.add(s, [0, 0, 0.03]), 0.012, []) for s in free]
+    assert 0 < sum(framed) < len(free)
+    assert framed == sorted(framed, reverse=True)  # every framed slot before every other
 
 
 @settings(max_examples=200, deadline=None)
