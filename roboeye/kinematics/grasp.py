@@ -112,14 +112,18 @@ def _solve(profile: RobotProfile, target_m: Array, obj: ObjectProfile | None, ya
 
 
 def _add_retreat(add, released: PlannedKeypoint, chain: DHChain, distance_m: float,
-                 g_open: float, g_closed: float, yaw: float) -> None:
+                 g_open: float, g_closed: float, yaw: float, back_out: bool) -> None:
     """Back out along the approach axis with the jaws open, then close them: straight up, a
     reaching grasp's tilted jaws would drag the lower finger through a released object that
     sits a few mm off their centre. Straight up when the way back is out of reach."""
     assert released.ik is not None and released.target_m is not None
     approach = fk(chain, released.ik.joints_rad)[:3, 2]
-    for target in (released.target_m - distance_m * approach,
-                   np.add(released.target_m, [0.0, 0.0, distance_m])):
+    up = np.add(released.target_m, [0.0, 0.0, distance_m])
+    # Backing out rises at least half the distance: a near-horizontal approach would not clear
+    # the object's top (or would go down to the table) on its way back.
+    back = ([released.target_m - distance_m * approach] if back_out and approach[2] <= -0.5
+            else [])
+    for target in (*back, up):
         try:
             add("retreat", target, g_open, yaw)
         except UnreachableError:
@@ -144,13 +148,15 @@ def plan_pick_place(
     base_first: bool = True,
     method: str = "auto",
     travel_height_m: float | None = None,
+    back_out: bool = True,
 ) -> Plan:
     """The keypoints, RoboEye-interpolated path and safety report of a pick (and place).
 
     With `travel_height_m` (above the table), the arm goes up to it before it travels and
     travels at it, down to the approach only over the object or the target: a joint-space
     move between two low poses can pass through what stands between them. A travel keypoint
-    out of reach is left out (the move is then the direct one).
+    out of reach is left out (the move is then the direct one). After the release the jaws back
+    out along the approach axis (`back_out`), or straight up when that path is not safe.
 
     IK: the first keypoint by the method's own preference, every later one closest to the one
     before (RoboEye's method 3 with a previous configuration). UnreachableError if a keypoint
@@ -217,7 +223,8 @@ def plan_pick_place(
             travel("over target", target, gripper, yaw)
         add(label, target, gripper, yaw)
     if place_m is not None:
-        _add_retreat(add, planned[-1], chain, approach_height_m, g_open, g_closed, yaw)
+        _add_retreat(add, planned[-1], chain, approach_height_m, g_open, g_closed, yaw,
+                     back_out)
     if place_m is None:
         planned.append(PlannedKeypoint(Keypoint("return", start.joints_rad, g_closed),
                                        np.append(planned[0].servo_deg[:-1], g_closed),
@@ -225,5 +232,11 @@ def plan_pick_place(
     servo_keypoints = np.array([k.servo_deg for k in planned])
     path = roboeye_path(profile, servo_keypoints, delta_t_ms, base_first=base_first)
     labels = [k.keypoint.label for k in planned]
-    return Plan(profile, obj.name if obj else None, planned, path,
-                check_path(profile, path, labels))
+    safety = check_path(profile, path, labels)
+    if back_out and any(v.segment_label.endswith("-> retreat") for v in safety.violations):
+        return plan_pick_place(
+            profile, pick_m, place_m, obj, object_yaw_rad=object_yaw_rad,
+            place_yaw_rad=place_yaw_rad, current_servo_deg=current_servo_deg,
+            approach_height_m=approach_height_m, delta_t_ms=delta_t_ms, base_first=base_first,
+            method=method, travel_height_m=travel_height_m, back_out=False)
+    return Plan(profile, obj.name if obj else None, planned, path, safety)

@@ -57,8 +57,15 @@ def test_a_sample_as_subprocesses(case) -> None:
 
 
 def _start(args: list[str], cwd: Path) -> subprocess.Popen[str]:
+    """The command with SIGINT at its default: under a shell's background job (`cmd &`) the
+    suite itself inherits SIGINT ignored, and so would every child, as Unix has it."""
     return subprocess.Popen([*COMMAND, *args], cwd=cwd, env=_env(), text=True,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            preexec_fn=_default_sigint)
+
+
+def _default_sigint() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 def _interrupt_after_first_line(process: subprocess.Popen[str], signum: int) -> tuple[
