@@ -7,7 +7,8 @@ target, the plan lifts the object and returns to the current pose. Object positi
 detected reference point (the marker, the top-face centre of a block) in the robot frame; the
 grasp point adds the object's offset_r (radially, away from the base) and offset_z, and the
 gripper closes offset_ef behind its tip (RoboEye IV-D). The wrist roll turns the jaws (tip
-frame x) to the object's yaw, modulo its symmetry.
+frame x) to the object's yaw, modulo its symmetry, at the pick; at the place it keeps the jaw
+axis level (tangent to the base's circle) unless a place yaw is asked for.
 """
 
 from __future__ import annotations
@@ -99,20 +100,36 @@ def _align_roll(profile: RobotProfile, q: Array, tool_offset_m: float, yaw_rad: 
     return out, None
 
 
-def _solve(profile: RobotProfile, target_m: Array, obj: ObjectProfile | None, yaw_rad: float,
+@dataclass(frozen=True)
+class JawYaw:
+    """Where the wrist roll turns the jaw axis: parallel (seen from above) to yaw_rad or to it
+    turned by a multiple of symmetry_rad (None: the object's own symmetry)."""
+
+    yaw_rad: float
+    symmetry_rad: float | None = None
+
+    @classmethod
+    def level_at(cls, position_m: Array) -> JawYaw:
+        """The jaw axis tangent to the base's circle through position_m: level whatever the
+        approach's tilt, so neither finger dips below the jaws' centre (tilted, the lower one
+        of a reaching grasp goes 25-40 mm down, into the objects beside a placed one)."""
+        return cls(math.atan2(position_m[1], position_m[0]) + math.pi / 2, math.pi)
+
+
+def _solve(profile: RobotProfile, target_m: Array, obj: ObjectProfile | None, jaw: JawYaw,
            q_prev: Array | None, method: str) -> IKResult:
     offset = obj.offset_ef_m if obj is not None else 0.0
     result = solve_ik(profile, IKTarget(target_m, tool_offset_m=offset), method, q_prev)
     if not pl.is_planar(profile):
         return result
-    symmetry = obj.yaw_symmetry_rad if obj is not None else 2 * math.pi
-    q, note = _align_roll(profile, result.joints_rad, offset, yaw_rad, symmetry)
+    symmetry = jaw.symmetry_rad or (obj.yaw_symmetry_rad if obj is not None else 2 * math.pi)
+    q, note = _align_roll(profile, result.joints_rad, offset, jaw.yaw_rad, symmetry)
     notes = result.notes + ((note,) if note else ())
     return IKResult(q, result.method, result.position_error_m, notes)
 
 
 def _add_retreat(add, released: PlannedKeypoint, chain: DHChain, distance_m: float,
-                 g_open: float, g_closed: float, yaw: float, back_out: bool) -> None:
+                 g_open: float, g_closed: float, yaw: JawYaw, back_out: bool) -> None:
     """Back out along the approach axis with the jaws open, then close them: straight up, a
     reaching grasp's tilted jaws would drag the lower finger through a released object that
     sits a few mm off their centre. Straight up when the way back is out of reach."""
@@ -156,7 +173,9 @@ def plan_pick_place(
     travels at it, down to the approach only over the object or the target: a joint-space
     move between two low poses can pass through what stands between them. A travel keypoint
     out of reach is left out (the move is then the direct one). After the release the jaws back
-    out along the approach axis (`back_out`), or straight up when that path is not safe.
+    out along the approach axis (`back_out`), or straight up when that path is not safe. At the
+    place the wrist keeps the jaw axis level (`JawYaw.level_at`): the object lands square to
+    the base's circle unless `place_yaw_rad` asks for its yaw there.
 
     IK: the first keypoint by the method's own preference, every later one closest to the one
     before (RoboEye's method 3 with a previous configuration). UnreachableError if a keypoint
@@ -171,16 +190,17 @@ def plan_pick_place(
     # The jaws travel closed and open only at rest above the object: open, a reaching grasp's
     # tilted jaw axis puts the lower fingertip 30 mm below the jaws' centre, low enough to
     # sweep into the objects it passes over.
-    wanted: list[tuple[str, Array, float, float]] = [
-        ("above object", pick + up, g_closed, object_yaw_rad),
-        ("open above object", pick + up, g_open, object_yaw_rad),
-        ("object (open)", pick, g_open, object_yaw_rad),
-        ("object (closed)", pick, g_closed, object_yaw_rad),
-        ("lift", pick + up, g_closed, object_yaw_rad),
+    at_pick = JawYaw(object_yaw_rad)
+    wanted: list[tuple[str, Array, float, JawYaw]] = [
+        ("above object", pick + up, g_closed, at_pick),
+        ("open above object", pick + up, g_open, at_pick),
+        ("object (open)", pick, g_open, at_pick),
+        ("object (closed)", pick, g_closed, at_pick),
+        ("lift", pick + up, g_closed, at_pick),
     ]
     if place_m is not None:
         place = grasp_point(place_m, obj)
-        yaw = object_yaw_rad if place_yaw_rad is None else place_yaw_rad
+        yaw = JawYaw.level_at(place) if place_yaw_rad is None else JawYaw(place_yaw_rad)
         wanted += [
             ("above target", place + up, g_closed, yaw),
             ("target (closed)", place, g_closed, yaw),
@@ -189,7 +209,7 @@ def plan_pick_place(
     planned = [PlannedKeypoint(start, keypoint_servo_deg(profile, start), None, None, 0.0)]
     chain = DHChain.from_profile(profile)
 
-    def add(label: str, target: Array, gripper: float, yaw: float) -> None:
+    def add(label: str, target: Array, gripper: float, yaw: JawYaw) -> None:
         previous = planned[-1]
         if previous.target_m is not None and np.allclose(previous.target_m, target):
             ik = previous.ik  # only the gripper changes
@@ -206,7 +226,7 @@ def plan_pick_place(
         err = float(np.linalg.norm(fk(chain, q_sent)[:3, 3] - fk(chain, ik.joints_rad)[:3, 3]))
         planned.append(PlannedKeypoint(kp, servo, target, ik, err))
 
-    def travel(label: str, xy_from: Array, gripper: float, yaw: float) -> None:
+    def travel(label: str, xy_from: Array, gripper: float, yaw: JawYaw) -> None:
         if travel_height_m is None or xy_from[2] >= travel_height_m:
             return
         with contextlib.suppress(UnreachableError):

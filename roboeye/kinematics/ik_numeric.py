@@ -44,10 +44,13 @@ def solve_numeric(
     *,
     q_prev_rad: Array | None = None,
     method: str = "numeric",
-    n_random_seeds: int = 8,
+    n_random_seeds: int = 24,
     orientation_weight_m: float = 0.1,
 ) -> IKResult:
-    """Least-squares IK within the limits; the first seed that converges wins (q_prev first)."""
+    """Least-squares IK within the limits; the first seed that converges wins (q_prev first).
+
+    24 random seeds: with 8, about 1 % of reachable full poses of the RX200 (near the base,
+    folded) found no converging seed; the extra seeds cost time only when the first fail."""
     check_z_min(profile, target, method)
     chain = DHChain.from_profile(profile, target.tool_offset_m)
     p_target = np.asarray(target.position_m, dtype=float)

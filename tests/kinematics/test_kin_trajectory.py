@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from roboeye.errors import UnreachableError
@@ -167,8 +167,16 @@ def test_pick_and_place_plan_braccio() -> None:
     assert np.allclose(plan.path.servo_deg[0], BRACCIO.home_servo_deg)
     assert np.allclose(plan.path.servo_deg[-1], plan.servo_keypoints[-1])
     assert plan.safety.ok and plan.path_length_m() > 0.3
-    # Jaws turned to the cube's yaw: for a 90-degree-symmetric cube the roll is small.
-    assert all(abs(k.keypoint.joints_rad[4]) <= math.pi / 4 + 1e-9 for k in plan.keypoints[1:])
+    # Jaws turned to the cube's yaw at the pick: for a 90-degree-symmetric cube the roll is
+    # small. At the place the jaw axis is level (tangent to the base's circle).
+    for k in plan.keypoints[1:]:
+        T = fk(chain, k.keypoint.joints_rad)
+        if k.keypoint.label.startswith(("above object", "open above", "object", "lift")):
+            assert abs(k.keypoint.joints_rad[4]) <= math.pi / 4 + 1e-9
+        elif k.keypoint.label.startswith(("target", "retreat")):
+            assert abs(T[2, 0]) < 0.02, k.keypoint.label
+            tangent = np.array([-T[1, 3], T[0, 3], 0.0]) / np.hypot(T[0, 3], T[1, 3])
+            assert abs(T[:3, 0] @ tangent) > 0.999
 
 
 def test_pick_without_place_returns_home_holding_the_object() -> None:
@@ -216,3 +224,22 @@ def test_with_a_travel_height_the_arm_goes_up_before_it_travels() -> None:
     assert by_label["over object"].target_m[:2] == pytest.approx(by_label["above object"]
                                                                  .target_m[:2])
     assert plan.safety.ok
+
+
+@settings(max_examples=25, deadline=None)
+@given(radius_m=st.floats(0.14, 0.30), azimuth_rad=st.floats(-1.4, 1.4),
+       object_yaw_rad=st.floats(-math.pi, math.pi))
+def test_the_jaws_are_level_wherever_they_release(radius_m: float, azimuth_rad: float,
+                                                  object_yaw_rad: float) -> None:
+    """Tilted, the lower finger of a reaching release dips into the objects beside it."""
+    cube = OBJECTS["aruco-cube-40"]
+    place = [radius_m * math.cos(azimuth_rad), radius_m * math.sin(azimuth_rad), 0.04]
+    try:
+        plan = plan_pick_place(BRACCIO, [0.20, 0.05, 0.04], place, cube,
+                               object_yaw_rad=object_yaw_rad)
+    except UnreachableError:
+        assume(False)
+    chain = DHChain.from_profile(BRACCIO, cube.offset_ef_m)
+    release = next(k for k in plan.keypoints if k.keypoint.label == "target (open)")
+    jaw_axis = fk(chain, release.keypoint.joints_rad)[:3, 0]
+    assert abs(jaw_axis[2]) < 0.02  # whole servo degrees
