@@ -51,7 +51,7 @@ class PoseSolution:
 class MarkerPose:
     best: PoseSolution
     alternative: PoseSolution | None
-    linear_rms_px: float  # reprojection error of the linear (homography) solution
+    linear_rms_px: float  # reprojection error of the better IPPE start, before LM
 
 
 def object_points(length_m: float) -> Array:
@@ -76,17 +76,67 @@ def homography_dlt(src: Array, dst: Array) -> Array:
     return Vt[:, -1, :].reshape(B, 3, 3)
 
 
-def linear_pose(normalized: Array, model_xy: Array) -> tuple[Array, Array]:
-    """(R, t) batches from the homography of the marker plane to normalised image points:
-    lambda = 1/||h1||, r1 = lambda h1, r2 = lambda h2, t = lambda h3, r3 = r1 x r2, SO(3) by SVD."""
+def _translations(normalized: Array, model: Array, R: Array) -> Array:
+    """(B, 3) least-squares t putting the model points (B, N, 3) rotated by R on their
+    normalised image points (B, N, 2): [I | -m_i] (R X_i + t) = 0, stacked."""
+    n = normalized.shape[1]
+    A = np.zeros((len(R), 2 * n, 3))
+    A[:, 0::2, 0] = A[:, 1::2, 1] = 1.0
+    A[:, 0::2, 2], A[:, 1::2, 2] = -normalized[..., 0], -normalized[..., 1]
+    RX = np.einsum("bij,bnj->bni", R, model)
+    b = -np.concatenate([RX[..., 0:1] - normalized[..., 0:1] * RX[..., 2:3],
+                         RX[..., 1:2] - normalized[..., 1:2] * RX[..., 2:3]], axis=-1)
+    b = b.reshape(len(R), 2 * n)
+    AtA = A.transpose(0, 2, 1) @ A
+    return np.linalg.solve(AtA, (A.transpose(0, 2, 1) @ b[..., None]))[..., 0]
+
+
+def planar_poses(normalized: Array, model_xy: Array) -> tuple[Array, Array, Array, Array]:
+    """Both poses of a centred planar target from its normalised image points, by IPPE
+    (Collins and Bartoli 2014): the homography's Jacobian at the target's centre fixes the
+    rotation up to the planar twin. (R1, t1, R2, t2), batched (B, ...).
+
+    A small marker's pose is flat along its tilt (its cost is quartic near fronto-parallel),
+    so refinement starts where this puts it: from a homography decomposition 0.1 px of
+    corner noise left the LM crawling along that valley at several pixels and 20 % of depth.
+    """
+    B = len(normalized)
     H = homography_dlt(model_xy, normalized)
-    lam = 1.0 / np.linalg.norm(H[:, :, 0], axis=1)
-    lam = np.where(H[:, 2, 2] * lam < 0, -lam, lam)  # the marker is in front of the camera
-    r1 = H[:, :, 0] * lam[:, None]
-    r2 = H[:, :, 1] * lam[:, None]
-    t = H[:, :, 2] * lam[:, None]
-    R = np.stack([r1, r2, np.cross(r1, r2)], axis=2)
-    return nearest_rotations(R), t
+    H = H / H[:, 2:3, 2:3]
+    v = H[:, :2, 2]  # the centre's image
+    J = H[:, :2, :2] - v[:, :, None] * H[:, 2:3, :2]  # d image / d model at the centre
+    # Rv turns the optical axis onto the centre's line of sight.
+    norm_v = np.linalg.norm(v, axis=1)
+    s = np.sqrt(1.0 + norm_v**2)
+    cos_th, sin_th = 1.0 / s, np.sqrt(np.maximum(1.0 - 1.0 / s**2, 0.0))
+    k = np.zeros((B, 3, 3))
+    safe = np.where(norm_v > 1e-12, norm_v, 1.0)
+    k[:, 0, 2], k[:, 1, 2] = v[:, 0] / safe, v[:, 1] / safe
+    k[:, 2, 0], k[:, 2, 1] = -k[:, 0, 2], -k[:, 1, 2]
+    Rv = np.eye(3) + sin_th[:, None, None] * k + (1.0 - cos_th)[:, None, None] * (k @ k)
+    Bm = np.concatenate([np.broadcast_to(np.eye(2), (B, 2, 2)), -v[:, :, None]], axis=2) \
+        @ Rv[:, :, :2]
+    A = np.linalg.solve(Bm, J)
+    AAt = A @ A.transpose(0, 2, 1)
+    gamma = np.sqrt(0.5 * (AAt[:, 0, 0] + AAt[:, 1, 1] + np.sqrt(
+        (AAt[:, 0, 0] - AAt[:, 1, 1]) ** 2 + 4.0 * AAt[:, 0, 1] ** 2)))
+    R22 = A / gamma[:, None, None]
+    h = np.eye(2) - R22.transpose(0, 2, 1) @ R22
+    b = np.stack([np.sqrt(np.maximum(h[:, 0, 0], 0.0)), np.sqrt(np.maximum(h[:, 1, 1], 0.0))],
+                 axis=1)
+    b[:, 1] = np.where(h[:, 0, 1] < 0, -b[:, 1], b[:, 1])
+    d = np.cross(np.concatenate([R22[:, :, 0], b[:, 0:1]], axis=1),
+                 np.concatenate([R22[:, :, 1], b[:, 1:2]], axis=1))
+    c, a = d[:, :2], d[:, 2]
+
+    def rotation(sign: float) -> Array:
+        top = np.concatenate([R22, sign * c[:, :, None]], axis=2)
+        bottom = np.concatenate([sign * b[:, None, :], a[:, None, None]], axis=2)
+        return nearest_rotations(Rv @ np.concatenate([top, bottom], axis=1))
+
+    model = np.concatenate([model_xy, np.zeros((*model_xy.shape[:2], 1))], axis=2)
+    R1, R2 = rotation(1.0), rotation(-1.0)
+    return R1, _translations(normalized, model, R1), R2, _translations(normalized, model, R2)
 
 
 def nearest_rotations(matrices: Array) -> Array:
@@ -191,15 +241,6 @@ def refine_lm(
     return R, t, np.sqrt(cost / points.shape[1])
 
 
-def mirror_about_line_of_sight(R: Array, t: Array) -> Array:
-    """The rotation of the other planar solution under an affine camera: the reflection
-    S = I - 2 m m^T about the plane normal to the viewing ray m, with the marker's z flipped
-    so the result is a proper rotation with the same image of the plane."""
-    m = t / np.linalg.norm(t, axis=1, keepdims=True)
-    S = np.eye(3) - 2.0 * m[:, :, None] * m[:, None, :]
-    return S @ R @ np.diag([1.0, 1.0, -1.0])
-
-
 def estimate_poses(
     camera: CameraModel,
     corners_px: Array,
@@ -217,10 +258,11 @@ def estimate_poses(
         return []
     points = np.stack([object_points(length) for length in lengths_m])
     normalized = pixels_to_normalized(camera, corners_ideal_px)
-    R0, t0 = linear_pose(normalized, points[:, :, :2])
-    linear_rms = rms_error(camera, R0, t0, points, corners_px)
-    R_both = np.concatenate([R0, mirror_about_line_of_sight(R0, t0)])
-    t_both = np.concatenate([t0, t0])
+    R1, t1, R2, t2 = planar_poses(normalized, points[:, :, :2])
+    linear_rms = np.minimum(rms_error(camera, R1, t1, points, corners_px),
+                            rms_error(camera, R2, t2, points, corners_px))
+    R_both = np.concatenate([R1, R2])
+    t_both = np.concatenate([t1, t2])
     R, t, rms = refine_lm(
         camera,
         R_both,

@@ -20,10 +20,9 @@ from roboeye.vision.detector import MarkerDetector
 from roboeye.vision.distortion import distort_normalized, normalized_to_pixels
 from roboeye.vision.pose import (
     estimate_poses,
-    linear_pose,
     marker_pose_world,
-    mirror_about_line_of_sight,
     object_points,
+    planar_poses,
     project,
     refine_lm,
     rotation_exp,
@@ -85,14 +84,17 @@ def test_distortion_matches_opencv(model: str) -> None:
 
 @settings(max_examples=30, deadline=None)
 @given(p=poses)
-def test_linear_pose_is_exact_without_noise(p) -> None:
+def test_planar_poses_are_exact_without_noise(p) -> None:
     R, t = _pose(p)
     points = object_points(0.05)
     pc = points @ R.T + t
     normalized = pc[:, :2] / pc[:, 2:]
-    R0, t0 = linear_pose(normalized[None], points[None, :, :2])
-    assert np.allclose(R0[0], R, atol=1e-9)
-    assert np.allclose(t0[0], t, atol=1e-9)
+    R1, t1, R2, t2 = planar_poses(normalized[None], points[None, :, :2])
+    errors = [rotation_angle_between(R1[0], R) + np.linalg.norm(t1[0] - t),
+              rotation_angle_between(R2[0], R) + np.linalg.norm(t2[0] - t)]
+    assert min(errors) < 1e-7
+    for Ri in (R1[0], R2[0]):
+        assert np.isclose(np.linalg.det(Ri), 1.0)
 
 
 @pytest.mark.parametrize("model", CAMERAS)
@@ -105,16 +107,6 @@ def test_lm_converges_through_distortion(model: str) -> None:
     R1, t1, rms = refine_lm(camera, start_R, t[None] + [0.01, -0.005, 0.03], points, observed)
     assert rms[0] < 1e-6
     assert np.allclose(R1[0], R, atol=1e-7) and np.allclose(t1[0], t, atol=1e-8)
-
-
-def test_mirror_keeps_the_affine_image() -> None:
-    R, t = _pose((0.4, 0.1, 0.3, 0.0, 0.0, 0.8))
-    R2 = mirror_about_line_of_sight(R[None], t[None])[0]
-    assert np.isclose(np.linalg.det(R2), 1.0)
-    m = t / np.linalg.norm(t)
-    P = np.eye(3) - np.outer(m, m)  # orthographic projection along the line of sight
-    assert np.allclose(P @ R[:, :2], P @ R2[:, :2])
-    assert np.degrees(rotation_angle_between(R, R2)) > 40  # a genuinely different tilt
 
 
 def test_both_planar_solutions_are_kept() -> None:
@@ -168,3 +160,29 @@ def test_marker_pose_world_composes_frames() -> None:
     assert np.allclose(
         transform_points(T, corner_marker), transform_points(T_world_cam, corner_cam)
     )
+
+
+@settings(max_examples=60, deadline=None)
+@given(p=st.tuples(st.floats(-0.35, 0.35), st.floats(-0.35, 0.35), st.floats(-np.pi, np.pi),
+                   st.floats(-0.25, 0.25), st.floats(-0.15, 0.15), st.floats(0.6, 1.0)),
+       seed=st.integers(0, 2**16))
+def test_a_small_far_marker_is_found_as_well_as_opencv_finds_it(p, seed: int) -> None:
+    """A 24 mm marker at 0.6-1 m spans 25-40 px: its corners 0.1 px off must not send the
+    pose along the line of sight. Peer: OpenCV's IPPE_SQUARE on the same corners."""
+    import cv2
+
+    camera = CAMERAS["plumb_bob"]
+    R, t = _pose(p)
+    points = object_points(0.024)
+    corners = project(camera, R[None], t[None], points[None])[0]
+    noisy = corners + np.random.default_rng(seed).normal(0, 0.1, corners.shape)
+    (pose,) = estimate_poses(camera, noisy, camera.undistort_pixels(noisy[0])[None],
+                             np.array([0.024]))
+    _, _, tvecs, errors = cv2.solvePnPGeneric(points, noisy[0], camera.K, camera.dist,
+                                              flags=cv2.SOLVEPNP_IPPE_SQUARE)
+    opencv_t = tvecs[int(np.argmin(np.ravel(errors)))].ravel()
+    # OpenCV's RMS is per coordinate (sqrt(sum / 2N)), ours per corner (sqrt(sum / N)).
+    assert pose.best.rms_px <= np.sqrt(2) * float(np.min(errors)) + 0.01
+    # Depth along the line of sight: as close to the truth as OpenCV's, within 1 % of it.
+    assert abs(np.linalg.norm(pose.best.t) - np.linalg.norm(t)) <= max(
+        abs(np.linalg.norm(opencv_t) - np.linalg.norm(t)) + 0.01 * np.linalg.norm(t), 1e-3)
