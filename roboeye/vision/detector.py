@@ -25,7 +25,7 @@ from roboeye.vision.images import to_gray
 from roboeye.vision.opencv_backend import OpenCVBackend, ippe_square_pose
 from roboeye.vision.params import RoboEyeParams
 from roboeye.vision.pose import MarkerPose, choose_with_previous, estimate_poses
-from roboeye.vision.roi_extraction import extract_rois
+from roboeye.vision.roi_extraction import extract_rois, search_downscale
 from roboeye.vision.roi_matching import match_rois
 from roboeye.vision.roi_refinement import refine_rois
 from roboeye.vision.subpixel import COARSE_PASSES, FINE_PASSES, Undistorter, refine_corners
@@ -139,7 +139,8 @@ class MarkerDetector:
         rois = extract_rois(gray, p)
         t1 = time.perf_counter()
         ordered = p.roi_extraction_method == "adaptth-moore"
-        quads = refine_rois(rois, p, gray.shape, ordered=ordered)
+        quads = refine_rois(rois, p, gray.shape, ordered=ordered,
+                            pitch_px=search_downscale(p, gray.shape[1]))
         t2 = time.perf_counter()
         cells = self.dictionary.marker_size + 2
         # A coarse sub-pixel pass before matching: cells of 2 px read right only on good

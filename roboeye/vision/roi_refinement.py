@@ -72,10 +72,15 @@ def rdp_corners(points: NDArray[np.float64], ordered: bool, rdp_th: float) -> ND
 
 
 def validate_quads(
-    quads: NDArray[np.float64], params: RoboEyeParams, image_diag: float
+    quads: NDArray[np.float64], params: RoboEyeParams, image_diag: float, pitch_px: float = 1.0
 ) -> NDArray[np.bool_]:
     """Which (Q, 4, 2) clockwise quads pass every check of III-B (side lengths, internal
-    angles, their sum, parallelism of opposite sides)."""
+    angles, their sum, parallelism of opposite sides).
+
+    `pitch_px`: the contour's pixel size in these coordinates (the search's downscale). A
+    corner off by one contour pixel turns a side by up to atan(pitch / length) at each end, so
+    the parallelism tolerance grows by that for both opposite sides: a 25 px marker traced at
+    half resolution (12 px sides) was rejected at 10 degrees while OpenCV found it."""
     if len(quads) == 0:
         return np.zeros(0, dtype=bool)
     edges = np.roll(quads, -1, axis=1) - quads  # edge i: corner i -> i+1
@@ -93,7 +98,10 @@ def validate_quads(
     unit = edges / np.maximum(lengths[..., None], 1e-9)
     for a, b in ((0, 2), (1, 3)):
         cos = np.abs(np.einsum("qi,qi->q", unit[:, a], unit[:, b]))
-        ok &= np.degrees(np.arccos(np.clip(cos, 0.0, 1.0))) <= params.roi_parallelism_tol
+        quantisation = np.degrees(2.0 * np.arctan(pitch_px / np.minimum(lengths[:, a],
+                                                                          lengths[:, b])))
+        tolerance = params.roi_parallelism_tol + quantisation
+        ok &= np.degrees(np.arccos(np.clip(cos, 0.0, 1.0))) <= tolerance
     return ok
 
 
@@ -102,8 +110,10 @@ def refine_rois(
     params: RoboEyeParams,
     image_shape: tuple[int, int],
     ordered: bool = True,
+    pitch_px: float = 1.0,
 ) -> NDArray[np.float64]:
-    """(Q, 4, 2) valid quads from the ROIs (at most one per ROI)."""
+    """(Q, 4, 2) valid quads from the ROIs (at most one per ROI); `pitch_px` as in
+    validate_quads."""
     image_diag = float(np.hypot(*image_shape[:2]))
     if not rois:
         return np.zeros((0, 4, 2))
@@ -116,7 +126,7 @@ def refine_rois(
         stacked = np.stack([c for _, c in found])
     else:
         stacked, owners = geometric_candidates(rois)
-    valid = validate_quads(stacked, params, image_diag)
+    valid = validate_quads(stacked, params, image_diag, pitch_px)
     area = 0.5 * np.abs(
         np.sum(
             stacked[:, :, 0] * np.roll(stacked[:, :, 1], -1, axis=1)

@@ -149,3 +149,20 @@ def test_table_iii_preset_runs_the_paper_pipeline(sample) -> None:
                 np.linalg.norm(m.corners_px - image.markers[m.marker_id]["corners"], axis=1)
             )
     assert 0.5 < np.median(errors) < 3.0
+
+
+def test_the_parallelism_tolerance_allows_for_the_contour_pitch() -> None:
+    """A 24 px marker traced at half resolution: its corners are off by up to one contour
+    pixel (2 px here), which turns a side by up to atan(2 / 24) at each end."""
+    params = RoboEyeParams()
+
+    def leaning(deg: float) -> np.ndarray:  # a 24 px quad whose right side leans by deg
+        return np.array([[100.0, 100], [124, 100], [124 + 24 * np.tan(np.radians(deg)), 124],
+                         [100, 124]])
+
+    quads = np.stack([leaning(8.0), leaning(17.0), leaning(25.0)])
+    at_full = validate_quads(quads, params, image_diag=1469.0)
+    at_half = validate_quads(quads, params, image_diag=1469.0, pitch_px=2.0)
+    # 10 degrees + 2 atan(pitch / 24): 14.8 at full resolution, 19.5 at half.
+    assert list(at_full) == [True, False, False]
+    assert list(at_half) == [True, True, False]
