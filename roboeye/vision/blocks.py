@@ -98,6 +98,8 @@ class BlockDetector:
         s = profile.detection
         self._clahe = cv2.createCLAHE(clipLimit=s.clahe_clip, tileGridSize=(s.clahe_tile,) * 2)
         self._opening = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (s.opening_px,) * 2)
+        self._second_opening = cv2.getStructuringElement(cv2.MORPH_ELLIPSE,
+                                                         (2 * s.opening_px + 1,) * 2)
 
     def _workspace_mask(self, workspace_world: ArrayLike | None) -> NDArray[np.uint8]:
         """The table region as an image mask (the whole frame without a polygon)."""
@@ -227,9 +229,28 @@ class BlockDetector:
             for contour in contours:
                 if len(contour) < 5 or not self.area_ok(contour, 0.0):
                     continue
-                block = self._block_without_depth(colour, contour)
+                block = (self._block_without_depth(colour, contour)
+                         or self._block_without_appendages(colour, contour))
                 if block is None:
                     rejected += 1
                 else:
                     blocks.append(block)
         return blocks, rejected
+
+    def _block_without_appendages(self, colour: str, contour: NDArray[np.int32]
+                                  ) -> Block | None:
+        """A second look at a silhouette no block explains, opened with a kernel twice as
+        wide: a thin stroke of the block's colour running into it (a colour bin's label)
+        makes it an arch of the wrong size. Only here: opening every mask that much would
+        erase the slivers of a lower block that a stack leaves visible."""
+        x, y, w, h = cv2.boundingRect(contour)
+        blob = np.zeros((h, w), np.uint8)
+        cv2.drawContours(blob, [contour - [x, y]], -1, 255, cv2.FILLED)
+        opened = cv2.morphologyEx(blob, cv2.MORPH_OPEN, self._second_opening)
+        parts, _ = cv2.findContours(opened, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+        if not parts:
+            return None
+        largest = max(parts, key=cv2.contourArea) + np.array([x, y], np.int32)
+        if len(largest) < 5 or not self.area_ok(largest, 0.0):
+            return None
+        return self._block_without_depth(colour, largest)

@@ -180,3 +180,24 @@ def test_rendered_stack_with_depth(small_camera) -> None:
     for truth in truths:
         block = next(b for b in result.blocks if b.colour == truth.colour)
         assert np.linalg.norm(block.centroid_world - truth.centroid_world) < 0.003
+
+
+@pytest.mark.parametrize("yaw", [0.0, 0.35, 0.8])
+def test_a_thin_line_of_the_block_s_colour_touching_it_is_not_part_of_it(yaw: float) -> None:
+    """A colour bin's label (a 2-3 px stroke of the bin's colour along the mat's corner)
+    running into a corner of the block on the bin made the silhouette an 'arch' of the wrong
+    size, and the block was not seen."""
+    image = _blank()
+    _draw(image, "cube", (0.02, -0.01), yaw, 0.025, (40, 20, 200))
+    corner_world = np.array([0.02, -0.01, 0.0]) + rot_z(yaw) @ [0.0125, 0.0125, 0.0]
+    outward = rot_z(yaw) @ [0.04, 0.0, 0.0]
+    ends = CAMERA.project_points(transform_points(
+        T_CAM_WORLD, np.array([corner_world, corner_world + outward])))
+    start, end = (tuple(int(v) for v in np.round(e)) for e in ends)
+    cv2.line(image, start, end, (40, 20, 200), 2)
+    result = BlockDetector(PROFILE, CAMERA, T_CAM_WORLD).detect(image)
+    (block,) = [b for b in result.blocks if b.colour == "red"]
+    # Its size class and place (what a sort by colour needs); the stroke's stub may still
+    # bend its outline into another shape's.
+    assert block.size == "small"
+    assert np.linalg.norm(block.centroid_world[:2] - [0.02, -0.01]) < 0.002
