@@ -10,7 +10,8 @@
    `status`, and its CPU use (utime + stime of the process over the window, in cores). Peer:
    the bare MarkerDetector.detect on the same frames in this process (no daemon around it).
 
-Usage: benchmarks/end_to_end.py [--quick] [--seeds N] [--parts placement,faults,latency]
+Usage: benchmarks/end_to_end.py [--quick] [--seeds N] [--jobs N]
+                                [--parts placement,faults,latency]
 (last line: JSON).
 """
 
@@ -24,6 +25,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -57,15 +59,17 @@ def run_demo(seed: int, objects: int, blocks: int, resolution: str, faults: str 
 
 
 def placement(seeds: list[int], objects: int, blocks: int, resolution: str,
-              faults: str | None) -> dict:
-    runs = []
-    with tempfile.TemporaryDirectory() as tmp:
-        for seed in seeds:
-            run = run_demo(seed, objects, blocks, resolution, faults, Path(tmp) / str(seed))
-            runs.append(run)
-            print(f"  seed {seed}: placed {run.get('placed')}/{run.get('objects')}, median "
-                  f"{run.get('placement_error_mm_median')} mm, max "
-                  f"{run.get('placement_error_mm_max')} mm, {run['wall_s']} s", file=sys.stderr)
+              faults: str | None, jobs: int = 1) -> dict:
+    """Each seed one `roboeye demo` process (its own daemon and world), `jobs` at a time."""
+    def one(seed: int) -> dict:
+        run = run_demo(seed, objects, blocks, resolution, faults, Path(tmp) / str(seed))
+        print(f"  seed {seed}: placed {run.get('placed')}/{run.get('objects')}, median "
+              f"{run.get('placement_error_mm_median')} mm, max "
+              f"{run.get('placement_error_mm_max')} mm, {run['wall_s']} s", file=sys.stderr)
+        return run
+
+    with tempfile.TemporaryDirectory() as tmp, ThreadPoolExecutor(jobs) as pool:
+        runs = list(pool.map(one, seeds))
     errors = [r["placement_error_mm"] for run in runs for r in run.get("results", [])
               if r["placement_error_mm"] is not None]
     total = sum(run.get("objects", objects + blocks) for run in runs)
@@ -194,6 +198,8 @@ def main() -> None:
     parser.add_argument("--parts", default="placement,faults,latency")
     parser.add_argument("--objects", type=int, default=6, help="marked objects per seed")
     parser.add_argument("--blocks", type=int, default=3, help="colour blocks per seed")
+    parser.add_argument("--jobs", type=int, default=1,
+                        help="seeds run at once (each a demo process with its own daemon)")
     parser.add_argument("--resolution", default="1280x720",
                         help="camera of the placement runs (the latency part is 1920x1080)")
     args = parser.parse_args()
@@ -204,11 +210,11 @@ def main() -> None:
     parts = args.parts.split(",")
     if "placement" in parts:
         print("placement:", file=sys.stderr)
-        out["placement"] = placement(seeds, objects, blocks, args.resolution, None)
+        out["placement"] = placement(seeds, objects, blocks, args.resolution, None, args.jobs)
         print(json.dumps({"placement": out["placement"]}), file=sys.stderr, flush=True)
     if "faults" in parts:
         print("faults:", file=sys.stderr)
-        out["faults"] = placement(seeds, objects, blocks, args.resolution, FAULTS)
+        out["faults"] = placement(seeds, objects, blocks, args.resolution, FAULTS, args.jobs)
         print(json.dumps({"faults": out["faults"]}), file=sys.stderr, flush=True)
     if "latency" in parts:
         out["latency"] = latency(8 if args.quick else 30, 10.0 if args.quick else 30.0)
