@@ -73,6 +73,17 @@ class GripperSpec:
     servo_open_deg: float
     servo_closed_deg: float
     servo_limits_deg: tuple[float, float]
+    #: The jaws' opening at servo_open_deg (0 at servo_closed_deg, linear between): the
+    #: planner opens them only as wide as the object needs. None: always fully open.
+    open_width_m: float | None = None
+
+    def servo_for_opening_deg(self, width_m: float) -> float:
+        """The servo angle (whole degrees) that opens the jaws to width_m, or fully."""
+        if self.open_width_m is None or width_m >= self.open_width_m:
+            return self.servo_open_deg
+        closed_fraction = 1.0 - max(width_m, 0.0) / self.open_width_m
+        return float(round(self.servo_open_deg
+                           + closed_fraction * (self.servo_closed_deg - self.servo_open_deg)))
 
 
 @dataclass(frozen=True)
@@ -316,6 +327,8 @@ def _parse_robot_profile(data: dict[str, Any], path: Path) -> RobotProfile:
         servo_open_deg=gripper_table.number("servo_open_deg"),
         servo_closed_deg=gripper_table.number("servo_closed_deg"),
         servo_limits_deg=gripper_table.interval("servo_limits_deg"),
+        open_width_m=(gripper_table.number("open_width_mm", positive=True) / 1000.0
+                      if "open_width_mm" in gripper_table.data else None),
     )
     for key in ("servo_open_deg", "servo_closed_deg"):
         value = getattr(gripper, key)

@@ -32,6 +32,11 @@ from roboeye.profiles import ObjectProfile, RobotProfile, servo_deg_to_joints
 Array = NDArray[np.float64]
 
 APPROACH_HEIGHT_M = 0.05
+#: How far each open jaw clears the object's sides: the jaws open only this much wider than
+#: the object (when the profile knows the gripper's opening), so the fingers that come down
+#: beside a block or release one stay off its neighbours (fully open, a Braccio's reach 45 mm
+#: to each side, into a bin's or a slot's neighbour).
+JAW_CLEARANCE_M = 0.015
 
 
 @dataclass(frozen=True)
@@ -184,7 +189,9 @@ def plan_pick_place(
                          else current_servo_deg, dtype=float)
     start = Keypoint("current", servo_deg_to_joints(profile, current[: profile.n_joints]),
                      float(current[profile.n_joints]))
-    g_open, g_closed = profile.gripper.servo_open_deg, profile.gripper.servo_closed_deg
+    g_closed = profile.gripper.servo_closed_deg
+    g_open = profile.gripper.servo_for_opening_deg(
+        obj.grasp_width_m + 2 * JAW_CLEARANCE_M if obj is not None else math.inf)
     up = np.array([0.0, 0.0, approach_height_m])
     pick = grasp_point(pick_m, obj)
     # The jaws travel closed and open only at rest above the object: open, a reaching grasp's

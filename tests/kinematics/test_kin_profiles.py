@@ -94,6 +94,7 @@ def _broken(tmp_path: Path, old: str, new: str) -> Path:
         ("home_servo_deg = [90, 90, 90, 90, 90, 73]", "home_servo_deg = [90, 5, 90, 90, 90, 73]",
          "entry 1 within its servo limits"),
         ("servo_open_deg = 10", "servo_open_deg = 5", "gripper.servo_open_deg"),
+        ("open_width_mm = 90", "open_width_mm = -90", "gripper.open_width_mm': expected a num"),
         ("tool_length_mm = 195", "tool_length_mm = 300", "tool_length_mm': expected at most"),
         ("d_mm = 71\n", "", "joints[0].d_mm': expected a value (missing)"),
         ("default = 30", "default = 50", "step_delay_ms.default"),

@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 
 from roboeye.errors import UnreachableError
 from roboeye.kinematics.dh import DHChain, fk
-from roboeye.kinematics.grasp import grasp_point, plan_pick_place
+from roboeye.kinematics.grasp import JAW_CLEARANCE_M, grasp_point, plan_pick_place
 from roboeye.kinematics.safety import UnsafePlanError, check_path
 from roboeye.kinematics.trajectory import (
     PlanError,
@@ -162,7 +162,11 @@ def test_pick_and_place_plan_braccio() -> None:
         assert grasp == pytest.approx(k.target_m, abs=1e-6)
         assert k.quantisation_error_m < 0.006  # whole servo degrees
     gripper = plan.servo_keypoints[:, -1]
-    assert list(gripper[1:]) == [73, 10, 10, 73, 73, 73, 73, 10, 10, 73]  # closed in transit
+    # Closed in transit, open only 15 mm wider than the cube on each side (the profile's
+    # 90 mm jaws, linear in the servo angle: 70 of 90 mm).
+    g = BRACCIO.gripper.servo_for_opening_deg(cube.grasp_width_m + 2 * JAW_CLEARANCE_M)
+    assert g == round(10 + (1 - (cube.grasp_width_m + 0.03) / 0.09) * 63)
+    assert list(gripper[1:]) == [73, g, g, 73, 73, 73, 73, g, g, 73]
     # The path starts at home and ends at the last keypoint, 1 degree per step.
     assert np.allclose(plan.path.servo_deg[0], BRACCIO.home_servo_deg)
     assert np.allclose(plan.path.servo_deg[-1], plan.servo_keypoints[-1])
@@ -243,3 +247,15 @@ def test_the_jaws_are_level_wherever_they_release(radius_m: float, azimuth_rad: 
     release = next(k for k in plan.keypoints if k.keypoint.label == "target (open)")
     jaw_axis = fk(chain, release.keypoint.joints_rad)[:3, 0]
     assert abs(jaw_axis[2]) < 0.02  # whole servo degrees
+
+
+def test_the_jaws_open_as_wide_as_asked_or_fully() -> None:
+    gripper = BRACCIO.gripper
+    assert gripper.open_width_m == pytest.approx(0.09)
+    assert gripper.servo_for_opening_deg(0.2) == gripper.servo_open_deg  # wider than they go
+    assert gripper.servo_for_opening_deg(0.0) == gripper.servo_closed_deg
+    assert gripper.servo_for_opening_deg(0.045) == round((10 + 73) / 2)
+    # A profile that does not know its jaws' opening always opens them fully.
+    rx200 = load_robot_profile("rx200").gripper
+    assert rx200.open_width_m is None
+    assert rx200.servo_for_opening_deg(0.01) == rx200.servo_open_deg
