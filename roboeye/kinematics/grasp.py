@@ -133,6 +133,27 @@ def _solve(profile: RobotProfile, target_m: Array, obj: ObjectProfile | None, ja
     return IKResult(q, result.method, result.position_error_m, notes)
 
 
+def _opening_servo(profile: RobotProfile, chain: DHChain, obj: ObjectProfile | None,
+                   pick_m: Array | None = None, jaw: JawYaw | None = None,
+                   q_prev: Array | None = None, method: str = "auto") -> float:
+    """The gripper servo that opens the jaws JAW_CLEARANCE_M wider than the object on each
+    side, seen from above: at a pick (`pick_m`) the jaw axis may be tilted (a reaching grasp
+    keeps it along the object's faces), which narrows that view by its cosine; at the place
+    the jaws are level. Fully open without an object or when the pick is out of reach."""
+    if obj is None:
+        return profile.gripper.servo_open_deg
+    level = 1.0
+    if pick_m is not None and jaw is not None:
+        try:
+            ik = _solve(profile, pick_m, obj, jaw, q_prev, method)
+        except UnreachableError:
+            return profile.gripper.servo_open_deg
+        jaw_axis = fk(chain, ik.joints_rad)[:3, 0]
+        level = max(math.hypot(jaw_axis[0], jaw_axis[1]), 0.1)
+    return profile.gripper.servo_for_opening_deg(
+        (obj.grasp_width_m + 2 * JAW_CLEARANCE_M) / level)
+
+
 def _add_retreat(add, released: PlannedKeypoint, chain: DHChain, distance_m: float,
                  g_open: float, g_closed: float, yaw: JawYaw, back_out: bool) -> None:
     """Back out along the approach axis with the jaws open, then close them: straight up, a
@@ -190,14 +211,15 @@ def plan_pick_place(
     start = Keypoint("current", servo_deg_to_joints(profile, current[: profile.n_joints]),
                      float(current[profile.n_joints]))
     g_closed = profile.gripper.servo_closed_deg
-    g_open = profile.gripper.servo_for_opening_deg(
-        obj.grasp_width_m + 2 * JAW_CLEARANCE_M if obj is not None else math.inf)
     up = np.array([0.0, 0.0, approach_height_m])
     pick = grasp_point(pick_m, obj)
+    chain = DHChain.from_profile(profile)
+    at_pick = JawYaw(object_yaw_rad)
+    g_open, g_release = (_opening_servo(profile, chain, obj, pick, at_pick, start.joints_rad,
+                                        method), _opening_servo(profile, chain, obj))
     # The jaws travel closed and open only at rest above the object: open, a reaching grasp's
     # tilted jaw axis puts the lower fingertip 30 mm below the jaws' centre, low enough to
     # sweep into the objects it passes over.
-    at_pick = JawYaw(object_yaw_rad)
     wanted: list[tuple[str, Array, float, JawYaw]] = [
         ("above object", pick + up, g_closed, at_pick),
         ("open above object", pick + up, g_open, at_pick),
@@ -211,10 +233,9 @@ def plan_pick_place(
         wanted += [
             ("above target", place + up, g_closed, yaw),
             ("target (closed)", place, g_closed, yaw),
-            ("target (open)", place, g_open, yaw),
+            ("target (open)", place, g_release, yaw),
         ]
     planned = [PlannedKeypoint(start, keypoint_servo_deg(profile, start), None, None, 0.0)]
-    chain = DHChain.from_profile(profile)
 
     def add(label: str, target: Array, gripper: float, yaw: JawYaw) -> None:
         previous = planned[-1]
@@ -250,7 +271,7 @@ def plan_pick_place(
             travel("over target", target, gripper, yaw)
         add(label, target, gripper, yaw)
     if place_m is not None:
-        _add_retreat(add, planned[-1], chain, approach_height_m, g_open, g_closed, yaw,
+        _add_retreat(add, planned[-1], chain, approach_height_m, g_release, g_closed, yaw,
                      back_out)
     if place_m is None:
         planned.append(PlannedKeypoint(Keypoint("return", start.joints_rad, g_closed),

@@ -163,10 +163,18 @@ def test_pick_and_place_plan_braccio() -> None:
         assert k.quantisation_error_m < 0.006  # whole servo degrees
     gripper = plan.servo_keypoints[:, -1]
     # Closed in transit, open only 15 mm wider than the cube on each side (the profile's
-    # 90 mm jaws, linear in the servo angle: 70 of 90 mm).
+    # 90 mm jaws, linear in the servo angle: 70 of 90 mm) where they release it level...
     g = BRACCIO.gripper.servo_for_opening_deg(cube.grasp_width_m + 2 * JAW_CLEARANCE_M)
     assert g == round(10 + (1 - (cube.grasp_width_m + 0.03) / 0.09) * 63)
-    assert list(gripper[1:]) == [73, g, g, 73, 73, 73, 73, g, g, 73]
+    pick = gripper[2]
+    assert list(gripper[1:]) == [73, pick, pick, 73, 73, 73, 73, g, g, 73]
+    # ... and as wide, seen from above, where the jaw axis is tilted at the pick.
+    jaw = fk(chain, plan.keypoints[3].keypoint.joints_rad)[:3, 0]
+    opening_m = 0.09 * (73 - pick) / 63
+    assert pick <= g
+    # (to a servo degree, 1.4 mm, and the tilt of the IK seeded from the start, not the
+    # keypoint before)
+    assert opening_m * np.hypot(jaw[0], jaw[1]) >= cube.grasp_width_m + 0.03 - 0.003
     # The path starts at home and ends at the last keypoint, 1 degree per step.
     assert np.allclose(plan.path.servo_deg[0], BRACCIO.home_servo_deg)
     assert np.allclose(plan.path.servo_deg[-1], plan.servo_keypoints[-1])
