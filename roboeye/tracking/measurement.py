@@ -22,7 +22,7 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from roboeye.geometry import rvec_to_matrix, skew, transform_from_rvec_tvec
+from roboeye.tracking.rodrigues import rotation_matrix, transform
 
 Array = NDArray[np.float64]
 
@@ -95,20 +95,28 @@ def marker_covariance_cam(
     rvec: ArrayLike, tvec: ArrayLike, length_m: float, sigma_px: float, focal_px: float
 ) -> Array:
     """6x6 covariance of a marker pose (camera frame) from isotropic corner noise sigma_px."""
-    R = rvec_to_matrix(rvec)
+    R = rotation_matrix(rvec)
     t = np.asarray(tvec, dtype=float).reshape(3)
     half = length_m / 2.0
     corners_marker = np.array(
         [[-half, half, 0.0], [half, half, 0.0], [half, -half, 0.0], [-half, -half, 0.0]]
     )
-    rows = []
-    for corner in corners_marker:
-        rotated = R @ corner
-        x, y, z = rotated + t
-        d_proj = focal_px / z * np.array([[1.0, 0.0, -x / z], [0.0, 1.0, -y / z]])
-        # d(point)/d(translation) = I, d(point)/d(left rotation perturbation) = -[R c]x
-        rows.append(d_proj @ np.hstack([np.eye(3), -skew(rotated)]))
-    J = np.vstack(rows)
+    rotated = corners_marker @ R.T
+    x, y, z = (rotated + t).T
+    # Per corner (rows u, v): d(pixel)/d(point) = f/z [[1, 0, -x/z], [0, 1, -y/z]],
+    # d(point)/d(translation) = I and d(point)/d(left rotation perturbation) = -[R c]x; a row
+    # a times -[v]x is v x a, here with a = (f/z, 0, -f x/z^2) and (0, f/z, -f y/z^2).
+    fz = focal_px / z
+    gx, gy = -fz * (x / z), -fz * (y / z)
+    rx, ry, rz = rotated.T
+    zero = np.zeros(4)
+    J = np.stack(
+        [
+            np.stack([fz, zero, gx, ry * gx, rz * fz - rx * gx, -ry * fz], axis=1),
+            np.stack([zero, fz, gy, ry * gy - rz * fz, -rx * gy, rx * fz], axis=1),
+        ],
+        axis=1,
+    ).reshape(8, 6)
     information = J.T @ J / sigma_px**2
     return np.linalg.inv(information + 1e-12 * np.eye(6))
 
@@ -156,10 +164,10 @@ def marker_measurement(
     if detection.alternative is not None:
         alt_pose = _finite_pose(detection.alternative[0], detection.alternative[1])
         if alt_pose is not None:
-            alternative = T_fc @ transform_from_rvec_tvec(*alt_pose)
+            alternative = T_fc @ transform(*alt_pose)
     return PoseMeasurement(
         object_id=int(detection.marker_id),
-        T_frame_object=T_fc @ transform_from_rvec_tvec(rvec, tvec),
+        T_frame_object=T_fc @ transform(rvec, tvec),
         covariance=covariance,
         alternative_T_frame_object=alternative,
         size_m=float(length_m),

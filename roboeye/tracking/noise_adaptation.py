@@ -17,6 +17,8 @@ consistent filter its mean is the measurement's 6 degrees of freedom.
 
 from __future__ import annotations
 
+import bisect
+import math
 from collections import deque
 from dataclasses import dataclass
 
@@ -44,15 +46,7 @@ class NoiseAdaptation:
     max_prior_ratio: float = 2.0  # a prediction vaguer than this (x R) says little about R
 
 
-def _forms(y: Array, C: Array, R: Array) -> tuple[float, float]:
-    """(y^T R^-1 y / 3, tr(R^-1 C) / 3) of a 3-vector block (NaN if R is singular)."""
-    try:
-        return float(y @ np.linalg.solve(R, y)) / 3.0, float(np.trace(np.linalg.solve(R, C))) / 3.0
-    except np.linalg.LinAlgError:
-        return float("nan"), float("nan")
-
-
-def prior_observation(y: Array, prior_covariance: Array, R_block: Array, scale: float) -> float:
+def prior_observation(q: float, c: float, scale: float) -> float:
     """One measurement's estimate of s for a 3-vector block, given the current one.
 
     With q = y^T R^-1 y / 3 and c = tr(R^-1 C) / 3 of the innovation y ~ N(0, C + s R),
@@ -60,7 +54,6 @@ def prior_observation(y: Array, prior_covariance: Array, R_block: Array, scale: 
     current scale, scale * (q / median(chi2_3 / 3)) / (c + scale): positive, median-unbiased
     when the prediction is sharp (c << s), a partial step when it is vague.
     """
-    q, c = _forms(y, prior_covariance, R_block)
     return scale * (q / CHI2_3_MEDIAN_PER_DOF) / (c + scale)
 
 
@@ -69,10 +62,10 @@ class NoiseEstimator:
 
     def __init__(self, config: NoiseAdaptation | None = None) -> None:
         self.config = config or NoiseAdaptation()
-        self._samples: tuple[deque[float], deque[float]] = (
-            deque(maxlen=self.config.window),
-            deque(maxlen=self.config.window),
-        )
+        # Per block: the window's samples in arrival order, and the same sorted (the median
+        # of every offered measurement, without sorting the window each time).
+        self._samples: tuple[deque[float], deque[float]] = (deque(), deque())
+        self._sorted: tuple[list[float], list[float]] = ([], [])
         self.scales = np.ones(2)  # variance scales: position, rotation
         self.nis: float | None = None  # the latest accepted measurement's
         self.nis_mean: float | None = None
@@ -90,14 +83,14 @@ class NoiseEstimator:
 
     def observe(
         self,
-        residuals: list[Array],
-        prior_covariances: list[Array],
+        residuals: Array,
+        prior_covariances: Array,
         leading: int,
         R_stated: Array,
     ) -> None:
         """Learn from an offered measurement (accepted or not, so a scale far too small
-        cannot lock the track out), given each motion model's residual z - H x_j and
-        prediction covariance H P_j H^T.
+        cannot lock the track out), given each motion model's residual z - H x_j (n, 6) and
+        prediction covariance H P_j H^T (n, 6, 6).
 
         The leading model's innovation is used (chosen before the measurement is seen, so
         the choice does not favour small residuals), unless its prediction is too vague to
@@ -107,30 +100,42 @@ class NoiseEstimator:
         whose residuals are far below its spread, and the scale would sink further instead
         of recovering.
         """
-        for k, block in enumerate(_BLOCKS):
-            R = R_stated[block, block]
-            spreads = [
-                _forms(y[block], C[block, block], R)[1]
-                for y, C in zip(residuals, prior_covariances, strict=True)
+        residuals = np.asarray(residuals)
+        prior_covariances = np.asarray(prior_covariances)
+        n = len(residuals)
+        # Both blocks and every model in one solve: R_k^-1 [C_0 .. C_n-1 | y_0 .. y_n-1].
+        R = np.stack([R_stated[block, block] for block in _BLOCKS])
+        rhs = np.stack(
+            [
+                np.concatenate(
+                    [*prior_covariances[:, block, block], residuals[:, block].T], axis=1
+                )
+                for block in _BLOCKS
             ]
+        )  # (2, 3, 3n + n)
+        try:
+            solved = np.linalg.solve(R, rhs)
+        except np.linalg.LinAlgError:
+            return  # a singular stated noise says nothing about its scale
+        for k, block in enumerate(_BLOCKS):
+            spreads = np.trace(solved[k, :, : 3 * n].reshape(3, n, 3), axis1=0, axis2=2) / 3.0
             limit = self.config.max_prior_ratio * self.scales[k]
             model = leading if spreads[leading] <= limit else int(np.nanargmin(spreads))
-            self._add(
-                k,
-                prior_observation(
-                    residuals[model][block],
-                    prior_covariances[model][block, block],
-                    R,
-                    self.scales[k],
-                ),
-            )
+            q = float(residuals[model, block] @ solved[k, :, 3 * n + model]) / 3.0
+            self._add(k, prior_observation(q, float(spreads[model]), float(self.scales[k])))
 
     def _add(self, k: int, observation: float) -> None:
-        if np.isfinite(observation):
-            self._samples[k].append(observation)
-        if len(self._samples[k]) >= self.config.min_samples:
-            median = float(np.median(self._samples[k]))
-            self.scales[k] = float(np.clip(median, self.config.min_scale, self.config.max_scale))
+        samples, ordered = self._samples[k], self._sorted[k]
+        if math.isfinite(observation):
+            samples.append(observation)
+            bisect.insort(ordered, observation)
+            if len(samples) > self.config.window:
+                del ordered[bisect.bisect_left(ordered, samples.popleft())]
+        n = len(ordered)
+        if n >= self.config.min_samples:
+            half = n // 2
+            median = ordered[half] if n % 2 else (ordered[half - 1] + ordered[half]) / 2.0
+            self.scales[k] = min(max(median, self.config.min_scale), self.config.max_scale)
 
     def accepted(self, nis: float) -> None:
         """Record the NIS of an accepted measurement (a running mean over `nis_window`)."""

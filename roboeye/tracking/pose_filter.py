@@ -12,35 +12,42 @@ hard), moves steadily while the arm carries it (constant velocity with low white
 noise: no lag during a steady move or turn), and starts or stops within a frame (constant
 velocity with high acceleration noise: the first frame of a start or a stop passes its gate
 and the mixture follows at once). A single low-noise model spent 3-5 frames failing its gate
-at every start and stop. Each model is a filterpy `KalmanFilter`; the mixing is done here
-because the switching probabilities depend on the frame interval, and a frame without a
-measurement must still move the model probabilities (filterpy's `IMMEstimator` takes a fixed
-matrix and mixes only around an update).
+at every start and stop. The mixing is done here because the switching probabilities depend
+on the frame interval, and a frame without a measurement must still move the model
+probabilities (filterpy's `IMMEstimator` takes a fixed matrix and mixes only around an
+update).
+
+The three models' Kalman steps are those of filterpy's `KalmanFilter` (predict
+P = F P F^T + Q; update with the Joseph form), done here on all three models at once as
+(3, 12) and (3, 12, 12) arrays: the measurement matrix only selects state rows, so H P H^T and
+P H^T are slices, and (F, Q) are cached per frame interval. filterpy's per-call checks,
+copies and bookkeeping cost 2-3 ms per marker per frame (tests/tracking/test_pose_filter.py
+checks the estimates against filterpy's filters).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
-from filterpy.kalman import KalmanFilter
 from numpy.typing import NDArray
 
-from roboeye.geometry import make_transform, matrix_to_rvec, rot_z, rvec_to_matrix
+from roboeye.geometry import make_transform, matrix_to_rvec, rot_z
 from roboeye.tracking.gating import normalised_innovation_squared
+from roboeye.tracking.rodrigues import rotation_matrix
 
 Array = NDArray[np.float64]
 
-#: Measurement rows of the state: position and orientation error.
-_H = np.zeros((6, 12))
-_H[0:3, 0:3] = np.eye(3)
-_H[3:6, 6:9] = np.eye(3)
 _ORIENTATION = slice(6, 9)
 #: The measured part of the state (position, orientation error) and the rates of each.
 _VALUES = np.array([0, 1, 2, 6, 7, 8])
+_VALUES_ROWS = _VALUES[:, None]
 _RATES = _VALUES + 3
 #: The models, in the order of `PoseFilter.model_probabilities`.
 MODELS = ("still", "steady", "manoeuvre")
+#: I of the state, once per model.
+_IDENTITIES = np.tile(np.eye(12), (len(MODELS), 1, 1))
 
 
 @dataclass(frozen=True)
@@ -67,49 +74,63 @@ class MotionNoise:
     initial_rate_std_rad_s: float = 1.0
 
 
-def _constant_velocity(dt: float, psd_linear: float, psd_angular: float) -> tuple[Array, Array]:
-    """Transition and discretised white-acceleration noise of each (value, rate) pair."""
-    F = np.eye(12)
-    F[_VALUES, _RATES] = dt
-    psd = np.repeat([psd_linear, psd_angular], 3)
-    Q = np.zeros((12, 12))
-    Q[_VALUES, _VALUES] = psd * dt**3 / 3.0
-    Q[_VALUES, _RATES] = Q[_RATES, _VALUES] = psd * dt**2 / 2.0
-    Q[_RATES, _RATES] = psd * dt
-    return F, Q
+def _pairs(values: Array, rates: Array) -> Array:
+    """A 12x12 matrix with `values` on the (value, value) diagonal entries, `rates` on the
+    (value, rate) and (rate, value) ones and nothing else; `values`, `rates`: (6,)."""
+    m = np.zeros((12, 12))
+    m[_VALUES, _VALUES] = values
+    m[_VALUES, _RATES] = m[_RATES, _VALUES] = rates
+    return m
 
 
-def _velocity_jump(dt: float, speed_change: float, rate_change: float) -> tuple[Array, Array]:
-    """Constant velocity whose rates jump by the given spreads at the start of the step."""
-    F = np.eye(12)
-    F[_VALUES, _RATES] = dt
-    variance = np.repeat([speed_change**2, rate_change**2], 3)
-    Q = np.zeros((12, 12))
-    Q[_VALUES, _VALUES] = variance * dt**2
-    Q[_VALUES, _RATES] = Q[_RATES, _VALUES] = variance * dt
-    Q[_RATES, _RATES] = variance
-    return F, Q
+@lru_cache(maxsize=8)
+def _transition_polynomials(motion: MotionNoise) -> tuple[Array, Array, Array]:
+    """(F0, F1, Q) of MODELS stacked: F = F0 + dt F1 and Q = sum_k Q[k] dt^k (k = 0..3), each
+    (3, 12, 12) per power; read-only, shared by every filter of these motion settings.
 
-
-def _constant_position(dt: float, motion: MotionNoise) -> tuple[Array, Array]:
-    """Position and orientation random walks; the rates are reset to zero (with the steady
-    model's spread, so a steady model mixed from this one can pick a rate up)."""
-    F = np.eye(12)
-    F[_RATES, _RATES] = 0.0
-    spreads = np.repeat(
-        [motion.still_drift_psd, motion.accel_psd, motion.still_turn_psd, motion.angular_accel_psd],
-        3,
+    still: position and orientation random walks, the rates reset to zero (with the steady
+    model's spread, so a steady model mixed from this one can pick a rate up); steady:
+    discretised white acceleration of each (value, rate) pair; manoeuvre: constant velocity
+    whose rates jump by the given spreads at the start of the step.
+    """
+    n = len(MODELS)
+    F0 = np.tile(np.eye(12), (n, 1, 1))
+    F0[0, _RATES, _RATES] = 0.0
+    F1 = np.zeros((n, 12, 12))
+    F1[1:, _VALUES, _RATES] = 1.0
+    Q = np.zeros((4, n, 12, 12))
+    Q[1, 0] = np.diag(
+        np.repeat(
+            [motion.still_drift_psd, motion.accel_psd, motion.still_turn_psd,
+             motion.angular_accel_psd],
+            3,
+        )
     )
-    return F, np.diag(spreads) * dt
+    psd = np.repeat([motion.accel_psd, motion.angular_accel_psd], 3)
+    Q[3, 1] = _pairs(psd / 3.0, np.zeros(6))
+    Q[2, 1] = _pairs(np.zeros(6), psd / 2.0)
+    Q[1, 1, _RATES, _RATES] = psd
+    jump = np.repeat(
+        [motion.manoeuvre_speed_change_m_s**2, motion.manoeuvre_rate_change_rad_s**2], 3
+    )
+    Q[2, 2] = _pairs(jump, np.zeros(6))
+    Q[1, 2] = _pairs(np.zeros(6), jump)
+    Q[0, 2, _RATES, _RATES] = jump
+    for array in (F0, F1, Q):
+        array.setflags(write=False)
+    return F0, F1, Q
+
+
+def stacked_transitions(dt: float, motion: MotionNoise) -> tuple[Array, Array]:
+    """F and Q of every model of MODELS for a step of dt seconds, as (3, 12, 12) arrays."""
+    F0, F1, Q = _transition_polynomials(motion)
+    return F0 + dt * F1, ((Q[3] * dt + Q[2]) * dt + Q[1]) * dt + Q[0]
 
 
 def model_transitions(dt: float, motion: MotionNoise) -> tuple[tuple[Array, Array], ...]:
     """(F, Q) of each model of MODELS for a step of dt seconds."""
-    return (
-        _constant_position(dt, motion),
-        _constant_velocity(dt, motion.accel_psd, motion.angular_accel_psd),
-        _velocity_jump(dt, motion.manoeuvre_speed_change_m_s, motion.manoeuvre_rate_change_rad_s),
-    )
+    F, Q = stacked_transitions(dt, motion)
+    return tuple(zip(F, Q, strict=True))
 
 
 def switching_matrix(dt: float, rate_hz: float, n: int = len(MODELS)) -> Array:
@@ -143,8 +164,8 @@ class Innovation:
 
     z: Array  # measurement vector: position, rotation vector about R_ref
     leading_model: int  # the most probable model before this measurement
-    model_residuals: list[Array]  # per model: z - H x_j
-    model_prior_covariances: list[Array]  # per model: H P_j H^T (without R)
+    model_residuals: Array  # (3, 6) per model: z - H x_j
+    model_prior_covariances: Array  # (3, 6, 6) per model: H P_j H^T (without R)
     model_nis: Array  # per model, against that model's own prediction
     model_log_likelihoods: Array  # per model, up to a common constant
     log_likelihood: float  # of the mixture, same constant
@@ -173,6 +194,26 @@ def _mixture(means: Array, covariances: Array, weights: Array) -> tuple[Array, A
     return mean, cov
 
 
+def _mix_models(means: Array, covariances: Array, omega: Array) -> tuple[Array, Array]:
+    """The IMM's mixed starts: for each model j the mixture of all models with weights
+    omega[:, j]; means (n, d), covariances (n, d, d) -> the same shapes."""
+    mixed = omega.T @ means  # (j, d)
+    spread = means[None, :, :] - mixed[:, None, :]  # (j, i, d)
+    weighted = spread * omega.T[:, :, None]
+    cov = np.einsum("ij,ikl->jkl", omega, covariances) + weighted.transpose(0, 2, 1) @ spread
+    return mixed, cov
+
+
+def _batch_nis(residuals: Array, S: Array) -> Array:
+    """`normalised_innovation_squared` of each (residual (6,), S (6, 6)) pair of a batch."""
+    try:
+        nis = np.einsum("ni,ni->n", residuals, np.linalg.solve(S, residuals[..., None])[..., 0])
+    except np.linalg.LinAlgError:  # one of them is singular: that one is infinite
+        return np.array([normalised_innovation_squared(y, s) for y, s in zip(residuals, S,
+                                                                             strict=True)])
+    return np.where(np.isfinite(nis) & (nis >= 0.0), nis, np.inf)
+
+
 class PoseFilter:
     """Filtered pose and twist of one object; all poses are in the tracker's frame."""
 
@@ -190,30 +231,22 @@ class PoseFilter:
         x = np.zeros(12)
         x[0:3] = T_frame_object[:3, 3]
         P = np.zeros((12, 12))
-        P[np.ix_([0, 1, 2, 6, 7, 8], [0, 1, 2, 6, 7, 8])] = covariance
+        P[np.ix_(_VALUES, _VALUES)] = covariance
         P[3:6, 3:6] = np.eye(3) * motion.initial_speed_std_m_s**2
         if velocity is not None:
             x[3:6] = velocity[0]
             P[3:6, 3:6] = velocity[1]
         P[9:12, 9:12] = np.eye(3) * motion.initial_rate_std_rad_s**2
-        self.filters = []
-        for _ in MODELS:
-            kf = KalmanFilter(dim_x=12, dim_z=6)
-            kf.x = x.reshape(12, 1).copy()
-            kf.P = P.copy()
-            kf.H = _H.copy()
-            self.filters.append(kf)
-        self.mu = np.full(len(MODELS), 1.0 / len(MODELS))
+        n = len(MODELS)
+        self.x_models = np.tile(x, (n, 1))  # (model, state)
+        self.P_models = np.tile(P, (n, 1, 1))  # (model, state, state)
+        self.mu = np.full(n, 1.0 / n)
         self.R_ref = T_frame_object[:3, :3].copy()
 
     # -- state -------------------------------------------------------------------------------
     def _combined(self) -> tuple[Array, Array]:
         """The mixture's state and covariance."""
-        return _mixture(
-            np.array([kf.x[:, 0] for kf in self.filters]),
-            np.array([kf.P for kf in self.filters]),
-            self.mu,
-        )
+        return _mixture(self.x_models, self.P_models, self.mu)
 
     @property
     def model_probabilities(self) -> Array:
@@ -221,15 +254,15 @@ class PoseFilter:
 
     @property
     def position_m(self) -> Array:
-        return self._combined()[0][0:3]
+        return self.mu @ self.x_models[:, 0:3]
 
     @property
     def velocity_m_s(self) -> Array:
-        return self._combined()[0][3:6]
+        return self.mu @ self.x_models[:, 3:6]
 
     @property
     def angular_velocity_rad_s(self) -> Array:
-        return self._combined()[0][9:12]
+        return self.mu @ self.x_models[:, 9:12]
 
     @property
     def T_frame_object(self) -> Array:
@@ -242,17 +275,18 @@ class PoseFilter:
 
     def estimate(self) -> tuple[Array, Array, Array, Array]:
         """(T_frame_object, velocity, angular velocity, 6x6 covariance) in one mixing."""
-        x, P = self._combined()
-        T = make_transform(self.R_ref, x[0:3])
-        return T, x[3:6], x[9:12], P[np.ix_(_VALUES, _VALUES)]
+        x, P = _mixture(
+            self.x_models[:, _VALUES], self.P_models[:, _VALUES_ROWS, _VALUES], self.mu
+        )
+        mean = self.mu @ self.x_models
+        return make_transform(self.R_ref, x[0:3]), mean[3:6], mean[9:12], P
 
     def _fold_orientation_error(self) -> None:
         """Move the combined orientation error into R_ref; each model keeps its difference
         (to first order: the models' errors differ by far less than a radian)."""
-        d = self.mu @ np.array([kf.x[_ORIENTATION, 0] for kf in self.filters])
-        self.R_ref = rvec_to_matrix(d) @ self.R_ref
-        for kf in self.filters:
-            kf.x[_ORIENTATION, 0] -= d
+        d = self.mu @ self.x_models[:, _ORIENTATION]
+        self.R_ref = rotation_matrix(d) @ self.R_ref
+        self.x_models[:, _ORIENTATION] -= d
 
     # -- filtering ---------------------------------------------------------------------------
     def predict(self, dt_s: float) -> None:
@@ -264,15 +298,10 @@ class PoseFilter:
         M = switching_matrix(dt_s, self.motion.switch_rate_hz)
         cbar = self.mu @ M
         omega = M * self.mu[:, None] / cbar[None, :]  # omega[i, j] = P(i before | j now)
-        states = np.array([kf.x[:, 0] for kf in self.filters])
-        covariances = np.array([kf.P for kf in self.filters])
-        for j, (kf, (F, Q)) in enumerate(
-            zip(self.filters, model_transitions(dt_s, self.motion), strict=True)
-        ):
-            x0, P0 = _mixture(states, covariances, omega[:, j])
-            kf.x = x0.reshape(12, 1)
-            kf.P = P0
-            kf.predict(F=F, Q=Q)
+        x0, P0 = _mix_models(self.x_models, self.P_models, omega)
+        F, Q = stacked_transitions(dt_s, self.motion)
+        self.x_models = (F @ x0[..., None])[..., 0]
+        self.P_models = F @ P0 @ F.transpose(0, 2, 1) + Q
         self.mu = cbar
         self._fold_orientation_error()
 
@@ -282,24 +311,21 @@ class PoseFilter:
         """The candidate's residuals and likelihoods against each model and the mixture."""
         R_meas = symmetric_closest(T_frame_object[:3, :3], self.R_ref, symmetry_order)
         z = np.concatenate([T_frame_object[:3, 3], matrix_to_rvec(R_meas @ self.R_ref.T)])
-        predicted = [kf.x[_VALUES, 0] for kf in self.filters]
-        spreads = [kf.P[np.ix_(_VALUES, _VALUES)] for kf in self.filters]
-        model_nis, log_likelihoods = [], []
-        for zhat, C in zip(predicted, spreads, strict=True):
-            S = C + covariance
-            nis = normalised_innovation_squared(z - zhat, S)
-            sign, log_det = np.linalg.slogdet(S)
-            model_nis.append(nis)
-            log_likelihoods.append(-0.5 * (nis + log_det) if sign > 0 else -np.inf)
-        ll = np.array(log_likelihoods)
+        residuals = z - self.x_models[:, _VALUES]
+        spreads = self.P_models[:, _VALUES_ROWS, _VALUES]
+        S = spreads + covariance
+        model_nis = _batch_nis(residuals, S)
+        sign, log_det = np.linalg.slogdet(S)
+        with np.errstate(invalid="ignore"):  # an infinite NIS: -inf, as a singular S
+            ll = np.where(sign > 0, -0.5 * (model_nis + log_det), -np.inf)
         with np.errstate(divide="ignore"):
             mixture_ll = _log_sum_exp(np.log(self.mu) + ll)
         return Innovation(
             z=z,
             leading_model=int(np.argmax(self.mu)),
-            model_residuals=[z - p for p in predicted],
+            model_residuals=residuals,
             model_prior_covariances=spreads,
-            model_nis=np.array(model_nis),
+            model_nis=model_nis,
             model_log_likelihoods=ll,
             log_likelihood=mixture_ll,
         )
@@ -307,8 +333,17 @@ class PoseFilter:
     def update(self, innovation: Innovation, covariance: Array) -> None:
         """Update every model on the measurement (as evaluated by `innovation` just before)
         and reweight the models by their likelihoods."""
-        for kf in self.filters:
-            kf.update(innovation.z.reshape(6, 1), R=covariance)
+        P = self.P_models
+        PHT = P[:, :, _VALUES]  # P H^T: H selects the measured rows
+        # K = P H^T S^-1, as (S^-1 H P)^T: S and P are symmetric.
+        K = np.linalg.solve(PHT[:, _VALUES, :] + covariance, PHT.transpose(0, 2, 1))
+        K = K.transpose(0, 2, 1)
+        y = innovation.z - self.x_models[:, _VALUES]
+        self.x_models = self.x_models + (K @ y[..., None])[..., 0]
+        I_KH = _IDENTITIES.copy()
+        I_KH[:, :, _VALUES] -= K
+        K_T = K.transpose(0, 2, 1)
+        self.P_models = I_KH @ P @ I_KH.transpose(0, 2, 1) + K @ covariance @ K_T
         with np.errstate(divide="ignore"):
             log_mu = np.log(self.mu) + innovation.model_log_likelihoods
         if not np.any(np.isfinite(log_mu)):  # no model explains it at all: keep the prior
