@@ -21,7 +21,8 @@ def _segment_argmin(key: NDArray, starts: NDArray[np.intp], segment: NDArray[np.
     """Index of the first minimum of `key` within each segment of a concatenation."""
     mins = np.minimum.reduceat(key, starts)
     hits = np.flatnonzero(key == mins[segment])
-    _, first = np.unique(segment[hits], return_index=True)
+    # The hits ascend, and so do their segments: each segment's first hit is where it changes.
+    first = np.flatnonzero(np.diff(segment[hits], prepend=-1))
     return hits[first]
 
 
@@ -138,9 +139,16 @@ def unique_quads(quads: NDArray[np.float64], tolerance_px: float = 2.0) -> NDArr
     region traced under two thresholds)."""
     if len(quads) < 2:
         return quads
+    # Only quads whose centres are within the tolerance can match (the centre is the mean of
+    # the corners, whatever the start corner): pairs (later, earlier).
+    centres = quads.mean(axis=1)
+    near = np.linalg.norm(centres[:, None] - centres[None], axis=-1) <= tolerance_px + 1e-9
+    later, earlier = np.nonzero(np.tril(near, k=-1))
+    if len(later) == 0:
+        return quads
     # Corners of two traces of one region match up to a cyclic shift of the start corner.
-    shifted = np.stack([np.roll(quads, s, axis=1) for s in range(4)], axis=1)  # (Q, 4, 4, 2)
-    dist = np.linalg.norm(quads[:, None, None] - shifted[None], axis=-1).max(axis=-1)
-    same = dist.min(axis=-1) <= tolerance_px  # (Q, Q)
-    keep = ~np.any(np.tril(same, k=-1), axis=1)
+    shifted = np.stack([np.roll(quads[earlier], s, axis=1) for s in range(4)], axis=1)
+    dist = np.linalg.norm(quads[later][:, None] - shifted, axis=-1).max(axis=-1)
+    keep = np.ones(len(quads), dtype=bool)
+    keep[later[dist.min(axis=-1) <= tolerance_px]] = False
     return quads[keep]
