@@ -102,7 +102,7 @@ def project(
 ) -> tuple[Array, Array | None]:
     """Pixels (B, N, 2) of marker points (B, N, 3) under poses (B, 3, 3), (B, 3), and the
     Jacobian (B, N, 2, 6) with respect to (left rotation increment, translation)."""
-    rotated = np.einsum("bij,bnj->bni", R, points)
+    rotated = points @ R.transpose(0, 2, 1)
     pc = rotated + t[:, None, :]
     z = pc[..., 2]
     xy = pc[..., :2] / z[..., None]
@@ -118,8 +118,11 @@ def project(
     J_pc[..., 0] = A[..., 0] * inv_z
     J_pc[..., 1] = A[..., 1] * inv_z
     J_pc[..., 2] = -(A[..., 0] * xy[..., None, 0] + A[..., 1] * xy[..., None, 1]) * inv_z
-    # d pc / d w = -[R X]x, and a row a times -[v]x is v x a.
-    J_rot = np.cross(rotated[..., None, :], J_pc)
+    # d pc / d w = -[R X]x, and a row a times -[v]x is v x a (np.cross, written out: it
+    # costs more than the rest of the Jacobian on these small arrays).
+    v0, v1, v2 = (rotated[..., None, i] for i in range(3))
+    a0, a1, a2 = J_pc[..., 0], J_pc[..., 1], J_pc[..., 2]
+    J_rot = np.stack([v1 * a2 - v2 * a1, v2 * a0 - v0 * a2, v0 * a1 - v1 * a0], axis=-1)
     return uv, np.concatenate([J_rot, J_pc], axis=-1)
 
 

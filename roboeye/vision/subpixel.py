@@ -64,9 +64,14 @@ def _fit_lines(points: Array, valid: NDArray[np.bool_]) -> tuple[Array, Array, N
         safe = np.maximum(count, 1.0)[..., None]
         centre = (points * w[..., None]).sum(axis=-2) / safe
         diff = points - centre[..., None, :]
-        cov = np.einsum("...s,...si,...sj->...ij", w, diff, diff)
-        _, vecs = np.linalg.eigh(cov)
-        normal = vecs[..., :, 0]  # smallest eigenvalue: across the line
+        weighted = diff * w[..., None]
+        # The scatter matrix [[a, b], [b, c]]: the line runs along its major axis, at
+        # 0.5 atan2(2b, a - c); the normal is across it (the smallest eigenvalue's vector).
+        a = np.einsum("...s,...s->...", weighted[..., 0], diff[..., 0])
+        b = np.einsum("...s,...s->...", weighted[..., 0], diff[..., 1])
+        c_ = np.einsum("...s,...s->...", weighted[..., 1], diff[..., 1])
+        angle = 0.5 * np.arctan2(2.0 * b, a - c_)
+        normal = np.stack([-np.sin(angle), np.cos(angle)], axis=-1)
         c = np.einsum("...i,...i->...", normal, centre)
         residual = np.abs(np.einsum("...si,...i->...s", points, normal) - c[..., None])
         spread = np.sqrt((residual**2 * w).sum(axis=-1) / safe[..., 0])
@@ -119,8 +124,10 @@ def _edge_points(
     found = reversed_below.any(axis=-1) & (first > 0) & ((light - dark)[..., 0] >= _MIN_CONTRAST)
     j_below = n_across - 1 - first
     j_above = np.minimum(j_below + 1, n_across - 1)
-    take = lambda j: np.take_along_axis(profile, j[..., None], axis=-1)[..., 0]  # noqa: E731
-    i_below, i_above = take(j_below), take(j_above)
+    rows = profile.reshape(-1, n_across)
+    index = np.arange(len(rows))
+    i_below = rows[index, j_below.ravel()].reshape(j_below.shape)
+    i_above = rows[index, j_above.ravel()].reshape(j_above.shape)
     fraction = (level[..., 0] - i_below) / np.where(i_above > i_below, i_above - i_below, 1.0)
     d = across[j_below] + np.clip(fraction, 0.0, 1.0) * (across[1] - across[0])
     points = base + (d * half)[..., None] * outward[:, :, None, :]
