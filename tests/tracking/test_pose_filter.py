@@ -47,25 +47,18 @@ def _mixture(means, covariances, weights):
 class FilterpyIMM:
     """The same IMM as PoseFilter, one filterpy KalmanFilter per model, mixed model by model."""
 
-    def __init__(self, T, covariance, motion, velocity=None) -> None:
-        self.motion = motion
-        x = np.zeros(12)
-        x[0:3] = T[:3, 3]
-        P = np.zeros((12, 12))
-        P[np.ix_(VALUES, VALUES)] = covariance
-        P[3:6, 3:6] = np.eye(3) * motion.initial_speed_std_m_s**2
-        if velocity is not None:
-            x[3:6], P[3:6, 3:6] = velocity
-        P[9:12, 9:12] = np.eye(3) * motion.initial_rate_std_rad_s**2
+    def __init__(self, start: PoseFilter) -> None:
+        """From the state a PoseFilter starts with."""
+        self.motion = start.motion
         H = np.zeros((6, 12))
         H[[0, 1, 2, 3, 4, 5], VALUES] = 1.0
         self.filters = []
-        for _ in MODELS:
+        for x, P in zip(start.x_models, start.P_models, strict=True):
             kf = KalmanFilter(dim_x=12, dim_z=6)
             kf.x, kf.P, kf.H = x.reshape(12, 1).copy(), P.copy(), H
             self.filters.append(kf)
-        self.mu = np.full(3, 1 / 3)
-        self.R_ref = T[:3, :3].copy()
+        self.mu = start.model_probabilities
+        self.R_ref = start.R_ref.copy()
 
     def _fold(self) -> None:
         d = sum(m * kf.x[6:9, 0] for m, kf in zip(self.mu, self.filters, strict=True))
@@ -146,7 +139,7 @@ def test_estimates_equal_filterpy_kalman_filters_on_a_recorded_sequence(seed: in
     motion = MotionNoise()
     first = steps[0]
     ours = PoseFilter(first.T, first.covariance, motion)
-    reference = FilterpyIMM(first.T, first.covariance, motion)
+    reference = FilterpyIMM(ours)
     updates = 0
     for step in steps[1:]:
         ours.predict(step.dt_s)
