@@ -138,9 +138,13 @@ class Perception:
                 lengths.setdefault(marker_id, marker.length_m)
                 self.board_ids.add(marker_id)
         self.marker_lengths = lengths
+        # Poses only for the objects' markers: the board's are used by their corners (one PnP
+        # on all of them), so their own two-solution refinements would be thrown away.
+        object_lengths = {i: v for i, v in lengths.items() if i not in self.board_ids}
         self.detector = MarkerDetector(self.config.vision.dictionary,
                                        method=self.config.vision.detector,
-                                       camera=self.calibration.camera, marker_length_m=lengths)
+                                       camera=self.calibration.camera,
+                                       marker_length_m=object_lengths)
         self.block_detector = None
         if self.config.vision.colour_profile and self.T_cam_world is not None:
             from roboeye.vision.blocks import BlockDetector
