@@ -309,26 +309,47 @@ class PoseFilter:
         self, T_frame_object: Array, covariance: Array, symmetry_order: int = 1
     ) -> Innovation:
         """The candidate's residuals and likelihoods against each model and the mixture."""
-        R_meas = symmetric_closest(T_frame_object[:3, :3], self.R_ref, symmetry_order)
-        z = np.concatenate([T_frame_object[:3, 3], matrix_to_rvec(R_meas @ self.R_ref.T)])
-        residuals = z - self.x_models[:, _VALUES]
+        return self.innovations([T_frame_object], covariance, symmetry_order)[0]
+
+    def innovations(
+        self, candidates: list[Array], covariance: Array, symmetry_order: int = 1
+    ) -> list[Innovation]:
+        """`innovation` of each candidate pose of one measurement (its planar solutions): they
+        share the innovation covariance, so it is factored once."""
+        z = np.array([self._measurement_vector(T, symmetry_order) for T in candidates])
+        residuals = z[:, None, :] - self.x_models[None, :, _VALUES]  # (candidate, model, 6)
         spreads = self.P_models[:, _VALUES_ROWS, _VALUES]
         S = spreads + covariance
-        model_nis = _batch_nis(residuals, S)
+        try:
+            solved = np.linalg.solve(S, residuals.transpose(1, 2, 0))  # (model, 6, candidate)
+            nis = np.einsum("cmi,mic->cm", residuals, solved)
+            nis = np.where(np.isfinite(nis) & (nis >= 0.0), nis, np.inf)
+        except np.linalg.LinAlgError:  # one of them is singular: that one is infinite
+            nis = np.array([_batch_nis(r, S) for r in residuals])
         sign, log_det = np.linalg.slogdet(S)
         with np.errstate(invalid="ignore"):  # an infinite NIS: -inf, as a singular S
-            ll = np.where(sign > 0, -0.5 * (model_nis + log_det), -np.inf)
+            ll = np.where(sign > 0, -0.5 * (nis + log_det), -np.inf)
         with np.errstate(divide="ignore"):
-            mixture_ll = _log_sum_exp(np.log(self.mu) + ll)
-        return Innovation(
-            z=z,
-            leading_model=int(np.argmax(self.mu)),
-            model_residuals=residuals,
-            model_prior_covariances=spreads,
-            model_nis=model_nis,
-            model_log_likelihoods=ll,
-            log_likelihood=mixture_ll,
-        )
+            log_mu = np.log(self.mu)
+        leading = int(np.argmax(self.mu))
+        return [
+            Innovation(
+                z=z[c],
+                leading_model=leading,
+                model_residuals=residuals[c],
+                model_prior_covariances=spreads,
+                model_nis=nis[c],
+                model_log_likelihoods=ll[c],
+                log_likelihood=_log_sum_exp(log_mu + ll[c]),
+            )
+            for c in range(len(candidates))
+        ]
+
+    def _measurement_vector(self, T_frame_object: Array, symmetry_order: int) -> Array:
+        """z: position, and the rotation vector of the (symmetry-turned) orientation about
+        R_ref."""
+        R_meas = symmetric_closest(T_frame_object[:3, :3], self.R_ref, symmetry_order)
+        return np.concatenate([T_frame_object[:3, 3], matrix_to_rvec(R_meas @ self.R_ref.T)])
 
     def update(self, innovation: Innovation, covariance: Array) -> None:
         """Update every model on the measurement (as evaluated by `innovation` just before)

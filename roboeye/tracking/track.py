@@ -148,7 +148,13 @@ class Track:
         candidates = [(Outcome.PRIMARY, measurement.T_frame_object)]
         if measurement.alternative_T_frame_object is not None:
             candidates.append((Outcome.ALTERNATIVE, measurement.alternative_T_frame_object))
-        evaluated = [(outcome, self._innovation(T, measurement)) for outcome, T in candidates]
+        innovations = self.filter.innovations(
+            [T for _, T in candidates],
+            self.measurement_covariance(measurement),
+            measurement.symmetry_order,
+        )
+        evaluated = [(outcome, inn) for (outcome, _), inn in zip(candidates, innovations,
+                                                                  strict=True)]
         gates = self._gates()
         passing = [(o, inn) for o, inn in evaluated if np.any(inn.model_nis <= gates)]
         chosen = max(passing, key=lambda item: item[1].log_likelihood, default=None)
