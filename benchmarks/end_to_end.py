@@ -7,8 +7,9 @@
    done or failed with its reason, and the arm must be safe at the end (READY/NOP, still).
 3. latency: the daemon on the wall clock with a replay source of rendered 1920x1080 frames at
    30 fps (looped) and the firmware emulator on a pty: frame-to-track latency p95 from its
-   `status`, and its CPU use (utime + stime of the process over the window, in cores). Peer:
-   the bare MarkerDetector.detect on the same frames in this process (no daemon around it).
+   `status`, and its CPU use (utime + stime of the process over the window, in cores, and per
+   tracked frame). Peer: the bare MarkerDetector.detect on the same frames in this process (no
+   daemon around it): its wall-clock p95 and its median CPU time per frame.
 
 Usage: benchmarks/end_to_end.py [--quick] [--seeds N] [--parts placement,faults,latency]
 (last line: JSON).
@@ -123,11 +124,12 @@ def latency(n_frames: int, window_s: float) -> dict:
             images.append(image)
         # Peer: the bare detector on the same frames.
         detector = MarkerDetector("DICT_4X4_50", camera=source.camera, marker_length_m=0.03)
-        bare_ms = []
+        bare_ms, bare_cpu_ms = [], []
         for image in images * 3:
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             detector.detect(image)
             bare_ms.append(1000 * (time.perf_counter() - t0))
+            bare_cpu_ms.append(1000 * (time.process_time() - c0))
         firmware = subprocess.Popen(
             [sys.executable, "-m", "roboeye.cli", "sim-firmware"],
             stdout=subprocess.PIPE, text=True, env=_env(), cwd=PROJECT_DIR)
@@ -143,26 +145,42 @@ def latency(n_frames: int, window_s: float) -> dict:
                                    str(config)], stdout=subprocess.DEVNULL,
                                   stderr=subprocess.DEVNULL, env=_env(), cwd=PROJECT_DIR)
         try:
-            status = _wait_status(tmp / "api.sock", 120)
+            _wait_status(tmp / "api.sock", 120)
             time.sleep(3.0)  # warm up: the replay's frames are loaded and flowing
+            tracked0 = _tracked(_wait_status(tmp / "api.sock", 30))
             cpu0, t0 = _cpu_s(daemon.pid), time.monotonic()
             time.sleep(window_s)
             cpu1, t1 = _cpu_s(daemon.pid), time.monotonic()
             status = _wait_status(tmp / "api.sock", 30)
+            tracked = _tracked(status) - tracked0
         finally:
             _stop(daemon, 60)
             _stop(firmware, 30)
     p95 = status["camera"]["frame_to_track_ms_p95"]
     bare_p95 = float(np.percentile(bare_ms, 95))
+    # CPU per frame, the daemon's (everything it does, per tracked frame) against the bare
+    # detector's: less sensitive than wall-clock figures to what else runs on the machine.
+    cpu_per_frame_ms = 1000 * (cpu1 - cpu0) / tracked if tracked else None
+    bare_cpu_ms = statistics.median(bare_cpu_ms)
     return {
         "frames": n_frames, "window_s": window_s,
         "frame_to_track_ms_p95": p95,
         "bare_detect_ms_p95": round(bare_p95, 2),
         "ratio_to_bare_detect": round(p95 / bare_p95, 2) if p95 else None,
         "daemon_cores": round((cpu1 - cpu0) / (t1 - t0), 3),
+        "daemon_cpu_ms_per_frame": None if cpu_per_frame_ms is None
+        else round(cpu_per_frame_ms, 2),
+        "bare_detect_cpu_ms_median": round(bare_cpu_ms, 2),
+        "cpu_ratio_to_bare_detect": None if cpu_per_frame_ms is None
+        else round(cpu_per_frame_ms / bare_cpu_ms, 2),
         "tracked_hz": status["health"].get("tracking", {}).get("rate_hz"),
         "camera_fps": status["camera"]["fps"], "dropped": status["camera"]["dropped"],
     }
+
+
+def _tracked(status: dict) -> int:
+    """Frames the daemon has tracked so far."""
+    return int(status["health"].get("tracking", {}).get("count", 0))
 
 
 def _stop(proc: subprocess.Popen, timeout_s: float) -> None:
