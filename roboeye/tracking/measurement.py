@@ -109,14 +109,12 @@ def marker_covariance_cam(
     fz = focal_px / z
     gx, gy = -fz * (x / z), -fz * (y / z)
     rx, ry, rz = rotated.T
-    zero = np.zeros(4)
-    J = np.stack(
-        [
-            np.stack([fz, zero, gx, ry * gx, rz * fz - rx * gx, -ry * fz], axis=1),
-            np.stack([zero, fz, gy, ry * gy - rz * fz, -rx * gy, rx * fz], axis=1),
-        ],
-        axis=1,
-    ).reshape(8, 6)
+    J = np.zeros((4, 2, 6))
+    J[:, 0, 0] = J[:, 1, 1] = fz
+    J[:, 0, 2], J[:, 1, 2] = gx, gy
+    J[:, 0, 3], J[:, 0, 4], J[:, 0, 5] = ry * gx, rz * fz - rx * gx, -ry * fz
+    J[:, 1, 3], J[:, 1, 4], J[:, 1, 5] = ry * gy - rz * fz, -rx * gy, rx * fz
+    J = J.reshape(8, 6)
     information = J.T @ J / sigma_px**2
     return np.linalg.inv(information + 1e-12 * np.eye(6))
 

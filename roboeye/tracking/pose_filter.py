@@ -190,7 +190,8 @@ def _mixture(means: Array, covariances: Array, weights: Array) -> tuple[Array, A
     (n, d, d)."""
     mean = weights @ means
     spread = means - mean
-    cov = np.einsum("i,ijk->jk", weights, covariances) + (weights * spread.T) @ spread
+    n, d = means.shape
+    cov = (weights @ covariances.reshape(n, d * d)).reshape(d, d) + (weights * spread.T) @ spread
     return mean, cov
 
 
