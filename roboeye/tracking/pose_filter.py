@@ -20,9 +20,10 @@ update).
 The three models' Kalman steps are those of filterpy's `KalmanFilter` (predict
 P = F P F^T + Q; update with the Joseph form), done here on all three models at once as
 (3, 12) and (3, 12, 12) arrays: the measurement matrix only selects state rows, so H P H^T and
-P H^T are slices, and (F, Q) are cached per frame interval. filterpy's per-call checks,
-copies and bookkeeping cost 2-3 ms per marker per frame (tests/tracking/test_pose_filter.py
-checks the estimates against filterpy's filters).
+P H^T are slices, and F and Q are polynomials in the frame interval whose coefficients are
+built once. One filterpy filter per model spent most of the tracker's time per frame in
+per-call checks, copies and bookkeeping (tests/tracking/test_pose_filter.py checks the
+estimates against filterpy's filters).
 """
 
 from __future__ import annotations
