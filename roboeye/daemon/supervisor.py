@@ -30,7 +30,7 @@ from roboeye.daemon.perception import Detections, Perception, SeenObject, bound_
 from roboeye.daemon.queue import TaskStore
 from roboeye.daemon.runner import TaskFailed, TaskRunner
 from roboeye.daemon.service import log, sd_notify, watchdog_interval_s
-from roboeye.daemon.sources import offload, open_source
+from roboeye.daemon.sources import offload, on_virtual_time, open_source
 from roboeye.errors import SourceLost, UserError
 from roboeye.vision.sources import CameraSource, Frame
 
@@ -128,6 +128,8 @@ class Daemon:
         self.track_latency_ms: deque[float] = deque(maxlen=300)
         self._tracked_times: deque[float] = deque(maxlen=64)
         self._tracked = asyncio.Event()
+        self._tracking_idle = asyncio.Event()  # no detections waiting for or in tracking
+        self._tracking_idle.set()
         self.stopping = False
         self._stop = asyncio.Event()
         self.ready = False
@@ -166,17 +168,28 @@ class Daemon:
             self.health.tick("capture")
 
     async def _vision(self) -> None:
+        # On the wall clock the next detection waits for the tracking of the last one: side
+        # by side (a loaded machine, frames waiting), the two threads hand the GIL to and fro
+        # at every numpy and OpenCV call, and the tracking, which ends a frame's latency,
+        # took about 1.5 times as long. The frames slot keeps only the newest frame meanwhile.
+        wait_for_tracking = not on_virtual_time()
         while True:
+            if wait_for_tracking:
+                await self._tracking_idle.wait()
             frame, servo = await self.frames.get()
             detections = await offload(self.perception.detect, frame, servo)
             self.latest_frame, self.latest_detections = frame, detections
+            self._tracking_idle.clear()
             self.detections.put(detections)
             self.health.tick("vision", detections.detect_ms)
 
     async def _tracking(self) -> None:
         while True:
             detections = await self.detections.get()
-            world = self.perception.track(detections)
+            try:
+                world = self.perception.track(detections)
+            finally:  # a crash too: the vision stage must not wait for a restart
+                self._tracking_idle.set()
             latency_ms = 1000.0 * (self.now() - detections.t_capture_s)
             self.track_latency_ms.append(latency_ms)
             self._tracked_times.append(detections.t_capture_s)

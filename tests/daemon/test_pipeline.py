@@ -1,0 +1,97 @@
+"""The daemon's vision and tracking stages on the wall clock (in process, a replay camera and
+the firmware emulator on a pty): a detection never runs beside a tracking, and when frames
+come faster than they are processed only the newest is taken."""
+
+from __future__ import annotations
+
+import asyncio
+import statistics
+import subprocess
+import sys
+import threading
+import time
+
+import cv2
+
+from roboeye.daemon.config import load_config
+from roboeye.daemon.simrun import write_sim_config
+from roboeye.daemon.supervisor import Daemon
+from roboeye.profiles import load_robot_profile
+from roboeye.sim.world import SimWorld, SimWorldSpec
+
+from .conftest import PROJECT_DIR, daemon_env
+from .test_run_config import rendered_frame
+
+DETECT_S = 0.06  # slower than the replay's period: frames always wait
+TRACK_S = 0.03
+
+
+def test_detection_waits_for_the_tracking_and_takes_the_newest_frame(tmp_path) -> None:
+    world = SimWorld(SimWorldSpec(load_robot_profile("braccio"), n_marker_cubes=2, n_blocks=0,
+                                  resolution=(1280, 720)))
+    setup = world.write_setup(tmp_path / "setup")
+    frames = tmp_path / "frames"
+    frames.mkdir()
+    image = rendered_frame(world)
+    for i in range(4):
+        cv2.imwrite(str(frames / f"{i:02d}.png"), image)
+    firmware = subprocess.Popen([sys.executable, "-m", "roboeye.cli", "sim-firmware",
+                                 "--soft-start-s", "0.2"], stdout=subprocess.PIPE, text=True,
+                                env=daemon_env(), cwd=PROJECT_DIR)
+    assert firmware.stdout is not None
+    port = firmware.stdout.readline().strip()
+    config_file = write_sim_config(tmp_path, setup, "braccio", "roboeye", port,
+                                   tmp_path / "state", tmp_path / "api.sock", 10,
+                                   with_blocks=False)
+    config_file.write_text(config_file.read_text().replace(
+        '[camera]\nsource = "sim"',
+        f'[camera]\nsource = "replay"\npath = "{frames}"\nfps = 30\nloop = true'))
+    daemon = Daemon(load_config(config_file))
+    perception = daemon.perception
+    detect, track = perception.detect, perception.track
+    spans: list[tuple[str, float, float, str]] = []
+    tracked: list[tuple[int, float]] = []
+    ages_s: list[float] = []  # of each frame when its detection starts
+
+    def slow_detect(frame, servo=None):
+        ages_s.append(time.monotonic() - frame.t_capture_s)  # the loop's clock
+        start = time.perf_counter()
+        result = detect(frame, servo)
+        time.sleep(DETECT_S)
+        spans.append(("detect", start, time.perf_counter(), threading.current_thread().name))
+        return result
+
+    def slow_track(detections):
+        start = time.perf_counter()
+        world_model = track(detections)
+        time.sleep(TRACK_S)
+        spans.append(("track", start, time.perf_counter(), threading.current_thread().name))
+        tracked.append((detections.frame_index, detections.t_capture_s))
+        return world_model
+
+    perception.detect, perception.track = slow_detect, slow_track
+
+    async def run() -> None:
+        task = asyncio.create_task(daemon.run())
+        deadline = time.monotonic() + 60
+        while len(tracked) < 12 and time.monotonic() < deadline:
+            await asyncio.sleep(0.1)
+        daemon.request_stop()
+        await task
+
+    try:
+        asyncio.run(run())
+    finally:
+        firmware.terminate()
+        firmware.wait(30)
+    assert len(tracked) >= 12
+    detections = [(a, b) for kind, a, b, _ in spans if kind == "detect"]
+    tracks = [(a, b) for kind, a, b, _ in spans if kind == "track"]
+    assert all(name != threading.main_thread().name for kind, *_, name in spans
+               if kind == "detect")  # off the loop
+    overlaps = [(d, t) for d in detections for t in tracks if d[0] < t[1] and t[0] < d[1]]
+    assert not overlaps
+    # Frames came every 33 ms and a frame took about 90 ms: most were dropped, and each one
+    # taken was the newest (captured less than a period or so before its detection began).
+    assert daemon.frames.dropped >= len(tracked)
+    assert statistics.median(ages_s) < 2 / 30
