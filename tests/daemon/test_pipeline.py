@@ -26,27 +26,27 @@ DETECT_S = 0.06  # slower than the replay's period: frames always wait
 TRACK_S = 0.03
 
 
+def _replay_daemon(tmp_path) -> tuple[Daemon, subprocess.Popen]:
+    """An in-process daemon on a looped 30 fps replay of one rendered frame, and the firmware
+    emulator (on a pty) it drives."""
+    profile = load_robot_profile("braccio")
+    world = SimWorld(SimWorldSpec(profile, n_marker_cubes=2, n_blocks=0, resolution=(1280, 720)))
+    (tmp_path / "frames").mkdir()
+    cv2.imwrite(str(tmp_path / "frames" / "0.png"), rendered_frame(world))
+    emulator = subprocess.Popen([sys.executable, "-m", "roboeye.cli", "sim-firmware"],
+                                stdout=subprocess.PIPE, text=True, env=daemon_env(),
+                                cwd=PROJECT_DIR)
+    assert emulator.stdout is not None
+    file = write_sim_config(tmp_path, world.write_setup(tmp_path / "setup"), profile.name,
+                            "roboeye", emulator.stdout.readline().strip(), tmp_path / "state",
+                            tmp_path / "api.sock", 10, with_blocks=False)
+    camera = f'[camera]\nsource = "replay"\npath = "{tmp_path / "frames"}"\nfps = 30\nloop = true'
+    file.write_text(file.read_text().replace('[camera]\nsource = "sim"', camera))
+    return Daemon(load_config(file)), emulator
+
+
 def test_detection_waits_for_the_tracking_and_takes_the_newest_frame(tmp_path) -> None:
-    world = SimWorld(SimWorldSpec(load_robot_profile("braccio"), n_marker_cubes=2, n_blocks=0,
-                                  resolution=(1280, 720)))
-    setup = world.write_setup(tmp_path / "setup")
-    frames = tmp_path / "frames"
-    frames.mkdir()
-    image = rendered_frame(world)
-    for i in range(4):
-        cv2.imwrite(str(frames / f"{i:02d}.png"), image)
-    firmware = subprocess.Popen([sys.executable, "-m", "roboeye.cli", "sim-firmware",
-                                 "--soft-start-s", "0.2"], stdout=subprocess.PIPE, text=True,
-                                env=daemon_env(), cwd=PROJECT_DIR)
-    assert firmware.stdout is not None
-    port = firmware.stdout.readline().strip()
-    config_file = write_sim_config(tmp_path, setup, "braccio", "roboeye", port,
-                                   tmp_path / "state", tmp_path / "api.sock", 10,
-                                   with_blocks=False)
-    config_file.write_text(config_file.read_text().replace(
-        '[camera]\nsource = "sim"',
-        f'[camera]\nsource = "replay"\npath = "{frames}"\nfps = 30\nloop = true'))
-    daemon = Daemon(load_config(config_file))
+    daemon, firmware = _replay_daemon(tmp_path)
     perception = daemon.perception
     detect, track = perception.detect, perception.track
     spans: list[tuple[str, float, float, str]] = []
