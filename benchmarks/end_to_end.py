@@ -105,6 +105,7 @@ def latency(n_frames: int, window_s: float) -> dict:
     from roboeye.sim.world import SimWorld as World
     from roboeye.sim.world import SimWorldSpec as Spec
     from roboeye.vision.detector import MarkerDetector
+    from roboeye.vision.sources import Frame
 
     profile = load_robot_profile("braccio")
     with tempfile.TemporaryDirectory() as tmp_name:
@@ -122,14 +123,6 @@ def latency(n_frames: int, window_s: float) -> dict:
                      else world.render())
             cv2.imwrite(str(frames_dir / f"{i:04d}.png"), image)
             images.append(image)
-        # Peer: the bare detector on the same frames.
-        detector = MarkerDetector("DICT_4X4_50", camera=source.camera, marker_length_m=0.03)
-        bare_ms, bare_cpu_ms = [], []
-        for image in images * 3:
-            t0, c0 = time.perf_counter(), time.process_time()
-            detector.detect(image)
-            bare_ms.append(1000 * (time.perf_counter() - t0))
-            bare_cpu_ms.append(1000 * (time.process_time() - c0))
         firmware = subprocess.Popen(
             [sys.executable, "-m", "roboeye.cli", "sim-firmware"],
             stdout=subprocess.PIPE, text=True, env=_env(), cwd=PROJECT_DIR)
@@ -141,6 +134,23 @@ def latency(n_frames: int, window_s: float) -> dict:
             '[camera]\nsource = "sim"',
             f'[camera]\nsource = "replay"\npath = "{frames_dir}"\nfps = 30\nloop = true')
         config.write_text(text)
+        # Peer: the bare detector on the same frames, interleaved with the daemon's own two
+        # stages run here without the daemon (the figures a loaded machine skews least).
+        detector = MarkerDetector("DICT_4X4_50", camera=source.camera, marker_length_m=0.03)
+        perception = _perception(config, profile)
+        costs: dict[str, list[float]] = {key: [] for key in STAGES}
+        for index, image in enumerate(images * 3):
+            t0, c0 = time.perf_counter(), time.process_time()
+            detector.detect(image)
+            t1, c1 = time.perf_counter(), time.process_time()
+            detections = perception.detect(Frame(image, index / 30.0, index))
+            t2, c2 = time.perf_counter(), time.process_time()
+            perception.track(detections)
+            t3, c3 = time.perf_counter(), time.process_time()
+            for key, value in zip(STAGES, (t1 - t0, c1 - c0, t2 - t1, c2 - c1, t3 - t2, c3 - c2),
+                                  strict=True):
+                costs[key].append(1000 * value)
+        bare_ms, bare_cpu_ms = costs["bare_wall"], costs["bare_cpu"]
         daemon = subprocess.Popen([sys.executable, "-m", "roboeye.cli", "run", "--config",
                                    str(config)], stdout=subprocess.DEVNULL,
                                   stderr=subprocess.DEVNULL, env=_env(), cwd=PROJECT_DIR)
@@ -162,8 +172,14 @@ def latency(n_frames: int, window_s: float) -> dict:
     # detector's: less sensitive than wall-clock figures to what else runs on the machine.
     cpu_per_frame_ms = 1000 * (cpu1 - cpu0) / tracked if tracked else None
     bare_cpu_ms = statistics.median(bare_cpu_ms)
+    in_process = {f"{key}_ms_median": round(statistics.median(v), 2) for key, v in costs.items()}
+    in_process["detect_track_cpu_ratio_to_bare"] = round(
+        statistics.median(np.add(costs["detect_cpu"], costs["track_cpu"])) / bare_cpu_ms, 3)
+    in_process["track_cpu_ratio_to_bare"] = round(
+        statistics.median(costs["track_cpu"]) / bare_cpu_ms, 3)
     return {
         "frames": n_frames, "window_s": window_s,
+        "in_process_per_frame": in_process,
         "frame_to_track_ms_p95": p95,
         "bare_detect_ms_p95": round(bare_p95, 2),
         "ratio_to_bare_detect": round(p95 / bare_p95, 2) if p95 else None,
@@ -176,6 +192,24 @@ def latency(n_frames: int, window_s: float) -> dict:
         "tracked_hz": status["health"].get("tracking", {}).get("rate_hz"),
         "camera_fps": status["camera"]["fps"], "dropped": status["camera"]["dropped"],
     }
+
+
+#: In-process costs per frame: the bare detector, Perception.detect, Perception.track.
+STAGES = ("bare_wall", "bare_cpu", "detect_wall", "detect_cpu", "track_wall", "track_cpu")
+
+
+def _perception(config_file: Path, profile):
+    """The daemon's Perception on its config (OpenCV's threads left as the peer has them)."""
+    from roboeye.calibration.calibration_dir import load_calibration_dir
+    from roboeye.calibration.extrinsics import load_marker_layout
+    from roboeye.daemon.config import load_config
+    from roboeye.daemon.perception import Perception
+    from roboeye.profiles import load_object_profiles
+
+    config = load_config(config_file)
+    return Perception(config, profile, load_calibration_dir(config.calibration_dir),
+                      load_object_profiles(config.vision.object_profiles),
+                      load_marker_layout(config.vision.board_layout))
 
 
 def _tracked(status: dict) -> int:
