@@ -192,11 +192,12 @@ def _reachable_pick_place(world: SimWorld, obj, place_name: str, **kw):
 
 def _a_fingertip_inside(world: SimWorld, cube, servo_deg, depth_m: float = 0.006) -> bool:
     """At these servo angles an open fingertip is inside the cube, `depth_m` in from its sides
-    (the jaw frame is the gripper model's: fingers along x, OPEN_HALF_WIDTH_M out)."""
+    (the jaw frame is the gripper model's: fingers along x, OPEN_HALF_WIDTH_M out when fully
+    open, closer as the servo closes them)."""
     T_cube_jaws = invert_transform(cube.T_world_obj) @ world.gripper.T_world_jaws(
         servo_deg=servo_deg)
-    fingers = (T_cube_jaws @ np.array([[-OPEN_HALF_WIDTH_M, 0, 0, 1],
-                                       [OPEN_HALF_WIDTH_M, 0, 0, 1]]).T).T[:, :3]
+    half = OPEN_HALF_WIDTH_M * (1.0 - world.gripper.closed_fraction(servo_deg))
+    fingers = (T_cube_jaws @ np.array([[-half, 0, 0, 1], [half, 0, 0, 1]]).T).T[:, :3]
     return bool(np.any((np.abs(fingers[:, :2]) < cube.half_width_m - depth_m).all(axis=1)
                        & (fingers[:, 2] > 0.0) & (fingers[:, 2] < cube.height_m)))
 
