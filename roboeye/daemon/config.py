@@ -56,6 +56,9 @@ class VisionConfig:
     colour_profile: str | None = None  # None: no block detection
     board_layout: Path | None = None  # LAYOUT.toml of the fixed board markers
     mount: str = "fixed"
+    #: A full-frame marker search every this many frames; in between, the markers of the
+    #: frame before are found again where they were (1: every frame a full search).
+    full_search_every: int = 10
 
 
 @dataclass(frozen=True)
@@ -244,7 +247,7 @@ def parse_config(doc: dict[str, Any], file: Path) -> DaemonConfig:
 
     v = _Section(doc.get("vision", {}), file, "vision")
     v.unknown({"dictionary", "detector", "object_profiles", "colour_profile", "board_layout",
-               "mount"})
+               "mount", "full_search_every"})
     vision = VisionConfig(
         dictionary=v.get("dictionary", str, "an OpenCV dictionary name", "DICT_4X4_50"),
         detector=v.choice("detector", DETECTORS, "roboeye"),
@@ -252,6 +255,7 @@ def parse_config(doc: dict[str, Any], file: Path) -> DaemonConfig:
         colour_profile=v.get("colour_profile", str, "a colour profile name or path", None),
         board_layout=v.path("board_layout", None),
         mount=v.choice("mount", MOUNTS, "fixed"),
+        full_search_every=v.integer("full_search_every", 10, minimum=1),
     )
 
     places = _places(doc.get("places", {}), file)

@@ -5,7 +5,10 @@ the event loop; `track(detections)` is cheap and runs on it. Every cycle the wor
 re-localised from the fixed board markers when at least one is seen (T_cam_world by PnP on
 their corners), so a bumped camera does not leave a growing error: T_robot_cam =
 T_robot_world @ T_world_cam(now). Without a board in view the calibrated transform stays
-(fixed camera), or the arm's forward kinematics carry it (wrist camera).
+(fixed camera), or the arm's forward kinematics carry it (wrist camera). Markers are searched
+for in the whole frame every `full_search_every` frames and found again where they were in
+between (roboeye.vision.stream); `search.search_everywhere(n)` makes the next n frames full
+searches.
 """
 
 from __future__ import annotations
@@ -28,6 +31,7 @@ from roboeye.tracking.manager import BlockTracker, MarkerTracker
 from roboeye.tracking.world_model import BlockClass, WorldObject, build_world_model
 from roboeye.vision.detector import MarkerDetection, MarkerDetector
 from roboeye.vision.sources import Frame
+from roboeye.vision.stream import StreamSearch
 
 Array = NDArray[np.float64]
 #: Board re-localisation is trusted below this reprojection error.
@@ -145,6 +149,9 @@ class Perception:
                                        method=self.config.vision.detector,
                                        camera=self.calibration.camera,
                                        marker_length_m=object_lengths)
+        # The OpenCV method searches the whole frame each time: it cannot start from corners.
+        self.search = StreamSearch(self.config.vision.full_search_every
+                                   if self.config.vision.detector == "roboeye" else 1)
         self.block_detector = None
         if self.config.vision.colour_profile and self.T_cam_world is not None:
             from roboeye.vision.blocks import BlockDetector
@@ -186,7 +193,10 @@ class Perception:
         import time
 
         start = time.perf_counter()
-        result = self.detector.detect(frame.image_bgr)
+        prediction = self.search.plan()
+        result = self.detector.detect(frame.image_bgr, prediction)
+        self.search.observe([m.marker_id for m in result.markers],
+                            [m.corners_px for m in result.markers], prediction)
         board = {m.marker_id: m.corners_px for m in result.markers if m.marker_id in self.board_ids}
         markers = [m for m in result.markers if m.marker_id not in self.board_ids]
         T_robot_cam, T_cam_world = self._camera_pose(board, servo_deg)

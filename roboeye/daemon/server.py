@@ -260,7 +260,9 @@ class ApiServer:
             "camera": {"source": d.config.camera.source,
                        "fps": d.health.of("capture").to_json(now)["rate_hz"],
                        "dropped": d.frames.dropped + d.detections.dropped,
-                       "frame_to_track_ms_p95": None if p95 is None else round(p95, 2)},
+                       "frame_to_track_ms_p95": None if p95 is None else round(p95, 2),
+                       "full_searches": d.perception.search.full_searches,
+                       "tracked_searches": d.perception.search.tracked_searches},
             "arm": {"servo_deg": servo, "joints_deg": joints_deg, "ee_xyz_mm": ee_mm,
                     "moving": arm.moving},
             "robot": {"profile": d.profile.name, "joints": [

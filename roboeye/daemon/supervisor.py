@@ -202,10 +202,12 @@ class Daemon:
                 "board": detections.board_ids, "objects": [o.key for o in world]})
 
     async def fresh_world(self, frames: int, timeout_s: float) -> list[SeenObject]:
-        """The world model once `frames` frames captured from now on have been tracked."""
+        """The world model once `frames` frames captured from now on have been tracked (their
+        markers searched for in the whole frame: a look may be for something new)."""
         t0 = self.now()
         deadline = t0 + timeout_s
-        while sum(t >= t0 for t in self._tracked_times) < frames:
+        while (fresh := sum(t >= t0 for t in self._tracked_times)) < frames:
+            self.perception.search.search_everywhere(frames - fresh)
             self._tracked.clear()
             remaining = deadline - self.now()
             if remaining <= 0:

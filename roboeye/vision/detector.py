@@ -5,7 +5,9 @@ corners and the pose (linear PnP + LM, both planar solutions). method="opencv":
 cv2.aruco.ArucoDetector + solvePnPGeneric(IPPE_SQUARE). Both return the same types, so the
 benchmark and the daemon can swap them. In a stream (successive detect() calls) the planar
 solution closest to a marker's previous pose is kept when it fits almost as well, so a
-face-on marker does not flip between the two; `reset_stream()` forgets the history.
+face-on marker does not flip between the two; `reset_stream()` forgets the history. Given a
+prediction (roboeye.vision.stream), the roboeye method skips the search and finds the
+predicted markers again where they are predicted.
 """
 
 from __future__ import annotations
@@ -21,13 +23,14 @@ from numpy.typing import NDArray
 from roboeye.camera_model import CameraModel
 from roboeye.errors import UserError
 from roboeye.vision.dictionary import Dictionary, load_dictionary
-from roboeye.vision.images import to_gray
+from roboeye.vision.images import to_gray, to_gray_in_windows
 from roboeye.vision.opencv_backend import OpenCVBackend, ippe_square_pose
 from roboeye.vision.params import RoboEyeParams
 from roboeye.vision.pose import MarkerPose, choose_with_previous, estimate_poses
 from roboeye.vision.roi_extraction import extract_rois, search_downscale
 from roboeye.vision.roi_matching import match_rois
 from roboeye.vision.roi_refinement import refine_rois
+from roboeye.vision.stream import Prediction
 from roboeye.vision.subpixel import COARSE_PASSES, FINE_PASSES, Undistorter, refine_corners
 
 METHODS = ("roboeye", "opencv")
@@ -107,19 +110,26 @@ class MarkerDetector:
     def reset_stream(self) -> None:
         self._previous_R.clear()
 
-    def detect(self, image: NDArray) -> DetectionResult:
+    def detect(self, image: NDArray, prediction: Prediction | None = None) -> DetectionResult:
+        """The markers of one frame; with a `prediction` (roboeye method), the predicted
+        markers found again, and no other."""
         start = time.perf_counter()
         timing: dict[str, float] = {}
-        gray = to_gray(image)
+        if prediction is None:
+            gray = to_gray(image)
+        else:
+            gray = to_gray_in_windows(image, prediction.windows(np.shape(image)))
         if self.camera is not None and gray.shape != (self.camera.height, self.camera.width):
             raise UserError(
                 f"image of {gray.shape[1]}x{gray.shape[0]} pixels, but the camera is "
                 f"{self.camera.width}x{self.camera.height}: wrong camera file or resolution?"
             )
         if self._backend is not None:
+            if prediction is not None:
+                raise ValueError("a prediction needs the roboeye method")
             corners, ids, ideal, counts = self._detect_opencv(gray, timing)
         else:
-            corners, ids, ideal, counts = self._detect_roboeye(gray, timing)
+            corners, ids, ideal, counts = self._detect_roboeye(gray, timing, prediction)
         t0 = time.perf_counter()
         markers = self.poses_from_corners(corners, [i for i, _ in ids], ideal, [h for _, h in ids])
         timing["pose_estimation"] = (time.perf_counter() - t0) * 1e3
@@ -133,14 +143,20 @@ class MarkerDetector:
         timing["detection"] = (time.perf_counter() - t0) * 1e3
         return corners, [(int(i), None) for i in ids], None, {}
 
-    def _detect_roboeye(self, gray: NDArray[np.uint8], timing: dict[str, float]) -> _Stage:
+    def _detect_roboeye(self, gray: NDArray[np.uint8], timing: dict[str, float],
+                        prediction: Prediction | None) -> _Stage:
         p = self.params
         t0 = time.perf_counter()
-        rois = extract_rois(gray, p)
-        t1 = time.perf_counter()
-        ordered = p.roi_extraction_method == "adaptth-moore"
-        quads = refine_rois(rois, p, gray.shape, ordered=ordered,
-                            pitch_px=search_downscale(p, gray.shape[1]))
+        if prediction is None:
+            rois = extract_rois(gray, p)
+            t1 = time.perf_counter()
+            ordered = p.roi_extraction_method == "adaptth-moore"
+            quads = refine_rois(rois, p, gray.shape, ordered=ordered,
+                                pitch_px=search_downscale(p, gray.shape[1]))
+            counts = {"extracted": len(rois), "refined": len(quads)}
+        else:
+            t1, quads = t0, prediction.corners_px
+            counts = {"predicted": len(quads)}
         t2 = time.perf_counter()
         cells = self.dictionary.marker_size + 2
         # A coarse sub-pixel pass before matching: cells of 2 px read right only on good
@@ -170,7 +186,7 @@ class MarkerDetector:
             roi_matching=(t4 - t3) * 1e3,
             subpixel=(t3 - t2 + t5 - t4) * 1e3,
         )
-        counts = {"extracted": len(rois), "refined": len(quads), "matched": len(matches)}
+        counts["matched"] = len(matches)
         return corners, [(m.marker_id, m.hamming) for m in matches], ideal, counts
 
     def poses_from_corners(

@@ -59,6 +59,7 @@ def test_a_good_config_checks(good_config) -> None:
     ('board_layout = "', 'board_layout = "nowhere/', "vision.board_layout"),
     ('profile = "braccio"', 'profile = "ur5"', "ur5"),
     ("step_delay_ms = 10", "step_delay_ms = -4", "arm.step_delay_ms"),
+    ("[vision]\n", "[vision]\nfull_search_every = 0\n", "vision.full_search_every"),
 ])
 def test_a_bad_config_is_one_line_naming_the_key(good_config, tmp_path, old, new, key) -> None:
     text = good_config.read_text()

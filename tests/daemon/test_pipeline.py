@@ -95,3 +95,45 @@ def test_detection_waits_for_the_tracking_and_takes_the_newest_frame(tmp_path) -
     # taken was the newest (captured less than a period or so before its detection began).
     assert daemon.frames.dropped >= len(tracked)
     assert statistics.median(ages_s) < 2 / 30
+
+
+def test_a_look_searches_whole_frames_and_the_stream_between_finds_markers_again(
+        tmp_path) -> None:
+    daemon, firmware = _replay_daemon(tmp_path)
+    perception = daemon.perception
+    detect = perception.detect
+    searched: list[tuple[float, bool, int]] = []  # capture time, full search, markers
+
+    def spied_detect(frame, servo=None):
+        before = perception.search.full_searches
+        result = detect(frame, servo)
+        searched.append((frame.t_capture_s, perception.search.full_searches > before,
+                         len(result.markers) + len(result.board_ids)))
+        return result
+
+    perception.detect = spied_detect
+
+    async def run() -> tuple[float, int]:
+        task = asyncio.create_task(daemon.run())
+        deadline = time.monotonic() + 60
+        while len(searched) < 40 and time.monotonic() < deadline:
+            await asyncio.sleep(0.1)
+        t0 = daemon.now()
+        await daemon.fresh_world(3, 30.0)
+        looked = len(searched)
+        daemon.request_stop()
+        await task
+        return t0, looked
+
+    try:
+        t0, looked = asyncio.run(run())
+    finally:
+        firmware.terminate()
+        firmware.wait(30)
+    stream = searched[:40]
+    full = [f for _, f, _ in stream]
+    # The replay shows the same markers in every frame: one full search in ten.
+    assert 3 <= sum(full) <= 6 and full[0]
+    assert len({n for *_, n in stream}) == 1 and stream[0][2] >= 2
+    look = [f for t, f, _ in searched[:looked] if t >= t0]
+    assert len(look) >= 3 and all(look)
