@@ -34,6 +34,9 @@ from roboeye.vision.stream import Prediction
 from roboeye.vision.subpixel import COARSE_PASSES, FINE_PASSES, Undistorter, refine_corners
 
 METHODS = ("roboeye", "opencv")
+#: A marker found again whose corners the first fine pass moved less than this (px) has not
+#: moved: a second pass would leave them where they are.
+SETTLED_PX = 0.25
 
 #: What a method hands to the pose stage: corners (M, 4, 2), (id, Hamming distance) pairs,
 #: the corners undistorted (or None to compute them) and the ROI counts.
@@ -146,6 +149,8 @@ class MarkerDetector:
     def _detect_roboeye(self, gray: NDArray[np.uint8], timing: dict[str, float],
                         prediction: Prediction | None) -> _Stage:
         p = self.params
+        if prediction is not None and p.subpixel:
+            return self._find_again(gray, timing, prediction)
         t0 = time.perf_counter()
         if prediction is None:
             rois = extract_rois(gray, p)
@@ -188,6 +193,35 @@ class MarkerDetector:
         )
         counts["matched"] = len(matches)
         return corners, [(m.marker_id, m.hamming) for m in matches], ideal, counts
+
+    def _find_again(self, gray: NDArray[np.uint8], timing: dict[str, float],
+                    prediction: Prediction) -> _Stage:
+        """The predicted markers, from corners a full search refined in an earlier frame: a
+        fine pass from where they should be, the second one where the first moved a corner
+        more than SETTLED_PX (the marker moved), every pass again where an edge was not
+        found; then their cells read again through the refined corners (the id check)."""
+        t0 = time.perf_counter()
+        cells = self.dictionary.marker_size + 2
+        start = prediction.corners_px
+        corners, ideal, ok = refine_corners(gray, start, cells, self.camera, FINE_PASSES[:1])
+        moved = ok & (np.abs(corners - start).max(axis=(1, 2)) > SETTLED_PX)
+        if moved.any():
+            corners[moved], ideal[moved], _ = refine_corners(gray, corners[moved], cells,
+                                                             self.camera, FINE_PASSES[1:])
+        if not ok.all():
+            corners[~ok], ideal[~ok], ok[~ok] = refine_corners(gray, start[~ok], cells,
+                                                               self.camera)
+        corners, ideal = corners[ok], ideal[ok]
+        t1 = time.perf_counter()
+        matches = match_rois(gray, corners, self.dictionary, self.params)
+        timing.update(roi_extraction=0.0, roi_refinement=0.0, subpixel=(t1 - t0) * 1e3,
+                      roi_matching=(time.perf_counter() - t1) * 1e3)
+        counts = {"predicted": len(start), "matched": len(matches)}
+        if not matches:
+            return np.zeros((0, 4, 2)), [], np.zeros((0, 4, 2)), counts
+        return (np.stack([m.corners_px for m in matches]),
+                [(m.marker_id, m.hamming) for m in matches],
+                np.stack([ideal[m.quad_index][m.order] for m in matches]), counts)
 
     def poses_from_corners(
         self,
