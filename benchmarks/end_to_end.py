@@ -8,8 +8,11 @@
 3. latency: the daemon on the wall clock with a replay source of rendered 1920x1080 frames at
    30 fps (looped) and the firmware emulator on a pty: frame-to-track latency p95 from its
    `status`, and its CPU use (utime + stime of the process over the window, in cores, and per
-   tracked frame). Peer: the bare MarkerDetector.detect on the same frames in this process (no
-   daemon around it): its wall-clock p95 and its median CPU time per frame.
+   tracked frame). The daemon finds each frame's markers again where they were in the frame
+   before and searches whole frames every tenth (roboeye.vision.stream); the in-process
+   Perception.detect below does the same over the looped frames. Peer: the bare
+   MarkerDetector.detect on the same frames in this process (no daemon around it, a whole-frame
+   search each time): its wall-clock p95 and its median CPU time per frame.
 
 Usage: benchmarks/end_to_end.py [--quick] [--seeds N] [--jobs N]
                                 [--parts placement,faults,latency]
@@ -195,6 +198,9 @@ def latency(n_frames: int, window_s: float) -> dict:
         else round(cpu_per_frame_ms / bare_cpu_ms, 2),
         "tracked_hz": status["health"].get("tracking", {}).get("rate_hz"),
         "camera_fps": status["camera"]["fps"], "dropped": status["camera"]["dropped"],
+        # Since the daemon started: whole-frame searches, and frames found again from the last.
+        "full_searches": status["camera"]["full_searches"],
+        "tracked_searches": status["camera"]["tracked_searches"],
     }
 
 

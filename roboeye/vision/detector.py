@@ -29,7 +29,7 @@ from roboeye.vision.params import RoboEyeParams
 from roboeye.vision.pose import MarkerPose, choose_with_previous, estimate_poses
 from roboeye.vision.roi_extraction import extract_rois, search_downscale
 from roboeye.vision.roi_matching import match_rois
-from roboeye.vision.roi_refinement import refine_rois
+from roboeye.vision.roi_refinement import refine_rois, validate_quads
 from roboeye.vision.stream import Prediction
 from roboeye.vision.subpixel import COARSE_PASSES, FINE_PASSES, Undistorter, refine_corners
 
@@ -199,7 +199,8 @@ class MarkerDetector:
         """The predicted markers, from corners a full search refined in an earlier frame: a
         fine pass from where they should be, the second one where the first moved a corner
         more than SETTLED_PX (the marker moved), every pass again where an edge was not
-        found; then their cells read again through the refined corners (the id check)."""
+        found; the quad checked as a searched one is (III-B); then its cells read again
+        through the refined corners (the id check)."""
         t0 = time.perf_counter()
         cells = self.dictionary.marker_size + 2
         start = prediction.corners_px
@@ -211,6 +212,9 @@ class MarkerDetector:
         if not ok.all():
             corners[~ok], ideal[~ok], ok[~ok] = refine_corners(gray, start[~ok], cells,
                                                                self.camera)
+        # Edges fitted where a marker should be are a marker's only if they make the quad a
+        # search would accept (a gripper finger across it, say, does not).
+        ok &= validate_quads(corners, self.params, float(np.hypot(*gray.shape)))
         corners, ideal = corners[ok], ideal[ok]
         t1 = time.perf_counter()
         matches = match_rois(gray, corners, self.dictionary, self.params)

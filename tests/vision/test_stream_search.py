@@ -102,6 +102,28 @@ def test_a_marker_that_left_is_not_reported_and_forces_a_full_search(sample) -> 
     assert search.plan() is None
 
 
+@pytest.mark.parametrize("side", [0, 1, 2, 3])
+def test_a_finger_across_a_marker_never_moves_its_corners(sample, side: int) -> None:
+    """A dark bar (a gripper finger) over one border edge: the marker is found again at its
+    true corners, or not at all."""
+    image = sample.images[0]
+    detector = _detector(sample, image)
+    before = detector.detect(image.gray)
+    truth = {i: np.array(m["corners"]) for i, m in image.markers.items()}
+    covered = image.gray.copy()
+    for m in before.markers:
+        a, b = m.corners_px[side], m.corners_px[(side + 1) % 4]
+        middle = (a + b) / 2
+        outward = middle - m.corners_px.mean(axis=0)
+        width = max(3, int(np.linalg.norm(b - a) / 4))
+        cv2.line(covered, tuple(np.rint(middle - 0.2 * outward).astype(int)),
+                 tuple(np.rint(middle + 0.6 * outward).astype(int)), 15, width)
+    again = _by_id(detector.detect(covered, _prediction(before)))
+    assert len(again) >= len(before.markers) // 2  # the line fits leave the finger out
+    for marker_id, corners in again.items():
+        assert np.abs(corners - truth[marker_id]).max() < 0.3, marker_id
+
+
 def test_a_stream_of_moving_frames_is_followed_between_full_searches(sample) -> None:
     image = sample.images[1]
     detector = _detector(sample, image)
