@@ -5,7 +5,7 @@ stderr is piped or a log file it is a plain line at every tenth of the work, so 
 short and readable. stdout is left alone for the command's own output. `write` prints a line
 of output without tearing the bar.
 
-    for scene in progress(range(n), "render-scenes"):
+    for scene in progress(range(n), "roboeye render-scenes"):
         ...
 
 `python -m roboeye.progress --total N --label L [--count-regex RE]` reads lines on stdin (a

@@ -287,8 +287,8 @@ def test_extreme_but_valid_cameras_print_no_warnings(tmp_path: Path, capsys) -> 
     status, _, err = run(capsys, "render-scenes", str(tmp_path / "out"), "--count", "1",
                          "--camera", str(camera), "--markers", "1")
     assert status in (0, 2)
-    # Only our own lines: the progress lines of render-scenes, or one error; no RuntimeWarning.
-    assert all(line.startswith(("roboeye", "render-scenes")) for line in err.splitlines()), err
+    # Only our own lines ("roboeye ..."): progress lines, or one error; no RuntimeWarning.
+    assert all(line.startswith("roboeye") for line in err.splitlines()), err
     assert "Warning" not in err
 
 

@@ -140,7 +140,7 @@ def _markers(args: argparse.Namespace, camera: Any, rng: Any, outputs: Any
     from roboeye.sim import render, scenes
 
     images = []
-    for index in progress(range(args.count), "render-scenes"):
+    for index in progress(range(args.count), "roboeye render-scenes"):
         if rng.random() < args.distractor_fraction:
             scene, T_cam_world, truth = scenes.random_distractor_scene(
                 rng, args.dictionary, camera=camera)
@@ -190,7 +190,7 @@ def _board(args: argparse.Namespace, camera: Any, rng: Any, outputs: Any
                    "dictionary": args.dictionary}
     effects = render.Effects(noise_std=2.0, blur_sigma_px=0.8)
     images = []
-    for index, view in enumerate(progress(views, "render-scenes")):
+    for index, view in enumerate(progress(views, "roboeye render-scenes")):
         name = f"view_{index:04d}.png"
         _add_image(outputs, args.out_dir / name,
                      render.render(view.scene, camera, view.T_cam_world, effects, rng).image)
@@ -211,7 +211,7 @@ def _blocks(args: argparse.Namespace, camera: Any, rng: Any, outputs: Any
 
     effects = render.Effects(noise_std=1.5, blur_sigma_px=0.6)
     images, T_cam_world = [], None
-    for index in progress(range(args.count), "render-scenes"):
+    for index in progress(range(args.count), "roboeye render-scenes"):
         scene, T_drawn, truth = scenes.random_block_scene(rng, args.blocks, camera=camera)
         T_cam_world = T_drawn if T_cam_world is None else T_cam_world  # one camera pose
         rendered = render.render(scene, camera, T_cam_world, effects, rng)
@@ -259,7 +259,7 @@ def _robot_poses(args: argparse.Namespace, camera: Any, rng: Any, outputs: Any
     Q = cell.poses(rng, args.count)
     bar_items = [None, *Q]  # the table view, then each pose
     poses = []
-    for index, q in enumerate(progress(bar_items, "render-scenes")):
+    for index, q in enumerate(progress(bar_items, "roboeye render-scenes")):
         if q is None:
             image = render.render(cell.table_scene(), camera, cell.T_cam_world, effects, rng)
             _add_image(outputs, args.out_dir / "table.png", image.image)

@@ -393,7 +393,8 @@ def markers_print(draw: st.DrawFn) -> Case:
 @st.composite
 def render_scenes(draw: st.DrawFn) -> Case:
     d = Draw(draw)
-    d.add("render-scenes", d.output("scenes"), "--count", d.number(ints(1, 1), ("0", "-1")))
+    d.add("render-scenes", d.output("scenes", dir_ok=True), "--count",
+          d.number(ints(1, 1), ("0", "-1")))  # a folder: an existing one is fine
     # Valid runs use the 160x120 camera: fast, and the renderer is exercised all the same.
     d.add("--camera", d.input("camera-small", valid_weight=0.6))
     d.option("--seed", ints(0, 2**31), ("-1", "1.5", *HUGE_NUMBERS))
