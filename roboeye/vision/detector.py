@@ -212,8 +212,8 @@ class MarkerDetector:
         if not ok.all():
             corners[~ok], ideal[~ok], ok[~ok] = refine_corners(gray, start[~ok], cells,
                                                                self.camera)
-        # Edges fitted where a marker should be are a marker's only if they make the quad a
-        # search would accept (a gripper finger across it, say, does not).
+        # Edges fitted where a marker should be are a marker's only if they make a quad the
+        # search would accept (not, say, a neighbour's border and a shadow's edge).
         ok &= validate_quads(corners, self.params, float(np.hypot(*gray.shape)))
         corners, ideal = corners[ok], ideal[ok]
         t1 = time.perf_counter()
