@@ -149,19 +149,15 @@ class MarkerDetector:
     def _detect_roboeye(self, gray: NDArray[np.uint8], timing: dict[str, float],
                         prediction: Prediction | None) -> _Stage:
         p = self.params
-        if prediction is not None and p.subpixel:
+        if prediction is not None:
             return self._find_again(gray, timing, prediction)
         t0 = time.perf_counter()
-        if prediction is None:
-            rois = extract_rois(gray, p)
-            t1 = time.perf_counter()
-            ordered = p.roi_extraction_method == "adaptth-moore"
-            quads = refine_rois(rois, p, gray.shape, ordered=ordered,
-                                pitch_px=search_downscale(p, gray.shape[1]))
-            counts = {"extracted": len(rois), "refined": len(quads)}
-        else:
-            t1, quads = t0, prediction.corners_px
-            counts = {"predicted": len(quads)}
+        rois = extract_rois(gray, p)
+        t1 = time.perf_counter()
+        ordered = p.roi_extraction_method == "adaptth-moore"
+        quads = refine_rois(rois, p, gray.shape, ordered=ordered,
+                            pitch_px=search_downscale(p, gray.shape[1]))
+        counts = {"extracted": len(rois), "refined": len(quads)}
         t2 = time.perf_counter()
         cells = self.dictionary.marker_size + 2
         # A coarse sub-pixel pass before matching: cells of 2 px read right only on good
@@ -196,26 +192,30 @@ class MarkerDetector:
 
     def _find_again(self, gray: NDArray[np.uint8], timing: dict[str, float],
                     prediction: Prediction) -> _Stage:
-        """The predicted markers, from corners a full search refined in an earlier frame: a
-        fine pass from where they should be, the second one where the first moved a corner
-        more than SETTLED_PX (the marker moved), every pass again where an edge was not
-        found; the quad checked as a searched one is (III-B); then its cells read again
-        through the refined corners (the id check)."""
+        """The predicted markers, from corners a full search refined in an earlier frame. With
+        sub-pixel corners on: a fine pass from where they should be, the second one where the
+        first moved a corner more than SETTLED_PX (the marker moved), every pass again where
+        an edge was not found, the quad checked as a searched one is (III-B). Then the cells
+        read again through the corners (the id check)."""
         t0 = time.perf_counter()
         cells = self.dictionary.marker_size + 2
         start = prediction.corners_px
-        corners, ideal, ok = refine_corners(gray, start, cells, self.camera, FINE_PASSES[:1])
-        moved = ok & (np.abs(corners - start).max(axis=(1, 2)) > SETTLED_PX)
-        if moved.any():
-            corners[moved], ideal[moved], _ = refine_corners(gray, corners[moved], cells,
-                                                             self.camera, FINE_PASSES[1:])
-        if not ok.all():
-            corners[~ok], ideal[~ok], ok[~ok] = refine_corners(gray, start[~ok], cells,
-                                                               self.camera)
-        # Edges fitted where a marker should be are a marker's only if they make a quad the
-        # search would accept (not, say, a neighbour's border and a shadow's edge).
-        ok &= validate_quads(corners, self.params, float(np.hypot(*gray.shape)))
-        corners, ideal = corners[ok], ideal[ok]
+        if self.params.subpixel:
+            corners, ideal, ok = refine_corners(gray, start, cells, self.camera,
+                                                FINE_PASSES[:1])
+            moved = ok & (np.abs(corners - start).max(axis=(1, 2)) > SETTLED_PX)
+            if moved.any():
+                corners[moved], ideal[moved], _ = refine_corners(gray, corners[moved], cells,
+                                                                 self.camera, FINE_PASSES[1:])
+            if not ok.all():
+                corners[~ok], ideal[~ok], ok[~ok] = refine_corners(gray, start[~ok], cells,
+                                                                   self.camera)
+            # Edges fitted where a marker should be are a marker's only if they make a quad
+            # the search would accept (not, say, a neighbour's border and a shadow's edge).
+            ok &= validate_quads(corners, self.params, float(np.hypot(*gray.shape)))
+            corners, ideal = corners[ok], ideal[ok]
+        else:  # without sub-pixel corners: read through the predicted ones
+            corners, ideal = start, Undistorter(self.camera).undistort(start)
         t1 = time.perf_counter()
         matches = match_rois(gray, corners, self.dictionary, self.params)
         timing.update(roi_extraction=0.0, roi_refinement=0.0, subpixel=(t1 - t0) * 1e3,

@@ -220,3 +220,14 @@ def test_windows_hold_the_grown_marker_inside_the_image(centre, side, angle) -> 
     low = np.clip(quad.min(axis=0) - grow, 0, [640, 480])
     high = np.clip(quad.max(axis=0) + grow, 0, [640, 480])
     assert x0 <= low[0] and y0 <= low[1] and x1 >= high[0] and y1 >= high[1]
+
+
+def test_without_subpixel_corners_markers_are_read_through_the_predicted_ones(sample) -> None:
+    image = sample.images[0]
+    detector = MarkerDetector(sample.dictionary, camera=sample.camera,
+                              marker_length_m=image.lengths, subpixel=False)
+    full = detector.detect(image.gray)
+    again = detector.detect(image.gray, _prediction(full))
+    assert sorted(_by_id(again)) == sorted(_by_id(full))
+    for marker_id, corners in _by_id(again).items():
+        np.testing.assert_allclose(corners, _by_id(full)[marker_id])
