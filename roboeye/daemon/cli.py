@@ -266,11 +266,11 @@ async def _run_tasks(daemon, tasks: list[dict], outcome: dict[str, list]) -> Non
             from roboeye.daemon.tasks import check_task
 
             check_task(t, "task file", daemon.config.places_mm)
-        ids = [daemon.store.add(t["kind"], {k: v for k, v in t.items() if k != "kind"},
-                                daemon.now()) for t in tasks]
+        ids = await daemon.store.add([(t["kind"], {k: v for k, v in t.items() if k != "kind"})
+                                      for t in tasks], daemon.now())
         daemon.runner.wake.set()
         while True:
-            records = [daemon.store.get(i) for i in ids]
+            records = [await daemon.store.get(i) for i in ids]
             if all(r is not None and r.state in FINAL for r in records):
                 outcome["tasks"] = records
                 break

@@ -3,15 +3,23 @@
 Every change is committed before the daemon acts on it, so a kill -9 loses nothing: at the
 next start `recover()` marks the task that was running as interrupted (it is re-planned from
 a fresh look, never resumed blindly) and the queue carries on in order.
+
+Every call is a coroutine whose database work runs on the store's own thread: the event loop
+(and with it the e-stop, the API and the pipeline) never waits on the disk or a lock.
 """
 
 from __future__ import annotations
 
+import asyncio
 import json
 import sqlite3
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
+
+R = TypeVar("R")
 
 STATES = ("queued", "running", "done", "failed", "cancelled", "interrupted")
 FINAL = ("done", "failed", "cancelled")
@@ -46,16 +54,34 @@ class TaskRecord:
 
 
 class TaskStore:
+    """The queue; open it with `await TaskStore.open(path)`."""
+
     def __init__(self, path: Path) -> None:
-        path.parent.mkdir(parents=True, exist_ok=True)
         self.path = path
-        self._db = sqlite3.connect(path, isolation_level=None, check_same_thread=False)
+        self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="task-store")
+        self._db: sqlite3.Connection = None  # type: ignore[assignment]  # set by _open
+
+    @classmethod
+    async def open(cls, path: Path) -> TaskStore:
+        store = cls(path)
+        await store._call(store._open)
+        return store
+
+    def _open(self) -> None:
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._db = sqlite3.connect(self.path, isolation_level=None, check_same_thread=False)
         self._db.execute("PRAGMA journal_mode=WAL")
         self._db.execute("PRAGMA synchronous=FULL")
         self._db.executescript(_SCHEMA)
 
-    def close(self) -> None:
-        self._db.close()
+    async def _call(self, work: Callable[..., R], *args: Any) -> R:
+        """`work(*args)` on the store's thread (one at a time, in call order)."""
+        return await asyncio.get_running_loop().run_in_executor(self._executor, work, *args)
+
+    async def close(self) -> None:
+        if self._db is not None:
+            await self._call(self._db.close)
+        self._executor.shutdown(wait=True)
 
     @staticmethod
     def _record(row: tuple) -> TaskRecord:
@@ -63,27 +89,33 @@ class TaskStore:
         return TaskRecord(id_, kind, json.loads(params), state, attempts,
                           None if result is None else json.loads(result), json.loads(history))
 
-    def add(self, kind: str, params: dict[str, Any], t_s: float) -> int:
+    def _add(self, tasks: list[tuple[str, dict[str, Any]]], t_s: float) -> list[int]:
+        """(kind, params) pairs, queued in one transaction: all or none."""
         history = json.dumps([{"t_s": round(t_s, 3), "state": "queued"}])
-        cursor = self._db.execute(
-            "INSERT INTO tasks (kind, params, state, history) VALUES (?, ?, 'queued', ?)",
-            (kind, json.dumps(params), history))
-        return int(cursor.lastrowid)  # type: ignore[arg-type]
+        ids = []
+        with self._db:  # a transaction, rolled back on any error
+            self._db.execute("BEGIN IMMEDIATE")
+            for kind, params in tasks:
+                cursor = self._db.execute(
+                    "INSERT INTO tasks (kind, params, state, history) VALUES (?, ?, 'queued', ?)",
+                    (kind, json.dumps(params), history))
+                ids.append(int(cursor.lastrowid))  # type: ignore[arg-type]
+        return ids
 
-    def get(self, task_id: int) -> TaskRecord | None:
+    def _get(self, task_id: int) -> TaskRecord | None:
         row = self._db.execute("SELECT id, kind, params, state, attempts, result, history "
                                "FROM tasks WHERE id = ?", (task_id,)).fetchone()
         return None if row is None else self._record(row)
 
-    def list(self) -> list[TaskRecord]:
+    def _list(self) -> list[TaskRecord]:
         rows = self._db.execute("SELECT id, kind, params, state, attempts, result, history "
                                 "FROM tasks ORDER BY id").fetchall()
         return [self._record(r) for r in rows]
 
-    def set_state(self, task_id: int, state: str, t_s: float, note: str | None = None,
-                  result: dict[str, Any] | None = None, attempt: bool = False) -> TaskRecord:
+    def _set_state(self, task_id: int, state: str, t_s: float, note: str | None = None,
+                   result: dict[str, Any] | None = None, attempt: bool = False) -> TaskRecord:
         assert state in STATES
-        record = self.get(task_id)
+        record = self._get(task_id)
         assert record is not None
         entry: dict[str, Any] = {"t_s": round(t_s, 3), "state": state}
         if note:
@@ -94,14 +126,14 @@ class TaskStore:
             "result = COALESCE(?, result) WHERE id = ?",
             (state, json.dumps(history), int(attempt),
              None if result is None else json.dumps(result), task_id))
-        updated = self.get(task_id)
+        updated = self._get(task_id)
         assert updated is not None
         return updated
 
-    def save_result(self, task_id: int, result: dict[str, Any]) -> None:
+    def _save_result(self, task_id: int, result: dict[str, Any]) -> None:
         self._db.execute("UPDATE tasks SET result = ? WHERE id = ?", (json.dumps(result), task_id))
 
-    def next_runnable(self) -> TaskRecord | None:
+    def _next_runnable(self) -> TaskRecord | None:
         """The interrupted task first (it was running when the daemon stopped), then the
         oldest queued one."""
         row = self._db.execute(
@@ -110,9 +142,34 @@ class TaskStore:
             "ORDER BY state = 'queued', id LIMIT 1").fetchone()
         return None if row is None else self._record(row)
 
-    def recover(self, t_s: float) -> list[int]:
+    def _recover(self, t_s: float) -> list[int]:
         """After a crash: every task still marked running becomes interrupted."""
         ids = [r[0] for r in self._db.execute("SELECT id FROM tasks WHERE state = 'running'")]
         for task_id in ids:
-            self.set_state(task_id, "interrupted", t_s, "the daemon stopped while it ran")
+            self._set_state(task_id, "interrupted", t_s, "the daemon stopped while it ran")
         return ids
+
+    # ------------------------------------------------------------------ the loop's side
+    async def add(self, tasks: list[tuple[str, dict[str, Any]]], t_s: float) -> list[int]:
+        """Queue (kind, params) pairs, all or none; their ids."""
+        return await self._call(self._add, tasks, t_s)
+
+    async def get(self, task_id: int) -> TaskRecord | None:
+        return await self._call(self._get, task_id)
+
+    async def list(self) -> list[TaskRecord]:
+        return await self._call(self._list)
+
+    async def set_state(self, task_id: int, state: str, t_s: float, note: str | None = None,
+                        result: dict[str, Any] | None = None,
+                        attempt: bool = False) -> TaskRecord:
+        return await self._call(self._set_state, task_id, state, t_s, note, result, attempt)
+
+    async def save_result(self, task_id: int, result: dict[str, Any]) -> None:
+        await self._call(self._save_result, task_id, result)
+
+    async def next_runnable(self) -> TaskRecord | None:
+        return await self._call(self._next_runnable)
+
+    async def recover(self, t_s: float) -> list[int]:
+        return await self._call(self._recover, t_s)

@@ -102,19 +102,19 @@ class TaskRunner:
     async def run(self) -> None:
         while True:
             self.d.health.tick("runner")
-            record = self.d.store.next_runnable()
+            record = await self.d.store.next_runnable()
             if record is None or self.d.stopping:
                 self.wake.clear()
                 await self.wake.wait()
                 continue
             await self._execute(record)
 
-    def cancel(self, task_id: int) -> TaskRecord | None:
-        record = self.d.store.get(task_id)
+    async def cancel(self, task_id: int) -> TaskRecord | None:
+        record = await self.d.store.get(task_id)
         if record is None:
             return None
         if record.state in ("queued", "interrupted"):
-            record = self.d.store.set_state(task_id, "cancelled", self.d.now(), "cancelled")
+            record = await self.d.store.set_state(task_id, "cancelled", self.d.now(), "cancelled")
             self.d.bus.publish("task", {"id": task_id, "state": "cancelled"})
         elif record.state == "running":
             self._cancel.add(task_id)  # honoured between motions, never mid-motion
@@ -135,7 +135,7 @@ class TaskRunner:
     async def _execute(self, record: TaskRecord) -> None:
         store, bus = self.d.store, self.d.bus
         note = "re-planned from a fresh look" if record.state == "interrupted" else None
-        record = store.set_state(record.id, "running", self.d.now(), note, attempt=True)
+        record = await store.set_state(record.id, "running", self.d.now(), note, attempt=True)
         self.current, self.step, self.progress = record, "start", 0.0
         bus.publish("task", {"id": record.id, "kind": record.kind, "state": "running"})
         log.info("task running", task=record.id, kind=record.kind, fsm=self.d.arm.state)
@@ -155,7 +155,7 @@ class TaskRunner:
             state, reason = "failed", f"arm: {type(error).__name__}: {error}"
         result = {**result, "reason": reason} if reason else result
         result.setdefault("objects", [])
-        store.set_state(record.id, state, self.d.now(), reason, result=result)
+        await store.set_state(record.id, state, self.d.now(), reason, result=result)
         bus.publish("task", {"id": record.id, "kind": record.kind, "state": state,
                              "reason": reason})
         log.info("task " + state, task=record.id, kind=record.kind, reason=reason,
@@ -458,7 +458,8 @@ class TaskRunner:
                                             select.get("colour"), [], reason=str(error)))
                 continue
             results.append(result)
-            self.d.store.save_result(self.current.id, {"objects": [r.to_json() for r in results]})
+            await self.d.store.save_result(self.current.id,
+                                           {"objects": [r.to_json() for r in results]})
         out = {"objects": [r.to_json() for r in results]}
         if failures:
             raise _FailedWith(out, f"{len(failures)} of {len(todo) + len(unknown)} objects not "

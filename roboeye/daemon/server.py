@@ -327,17 +327,15 @@ class ApiServer:
 
     async def op_tasks_add(self, request: dict[str, Any]) -> dict[str, Any]:
         tasks = check_tasks(request.get("tasks"), "field 'tasks'", self.d.config.places_mm)
-        ids = []
-        for task in tasks:
-            params = {k: v for k, v in task.items() if k != "kind"}
-            task_id = self.d.store.add(task["kind"], params, self.d.now())
-            ids.append(task_id)
+        ids = await self.d.store.add([(task["kind"], {k: v for k, v in task.items() if k != "kind"})
+                                      for task in tasks], self.d.now())
+        for task_id, task in zip(ids, tasks, strict=True):
             self.d.bus.publish("task", {"id": task_id, "kind": task["kind"], "state": "queued"})
         self.d.runner.wake.set()
         return {"ids": ids}
 
     async def op_tasks_list(self, request: dict[str, Any]) -> dict[str, Any]:
-        return {"tasks": [r.to_json() for r in self.d.store.list()]}
+        return {"tasks": [r.to_json() for r in await self.d.store.list()]}
 
     def _task_id(self, request: dict[str, Any]) -> int:
         task_id = request.get("task_id")
@@ -346,13 +344,13 @@ class ApiServer:
         return task_id
 
     async def op_task_result(self, request: dict[str, Any]) -> dict[str, Any]:
-        record = self.d.store.get(self._task_id(request))
+        record = await self.d.store.get(self._task_id(request))
         if record is None:
             raise ApiError("not_found", f"task {request.get('task_id')}: no such task")
         return record.to_json()
 
     async def op_task_cancel(self, request: dict[str, Any]) -> dict[str, Any]:
-        record = self.d.runner.cancel(self._task_id(request))
+        record = await self.d.runner.cancel(self._task_id(request))
         if record is None:
             raise ApiError("not_found", f"task {request.get('task_id')}: no such task")
         return record.to_json()

@@ -256,8 +256,8 @@ class Daemon:
                                            "reason": f"{type(error).__name__}: {error}"})
                 await self.arm.stop_if_moving()
                 if name == "runner" and self.runner.current is not None:
-                    self.store.set_state(self.runner.current.id, "interrupted", self.now(),
-                                         f"runner crashed: {type(error).__name__}: {error}")
+                    await self.store.set_state(self.runner.current.id, "interrupted", self.now(),
+                                               f"runner crashed: {type(error).__name__}: {error}")
                     self.runner.current = None
                 await asyncio.sleep(delay)
                 delay = min(delay * 2, 10.0)
@@ -296,8 +296,8 @@ class Daemon:
         if self.config.camera.source != "sim":
             bound_opencv_threads()
         self.config.state_dir.mkdir(parents=True, exist_ok=True)
-        self.store = TaskStore(self.config.state_dir / "tasks.sqlite")
-        interrupted = self.store.recover(self.now())
+        self.store = await TaskStore.open(self.config.state_dir / "tasks.sqlite")
+        interrupted = await self.store.recover(self.now())
         if interrupted:
             log.warning("tasks interrupted by the last stop", tasks=interrupted)
         for sig, name in ((signal.SIGTERM, "SIGTERM"), (signal.SIGINT, "SIGINT")):
@@ -331,7 +331,7 @@ class Daemon:
             with contextlib.suppress(Exception):
                 await self.source.close()
             await self.arm.close()
-            self.store.close()
+            await self.store.close()
             if self.recording is not None:
                 self.recording.close()
             for sig in (signal.SIGTERM, signal.SIGINT):
@@ -354,8 +354,8 @@ class Daemon:
             with contextlib.suppress(asyncio.CancelledError, Exception):
                 await runner
         if self.runner.current is not None:
-            self.store.set_state(self.runner.current.id, "interrupted", self.now(),
-                                 "the daemon stopped; the arm was stopped")
+            await self.store.set_state(self.runner.current.id, "interrupted", self.now(),
+                                       "the daemon stopped; the arm was stopped")
         log.info("stopped", fsm=self.arm.state)
 
 

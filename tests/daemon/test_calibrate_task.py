@@ -121,7 +121,7 @@ def test_calibrate_recovers_the_camera_pose_and_a_pick_works(tmp_path, monkeypat
                    and "pose 3" in (daemon.runner.step or "")):
             await asyncio.sleep(0.05)
         cancelled_id = daemon.runner.current.id
-        daemon.runner.cancel(cancelled_id)
+        await daemon.runner.cancel(cancelled_id)
         while daemon.runner.current is not None and daemon.runner.current.id == cancelled_id:
             await asyncio.sleep(0.05)
         files["servo_after_cancel"] = daemon.arm.servo_deg

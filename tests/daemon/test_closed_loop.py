@@ -39,13 +39,14 @@ def run_tasks(tmp_path: Path, tasks: list[dict], meddle: Meddle | None = None,
     async def drive(daemon) -> None:
         from roboeye.daemon.queue import FINAL
 
-        ids = [daemon.store.add(t["kind"], {k: v for k, v in t.items() if k != "kind"},
-                                daemon.now()) for t in tasks]
+        ids = await daemon.store.add(
+            [(t["kind"], {k: v for k, v in t.items() if k != "kind"}) for t in tasks],
+            daemon.now())
         daemon.runner.wake.set()
         helper = asyncio.create_task(meddle(daemon, out["world"])) if meddle else None
-        while not all(daemon.store.get(i).state in FINAL for i in ids):
+        while not all((await daemon.store.get(i)).state in FINAL for i in ids):
             await asyncio.sleep(0.5)
-        out["records"] = [daemon.store.get(i) for i in ids]
+        out["records"] = [await daemon.store.get(i) for i in ids]
         if helper is not None:
             helper.cancel()
         daemon.request_stop("test done")

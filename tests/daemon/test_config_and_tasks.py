@@ -136,14 +136,19 @@ def test_a_slow_consumer_gets_only_the_newest_item_and_drops_are_counted() -> No
 
 
 def test_the_queue_marks_a_task_left_running_as_interrupted_and_runs_it_first(tmp_path) -> None:
-    store = TaskStore(tmp_path / "q.sqlite")
-    a = store.add("home", {}, 0.0)
-    b = store.add("pick_and_place", {"marker_id": 1, "place": "box"}, 0.0)
-    store.set_state(b, "running", 1.0, attempt=True)
-    store.close()
-    store = TaskStore(tmp_path / "q.sqlite")  # as after a kill -9
-    assert store.recover(2.0) == [b]
-    assert store.next_runnable().id == b
-    assert [h["state"] for h in store.get(b).history] == ["queued", "running", "interrupted"]
-    assert store.get(a).state == "queued" and store.get(b).attempts == 1
-    assert np.isclose(store.get(b).history[-1]["t_s"], 2.0)
+    async def run() -> None:
+        store = await TaskStore.open(tmp_path / "q.sqlite")
+        a, b = await store.add([("home", {}), ("pick_and_place", {"marker_id": 1, "place": "box"})],
+                               0.0)
+        await store.set_state(b, "running", 1.0, attempt=True)
+        await store.close()
+        store = await TaskStore.open(tmp_path / "q.sqlite")  # as after a kill -9
+        assert await store.recover(2.0) == [b]
+        assert (await store.next_runnable()).id == b
+        record_a, record_b = await store.get(a), await store.get(b)
+        assert [h["state"] for h in record_b.history] == ["queued", "running", "interrupted"]
+        assert record_a.state == "queued" and record_b.attempts == 1
+        assert np.isclose(record_b.history[-1]["t_s"], 2.0)
+        await store.close()
+
+    asyncio.run(run())
