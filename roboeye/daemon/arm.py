@@ -1,6 +1,9 @@
 """The arm link of the daemon: one driver (roboeye.control.driver), its state, and its events.
 
-Commands are serialised by a lock (a driver runs one at a time); `estop` bypasses it. The
+Commands are serialised by a lock (a driver runs one at a time); `estop` bypasses it. While
+the daemon's e-stop latch is set every command that can move the arm is refused here, below
+every caller (tasks, requests, recoveries), whatever the driver. Who commands the arm (a task,
+or one `home`/`jog`/`release` request) is decided by `ArmOwnership`, one owner at a time. The
 FSM mirror's events (transitions with their ACKs, resets, link changes) go to the event bus.
 """
 
@@ -9,7 +12,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 from collections import deque
-from collections.abc import Sequence
+from collections.abc import AsyncIterator, Iterator, Sequence
 from typing import Any
 
 import numpy as np
@@ -18,9 +21,12 @@ from roboeye.control.driver import ArmDriver, ArmState
 from roboeye.control.errors import ArmError
 from roboeye.control.transport import LinkFactory, serial_factory
 from roboeye.daemon.config import ArmConfig
+from roboeye.daemon.estop import EStopLatch
 from roboeye.daemon.events import EventBus
 from roboeye.daemon.service import log
 from roboeye.errors import UserError
+from roboeye.kinematics.safety import check_path
+from roboeye.kinematics.trajectory import roboeye_path
 from roboeye.profiles import RobotProfile
 
 MOVING = ("INITIALIZE", "POINTWISE_TRAJECTORY", "KEYPOINTS_TRAJECTORY", "RELEASE", "MOVING")
@@ -46,12 +52,55 @@ def build_driver(config: ArmConfig, profile: RobotProfile,
                                                connect_timeout_s=config.connect_timeout_s))
 
 
+class ArmBusy(Exception):
+    """Someone else commands the arm (a task, or another request's motion)."""
+
+
+class ArmOwnership:
+    """One owner of the arm at a time. Claims test and set without an await in between, so
+    on the event loop they are atomic: a `jog` and a task started together cannot both run."""
+
+    def __init__(self) -> None:
+        self.owner: str | None = None
+        self._free = asyncio.Condition()
+
+    @contextlib.contextmanager
+    def claim_now(self, who: str) -> Iterator[None]:
+        """Own the arm for the block, or ArmBusy at once (an operator's request)."""
+        if self.owner is not None:
+            raise ArmBusy(f"{who}: the arm is busy with {self.owner} (cancel it first)")
+        self.owner = who
+        try:
+            yield
+        finally:
+            self.owner = None
+            asyncio.get_running_loop().create_task(self._notify())
+
+    @contextlib.asynccontextmanager
+    async def claim(self, who: str) -> AsyncIterator[None]:
+        """Own the arm for the block, once its current owner lets go (the task runner)."""
+        async with self._free:
+            await self._free.wait_for(lambda: self.owner is None)
+            self.owner = who
+        try:
+            yield
+        finally:
+            self.owner = None
+            await self._notify()
+
+    async def _notify(self) -> None:
+        async with self._free:
+            self._free.notify_all()
+
+
 class ArmLink:
     def __init__(self, config: ArmConfig, profile: RobotProfile, bus: EventBus,
-                 factory: LinkFactory | None = None) -> None:
+                 latch: EStopLatch, factory: LinkFactory | None = None) -> None:
         self.config = config
         self.profile = profile
         self.bus = bus
+        self.latch = latch
+        self.ownership = ArmOwnership()
         self.driver = build_driver(config, profile, factory)
         self.state: str = "UNKNOWN"
         self.servo_deg: tuple[float, ...] | None = None
@@ -86,6 +135,7 @@ class ArmLink:
 
     async def _run(self, what: str, coro_factory) -> ArmState:
         async with self._lock:
+            self.latch.require_clear(what)  # also after waiting for the lock
             self.moving = True
             try:
                 return self._update(await coro_factory())
@@ -141,7 +191,21 @@ class ArmLink:
         if not lo[index] <= target[index] <= hi[index]:
             raise UserError(f"jog: joint {joint} to {target[index]:g} deg is outside the servo "
                             f"limits {lo[index]:g}..{hi[index]:g}")
+        self._check_jog_path(np.array(self.servo_deg), target)
         return await self.execute([target])
+
+    def _check_jog_path(self, start_deg: np.ndarray, target_deg: np.ndarray) -> None:
+        """The ground and joint-radius checks of every plan, on the path the firmware will
+        take. From a pose that already breaks them (the arm was stopped low, or moved by
+        hand) a jog is allowed only if it comes no closer to the table anywhere on its way."""
+        path = roboeye_path(self.profile, [start_deg, target_deg], self.delta_t_ms)
+        report = check_path(self.profile, path, ["the arm", "the jog's target"])
+        if report.ok:
+            return
+        at_start = check_path(self.profile, roboeye_path(
+            self.profile, [start_deg, start_deg], self.delta_t_ms), ["the arm", "the arm"])
+        if at_start.ok or report.min_clearance_m < at_start.min_clearance_m - 1e-6:
+            raise UserError(f"jog refused: {report.violations[0].describe()}")
 
     async def watch(self) -> None:
         """Forward the mirror's events to the bus and keep the state current (a supervised
@@ -181,3 +245,4 @@ class ArmLink:
             out.update(connected=mirror.connected, retransmissions=mirror.stats.retransmits,
                        resets=mirror.stats.resets, reconnects=mirror.stats.reconnects)
         return out
+

@@ -328,8 +328,8 @@ async def calibrate(runner: TaskRunner, params: dict[str, Any]) -> dict[str, Any
     poses = plan_poses(d.profile, wanted, in_view)
     try:
         observations, skipped = await _visit(runner, poses, wanted, target)
-    finally:  # home, also when cancelled (after the current motion) or failed
-        if not d.stopping:
+    finally:  # home, also when cancelled (after the current motion) or failed; never e-stopped
+        if not d.stopping and not d.latch.latched:
             await d.arm.ensure_ready()
             await d.arm.home()
     result: dict[str, Any] = {"mount": mount, "target": target.name,

@@ -4,7 +4,7 @@
     roboeye config check FILE
     roboeye status [--socket PATH] [--json]
     roboeye tasks add|list|cancel|run ...
-    roboeye estop | watch [--socket PATH]
+    roboeye estop | resume | watch [--socket PATH]
 """
 
 from __future__ import annotations
@@ -99,7 +99,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     _sim_args(headless)
     headless.set_defaults(handler=_tasks_run)
 
-    _client(subparsers, "estop", "emergency stop of the arm", _estop)
+    headless.add_argument("--resume", action="store_true",
+                          help="reset an e-stop latched by an earlier run before starting")
+    _client(subparsers, "estop", "emergency stop of the arm; it stays stopped until resume",
+            _estop)
+    _client(subparsers, "resume", "reset the e-stop (moves nothing; queued tasks run on)",
+            _resume)
     _client(subparsers, "watch", "the daemon's event stream, one JSON line each", _watch) \
         .add_argument("--events", nargs="*", help="fsm detections task fault (default all)")
 
@@ -199,7 +204,14 @@ def _tasks_cancel(args: argparse.Namespace) -> int:
 
 
 def _estop(args: argparse.Namespace) -> int:
-    print(json.dumps(asyncio.run(_request(args.socket, "estop"))))
+    print(json.dumps(asyncio.run(_request(args.socket, "estop", source="cli"))))
+    return 0
+
+
+def _resume(args: argparse.Namespace) -> int:
+    result = asyncio.run(_request(args.socket, "resume", source="cli"))
+    print("e-stop reset: the arm may move again" if result["resumed"]
+          else "the e-stop was not latched")
     return 0
 
 
@@ -237,7 +249,7 @@ def _tasks_run(args: argparse.Namespace) -> int:
     outcome: dict[str, list] = {"tasks": []}
 
     def on_ready(daemon: Daemon) -> None:
-        asyncio.get_running_loop().create_task(_run_tasks(daemon, tasks, outcome))
+        asyncio.get_running_loop().create_task(_run_tasks(daemon, tasks, outcome, args.resume))
 
     if args.sim:
         options = _sim_options(args)
@@ -257,10 +269,15 @@ def _tasks_run(args: argparse.Namespace) -> int:
     return EXIT_FAILED if failed or len(outcome["tasks"]) != len(tasks) else 0
 
 
-async def _run_tasks(daemon, tasks: list[dict], outcome: dict[str, list]) -> None:
+async def _run_tasks(daemon, tasks: list[dict], outcome: dict[str, list],
+                     resume: bool) -> None:
+    from roboeye.daemon.estop import EStopped
     from roboeye.daemon.queue import FINAL
 
     try:
+        if resume:
+            daemon.latch.resume("tasks run --resume")
+        daemon.latch.require_clear("tasks run")
         tasks = [dict(t) for t in tasks]
         for t in tasks:
             from roboeye.daemon.tasks import check_task
@@ -274,8 +291,13 @@ async def _run_tasks(daemon, tasks: list[dict], outcome: dict[str, list]) -> Non
             if all(r is not None and r.state in FINAL for r in records):
                 outcome["tasks"] = records
                 break
+            if daemon.latch.latched and daemon.runner.current is None:
+                print("roboeye tasks run: e-stopped meanwhile; the tasks left stay queued",
+                      file=sys.stderr)
+                outcome["tasks"] = records
+                break
             await asyncio.sleep(0.2)
-    except UserError as error:
+    except (UserError, EStopped) as error:
         print(f"roboeye tasks run: {error}", file=sys.stderr)
     finally:
         daemon.request_stop("headless tasks finished")

@@ -1,4 +1,5 @@
-"""The daemon's event bus: fsm, detections, task and fault events to every API subscriber.
+"""The daemon's event bus: fsm, detections, task, fault and e-stop events to every API
+subscriber.
 
 Each subscriber has a bounded queue; a subscriber that lags loses its oldest events (and is
 told how many in the next event's `dropped`), so a slow client never stalls the daemon.
@@ -11,7 +12,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass, field
 from typing import Any
 
-KINDS = ("fsm", "detections", "task", "fault")
+KINDS = ("fsm", "detections", "task", "fault", "estop")
 
 
 @dataclass(eq=False)  # identity: kept in a set

@@ -7,6 +7,9 @@ carry and release; a last look measures the placement error. A link fault or fir
 mid-task (the control layer reports it, it never retries a trajectory) brings the arm back to
 READY and re-plans from a fresh look, up to `replan_retries` times. A task interrupted by a
 crash is re-planned the same way: nothing is resumed blindly.
+
+An e-stop is not a fault: the task it stopped ends there (cancelled, its history says by the
+e-stop), nothing is re-planned, and no task starts until an operator resumes.
 """
 
 from __future__ import annotations
@@ -19,6 +22,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from roboeye.control.errors import ArmError
+from roboeye.daemon.estop import EStopped
 from roboeye.daemon.perception import SeenObject
 from roboeye.daemon.queue import TaskRecord
 from roboeye.daemon.service import log
@@ -100,14 +104,21 @@ class TaskRunner:
 
     # ----------------------------------------------------------------- queue loop
     async def run(self) -> None:
+        """The queue in order; paused while the e-stop is latched (`resume` wakes it)."""
         while True:
             self.d.health.tick("runner")
-            record = await self.d.store.next_runnable()
+            record = None if self.d.latch.latched else await self.d.store.next_runnable()
             if record is None or self.d.stopping:
                 self.wake.clear()
                 await self.wake.wait()
                 continue
-            await self._execute(record)
+            async with self.d.arm.ownership.claim(f"task {record.id}"):
+                # Claimed after a request's motion ended: it may have been an e-stop, or the
+                # task may be cancelled meanwhile.
+                fresh = await self.d.store.get(record.id)
+                if (not self.d.latch.latched and not self.d.stopping and fresh is not None
+                        and fresh.state == record.state):
+                    await self._execute(fresh)
 
     async def cancel(self, task_id: int) -> TaskRecord | None:
         record = await self.d.store.get(task_id)
@@ -124,6 +135,7 @@ class TaskRunner:
         assert self.current is not None
         if self.d.stopping:
             raise _Stopping()
+        self.d.latch.require_clear(step)
         if self.current.id in self._cancel:
             raise TaskCancelled()
         self.step = step
@@ -147,12 +159,15 @@ class TaskRunner:
             state, reason = "cancelled", "cancelled while running (after the current motion)"
         except _Stopping:
             state, reason = "interrupted", "the daemon stopped: re-planned at the next start"
+        except EStopped:
+            state, reason = "cancelled", self._stopped_reason()
         except TaskFailed as error:
             state, reason, result = "failed", str(error), getattr(error, "result", {})
         except UserError as error:
             state, reason = "failed", str(error)
         except ArmError as error:  # teach/replay: no re-plan, the task fails with the cause
-            state, reason = "failed", f"arm: {type(error).__name__}: {error}"
+            state, reason = (("cancelled", self._stopped_reason()) if self.d.latch.latched
+                             else ("failed", f"arm: {type(error).__name__}: {error}"))
         result = {**result, "reason": reason} if reason else result
         result.setdefault("objects", [])
         await store.set_state(record.id, state, self.d.now(), reason, result=result)
@@ -162,6 +177,10 @@ class TaskRunner:
                  fsm=self.d.arm.state)
         self._cancel.discard(record.id)
         self.current, self.step = None, None
+
+    def _stopped_reason(self) -> str:
+        return (f"stopped by the e-stop ({self.d.latch.source}): not re-planned; queue it "
+                "again after resume")
 
     # ----------------------------------------------------------------- helpers
     async def look(self) -> list[SeenObject]:
@@ -191,7 +210,9 @@ class TaskRunner:
         return fk(DHChain.from_profile(profile, tool_offset_m=obj.offset_ef_m), q)[:3, 3]
 
     async def _recover(self, error: Exception, result: ObjectResult) -> None:
-        """After a link fault or reset mid-task: a known state (READY), then a re-plan."""
+        """After a link fault or reset mid-task: a known state (READY), then a re-plan. Never
+        after an e-stop (its motion fails too): the stop holds."""
+        self.d.latch.require_clear(f"{result.key}: recovery")
         result.replans += 1
         self.d.bus.publish("fault", {"fault": "task_replan", "task": self.current.id
                                      if self.current else None, "reason": str(error)})

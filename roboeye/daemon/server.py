@@ -16,10 +16,13 @@ import json
 import math
 import os
 import re
+from collections.abc import Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from roboeye.control.errors import ArmError
+from roboeye.control.errors import ArmError, NotSupported
+from roboeye.daemon.arm import ArmBusy
+from roboeye.daemon.estop import EStopped
 from roboeye.daemon.service import log
 from roboeye.daemon.tasks import check_tasks
 from roboeye.errors import UserError
@@ -209,6 +212,10 @@ class ApiServer:
             reply = self._error(rid, "bad_request", str(error))
         except ArmError as error:
             reply = self._error(rid, "arm_error", str(error))
+        except EStopped as error:
+            reply = self._error(rid, "estopped", str(error))
+        except ArmBusy as error:
+            reply = self._error(rid, "busy", str(error))
         except (ConnectionError, asyncio.CancelledError):
             raise
         except Exception as error:
@@ -272,6 +279,7 @@ class ApiServer:
                  "max_deg": max(d.profile.gripper.servo_limits_deg)}]},
             "places": {name: list(xyz) for name, xyz in d.config.places_mm.items()},
             "task": task,
+            "estop": d.latch.to_json(),
             "health": {name: h.to_json(now) for name, h in d.health.tasks.items()},
             "ready": d.ready,
             "t_s": round(now, 3),
@@ -326,6 +334,7 @@ class ApiServer:
         return _profile_json(fresh[name])
 
     async def op_tasks_add(self, request: dict[str, Any]) -> dict[str, Any]:
+        self.d.latch.require_clear("tasks_add")
         tasks = check_tasks(request.get("tasks"), "field 'tasks'", self.d.config.places_mm)
         ids = await self.d.store.add([(task["kind"], {k: v for k, v in task.items() if k != "kind"})
                                       for task in tasks], self.d.now())
@@ -356,26 +365,42 @@ class ApiServer:
         return record.to_json()
 
     async def op_estop(self, request: dict[str, Any]) -> dict[str, Any]:
-        state = await self.d.arm.estop()
-        self.d.bus.publish("fault", {"fault": "estop", "reason": "estop request"})
-        return {"state": state.state}
+        """Latch first (refusing every motion from now on), then stop the firmware where it
+        has an e-stop; without one, the motion in progress completes and nothing follows."""
+        source = _source(request, "estop request")
+        self.d.latch.latch(source)
+        self.d.bus.publish("fault", {"fault": "estop", "reason": source})
+        try:
+            state, stopped = (await self.d.arm.estop()).state, True
+        except NotSupported:
+            state, stopped = self.d.arm.state, False
+        return {"state": state, "firmware_stopped": stopped, "estop": self.d.latch.to_json()}
 
-    async def _idle_arm(self, what: str) -> None:
-        if self.d.runner.current is not None:
-            raise ApiError("busy", f"{what}: task {self.d.runner.current.id} is running "
-                           "(cancel it first)")
+    async def op_resume(self, request: dict[str, Any]) -> dict[str, Any]:
+        """Reset the e-stop: nothing moves now; queued tasks run on, and requests may move
+        the arm again."""
+        was_latched = self.d.latch.resume(_source(request, "resume request"))
+        self.d.runner.wake.set()
+        return {"resumed": was_latched, "estop": self.d.latch.to_json()}
+
+    @contextlib.contextmanager
+    def _motion(self, what: str) -> Iterator[None]:
+        """A request that moves the arm: refused while e-stopped, or while another owner (a
+        task, another request) commands it; decided at once, without an await in between."""
+        self.d.latch.require_clear(what)
+        with self.d.arm.ownership.claim_now(what):
+            yield
 
     async def op_home(self, request: dict[str, Any]) -> dict[str, Any]:
-        await self._idle_arm("home")
-        await self.d.arm.ensure_ready()
-        return {"state": (await self.d.arm.home()).state}
+        with self._motion("home"):
+            await self.d.arm.ensure_ready()
+            return {"state": (await self.d.arm.home()).state}
 
     async def op_release(self, request: dict[str, Any]) -> dict[str, Any]:
-        await self._idle_arm("release")
-        return {"state": (await self.d.arm.release()).state}
+        with self._motion("release"):
+            return {"state": (await self.d.arm.release()).state}
 
     async def op_jog(self, request: dict[str, Any]) -> dict[str, Any]:
-        await self._idle_arm("jog")
         joint, step = request.get("joint"), request.get("step_deg")
         if isinstance(joint, bool) or not isinstance(joint, (int, str)):
             raise ApiError("bad_request", f"field 'joint' = {joint!r}: expected a joint index "
@@ -384,9 +409,10 @@ class ApiServer:
                 or not math.isfinite(step) or abs(step) > 45):
             raise ApiError("bad_request", f"field 'step_deg' = {step!r}: expected a number "
                            "within +-45")
-        await self.d.arm.ensure_ready()
-        state = await self.d.arm.jog(joint, float(step))
-        return {"servo_deg": list(state.servo_deg or ())}
+        with self._motion("jog"):
+            await self.d.arm.ensure_ready()
+            state = await self.d.arm.jog(joint, float(step))
+            return {"servo_deg": list(state.servo_deg or ())}
 
     async def op_sim_truth(self, request: dict[str, Any]) -> dict[str, Any]:
         """Only under `roboeye run --sim`: the simulator's true object poses (for the demo's
@@ -394,6 +420,15 @@ class ApiServer:
         if self.d.sim_truth is None:
             raise ApiError("not_found", "sim_truth exists only under `roboeye run --sim`")
         return self.d.sim_truth()
+
+
+def _source(request: dict[str, Any], default: str) -> str:
+    """Who asks (`source`, e.g. "console" or "cli"), for the log, the status and the event.
+    Never an error: an e-stop with a malformed `source` must still stop the arm."""
+    source = request.get("source")
+    if isinstance(source, str) and source.isprintable() and 0 < len(source) <= 64:
+        return source
+    return default
 
 
 def _jsonable(value: Any) -> Any:

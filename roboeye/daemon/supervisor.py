@@ -25,6 +25,7 @@ from roboeye.control.errors import ArmError, FirmwareReset, LinkLost, LinkTimeou
 from roboeye.control.transport import LinkFactory
 from roboeye.daemon.arm import ArmLink
 from roboeye.daemon.config import DaemonConfig
+from roboeye.daemon.estop import EStopLatch
 from roboeye.daemon.events import EventBus
 from roboeye.daemon.perception import Detections, Perception, SeenObject, bound_opencv_threads
 from roboeye.daemon.queue import TaskStore
@@ -118,7 +119,8 @@ class Daemon:
         self.sim_truth = sim_truth
         self.bus = EventBus()
         self.health = Health()
-        self.arm = ArmLink(config.arm, self.profile, self.bus, link_factory)
+        self.latch = EStopLatch.load(config.state_dir, self.bus)
+        self.arm = ArmLink(config.arm, self.profile, self.bus, self.latch, link_factory)
         self.store: TaskStore = None  # type: ignore[assignment]  # opened in run()
         self.runner = TaskRunner(self)
         self.frames: LatestSlot[tuple[Frame, tuple[float, ...] | None]] = LatestSlot()

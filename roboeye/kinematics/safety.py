@@ -52,6 +52,9 @@ class SafetyReport:
     warnings: list[Issue] = field(default_factory=list)
     min_tip_z_m: float = float("inf")
     min_sigma: float = float("inf")
+    #: The least margin along the path: tip above z_min, or a joint's origin above its safety
+    #: radius (metres; negative where a check is broken).
+    min_clearance_m: float = float("inf")
 
     @property
     def ok(self) -> bool:
@@ -97,7 +100,9 @@ def check_path(profile: RobotProfile, path: Path, labels: Sequence[str]) -> Safe
     tip_z = frames[:, -1, 2, 3]
     radii = np.array([j.safety_radius_m for j in profile.joints])
     sigma = singular_values(chain, q, characteristic_length_m(profile))[:, -1]
-    report = SafetyReport(min_tip_z_m=float(tip_z.min()), min_sigma=float(sigma.min()))
+    clearance = min(float((tip_z - profile.z_min_m).min()), float((origins_z - radii).min()))
+    report = SafetyReport(min_tip_z_m=float(tip_z.min()), min_sigma=float(sigma.min()),
+                          min_clearance_m=clearance)
 
     def add(target: list[Issue], kind: str, mask: Array,
             detail: Callable[[int, int], str]) -> None:

@@ -1,9 +1,12 @@
-"""The console app: panes in tabs, an e-stop bar on every screen, a poll of the daemon, and a
-banner (with automatic reconnection) while the daemon cannot be reached."""
+"""The console app: panes in tabs, an e-stop bar on every screen, a poll of the daemon, a
+banner (with automatic reconnection) while the daemon cannot be reached, and one on every pane
+while the e-stop is latched (ctrl+r twice resets it)."""
 
 from __future__ import annotations
 
 import asyncio
+import contextlib
+import time
 from pathlib import Path
 from typing import Any, ClassVar
 
@@ -12,6 +15,7 @@ from textual import on, work
 from textual.app import App, ComposeResult
 from textual.binding import Binding, BindingType
 from textual.containers import Horizontal
+from textual.css.query import NoMatches
 from textual.widgets import Button, DataTable, Footer, Header, Static, TabbedContent, TabPane
 
 from roboeye.tui.client import ConsoleLink, DaemonUnreachable, RequestFailed
@@ -27,6 +31,8 @@ POLL_S = 0.5
 FRAME_EVERY_POLLS = 4
 #: Seconds between reconnection attempts while the daemon is unreachable.
 RETRY_S = 1.0
+#: The second ctrl+r within this many seconds resets the e-stop (a reset is deliberate).
+RESUME_CONFIRM_S = 3.0
 PANES = (("dashboard", "Dashboard", "f1"), ("objects", "Objects", "f2"),
          ("profiles", "Profiles", "f3"), ("tasks", "Tasks", "f4"), ("manual", "Manual", "f5"))
 
@@ -38,6 +44,7 @@ class ConsoleApp(App[None]):
     TITLE = "roboeye console"
     BINDINGS: ClassVar[list[BindingType]] = [
         Binding("ctrl+e", "estop", "E-STOP", priority=True),
+        Binding("ctrl+r", "resume", "resume e-stop", priority=True),
         *(Binding(key, f"show_pane('{pane}')", title, show=False) for pane, title, key in PANES),
     ]
 
@@ -47,6 +54,7 @@ class ConsoleApp(App[None]):
         self.snapshot = DaemonSnapshot()
         self.online = False
         self._poll = poll
+        self._resume_asked_s: float | None = None
 
     def compose(self) -> ComposeResult:
         yield Header(show_clock=False, icon="")
@@ -54,6 +62,7 @@ class ConsoleApp(App[None]):
             yield Static(id="state-line")
             yield Button("E-STOP  ctrl+e", id="estop", variant="error", compact=True)
         yield Static(id="banner")
+        yield Static(id="estop-banner")
         with TabbedContent(initial="dashboard", id="panes"):
             for (pane, title, key), widget in zip(PANES, PANE_WIDGETS, strict=True):
                 with TabPane(f"{title} {key.upper()}", id=pane):
@@ -74,15 +83,16 @@ class ConsoleApp(App[None]):
     @work(exclusive=True, group="poll")
     async def poll_daemon(self) -> None:
         polls = 0
-        while True:
-            try:
-                await self.refresh_snapshot(with_frame=polls % FRAME_EVERY_POLLS == 0)
-            except DaemonUnreachable as error:
-                self._set_offline(str(error))
-                await asyncio.sleep(RETRY_S)
-                continue
-            polls += 1
-            await asyncio.sleep(POLL_S)
+        with contextlib.suppress(NoMatches):  # a reply that came as the app closed
+            while True:
+                try:
+                    await self.refresh_snapshot(with_frame=polls % FRAME_EVERY_POLLS == 0)
+                except DaemonUnreachable as error:
+                    self._set_offline(str(error))
+                    await asyncio.sleep(RETRY_S)
+                    continue
+                polls += 1
+                await asyncio.sleep(POLL_S)
 
     async def refresh_snapshot(self, with_frame: bool = False) -> None:
         """One poll: status, objects, tasks (profiles on first contact), then every pane."""
@@ -108,8 +118,20 @@ class ConsoleApp(App[None]):
         fsm = self.snapshot.section("fsm")
         task = self.snapshot.status.get("task")
         doing = f"task #{task.get('id')} {task.get('kind')}" if isinstance(task, dict) else "idle"
+        estop = self.snapshot.section("estop")
+        latched = estop.get("latched") is True
         self.query_one("#state-line", Static).update(Text.assemble(
-            ("FSM ", "bold"), (str(fsm.get("state", "?")), "bold"), f"   {doing}"))
+            ("FSM ", "bold"), (str(fsm.get("state", "?")), "bold"), f"   {doing}",
+            ("   E-STOPPED" if latched else "", "bold reverse")))
+        banner = self.query_one("#estop-banner", Static)
+        banner.display = latched
+        if latched:
+            since = estop.get("since_s")
+            when = (time.strftime(" at %H:%M:%S", time.localtime(since))
+                    if isinstance(since, int | float) else "")
+            banner.update(Text(f"E-STOPPED by {estop.get('source') or 'an operator'}{when}: "
+                               "nothing moves, no task starts. ctrl+r twice resets (it moves "
+                               "nothing); q in Tasks re-queues a stopped task.", style="bold"))
 
     def _set_offline(self, reason: str) -> None:
         self.online = False
@@ -137,9 +159,22 @@ class ConsoleApp(App[None]):
         return result
 
     async def action_estop(self) -> None:
-        result = await self._send("estop", "E-STOP")
+        result = await self._send("estop", "E-STOP", source="console")
         if result is not None:
-            self.notify(f"E-STOP sent: {result.get('state', '?')}", severity="warning")
+            self.notify(f"E-STOP latched: {result.get('state', '?')}", severity="warning")
+
+    async def action_resume(self) -> None:
+        """Two presses: the first asks, the second (within RESUME_CONFIRM_S) resets."""
+        now = time.monotonic()
+        if self._resume_asked_s is None or now - self._resume_asked_s > RESUME_CONFIRM_S:
+            self._resume_asked_s = now
+            self.notify("press ctrl+r again to reset the e-stop", severity="warning")
+            return
+        self._resume_asked_s = None
+        result = await self._send("resume", "resume", source="console")
+        if result is not None:
+            self.notify("e-stop reset: queued tasks run on" if result.get("resumed")
+                        else "the e-stop was not latched")
 
     @on(Button.Pressed, "#estop")
     async def _estop_button(self) -> None:

@@ -1,5 +1,6 @@
 """Tasks: buttons that queue the daemon's task kinds (on the object selected in Objects), and the
-queue with each task's state, attempts and result; cancel the highlighted task."""
+queue with each task's state, attempts and result; cancel the highlighted task, or queue a
+stopped (cancelled, e.g. by the e-stop) or failed one again."""
 
 from __future__ import annotations
 
@@ -19,6 +20,10 @@ ACTIONS = {"task-home": ("Home", False), "task-move": ("Move to", True),
            "task-pick": ("Pick+place", True), "task-sort-marker": ("Sort markers", False),
            "task-sort-colour": ("Sort colours", False), "task-stack": ("Stack", False),
            "task-release": ("Release", False)}
+
+
+#: Task states the operator may queue again (`q`): stopped by them or the e-stop, or failed.
+REQUEUEABLE = ("cancelled", "failed")
 
 
 class TaskRequest(Message):
@@ -86,12 +91,14 @@ def result_summary(task: dict[str, Any]) -> str:
 
 
 class TasksPane(Vertical):
-    BINDINGS: ClassVar[list[BindingType]] = [Binding("c", "cancel", "cancel task")]
+    BINDINGS: ClassVar[list[BindingType]] = [Binding("c", "cancel", "cancel task"),
+                                               Binding("q", "requeue", "queue again")]
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
         self.object_key: str | None = None
         self._places: tuple[str, ...] = ()
+        self._tasks: dict[str, dict[str, Any]] = {}
 
     def compose(self) -> ComposeResult:
         with Horizontal(id="tasks-buttons"):
@@ -114,6 +121,7 @@ class TasksPane(Vertical):
         if places != self._places:
             self._places = places
             self.query_one("#tasks-place", Select).set_options((p, p) for p in places)
+        self._tasks = {str(t.get("id")): t for t in snapshot.tasks}
         table = self.query_one("#tasks-table", DataTable)
         keep = self.highlighted_task
         table.clear()
@@ -143,6 +151,16 @@ class TasksPane(Vertical):
 
     def action_cancel(self) -> None:
         self.request_cancel()
+
+    def action_requeue(self) -> None:
+        """The highlighted task, stopped or failed, as a new task with the same fields."""
+        task = self._tasks.get(self.highlighted_task or "")
+        if task is None or task.get("state") not in REQUEUEABLE:
+            self.notify("highlight a cancelled or failed task to queue it again",
+                        severity="warning")
+            return
+        params = task.get("params") if isinstance(task.get("params"), dict) else {}
+        self.post_message(TaskRequest({"kind": task.get("kind"), **params}))
 
     def request_cancel(self) -> None:
         task_id = self.highlighted_task

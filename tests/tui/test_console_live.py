@@ -110,13 +110,29 @@ async def test_operator_session(daemon: LiveDaemon) -> None:
         grasp_z_mm = record["result"]["objects"][0]["planned_grasp_mm"][2]
         assert grasp_z_mm == pytest.approx(marker_z_mm + new_offset_z, abs=3.0)
 
-        # E-stop from every pane, each press reaching the daemon.
+        # E-stop from every pane, each press reaching the daemon; the banner says so on each.
+        banner = app.query_one("#estop-banner", Static)
         for n, (pane, _, key) in enumerate(PANES, start=1):
             await pilot.press(key)
             assert app.query_one(TabbedContent).active == pane
             await pilot.press("ctrl+e")
             await until(pilot, lambda n=n: len(estops) >= n, f"the e-stop from {pane}")
-        assert (await daemon.request("status"))["fsm"]["state"] == "ERROR_STATE"
+            await until(pilot, lambda: banner.display, f"the e-stop banner on {pane}")
+            assert "E-STOPPED by console" in str(banner.render())
+        status = await daemon.request("status")
+        assert status["fsm"]["state"] == "ERROR_STATE" and status["estop"]["latched"]
+
+        # A jog is refused while e-stopped; one ctrl+r only asks, the second resets.
+        await pilot.press("f5")
+        await choose_row(pilot, joints, "0")
+        await pilot.press("plus")
+        await pilot.press("ctrl+r")
+        await pilot.pause(1.0)
+        assert (await daemon.request("status"))["estop"]["latched"]
+        await pilot.press("ctrl+r")
+        await until(pilot, lambda: not banner.display, "the banner gone after the reset")
+        status = await daemon.request("status")
+        assert not status["estop"]["latched"] and status["fsm"]["state"] == "ERROR_STATE"
     collector.cancel()
 
 

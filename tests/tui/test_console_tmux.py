@@ -76,9 +76,15 @@ def test_console_in_a_terminal(console: tuple[Tmux, LiveDaemon]) -> None:
     tmux.run("send-keys", "-t", tmux.name, "F4")
     tmux.wait_for("Sort markers")
     tmux.run("send-keys", "-t", tmux.name, "C-e")
-    tmux.wait_for("E-STOP sent")
+    tmux.wait_for("E-STOP latched")
+    tmux.wait_for("E-STOPPED by console")  # the banner, on every pane
     status = asyncio.run(daemon.request("status"))
-    assert status["fsm"]["state"] == "ERROR_STATE"
+    assert status["fsm"]["state"] == "ERROR_STATE" and status["estop"]["latched"]
+    tmux.run("send-keys", "-t", tmux.name, "C-r")
+    tmux.wait_for("again to reset")
+    tmux.run("send-keys", "-t", tmux.name, "C-r")
+    tmux.wait_for("e-stop reset")
+    assert not asyncio.run(daemon.request("status"))["estop"]["latched"]
     tmux.run("send-keys", "-t", tmux.name, "C-q")   # quit: the console exits, so does tmux
     deadline = time.monotonic() + 30
     while tmux.alive() and time.monotonic() < deadline:

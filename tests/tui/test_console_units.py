@@ -102,3 +102,26 @@ def test_a_failed_task_says_why() -> None:
     assert result_summary(task) == "marker:2: not seen"
     assert result_summary({"result": {"state": "READY", "servo_deg": [90] * 6}}) == "arm READY"
     assert result_summary({"result": None}) == ""
+
+
+async def test_q_queues_a_stopped_task_again_with_its_fields(recorded_daemon) -> None:
+    from roboeye.tui.app import ConsoleApp
+
+    stopped = {"id": 7, "kind": "pick_and_place", "state": "cancelled", "attempts": 1,
+               "params": {"marker_id": 2, "place": "box"}, "history": [],
+               "result": {"reason": "stopped by the e-stop (console): ..."}}
+    done = {**stopped, "id": 8, "state": "done", "result": {}}
+    recorded_daemon.replies["tasks_list"] = {"tasks": [stopped, done]}
+    recorded_daemon.replies["tasks_add"] = {"ids": [9]}
+    app = ConsoleApp(recorded_daemon.socket_path, poll=False)
+    async with app.run_test(size=(120, 36)) as pilot:
+        await app.refresh_snapshot()
+        app.action_show_pane("tasks")
+        await pilot.pause()
+        for row in ("8", "7"):  # a done task is not queued again; the stopped one is
+            table = app.query_one("#tasks-table")
+            table.move_cursor(row=table.get_row_index(row))
+            await pilot.press("q")
+            await pilot.pause(0.5)
+    added = [r["tasks"] for r in recorded_daemon.requests if r.get("op") == "tasks_add"]
+    assert added == [[{"kind": "pick_and_place", "marker_id": 2, "place": "box"}]]

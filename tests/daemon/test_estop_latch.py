@@ -1,0 +1,95 @@
+"""The e-stop latches (ISO 13850): after an `estop` mid-task the arm does not move again, the
+task ends stopped (not re-planned), the queue waits and every motion request is refused, also
+after a kill -9 and a restart, until an operator resumes; the resume alone moves nothing."""
+
+from __future__ import annotations
+
+import signal
+import time
+
+from .conftest import SMALL, start_daemon, wait_until
+
+#: Longer than the 3-5 s after which the runner used to "recover" from the e-stop and move.
+HOLD_S = 8.0
+MOTION_REQUESTS = (("home", {}), ("release", {}), ("jog", {"joint": 0, "step_deg": 2}),
+                   ("tasks_add", {"tasks": [{"kind": "home"}]}))
+
+
+def _status(daemon) -> dict:
+    return daemon.request("status")["result"]
+
+
+def _task(daemon, task_id: int) -> dict:
+    return daemon.request("task_result", task_id=task_id)["result"]
+
+
+def _assert_still(daemon, servo_deg: list[float], queued_id: int | None) -> None:
+    """For HOLD_S: nothing moves, the FSM stays stopped, nothing starts."""
+    deadline = time.monotonic() + HOLD_S
+    while time.monotonic() < deadline:
+        status = _status(daemon)
+        assert status["arm"]["servo_deg"] == servo_deg, "the arm moved while e-stopped"
+        assert status["fsm"]["state"] in ("ERROR_STATE", "NOP", "START"), status["fsm"]
+        assert status["task"] is None, status["task"]
+        if queued_id is not None:
+            assert _task(daemon, queued_id)["state"] == "queued"
+        time.sleep(0.5)
+
+
+def _assert_motion_refused(daemon) -> None:
+    for op, fields in MOTION_REQUESTS:
+        reply = daemon.request(op, **fields)
+        assert not reply["ok"] and reply["error"]["code"] == "estopped", (op, reply)
+        assert "resume first" in reply["error"]["message"], reply
+
+
+def test_an_estop_mid_task_latches_across_a_restart_until_resume(tmp_path) -> None:
+    first = start_daemon(tmp_path, *SMALL)
+    try:
+        ids = first.request("tasks_add", tasks=[
+            {"kind": "pick_and_place", "marker_id": 1, "place": "box"},
+            {"kind": "home"}])["result"]["ids"]
+        wait_until(lambda: (s := _status(first))["task"] and s["arm"]["moving"]
+                   and "look" not in s["task"]["step"], 120, "the pick to be moving")
+        reply = first.request("estop", source="test operator")
+        assert reply["ok"] and reply["result"]["estop"]["latched"], reply
+        stopped = wait_until(lambda: (t := _task(first, ids[0]))["state"] != "running" and t,
+                             30, "the stopped task to end")
+        assert stopped["state"] == "cancelled", stopped
+        assert "stopped by the e-stop (test operator)" in stopped["result"]["reason"]
+        assert [h["state"] for h in stopped["history"]] == ["queued", "running", "cancelled"]
+        status = _status(first)
+        assert status["estop"]["latched"] and status["estop"]["source"] == "test operator"
+        assert isinstance(status["estop"]["since_s"], float)
+        _assert_still(first, status["arm"]["servo_deg"], ids[1])
+        _assert_motion_refused(first)
+        log = first.log.read_text()
+        assert "re-planning" not in log and "task_replan" not in log
+        first.proc.send_signal(signal.SIGKILL)
+        first.proc.wait(30)
+    finally:
+        if first.proc.poll() is None:
+            first.proc.kill()
+
+    second = start_daemon(tmp_path, *SMALL, state_dir=first.state_dir)
+    try:
+        status = _status(second)
+        assert status["estop"]["latched"] and status["estop"]["source"] == "test operator"
+        _assert_motion_refused(second)
+        _assert_still(second, status["arm"]["servo_deg"], ids[1])
+        assert second.request("task_cancel", task_id=ids[1])["result"]["state"] == "cancelled"
+        # The reset alone moves nothing and starts nothing.
+        resumed = second.request("resume", source="test operator")["result"]
+        assert resumed["resumed"] and not resumed["estop"]["latched"]
+        assert not _status(second)["estop"]["latched"]
+        assert second.request("resume")["result"]["resumed"] is False
+        servo_after = _status(second)["arm"]["servo_deg"]
+        time.sleep(2.0)
+        assert _status(second)["arm"]["servo_deg"] == servo_after
+        # Then the operator's next task runs.
+        (home,) = second.request("tasks_add", tasks=[{"kind": "home"}])["result"]["ids"]
+        done = wait_until(lambda: (t := _task(second, home))["state"] in ("done", "failed")
+                          and t, 120, "the home after the resume")
+        assert done["state"] == "done", done
+    finally:
+        assert second.stop() == 0
