@@ -102,7 +102,7 @@ class TaskRunner:
     async def run(self) -> None:
         while True:
             self.d.health.tick("runner")
-            record = await self.d.store.next_runnable()
+            record = await self.d.store.next_runnable(self.d.now())
             if record is None or self.d.stopping:
                 self.wake.clear()
                 await self.wake.wait()

@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from roboeye.control.errors import ArmError
+from roboeye.daemon.queue import QueueError
 from roboeye.daemon.service import log
 from roboeye.daemon.tasks import check_tasks
 from roboeye.errors import UserError
@@ -203,7 +204,7 @@ class ApiServer:
                 raise ApiError("bad_request", f"field 'op' = {op!r}: unknown request (docs/API.md)")
             result = await handler(request)
             reply = {"id": rid, "ok": True, "result": result}
-        except ApiError as error:
+        except (ApiError, QueueError) as error:  # a queue locked, full or damaged: its own code
             reply = self._error(rid, error.code, str(error))
         except UserError as error:
             reply = self._error(rid, "bad_request", str(error))

@@ -27,7 +27,7 @@ from roboeye.daemon.arm import ArmLink
 from roboeye.daemon.config import DaemonConfig
 from roboeye.daemon.events import EventBus
 from roboeye.daemon.perception import Detections, Perception, SeenObject, bound_opencv_threads
-from roboeye.daemon.queue import TaskStore
+from roboeye.daemon.queue import QueueError, TaskStore
 from roboeye.daemon.runner import TaskFailed, TaskRunner
 from roboeye.daemon.service import log, sd_notify, watchdog_interval_s
 from roboeye.daemon.sources import offload, on_virtual_time, open_source
@@ -41,6 +41,7 @@ T = TypeVar("T")
 SHUTDOWN_MOTION_TIMEOUT_S = 60.0
 HEALTH_PERIOD_S = 0.5
 CONNECT_RESETS = 3  # firmware resets tolerated while connecting
+RUNNER_CRASHED = "runner crashed"  # the history note of a task the runner crashed on
 
 
 class LatestSlot(Generic[T]):
@@ -251,16 +252,63 @@ class Daemon:
                 health.alive = False
                 health.errors += 1
                 health.restarts += 1
+                if name == "runner" and isinstance(error, QueueError):
+                    await self._queue_down(error)  # not the task's fault: it is not counted
+                    continue
                 log.exception("task crashed, restarting", daemon_task=name, backoff_s=delay)
                 self.bus.publish("fault", {"fault": "task_crash", "task": name,
                                            "reason": f"{type(error).__name__}: {error}"})
                 await self.arm.stop_if_moving()
-                if name == "runner" and self.runner.current is not None:
-                    await self.store.set_state(self.runner.current.id, "interrupted", self.now(),
-                                               f"runner crashed: {type(error).__name__}: {error}")
-                    self.runner.current = None
+                if name == "runner":
+                    await self._runner_crashed(f"{type(error).__name__}: {error}")
                 await asyncio.sleep(delay)
                 delay = min(delay * 2, 10.0)
+
+    async def _runner_crashed(self, reason: str) -> None:
+        """The task it ran is re-run first (interrupted), but a task that crashed the runner
+        before fails: a poison task must not loop, and the queue behind it must run."""
+        record, self.runner.current = self.runner.current, None
+        if record is None:
+            return
+        crashes = 1 + sum(str(h.get("note", "")).startswith(RUNNER_CRASHED)
+                          for h in record.history)
+        if crashes >= 2:
+            state, note = "failed", f"the runner crashed twice on this task: {reason}"
+        else:
+            state, note = "interrupted", f"{RUNNER_CRASHED}: {reason}"
+        await self._until_stored(record.id, state, note)
+
+    async def _queue_down(self, error: QueueError) -> None:
+        """The queue's database failed the runner (locked by another process, the disk full):
+        one fault, then retries with backoff until the queue takes a write again; the task it
+        ran, if any, goes back to the queue as interrupted."""
+        log.warning("task queue unavailable, the runner waits for it", reason=str(error))
+        self.bus.publish("fault", {"fault": "queue_unavailable", "reason": str(error)})
+        await self.arm.stop_if_moving()
+        record, self.runner.current = self.runner.current, None
+        if record is not None:
+            await self._until_stored(record.id, "interrupted",
+                                     f"the task queue was unavailable: {error}")
+        else:
+            await self._until_stored(None)
+        log.info("task queue available again")
+
+    async def _until_stored(self, task_id: int | None, state: str = "", note: str = "") -> None:
+        """The task's new state stored (or, without a task, the queue writable), retried with
+        backoff while the queue is unavailable."""
+        delay = 0.5
+        while True:
+            try:
+                if task_id is None:
+                    await self.store.check_writable()
+                else:
+                    result = {"reason": note, "objects": []} if state == "failed" else None
+                    await self.store.set_state(task_id, state, self.now(), note, result=result)
+                    self.bus.publish("task", {"id": task_id, "state": state, "reason": note})
+                return
+            except QueueError:
+                await asyncio.sleep(delay)
+                delay = min(delay * 2, 5.0)
 
     def _start(self, name: str, body: Callable[[], Awaitable[None]]) -> None:
         self._tasks[name] = asyncio.create_task(self._supervise(name, body), name=name)

@@ -291,7 +291,7 @@ def test_planned_poses_are_in_limits_above_the_table_and_in_view(profile, n, see
     ({"poses": 61}, "field 'poses' = 61"),
     ({"poses": "12"}, "field 'poses' = '12'"),
     ({"poses": True}, "field 'poses' = True"),
-    ({"marker_id": -2}, "field 'marker_id' = -2: expected an integer >= 0"),
+    ({"marker_id": -2}, "field 'marker_id' = -2: expected an integer 0..4095"),
     ({"marker_id": 4.0}, "field 'marker_id' = 4.0"),
     ({"marker_length_mm": 0}, "field 'marker_length_mm' = 0: expected a number 5..200"),
     ({"marker_length_mm": "40"}, "field 'marker_length_mm' = '40'"),

@@ -144,7 +144,7 @@ def test_the_queue_marks_a_task_left_running_as_interrupted_and_runs_it_first(tm
         await store.close()
         store = await TaskStore.open(tmp_path / "q.sqlite")  # as after a kill -9
         assert await store.recover(2.0) == [b]
-        assert (await store.next_runnable()).id == b
+        assert (await store.next_runnable(3.0)).id == b
         record_a, record_b = await store.get(a), await store.get(b)
         assert [h["state"] for h in record_b.history] == ["queued", "running", "interrupted"]
         assert record_a.state == "queued" and record_b.attempts == 1
