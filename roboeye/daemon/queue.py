@@ -4,8 +4,10 @@ Every change is committed before the daemon acts on it, so a kill -9 loses nothi
 next start `recover()` marks the task that was running as interrupted (it is re-planned from
 a fresh look, never resumed blindly) and the queue carries on in order.
 
-Every call is a coroutine whose database work runs on the store's own thread: the event loop
-(and with it the e-stop, the API and the pipeline) never waits on the disk or a lock.
+Every call is a coroutine whose database work runs on the store's own threads: the event loop
+(and with it the e-stop, the API and the pipeline) never waits on the disk or a lock. Reads
+(`get`, `list`) have a thread and a connection of their own: WAL readers are not held up by
+a writer, so the API lists the queue while a write waits for another process's lock.
 
 The database is not trusted: a lock held by another process is waited for LOCK_TIMEOUT_S at
 most and a full disk or a damaged file raises a `QueueError` saying so (never a raw sqlite
@@ -91,7 +93,9 @@ class TaskStore:
     def __init__(self, path: Path) -> None:
         self.path = path
         self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="task-store")
+        self._reader = ThreadPoolExecutor(max_workers=1, thread_name_prefix="task-store-read")
         self._db: sqlite3.Connection = None  # type: ignore[assignment]  # set by _open
+        self._rdb: sqlite3.Connection = None  # type: ignore[assignment]  # set by _open
 
     @classmethod
     async def open(cls, path: Path) -> TaskStore:
@@ -102,6 +106,7 @@ class TaskStore:
             await store._call(store._open)
         except BaseException:
             store._executor.shutdown(wait=False)
+            store._reader.shutdown(wait=False)
             raise
         return store
 
@@ -110,14 +115,18 @@ class TaskStore:
         if not self.path.exists():
             self._create()
         self._check_file()
-        self._db = sqlite3.connect(self.path.resolve().as_uri() + "?mode=rw", uri=True,
-                                   timeout=LOCK_TIMEOUT_S, isolation_level=None,
-                                   check_same_thread=False)
+        self._db = self._connect()
         try:
             self._check_database()
         except Exception:
             self._db.close()
             raise
+        self._rdb = self._connect()
+
+    def _connect(self) -> sqlite3.Connection:
+        return sqlite3.connect(self.path.resolve().as_uri() + "?mode=rw", uri=True,
+                               timeout=LOCK_TIMEOUT_S, isolation_level=None,
+                               check_same_thread=False)
 
     def _create(self) -> None:
         """A new, empty queue, made under another name and renamed into place: a file at
@@ -179,11 +188,13 @@ class TaskStore:
             f"and leaves it as it is: move it aside (mv {self.path} {self.path}.damaged) to "
             "start with an empty queue, or put back a good copy")
 
-    async def _call(self, work: Callable[..., R], *args: Any) -> R:
-        """`work(*args)` on the store's thread (one at a time, in call order); a database
-        error becomes a QueueError that says what is wrong."""
+    async def _call(self, work: Callable[..., R], *args: Any,
+                    executor: ThreadPoolExecutor | None = None) -> R:
+        """`work(*args)` on the store's writing thread, or `executor` (one at a time, in call
+        order); a database error becomes a QueueError that says what is wrong."""
         try:
-            return await asyncio.get_running_loop().run_in_executor(self._executor, work, *args)
+            return await asyncio.get_running_loop().run_in_executor(
+                executor or self._executor, work, *args)
         except sqlite3.Error as error:
             raise self._unavailable(error) from None
 
@@ -198,9 +209,12 @@ class TaskStore:
                           "nothing was changed")
 
     async def close(self) -> None:
+        if self._rdb is not None:
+            await self._call(self._rdb.close, executor=self._reader)
         if self._db is not None:
             await self._call(self._db.close)
         self._executor.shutdown(wait=True)
+        self._reader.shutdown(wait=True)
 
     @staticmethod
     def _record(row: tuple) -> TaskRecord:
@@ -236,12 +250,12 @@ class TaskStore:
                 ids.append(int(cursor.lastrowid))  # type: ignore[arg-type]
         return ids
 
-    def _get(self, task_id: int) -> TaskRecord | None:
-        row = self._db.execute(f"{_SELECT} WHERE id = ?", (task_id,)).fetchone()
+    def _get(self, task_id: int, db: sqlite3.Connection | None = None) -> TaskRecord | None:
+        row = (db or self._db).execute(f"{_SELECT} WHERE id = ?", (task_id,)).fetchone()
         return None if row is None else self._record(row)
 
     def _list(self) -> list[TaskRecord]:
-        rows = self._db.execute(f"{_SELECT} ORDER BY id").fetchall()
+        rows = self._rdb.execute(f"{_SELECT} ORDER BY id").fetchall()
         return [self._record(r) for r in rows]
 
     def _set_state(self, task_id: int, state: str, t_s: float, note: str | None = None,
@@ -306,10 +320,10 @@ class TaskStore:
         return await self._call(self._add, tasks, t_s)
 
     async def get(self, task_id: int) -> TaskRecord | None:
-        return await self._call(self._get, task_id)
+        return await self._call(self._get, task_id, self._rdb, executor=self._reader)
 
     async def list(self) -> list[TaskRecord]:
-        return await self._call(self._list)
+        return await self._call(self._list, executor=self._reader)
 
     async def set_state(self, task_id: int, state: str, t_s: float, note: str | None = None,
                         result: dict[str, Any] | None = None,

@@ -137,16 +137,16 @@ def test_a_task_file_goes_through_the_same_check(tmp_path, line, field) -> None:
     assert all(w in str(error.value) for w in (str(file), "tasks[0]", field)), error.value
 
 
-def test_roboeye_tasks_add_refuses_an_infinite_coordinate_before_connecting(tmp_path) -> None:
+def test_roboeye_tasks_add_refuses_a_far_coordinate_before_connecting(tmp_path) -> None:
     file = tmp_path / "tasks.toml"
-    file.write_text('[[tasks]]\nkind = "move_to"\nxyz_mm = [0, inf, 0]\n')
+    file.write_text('[[tasks]]\nkind = "move_to"\nxyz_mm = [0, 2500, 0]\n')
     proc = subprocess.run(
         [sys.executable, "-m", "roboeye.cli", "tasks", "add", "--socket",
          str(tmp_path / "none.sock"), str(file)],
         capture_output=True, text=True, env=daemon_env(), cwd=PROJECT_DIR, timeout=120)
     assert proc.returncode == 2, proc.stderr
     lines = proc.stderr.strip().splitlines()
-    assert len(lines) == 1 and "field 'xyz_mm[1]' = inf" in lines[0] and str(file) in lines[0]
+    assert len(lines) == 1 and "field 'xyz_mm[1]' = 2500" in lines[0] and str(file) in lines[0]
 
 
 # ---------------------------------------------------------------------------- the queue's rows
