@@ -309,10 +309,14 @@ class TaskStore:
             self._fail_unusable(self._record(row), t_s)
         return ids
 
-    def _check_writable(self) -> None:
-        """Take the write lock and let it go: raises while another process holds it."""
+    def _check_usable(self) -> None:
+        """Take the write lock and read what the runner reads, then let go: raises while
+        another process holds the lock (or the disk or the file fails)."""
         self._db.execute("BEGIN IMMEDIATE")
-        self._db.execute("ROLLBACK")
+        try:
+            self._db.execute(f"{_SELECT} WHERE state IN ('interrupted', 'queued')").fetchall()
+        finally:
+            self._db.execute("ROLLBACK")
 
     # ------------------------------------------------------------------ the loop's side
     async def add(self, tasks: list[tuple[str, dict[str, Any]]], t_s: float) -> list[int]:
@@ -340,8 +344,8 @@ class TaskStore:
     async def recover(self, t_s: float) -> list[int]:
         return await self._call(self._recover, t_s)
 
-    async def check_writable(self) -> None:
-        await self._call(self._check_writable)
+    async def check_usable(self) -> None:
+        await self._call(self._check_usable)
 
 
 def _errorname(error: sqlite3.Error) -> str:

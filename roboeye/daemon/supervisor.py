@@ -254,13 +254,13 @@ class Daemon:
                 health.restarts += 1
                 if name == "runner" and isinstance(error, QueueError):
                     await self._queue_down(error)  # not the task's fault: it is not counted
-                    continue
-                log.exception("task crashed, restarting", daemon_task=name, backoff_s=delay)
-                self.bus.publish("fault", {"fault": "task_crash", "task": name,
-                                           "reason": f"{type(error).__name__}: {error}"})
-                await self.arm.stop_if_moving()
-                if name == "runner":
-                    await self._runner_crashed(f"{type(error).__name__}: {error}")
+                else:
+                    log.exception("task crashed, restarting", daemon_task=name, backoff_s=delay)
+                    self.bus.publish("fault", {"fault": "task_crash", "task": name,
+                                               "reason": f"{type(error).__name__}: {error}"})
+                    await self.arm.stop_if_moving()
+                    if name == "runner":
+                        await self._runner_crashed(f"{type(error).__name__}: {error}")
                 await asyncio.sleep(delay)
                 delay = min(delay * 2, 10.0)
 
@@ -276,39 +276,26 @@ class Daemon:
             state, note = "failed", f"the runner crashed twice on this task: {reason}"
         else:
             state, note = "interrupted", f"{RUNNER_CRASHED}: {reason}"
-        await self._until_stored(record.id, state, note)
+        await _retrying(lambda: self._store_end(record.id, state, note))
 
     async def _queue_down(self, error: QueueError) -> None:
         """The queue's database failed the runner (locked by another process, the disk full):
-        one fault, then retries with backoff until the queue takes a write again; the task it
-        ran, if any, goes back to the queue as interrupted."""
+        one fault, the task it ran back to the queue as interrupted, and retries with backoff
+        until the queue serves the runner again."""
         log.warning("task queue unavailable, the runner waits for it", reason=str(error))
         self.bus.publish("fault", {"fault": "queue_unavailable", "reason": str(error)})
         await self.arm.stop_if_moving()
         record, self.runner.current = self.runner.current, None
         if record is not None:
-            await self._until_stored(record.id, "interrupted",
-                                     f"the task queue was unavailable: {error}")
-        else:
-            await self._until_stored(None)
+            await _retrying(lambda: self._store_end(
+                record.id, "interrupted", f"the task queue was unavailable: {error}"))
+        await _retrying(self.store.check_usable)
         log.info("task queue available again")
 
-    async def _until_stored(self, task_id: int | None, state: str = "", note: str = "") -> None:
-        """The task's new state stored (or, without a task, the queue writable), retried with
-        backoff while the queue is unavailable."""
-        delay = 0.5
-        while True:
-            try:
-                if task_id is None:
-                    await self.store.check_writable()
-                else:
-                    result = {"reason": note, "objects": []} if state == "failed" else None
-                    await self.store.set_state(task_id, state, self.now(), note, result=result)
-                    self.bus.publish("task", {"id": task_id, "state": state, "reason": note})
-                return
-            except QueueError:
-                await asyncio.sleep(delay)
-                delay = min(delay * 2, 5.0)
+    async def _store_end(self, task_id: int, state: str, note: str) -> None:
+        result = {"reason": note, "objects": []} if state == "failed" else None
+        await self.store.set_state(task_id, state, self.now(), note, result=result)
+        self.bus.publish("task", {"id": task_id, "state": state, "reason": note})
 
     def _start(self, name: str, body: Callable[[], Awaitable[None]]) -> None:
         self._tasks[name] = asyncio.create_task(self._supervise(name, body), name=name)
@@ -405,6 +392,18 @@ class Daemon:
             await self.store.set_state(self.runner.current.id, "interrupted", self.now(),
                                        "the daemon stopped; the arm was stopped")
         log.info("stopped", fsm=self.arm.state)
+
+
+async def _retrying(work: Callable[[], Awaitable[None]]) -> None:
+    """`work()`, again with backoff while the task queue is unavailable."""
+    delay = 0.5
+    while True:
+        try:
+            await work()
+            return
+        except QueueError:
+            await asyncio.sleep(delay)
+            delay = min(delay * 2, 5.0)
 
 
 def _why_not(error: ArmError) -> str:

@@ -367,13 +367,37 @@ def test_a_lock_held_by_another_process_is_a_bounded_wait_and_a_clear_error(tmp_
 def test_opening_a_queue_another_process_holds_locked_is_a_clear_error(tmp_path) -> None:
     path = tmp_path / "q.sqlite"
     _new_queue(path)
-    locker = _hold_lock(path, 2 * LOCK_TIMEOUT_S + 2, "readers-too")
+    locker = _hold_lock(path, LOCK_TIMEOUT_S + 1.5, "readers-too")
     try:
         waited, error = _run(lambda: _timed(TaskStore.open(path)))
         assert isinstance(error, QueueError) and "locked by another process" in str(error)
         assert waited < LOCK_TIMEOUT_S + 1.5
     finally:
         locker.wait(30)
+
+
+def test_the_runner_waits_out_a_lock_with_one_fault_and_then_serves_the_queue(tmp_path) -> None:
+    path = tmp_path / "q.sqlite"
+
+    async def body() -> None:
+        store = await TaskStore.open(path)
+        ids = await store.add([("home", {})] * 3, 0.0)
+        daemon = _bare_daemon(store)
+        faults = daemon.bus.subscribe(["fault"])
+        locker = await asyncio.to_thread(_hold_lock, path, 3 * LOCK_TIMEOUT_S)
+        supervisor = asyncio.create_task(daemon._supervise("runner", daemon.runner.run))
+        try:
+            await asyncio.to_thread(locker.wait, 30)
+            while [(await store.get(i)).state for i in ids] != ["done"] * 3:
+                await asyncio.sleep(0.05)
+        finally:
+            supervisor.cancel()
+        events = [faults.queue.get_nowait()["data"] for _ in range(faults.queue.qsize())]
+        assert [e["fault"] for e in events] == ["queue_unavailable"], events
+        assert "locked by another process" in events[0]["reason"]
+        await store.close()
+
+    _run(body)
 
 
 def test_the_daemon_answers_and_the_runner_survives_while_the_queue_is_locked(tmp_path) -> None:
