@@ -324,6 +324,9 @@ class TaskStore:
         return await self._call(self._add, tasks, t_s)
 
     async def get(self, task_id: int) -> TaskRecord | None:
+        """The task, or None (also for an id beyond SQLite's 64-bit integers: no such task)."""
+        if not -(2**63) <= task_id < 2**63:
+            return None
         return await self._call(self._get, task_id, self._rdb, executor=self._reader)
 
     async def list(self) -> list[TaskRecord]:

@@ -238,6 +238,17 @@ def test_results_with_nan_are_stored_as_json_and_read_back(tmp_path) -> None:
     _run(body)
 
 
+@pytest.mark.parametrize("task_id", [0, -1, 2**63 - 1, 2**63, -(2**63) - 1, 10**30])
+def test_a_task_id_that_is_no_task_is_none_whatever_its_size(tmp_path, task_id) -> None:
+    async def body() -> None:
+        store = await TaskStore.open(tmp_path / "q.sqlite")
+        await store.add([("home", {})], 0.0)
+        assert await store.get(task_id) is None
+        await store.close()
+
+    _run(body)
+
+
 def test_every_task_kind_has_a_handler() -> None:
     assert all(callable(getattr(TaskRunner, f"_do_{kind}", None)) for kind in KINDS)
 
