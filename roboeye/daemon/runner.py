@@ -107,7 +107,8 @@ class TaskRunner:
         """The queue in order; paused while the e-stop is latched (`resume` wakes it)."""
         while True:
             self.d.health.tick("runner")
-            record = None if self.d.latch.latched else await self.d.store.next_runnable()
+            record = (None if self.d.latch.latched
+                      else await self.d.store.next_runnable(self.d.now()))
             if record is None or self.d.stopping:
                 self.wake.clear()
                 await self.wake.wait()
