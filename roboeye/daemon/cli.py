@@ -125,11 +125,10 @@ def _run(args: argparse.Namespace) -> int:
     if args.sim:
         options = _sim_options(args)
         return run_loop(run_sim(options, lambda line: print(line, flush=True)), options.fast)
-    from roboeye.daemon.config import check_config, load_config
+    from roboeye.daemon.config import load_config
     from roboeye.daemon.supervisor import Daemon
 
     config = load_config(args.config)
-    check_config(config)
     return asyncio.run(Daemon(config, record_path=args.record).run())
 
 
@@ -137,7 +136,7 @@ def _config_check(args: argparse.Namespace) -> int:
     from roboeye.daemon.config import check_config, load_config
 
     config = load_config(args.file)
-    for line in check_config(config):
+    for line in check_config(config).lines:
         print(f"ok: {line}")
     print(f"{args.file}: ok")
     return 0
@@ -229,10 +228,6 @@ def _tasks_run(args: argparse.Namespace) -> int:
 
     configure_logging()
     config = load_config(args.config) if args.config else None
-    if config is not None:
-        from roboeye.daemon.config import check_config
-
-        check_config(config)
     tasks = load_task_file(args.file, config.places_mm if config else None)
     outcome: dict[str, list] = {"tasks": []}
 

@@ -7,12 +7,22 @@ Paths are relative to the file's directory. Units as everywhere at the edge: mm 
 
 from __future__ import annotations
 
+import math
 import os
+import re
+import stat
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from roboeye.errors import UserError
+
+if TYPE_CHECKING:
+    from roboeye.calibration.calibration_dir import CalibrationDir
+    from roboeye.calibration.extrinsics import MarkerLayout
+    from roboeye.camera_model import CameraModel
+    from roboeye.profiles import ObjectProfile, RobotProfile
+    from roboeye.vision.dictionary import Dictionary
 
 DRIVERS = ("roboeye", "visarm", "roboeye-legacy")
 SOURCES = ("v4l2", "replay", "sim")
@@ -91,6 +101,75 @@ class DaemonConfig:
     sim: bool = False  # set by `roboeye run --sim`: enables the sim_truth request
 
 
+@dataclass(frozen=True)
+class Range:
+    """The inclusive range of one numeric key; docs/CONFIG.md's table shows the same ranges
+    (a test compares them), so a value the hardware cannot take is refused at load time."""
+
+    minimum: float
+    maximum: float
+    integer: bool = False
+
+    def __str__(self) -> str:
+        return f"{self.minimum:g}..{self.maximum:g}"
+
+    def holds(self, value: float) -> bool:
+        """Finite and inside (an int of any size compares exactly, never overflows)."""
+        if isinstance(value, float) and not math.isfinite(value):
+            return False
+        return self.minimum <= value <= self.maximum
+
+
+#: Every numeric key of the file -> its range ("places.NAME": each coordinate of a place).
+RANGES: dict[str, Range] = {
+    "arm.step_delay_ms": Range(1, 1000, integer=True),
+    "arm.time_scale": Range(0.01, 100),
+    "arm.connect_timeout_s": Range(0.1, 600),
+    "arm.reply_timeout_s": Range(0.01, 60),
+    "arm.reset_wait_s": Range(0, 60),
+    "camera.width": Range(16, 7680, integer=True),
+    "camera.height": Range(16, 4320, integer=True),
+    "camera.fps": Range(1, 240),
+    "camera.exposure": Range(1, 100000),
+    "vision.full_search_every": Range(1, 1000, integer=True),
+    "places.NAME": Range(-2000, 2000),
+    "runner.grasp_retries": Range(0, 20, integer=True),
+    "runner.replan_retries": Range(0, 20, integer=True),
+    "runner.moved_tolerance_mm": Range(0.5, 200),
+    "runner.look_frames": Range(1, 100, integer=True),
+    "runner.look_timeout_s": Range(0.1, 600),
+    "runner.slot_spacing_mm": Range(1, 500),
+    "runner.place_tolerance_mm": Range(0.5, 200),
+}
+#: Names (of places, colours) and other short strings; paths may be longer.
+MAX_NAME = 64
+MAX_TEXT = 4096
+#: A Unix socket's path, in bytes (sockaddr_un's sun_path, its NUL excluded).
+MAX_SOCKET_PATH = 107
+_BARE_KEY = re.compile(r"[A-Za-z0-9_-]{1,64}")
+#: A marker id: ASCII digits only (str.isdigit takes "²" and int() takes "٣"), no sign, no
+#: leading zero ("01" and "1" would be two keys for one marker); at most 6 digits.
+_MARKER_ID = re.compile(r"0|[1-9][0-9]{0,5}")
+_FOURCC = re.compile(r"[\x20-\x7e]{4}")
+_PORT = re.compile(r"socket://[^:/]+:([0-9]{1,5})")
+_DEVICE = re.compile(r"[0-9]{1,3}|/.+")
+
+
+def _shown(value: Any) -> str:
+    """A value for a one-line message: repr (escapes line breaks), long ones shortened."""
+    text = repr(value)
+    return text if len(text) <= 80 else f"{text[:60]}... ({len(text)} characters)"
+
+
+def _key_text(key: str) -> str:
+    """A key as TOML would quote it, on one line and short (`"²"`, `"a\\u2028b"`)."""
+    if _BARE_KEY.fullmatch(key):
+        return key
+    escaped = "".join(c if c.isprintable() and c not in '"\\' else
+                      ("\\" + c if c in '"\\' else f"\\u{ord(c):04x}") for c in key[:40])
+    return f'"{escaped}"' + (f"... ({len(key)} characters)" if len(key) > 40 else "")
+
+
 class _Section:
     """One table of the file, with typed getters whose errors name `section.key`."""
 
@@ -99,16 +178,17 @@ class _Section:
             raise ConfigError(f"{file}: [{name}]: expected a table")
         self.data, self.file, self.name = data, file, name
 
+    def where(self, key: str) -> str:
+        return f"{self.file}: key '{self.name}.{_key_text(key)}'"
+
     def fail(self, key: str, expected: str) -> ConfigError:
-        value = self.data.get(key)
-        return ConfigError(
-            f"{self.file}: key '{self.name}.{key}' = {value!r}: expected {expected}")
+        return ConfigError(f"{self.where(key)} = {_shown(self.data.get(key))}: expected {expected}")
 
     def get(self, key: str, kind: type | tuple[type, ...], expected: str,
             default: Any = ...) -> Any:
         if key not in self.data:
             if default is ...:
-                raise ConfigError(f"{self.file}: key '{self.name}.{key}' is missing ({expected})")
+                raise ConfigError(f"{self.where(key)} is missing ({expected})")
             return default
         value = self.data[key]
         if isinstance(value, bool) and bool not in (kind if isinstance(kind, tuple) else (kind,)):
@@ -117,20 +197,29 @@ class _Section:
             raise self.fail(key, expected)
         return value
 
-    def number(self, key: str, default: Any = ..., *, minimum: float | None = None,
-               above: float | None = None) -> Any:
-        value = self.get(key, (int, float), "a number", default)
-        if value is None or value is default:
+    def number(self, key: str, default: Any = ...) -> Any:
+        """A number inside RANGES[section.key] (finite; an integer key takes ints only)."""
+        bounds = RANGES[f"{self.name}.{key}"]
+        kind = int if bounds.integer else (int, float)
+        expected = f"{'an integer' if bounds.integer else 'a number'} in {bounds}"
+        value = self.get(key, kind, expected, default)
+        if key not in self.data:
             return value
-        if (minimum is not None and value < minimum) or (above is not None and value <= above):
-            bound = f">= {minimum}" if minimum is not None else f"> {above}"
-            raise self.fail(key, f"a number {bound}")
-        return float(value)
+        if not bounds.holds(value):
+            raise self.fail(key, expected)
+        return value if bounds.integer else float(value)
 
-    def integer(self, key: str, default: Any = ..., *, minimum: int = 0) -> Any:
-        value = self.get(key, int, f"an integer >= {minimum}", default)
-        if value is not default and value < minimum:
-            raise self.fail(key, f"an integer >= {minimum}")
+    def text(self, key: str, expected: str, default: Any = ..., *,
+             pattern: re.Pattern[str] | None = None, max_length: int = MAX_TEXT) -> Any:
+        """A string that is not empty, has no control characters or surrounding spaces (no
+        NUL that would cut a path short, no line break that would split a message) and, with
+        `pattern`, matches it whole."""
+        value = self.get(key, str, expected, default)
+        if key not in self.data:
+            return value
+        if not _plain(value, max_length) or (pattern is not None and
+                                             not pattern.fullmatch(value)):
+            raise self.fail(key, expected)
         return value
 
     def choice(self, key: str, choices: tuple[str, ...], default: Any = ...) -> str:
@@ -140,36 +229,56 @@ class _Section:
         return value
 
     def path(self, key: str, default: Any = ..., *, must_exist: bool = True) -> Any:
-        value = self.get(key, str, "a path (relative to the config file)", default)
-        if value is default or value is None:
+        expected = "a path (relative to the config file)"
+        value = self.text(key, expected, default)
+        if key not in self.data:
             return value
-        resolved = (self.file.parent / os.path.expanduser(value)).resolve()
-        if must_exist and not resolved.exists():
+        try:
+            resolved = (self.file.parent / os.path.expanduser(value)).resolve()
+            found = resolved.exists()
+        except (OSError, ValueError) as error:  # a name too long, a loop of symlinks
+            raise self.fail(key, f"{expected} ({error})") from None
+        if must_exist and not found:
             raise self.fail(key, f"an existing path ({resolved} not found)")
         return resolved
+
+    def name_key(self, key: str, expected: str = "a name") -> str:
+        """A key of this table used as a name (a place, a colour): a short plain string."""
+        if not _plain(key, MAX_NAME):
+            raise ConfigError(f"{self.where(key)}: expected {expected} of 1..{MAX_NAME} "
+                              "characters without control characters or surrounding spaces")
+        return key
 
     def unknown(self, known: set[str]) -> None:
         extra = sorted(set(self.data) - known)
         if extra:
             raise ConfigError(
-                f"{self.file}: key '{self.name}.{extra[0]}': unknown (expected one of "
-                f"{', '.join(sorted(known))})")
+                f"{self.where(extra[0])}: unknown (expected one of {', '.join(sorted(known))})")
+
+
+def _plain(text: str, max_length: int) -> bool:
+    return (0 < len(text) <= max_length and text == text.strip()
+            and all(c.isprintable() for c in text))
 
 
 def _xyz(section: _Section, key: str) -> tuple[float, float, float]:
+    bounds = RANGES["places.NAME"]
     value = section.data[key]
     if (not isinstance(value, list) or len(value) != 3
-            or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)):
-        raise section.fail(key, "[x, y, z] in mm (world frame)")
+            or not all(isinstance(v, (int, float)) and not isinstance(v, bool)
+                       and bounds.holds(v) for v in value)):
+        raise section.fail(key, f"[x, y, z] in mm (world frame), each in {bounds}")
     return (float(value[0]), float(value[1]), float(value[2]))
 
 
 def _places(data: Any, file: Path) -> dict[str, tuple[float, float, float]]:
     section = _Section(data, file, "places")
-    return {name: _xyz(section, name) for name in section.data}
+    return {section.name_key(name, "a place name"): _xyz(section, name) for name in section.data}
 
 
 def _bins(data: Any, file: Path, places: dict[str, Any]) -> tuple[dict[int, str], dict[str, str]]:
+    """by_marker's keys are marker ids (their range in the dictionary is checked with it, in
+    `check_config`); by_colour's are colour names (checked against the colour profile)."""
     section = _Section(data, file, "bins")
     section.unknown({"by_marker", "by_colour"})
     by_marker: dict[int, str] = {}
@@ -177,16 +286,48 @@ def _bins(data: Any, file: Path, places: dict[str, Any]) -> tuple[dict[int, str]
     for key in ("by_marker", "by_colour"):
         table = _Section(section.data.get(key, {}), file, f"bins.{key}")
         for name in table.data:
-            place = table.get(name, str, "the name of a place in [places]")
+            if key == "by_marker" and not _MARKER_ID.fullmatch(name):
+                raise ConfigError(f"{table.where(name)} = {_shown(table.data[name])}: expected "
+                                  "a marker id as the key (ASCII digits 0-9, no sign or "
+                                  "leading zero, e.g. \"7\")")
+            place = table.text(name, "the name of a place in [places]", max_length=MAX_NAME)
             if place not in places:
                 raise table.fail(name, f"a place in [places] ({', '.join(sorted(places))})")
             if key == "by_marker":
-                if not name.isdigit():
-                    raise ConfigError(f"{file}: key 'bins.by_marker.{name}': expected a marker id")
                 by_marker[int(name)] = place
             else:
-                by_colour[name] = place
+                by_colour[table.name_key(name, "a colour name")] = place
     return by_marker, by_colour
+
+
+def _port(section: _Section) -> str:
+    """A serial device or pty path, or socket://host:port with an ASCII port 1..65535."""
+    expected = "a serial device, a pty or socket://host:port (port 1..65535)"
+    port = section.text("port", expected)
+    if port.startswith("socket://"):
+        match = _PORT.fullmatch(port)
+        if match is None or not 1 <= int(match.group(1)) <= 65535:
+            raise section.fail("port", expected)
+    return port
+
+
+def _dictionary(section: _Section) -> str:
+    """A predefined dictionary's name as given, or a JSON file's path resolved against the
+    config file (the name is looked up, and the file read, by `check_config`)."""
+    name = section.text("dictionary", "an OpenCV dictionary name or a JSON file",
+                        "DICT_4X4_50")
+    if name.lower().endswith(".json") or "/" in name:
+        return str(section.path("dictionary"))
+    return name
+
+
+def _socket(section: _Section) -> Path:
+    """The API socket's path: short enough for a Unix socket address."""
+    path = section.path("socket", must_exist=False)
+    if len(os.fsencode(path)) > MAX_SOCKET_PATH:
+        raise section.fail("socket", f"a socket path of at most {MAX_SOCKET_PATH} bytes "
+                                     f"({path} has {len(os.fsencode(path))})")
+    return path
 
 
 def parse_config(doc: dict[str, Any], file: Path) -> DaemonConfig:
@@ -195,7 +336,7 @@ def parse_config(doc: dict[str, Any], file: Path) -> DaemonConfig:
              "api", "runner"}
     extra = sorted(set(doc) - known)
     if extra:
-        raise ConfigError(f"{file}: table [{extra[0]}]: unknown (expected one of "
+        raise ConfigError(f"{file}: table [{_key_text(extra[0])}]: unknown (expected one of "
                           f"{', '.join(sorted(known))})")
     for name in ("robot", "arm", "camera", "calibration", "state", "api"):
         if name not in doc:
@@ -204,35 +345,34 @@ def parse_config(doc: dict[str, Any], file: Path) -> DaemonConfig:
 
     robot = _Section(doc["robot"], file, "robot")
     robot.unknown({"profile"})
-    profile = robot.get("profile", str, "a robot profile name or path")
+    profile = robot.text("profile", "a robot profile name or path")
 
     a = _Section(doc["arm"], file, "arm")
     a.unknown({"port", "driver", "step_delay_ms", "time_scale", "connect_timeout_s",
                "reply_timeout_s", "reset_wait_s"})
     arm = ArmConfig(
-        port=a.get("port", str, "a serial device, a pty or socket://host:port"),
+        port=_port(a),
         driver=a.choice("driver", DRIVERS, "roboeye"),
-        step_delay_ms=a.integer("step_delay_ms", None, minimum=1),
-        time_scale=a.number("time_scale", 1.0, above=0.0),
-        connect_timeout_s=a.number("connect_timeout_s", 10.0, above=0.0),
-        reply_timeout_s=a.number("reply_timeout_s", 0.25, above=0.0),
-        reset_wait_s=a.number("reset_wait_s", 2.0, minimum=0.0),
+        step_delay_ms=a.number("step_delay_ms", None),
+        time_scale=a.number("time_scale", 1.0),
+        connect_timeout_s=a.number("connect_timeout_s", 10.0),
+        reply_timeout_s=a.number("reply_timeout_s", 0.25),
+        reset_wait_s=a.number("reset_wait_s", 2.0),
     )
 
     c = _Section(doc["camera"], file, "camera")
     c.unknown({"source", "device", "width", "height", "fps", "fourcc", "exposure", "path",
                "loop"})
     source = c.choice("source", SOURCES)
-    fourcc = c.get("fourcc", str, "four characters, e.g. MJPG", "MJPG")
-    if len(fourcc) != 4:
-        raise c.fail("fourcc", "four characters, e.g. MJPG or YUYV")
     camera = CameraConfig(
         source=source,
-        device=c.get("device", str, "a V4L2 device path or index", "/dev/video0"),
-        width=c.integer("width", 1920, minimum=1),
-        height=c.integer("height", 1080, minimum=1),
-        fps=c.number("fps", 30.0, above=0.0),
-        fourcc=fourcc,
+        device=c.text("device", "a V4L2 device index (0-999) or an absolute path", "/dev/video0",
+                      pattern=_DEVICE),
+        width=c.number("width", 1920),
+        height=c.number("height", 1080),
+        fps=c.number("fps", 30.0),
+        fourcc=c.text("fourcc", "four ASCII characters, e.g. MJPG or YUYV", "MJPG",
+                      pattern=_FOURCC),
         exposure=c.number("exposure", None),
         path=c.path("path", None),
         loop=c.get("loop", bool, "true or false", False),
@@ -249,13 +389,13 @@ def parse_config(doc: dict[str, Any], file: Path) -> DaemonConfig:
     v.unknown({"dictionary", "detector", "object_profiles", "colour_profile", "board_layout",
                "mount", "full_search_every"})
     vision = VisionConfig(
-        dictionary=v.get("dictionary", str, "an OpenCV dictionary name", "DICT_4X4_50"),
+        dictionary=_dictionary(v),
         detector=v.choice("detector", DETECTORS, "roboeye"),
         object_profiles=v.path("object_profiles", None),
-        colour_profile=v.get("colour_profile", str, "a colour profile name or path", None),
+        colour_profile=v.text("colour_profile", "a colour profile name or path", None),
         board_layout=v.path("board_layout", None),
         mount=v.choice("mount", MOUNTS, "fixed"),
-        full_search_every=v.integer("full_search_every", 10, minimum=1),
+        full_search_every=v.number("full_search_every", 10),
     )
 
     places = _places(doc.get("places", {}), file)
@@ -270,13 +410,13 @@ def parse_config(doc: dict[str, Any], file: Path) -> DaemonConfig:
     r.unknown({"grasp_retries", "replan_retries", "moved_tolerance_mm", "look_frames",
                "look_timeout_s", "slot_spacing_mm", "place_tolerance_mm"})
     runner = RunnerConfig(
-        grasp_retries=r.integer("grasp_retries", 2),
-        replan_retries=r.integer("replan_retries", 3),
-        moved_tolerance_mm=r.number("moved_tolerance_mm", 8.0, above=0.0),
-        look_frames=r.integer("look_frames", 3, minimum=1),
-        look_timeout_s=r.number("look_timeout_s", 10.0, above=0.0),
-        slot_spacing_mm=r.number("slot_spacing_mm", 70.0, above=0.0),
-        place_tolerance_mm=r.number("place_tolerance_mm", 10.0, above=0.0),
+        grasp_retries=r.number("grasp_retries", 2),
+        replan_retries=r.number("replan_retries", 3),
+        moved_tolerance_mm=r.number("moved_tolerance_mm", 8.0),
+        look_frames=r.number("look_frames", 3),
+        look_timeout_s=r.number("look_timeout_s", 10.0),
+        slot_spacing_mm=r.number("slot_spacing_mm", 70.0),
+        place_tolerance_mm=r.number("place_tolerance_mm", 10.0),
     )
     return DaemonConfig(
         path=file,
@@ -289,7 +429,7 @@ def parse_config(doc: dict[str, Any], file: Path) -> DaemonConfig:
         bins_by_marker=by_marker,
         bins_by_colour=by_colour,
         state_dir=st.path("dir", must_exist=False),
-        socket_path=api.path("socket", must_exist=False),
+        socket_path=_socket(api),
         runner=runner,
     )
 
@@ -307,37 +447,143 @@ def load_config(path: str | os.PathLike[str]) -> DaemonConfig:
     return parse_config(read_toml(file, ConfigError, "config file"), file.resolve())
 
 
-def check_config(config: DaemonConfig) -> list[str]:
-    """Load everything the config points at (profiles, calibration): what a run would read
-    first. Returns one line per checked item; raises the first UserError."""
+@dataclass(frozen=True)
+class Checked:
+    """What a run loads before it opens anything; `lines` says what was checked."""
+
+    profile: RobotProfile
+    objects: dict[str, ObjectProfile]
+    calibration: CalibrationDir
+    layout: MarkerLayout | None
+    dictionary: Dictionary
+    lines: list[str]
+
+
+def check_config(config: DaemonConfig, *, sim_camera: bool = False) -> Checked:
+    """Every check a run makes before it opens the arm, the camera or the socket, in one
+    place: `roboeye config check` and the daemon (Daemon.__init__) both call this, so a file
+    one accepts the other does not refuse. Loads what the config points at (profiles,
+    calibration, dictionary, board layout, colour profile) and checks them against each
+    other and the config; `sim_camera`: the simulator injects the camera. Raises the first
+    UserError."""
     from roboeye.calibration.calibration_dir import load_calibration_dir
+    from roboeye.calibration.extrinsics import load_marker_layout
     from roboeye.profiles import load_object_profiles, load_robot_profile
 
     profile = load_robot_profile(config.robot_profile)
+    _check_step_delay(config, profile)
     objects = load_object_profiles(config.vision.object_profiles)
     calibration = load_calibration_dir(config.calibration_dir)
     if calibration.robot is None:
         raise ConfigError(f"{config.calibration_dir}: robot.yaml missing: run `roboeye calibrate "
                           "robot` first (the daemon needs the robot <- camera transform)")
-    if (config.camera.source == "v4l2" and
-            (config.camera.width, config.camera.height) !=
-            (calibration.camera.width, calibration.camera.height)):
-        raise ConfigError(
-            f"{config.path}: key 'camera.width'/'camera.height' = {config.camera.width}x"
-            f"{config.camera.height}: expected the calibrated {calibration.camera.width}x"
-            f"{calibration.camera.height} of {config.calibration_dir}/camera.yaml")
+    _check_camera(config, calibration.camera, sim_camera)
+    dictionary = _load_dictionary(config)
+    layout = (load_marker_layout(config.vision.board_layout)
+              if config.vision.board_layout else None)
+    _check_marker_ids(config, dictionary, objects, layout)
     lines = [f"robot profile {profile.name} ({profile.n_joints} joints)",
              f"{len(objects)} object profiles",
-             f"calibration {config.calibration_dir} (mount {calibration.robot.mount})"]
+             f"calibration {config.calibration_dir} (mount {calibration.robot.mount})",
+             f"dictionary {dictionary.name} ({len(dictionary)} markers)"]
     if config.vision.colour_profile:
-        from roboeye.vision.blocks_profile import load_colour_profile
-
-        colours = load_colour_profile(config.vision.colour_profile)
-        lines.append(f"colour profile with {len(colours.colours)} colours")
-    if config.vision.board_layout:
-        from roboeye.calibration.extrinsics import load_marker_layout
-
-        layout = load_marker_layout(config.vision.board_layout)
+        lines.append(_check_colours(config))
+    if layout is not None:
         lines.append(f"board layout with {len(layout.markers)} markers")
     lines.append(f"{len(config.places_mm)} places: {', '.join(sorted(config.places_mm))}")
-    return lines
+    _check_writable(config.path, "state.dir", config.state_dir)
+    _check_socket(config)
+    lines.append(f"state {config.state_dir}, socket {config.socket_path}")
+    return Checked(profile, objects, calibration, layout, dictionary, lines)
+
+
+def _check_step_delay(config: DaemonConfig, profile: RobotProfile) -> None:
+    delay = config.arm.step_delay_ms
+    if delay is not None and not (profile.step_delay_ms_min <= delay
+                                  <= profile.step_delay_ms_max):
+        raise ConfigError(
+            f"{config.path}: key 'arm.step_delay_ms' = {delay}: expected the robot profile "
+            f"{profile.name}'s {profile.step_delay_ms_min:g}..{profile.step_delay_ms_max:g}")
+
+
+def _check_camera(config: DaemonConfig, camera: CameraModel, sim_camera: bool) -> None:
+    source = config.camera
+    if source.source == "sim" and not sim_camera:
+        raise ConfigError(f"{config.path}: key 'camera.source' = 'sim': only works under "
+                          "`roboeye run --sim`")
+    if source.source == "v4l2" and (source.width, source.height) != (camera.width,
+                                                                     camera.height):
+        raise ConfigError(
+            f"{config.path}: key 'camera.width'/'camera.height' = {source.width}x"
+            f"{source.height}: expected the calibrated {camera.width}x{camera.height} of "
+            f"{config.calibration_dir}/camera.yaml")
+    if source.source == "replay" and source.path is not None and source.path.is_dir():
+        from roboeye.daemon.sources import IMAGE_SUFFIXES
+
+        if not any(p.suffix.lower() in IMAGE_SUFFIXES for p in source.path.iterdir()):
+            raise ConfigError(f"{config.path}: key 'camera.path' = '{source.path}': expected a "
+                              "video file or a folder with image files (it has none)")
+
+
+def _load_dictionary(config: DaemonConfig) -> Dictionary:
+    from roboeye.vision.dictionary import load_dictionary
+
+    try:
+        return load_dictionary(config.vision.dictionary)
+    except UserError as error:
+        raise ConfigError(f"{config.path}: key 'vision.dictionary' = "
+                          f"{_shown(config.vision.dictionary)}: {error}") from None
+
+
+def _check_marker_ids(config: DaemonConfig, dictionary: Dictionary,
+                      objects: dict[str, ObjectProfile], layout: MarkerLayout | None) -> None:
+    """Every marker id the config, the object profiles and the board use is one of the
+    dictionary's (0..N-1): another would never be seen."""
+    ids = [(f"key 'bins.by_marker.\"{i}\"' = {place!r}", i)
+           for i, place in config.bins_by_marker.items()]
+    ids += [(f"object profile {name!r}: marker_id", o.marker_id) for name, o in objects.items()
+            if o.marker_id is not None]
+    ids += [(f"{config.vision.board_layout}: marker id", i) for i in (layout.markers
+                                                                     if layout else ())]
+    for where, marker_id in ids:
+        if not 0 <= marker_id < len(dictionary):
+            raise ConfigError(f"{config.path}: {where} {marker_id}: expected a marker id of "
+                              f"{dictionary.name} (0..{len(dictionary) - 1})")
+
+
+def _check_colours(config: DaemonConfig) -> str:
+    from roboeye.vision.blocks_profile import load_colour_profile
+
+    colours = load_colour_profile(config.vision.colour_profile or "")
+    names = sorted(c.name for c in colours.colours)
+    for colour, place in config.bins_by_colour.items():
+        if colour not in names:
+            raise ConfigError(f"{config.path}: key 'bins.by_colour.{_key_text(colour)}' = "
+                              f"{place!r}: expected a colour of the colour profile "
+                              f"({', '.join(names)})")
+    return f"colour profile with {len(colours.colours)} colours"
+
+
+def _check_writable(file: Path | None, key: str, directory: Path) -> None:
+    """`directory` is a writable folder, or can be made in the nearest existing one."""
+    existing = directory
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent
+    why = None
+    if not existing.is_dir():
+        why = f"{existing} is not a folder"
+    elif not os.access(existing, os.W_OK | os.X_OK):
+        why = f"{existing} is not writable"
+    if why is not None:
+        raise ConfigError(f"{file}: key '{key}' = '{directory}': expected a writable folder "
+                          f"({why})")
+
+
+def _check_socket(config: DaemonConfig) -> None:
+    """The socket's folder can be made, and no other file is where the socket goes (the
+    daemon replaces a stale socket; it must not delete a file the path names by mistake)."""
+    path = config.socket_path
+    _check_writable(config.path, "api.socket", path.parent)
+    if os.path.lexists(path) and not stat.S_ISSOCK(path.lstat().st_mode):
+        raise ConfigError(f"{config.path}: key 'api.socket' = '{path}': expected a socket "
+                          "path (a file that is not a socket is there)")

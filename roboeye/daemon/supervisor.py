@@ -24,7 +24,7 @@ import numpy as np
 from roboeye.control.errors import ArmError, FirmwareReset, LinkLost, LinkTimeout, ProtocolError
 from roboeye.control.transport import LinkFactory
 from roboeye.daemon.arm import ArmLink
-from roboeye.daemon.config import DaemonConfig
+from roboeye.daemon.config import DaemonConfig, check_config
 from roboeye.daemon.events import EventBus
 from roboeye.daemon.perception import Detections, Perception, SeenObject, bound_opencv_threads
 from roboeye.daemon.queue import TaskStore
@@ -103,17 +103,13 @@ class Daemon:
                  link_factory: LinkFactory | None = None,
                  sim_truth: Callable[[], dict] | None = None,
                  record_path: Path | None = None) -> None:
-        from roboeye.calibration.calibration_dir import load_calibration_dir
-        from roboeye.calibration.extrinsics import load_marker_layout
-        from roboeye.profiles import load_object_profiles, load_robot_profile
-
         self.config = config
-        self.profile = load_robot_profile(config.robot_profile)
-        self.objects = load_object_profiles(config.vision.object_profiles)
-        self.calibration = load_calibration_dir(config.calibration_dir)
-        layout = (load_marker_layout(config.vision.board_layout)
-                  if config.vision.board_layout else None)
-        self.perception = Perception(config, self.profile, self.calibration, self.objects, layout)
+        # `roboeye config check`'s checks, all of them, before anything is opened.
+        checked = check_config(config, sim_camera=camera_source is not None)
+        self.profile, self.objects = checked.profile, checked.objects
+        self.calibration = checked.calibration
+        self.perception = Perception(config, self.profile, self.calibration, self.objects,
+                                     checked.layout)
         self.source = open_source(config.camera, self.calibration.camera, camera_source)
         self.sim_truth = sim_truth
         self.bus = EventBus()
