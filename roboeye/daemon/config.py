@@ -237,9 +237,10 @@ class _Section:
             resolved = (self.file.parent / os.path.expanduser(value)).resolve()
             found = resolved.exists()
         except (OSError, ValueError) as error:  # a name too long, a loop of symlinks
-            raise self.fail(key, f"{expected} ({error})") from None
+            why = error.strerror if isinstance(error, OSError) and error.strerror else error
+            raise self.fail(key, f"{expected} ({why})") from None
         if must_exist and not found:
-            raise self.fail(key, f"an existing path ({resolved} not found)")
+            raise self.fail(key, f"an existing path ({_shown(str(resolved))} not found)")
         return resolved
 
     def name_key(self, key: str, expected: str = "a name") -> str:
@@ -539,15 +540,15 @@ def _check_marker_ids(config: DaemonConfig, dictionary: Dictionary,
                       objects: dict[str, ObjectProfile], layout: MarkerLayout | None) -> None:
     """Every marker id the config, the object profiles and the board use is one of the
     dictionary's (0..N-1): another would never be seen."""
-    ids = [(f"key 'bins.by_marker.\"{i}\"' = {place!r}", i)
+    ids = [(f"key 'bins.by_marker.{i}' = {place!r}", i)
            for i, place in config.bins_by_marker.items()]
-    ids += [(f"object profile {name!r}: marker_id", o.marker_id) for name, o in objects.items()
-            if o.marker_id is not None]
-    ids += [(f"{config.vision.board_layout}: marker id", i) for i in (layout.markers
-                                                                     if layout else ())]
+    ids += [(f"object profile {name!r}: marker_id = {o.marker_id}", o.marker_id)
+            for name, o in objects.items() if o.marker_id is not None]
+    ids += [(f"{config.vision.board_layout}: marker id = {i}", i)
+            for i in (layout.markers if layout else ())]
     for where, marker_id in ids:
         if not 0 <= marker_id < len(dictionary):
-            raise ConfigError(f"{config.path}: {where} {marker_id}: expected a marker id of "
+            raise ConfigError(f"{config.path}: {where}: expected a marker id of "
                               f"{dictionary.name} (0..{len(dictionary) - 1})")
 
 
