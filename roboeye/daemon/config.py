@@ -1,8 +1,11 @@
 """The daemon's configuration file (TOML, format in docs/CONFIG.md), checked key by key.
 
-Every error is a `ConfigError` whose one line names the file, the key (`camera.fps`) and what
-was expected, so `roboeye config check FILE` and `roboeye run --config FILE` fail the same way.
-Paths are relative to the file's directory. Units as everywhere at the edge: mm and degrees.
+Every error is a `ConfigError` whose one line names the file, the key (`camera.fps`), the
+value and what was expected. Every number has a range (RANGES, the table of docs/CONFIG.md);
+every string is plain (not empty, no control characters, bounded). `check_config` is the one
+list of what a run checks before it opens anything: `roboeye config check FILE` and the
+daemon both call it, so the two refuse the same files with the same line. Paths are relative
+to the file's directory. Units as everywhere at the edge: mm and degrees.
 """
 
 from __future__ import annotations
@@ -165,9 +168,14 @@ def _key_text(key: str) -> str:
     """A key as TOML would quote it, on one line and short (`"²"`, `"a\\u2028b"`)."""
     if _BARE_KEY.fullmatch(key):
         return key
-    escaped = "".join(c if c.isprintable() and c not in '"\\' else
-                      ("\\" + c if c in '"\\' else f"\\u{ord(c):04x}") for c in key[:40])
+    escaped = "".join(c if c.isprintable() and c not in '"\\' else _escape(c) for c in key[:40])
     return f'"{escaped}"' + (f"... ({len(key)} characters)" if len(key) > 40 else "")
+
+
+def _escape(c: str) -> str:
+    if c in '"\\':
+        return "\\" + c
+    return f"\\u{ord(c):04x}" if ord(c) <= 0xFFFF else f"\\U{ord(c):08x}"
 
 
 class _Section:
@@ -492,7 +500,7 @@ def check_config(config: DaemonConfig, *, sim_camera: bool = False) -> Checked:
     if layout is not None:
         lines.append(f"board layout with {len(layout.markers)} markers")
     lines.append(f"{len(config.places_mm)} places: {', '.join(sorted(config.places_mm))}")
-    _check_writable(config.path, "state.dir", config.state_dir)
+    _check_folder(config.path, "state.dir", config.state_dir)
     _check_socket(config)
     lines.append(f"state {config.state_dir}, socket {config.socket_path}")
     return Checked(profile, objects, calibration, layout, dictionary, lines)
@@ -565,26 +573,23 @@ def _check_colours(config: DaemonConfig) -> str:
     return f"colour profile with {len(colours.colours)} colours"
 
 
-def _check_writable(file: Path | None, key: str, directory: Path) -> None:
-    """`directory` is a writable folder, or can be made in the nearest existing one."""
+def _check_folder(file: Path | None, key: str, directory: Path) -> None:
+    """`directory` is a folder, or can be made: the nearest existing path above it is one.
+    Not whether this user may write there: `config check` runs as another user than the
+    service, before systemd makes its StateDirectory and RuntimeDirectory."""
     existing = directory
     while not existing.exists() and existing != existing.parent:
         existing = existing.parent
-    why = None
     if not existing.is_dir():
-        why = f"{existing} is not a folder"
-    elif not os.access(existing, os.W_OK | os.X_OK):
-        why = f"{existing} is not writable"
-    if why is not None:
-        raise ConfigError(f"{file}: key '{key}' = '{directory}': expected a writable folder "
-                          f"({why})")
+        raise ConfigError(f"{file}: key '{key}' = '{directory}': expected a folder or a path "
+                          f"where one can be made ({existing} is not a folder)")
 
 
 def _check_socket(config: DaemonConfig) -> None:
     """The socket's folder can be made, and no other file is where the socket goes (the
     daemon replaces a stale socket; it must not delete a file the path names by mistake)."""
     path = config.socket_path
-    _check_writable(config.path, "api.socket", path.parent)
+    _check_folder(config.path, "api.socket", path.parent)
     if os.path.lexists(path) and not stat.S_ISSOCK(path.lstat().st_mode):
         raise ConfigError(f"{config.path}: key 'api.socket' = '{path}': expected a socket "
                           "path (a file that is not a socket is there)")

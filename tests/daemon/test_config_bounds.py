@@ -382,6 +382,8 @@ RUN_REFUSES = [
     ("socket-long", '[api]\nsocket = "', '[api]\nsocket = "' + "s" * 120 + "/", None),
     ("replay-empty", 'source = "v4l2"', 'source = "replay"\npath = "frames"', bad_replay),
     ("width", "width = 960", "width = 640", None),
+    ("fps-range", "width = 960", "width = 960\nfps = 1e9", None),
+    ("place-range", '"box" = [', '"box" = [1e300, 0, 0]\n"box-old" = [', None),
 ]
 
 
