@@ -320,14 +320,15 @@ def _port(section: _Section) -> str:
     return port
 
 
-def _dictionary(section: _Section) -> str:
-    """A predefined dictionary's name as given, or a JSON file's path resolved against the
-    config file (the name is looked up, and the file read, by `check_config`)."""
-    name = section.text("dictionary", "an OpenCV dictionary name or a JSON file",
-                        "DICT_4X4_50")
-    if name.lower().endswith(".json") or "/" in name:
-        return str(section.path("dictionary"))
-    return name
+def _name_or_file(section: _Section, key: str, expected: str, default: Any = ..., *,
+                  suffix: str = ".toml") -> Any:
+    """A bare name as given (its loader looks it up among the shipped ones), or a file: a
+    value with a '/' or ending in `suffix` is a path, resolved against the config file like
+    every path of the file (not against the directory the command runs in)."""
+    value = section.text(key, expected, default)
+    if key in section.data and ("/" in value or value.lower().endswith(suffix)):
+        return str(section.path(key))
+    return value
 
 
 def _socket(section: _Section) -> Path:
@@ -354,7 +355,7 @@ def parse_config(doc: dict[str, Any], file: Path) -> DaemonConfig:
 
     robot = _Section(doc["robot"], file, "robot")
     robot.unknown({"profile"})
-    profile = robot.text("profile", "a robot profile name or path")
+    profile = _name_or_file(robot, "profile", "a robot profile name or path")
 
     a = _Section(doc["arm"], file, "arm")
     a.unknown({"port", "driver", "step_delay_ms", "time_scale", "connect_timeout_s",
@@ -398,10 +399,12 @@ def parse_config(doc: dict[str, Any], file: Path) -> DaemonConfig:
     v.unknown({"dictionary", "detector", "object_profiles", "colour_profile", "board_layout",
                "mount", "full_search_every"})
     vision = VisionConfig(
-        dictionary=_dictionary(v),
+        dictionary=_name_or_file(v, "dictionary", "an OpenCV dictionary name or a JSON file",
+                                 "DICT_4X4_50", suffix=".json"),
         detector=v.choice("detector", DETECTORS, "roboeye"),
         object_profiles=v.path("object_profiles", None),
-        colour_profile=v.text("colour_profile", "a colour profile name or path", None),
+        colour_profile=_name_or_file(v, "colour_profile", "a colour profile name or path",
+                                     None),
         board_layout=v.path("board_layout", None),
         mount=v.choice("mount", MOUNTS, "fixed"),
         full_search_every=v.number("full_search_every", 10),
@@ -487,7 +490,8 @@ def check_config(config: DaemonConfig, *, sim_camera: bool = False) -> Checked:
         raise ConfigError(f"{config.calibration_dir}: robot.yaml missing: run `roboeye calibrate "
                           "robot` first (the daemon needs the robot <- camera transform)")
     _check_camera(config, calibration.camera, sim_camera)
-    dictionary = _load_dictionary(config)
+    dictionary = _load_dictionary(config, config.vision.dictionary,
+                                  f"key 'vision.dictionary' = {_shown(config.vision.dictionary)}")
     layout = (load_marker_layout(config.vision.board_layout)
               if config.vision.board_layout else None)
     _check_marker_ids(config, dictionary, objects, layout)
@@ -534,20 +538,27 @@ def _check_camera(config: DaemonConfig, camera: CameraModel, sim_camera: bool) -
                               "video file or a folder with image files (it has none)")
 
 
-def _load_dictionary(config: DaemonConfig) -> Dictionary:
+def _load_dictionary(config: DaemonConfig, name: str, where: str) -> Dictionary:
+    """A dictionary as the detector will load it; `where` names the key that gave it."""
     from roboeye.vision.dictionary import load_dictionary
 
     try:
-        return load_dictionary(config.vision.dictionary)
+        return load_dictionary(name)
     except UserError as error:
-        raise ConfigError(f"{config.path}: key 'vision.dictionary' = "
-                          f"{_shown(config.vision.dictionary)}: {error}") from None
+        raise ConfigError(f"{config.path}: {where}: {error}") from None
 
 
 def _check_marker_ids(config: DaemonConfig, dictionary: Dictionary,
                       objects: dict[str, ObjectProfile], layout: MarkerLayout | None) -> None:
     """Every marker id the config, the object profiles and the board use is one of the
-    dictionary's (0..N-1): another would never be seen."""
+    dictionary's (0..N-1), and the board's markers are of the same dictionary: another
+    would never be seen."""
+    if layout is not None:
+        where = (f"key 'vision.board_layout' = '{config.vision.board_layout}': its "
+                 f"dictionary {layout.dictionary!r}")
+        if _load_dictionary(config, layout.dictionary, where).name != dictionary.name:
+            raise ConfigError(f"{config.path}: {where}: expected vision.dictionary's "
+                              f"{dictionary.name}")
     ids = [(f"key 'bins.by_marker.{i}' = {place!r}", i)
            for i, place in config.bins_by_marker.items()]
     ids += [(f"object profile {name!r}: marker_id = {o.marker_id}", o.marker_id)

@@ -351,6 +351,34 @@ def tomllib_key(key: str) -> str:
                          for c in key) + '"'
 
 
+def test_profile_files_are_found_relative_to_the_config_file_not_the_working_dir(
+        setup_dir, tmp_path) -> None:
+    config = copy_setup(setup_dir, tmp_path)
+    (tmp_path / "robots").mkdir()
+    shutil.copy(PROJECT_DIR / "profiles/robots/braccio.toml", tmp_path / "robots/arm.toml")
+    shutil.copy(PROJECT_DIR / "profiles/colours/default.toml", tmp_path / "colours.toml")
+    text = re.sub(r'colour_profile = "[^"]*"', 'colour_profile = "colours.toml"',
+                  config.read_text())
+    config.write_text(text.replace('profile = "braccio"', 'profile = "robots/arm.toml"'))
+    loaded = load_config(config)
+    assert loaded.robot_profile == str(tmp_path / "robots/arm.toml")
+    assert loaded.vision.colour_profile == str(tmp_path / "colours.toml")
+    assert check_config(loaded).profile.name == "braccio"  # whatever the working directory
+    config.write_text(text.replace('profile = "braccio"', 'profile = "robots/none.toml"'))
+    assert "'robot.profile' = 'robots/none.toml': expected an existing path" in refused(config)
+
+
+def test_the_board_must_be_of_the_markers_dictionary(setup_dir, tmp_path) -> None:
+    config = copy_setup(setup_dir, tmp_path)
+    layout = tmp_path / "setup/LAYOUT.toml"
+    layout.write_text(layout.read_text().replace("DICT_4X4_50", "DICT_5X5_50"))
+    message = refused(config)
+    assert "'vision.board_layout'" in message and "'DICT_5X5_50'" in message
+    assert "expected vision.dictionary's DICT_4X4_50" in message
+    layout.write_text(layout.read_text().replace("DICT_5X5_50", "DICT_NONE"))
+    assert "its dictionary 'DICT_NONE': unknown dictionary" in refused(config)
+
+
 # ------------------------------------------------------------------ config check == run
 def no_socket_file(config: Path, tmp: Path) -> None:
     (tmp / "api.sock").write_text("a user's file\n")
@@ -382,6 +410,8 @@ RUN_REFUSES = [
     ("socket-long", '[api]\nsocket = "', '[api]\nsocket = "' + "s" * 120 + "/", None),
     ("replay-empty", 'source = "v4l2"', 'source = "replay"\npath = "frames"', bad_replay),
     ("width", "width = 960", "width = 640", None),
+    ("layout-dictionary", "", "", lambda c, t: (t / "setup/LAYOUT.toml").write_text(
+        (t / "setup/LAYOUT.toml").read_text().replace("DICT_4X4_50", "DICT_5X5_50"))),
     ("fps-range", "width = 960", "width = 960\nfps = 1e9", None),
     ("place-range", '"box" = [', '"box" = [1e300, 0, 0]\n"box-old" = [', None),
 ]
