@@ -467,7 +467,6 @@ class Checked:
     objects: dict[str, ObjectProfile]
     calibration: CalibrationDir
     layout: MarkerLayout | None
-    dictionary: Dictionary
     lines: list[str]
 
 
@@ -507,7 +506,7 @@ def check_config(config: DaemonConfig, *, sim_camera: bool = False) -> Checked:
     _check_folder(config.path, "state.dir", config.state_dir)
     _check_socket(config)
     lines.append(f"state {config.state_dir}, socket {config.socket_path}")
-    return Checked(profile, objects, calibration, layout, dictionary, lines)
+    return Checked(profile, objects, calibration, layout, lines)
 
 
 def _check_step_delay(config: DaemonConfig, profile: RobotProfile) -> None:
