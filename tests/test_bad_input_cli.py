@@ -8,9 +8,7 @@ import os
 import shutil
 import subprocess
 import sys
-import tempfile
 import time
-from collections.abc import Iterator
 from pathlib import Path
 
 import cv2
@@ -292,38 +290,42 @@ def test_extreme_but_valid_cameras_print_no_warnings(tmp_path: Path, capsys) -> 
     assert "Warning" not in err
 
 
-def _as_nobody(*argv: str) -> subprocess.CompletedProcess[str]:
-    """Root ignores file modes: a read-only folder or an unreadable file needs another user."""
+#: Root without these capabilities is held to file modes like any user, yet keeps its uid:
+#: it can still run the clone's interpreter and read the package wherever the clone lives
+#: (a home folder of 0700 shuts another user such as `nobody` out of both).
+DAC_CAPABILITIES = "-dac_override,-dac_read_search"
+
+
+def _held_to_file_modes(*argv: str) -> subprocess.CompletedProcess[str]:
+    """Root ignores file modes: a read-only folder or an unreadable file needs a process
+    without root's file-access capabilities."""
     if os.geteuid() != 0 or shutil.which("setpriv") is None:
-        pytest.skip("needs root and setpriv to run the command as another user")
+        pytest.skip("needs root and setpriv to drop root's file-access capabilities")
     env = {**os.environ, "PYTHONPATH": str(Path(__file__).parent.parent)}
-    return subprocess.run(["setpriv", "--reuid=65534", "--regid=65534", "--clear-groups",
-                           sys.executable, "-m", "roboeye.cli", *argv],
-                          capture_output=True, text=True, timeout=120, env=env)
+    command = ["setpriv", f"--bounding-set={DAC_CAPABILITIES}", sys.executable]
+    probe = subprocess.run([*command, "-c", "import roboeye.cli"], capture_output=True,
+                           text=True, timeout=120, env=env)
+    if probe.returncode != 0:
+        pytest.skip("without CAP_DAC_OVERRIDE this clone cannot be imported (owned by "
+                    f"another user?): {probe.stderr.strip()[-200:]}")
+    return subprocess.run([*command, "-m", "roboeye.cli", *argv], capture_output=True,
+                          text=True, timeout=120, env=env)
 
 
-@pytest.fixture
-def shared_tmp() -> Iterator[Path]:
-    """A temporary folder other users can enter (pytest's own is private to root)."""
-    folder = Path(tempfile.mkdtemp(prefix="roboeye-ro-"))
-    folder.chmod(0o755)
-    yield folder
-    shutil.rmtree(folder)
-
-
-def test_a_read_only_folder_and_an_unreadable_profile_are_one_line(shared_tmp: Path) -> None:
-    tmp_path = shared_tmp
+def test_a_read_only_folder_and_an_unreadable_profile_are_one_line(tmp_path: Path) -> None:
     folder = tmp_path / "read-only"
     folder.mkdir(mode=0o555)
-    done = _as_nobody("markers", "print", "--dictionary", "DICT_4X4_50", "--ids", "1",
-                      "--length-mm", "30", "--dpi", "50", "--output", str(folder / "m.pdf"))
+    done = _held_to_file_modes("markers", "print", "--dictionary", "DICT_4X4_50", "--ids", "1",
+                               "--length-mm", "30", "--dpi", "50", "--output",
+                               str(folder / "m.pdf"))
     assert done.returncode == 2
     assert done.stderr == (f"roboeye markers print: {folder / 'm.pdf'}: cannot write in "
                            f"{folder} (Permission denied)\n")
     profile = tmp_path / "robot.toml"
     profile.write_text("name = 'x'\n")
+    os.chown(profile, 65534, 65534)  # nobody's: root without DAC override may not read it
     profile.chmod(0o600)
-    done = _as_nobody("fk", "--profile", str(profile), "--joints-deg", "0")
+    done = _held_to_file_modes("fk", "--profile", str(profile), "--joints-deg", "0")
     assert done.returncode == 2
     assert done.stderr == (f"roboeye fk: {profile}: cannot read the profile file "
                            "(Permission denied)\n")

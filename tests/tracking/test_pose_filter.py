@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import scipy.linalg
 from filterpy.kalman import KalmanFilter
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from roboeye.geometry import make_transform, matrix_to_rvec, rot_x, rot_y, rot_z, rvec_to_matrix
@@ -269,11 +269,17 @@ def test_noise_learning_equals_the_per_model_reference(seed, window, frames) -> 
     st.floats(0.2, 0.9), st.floats(-0.9, 0.9), st.floats(-np.pi, np.pi),
     st.floats(-0.2, 0.2), st.floats(-0.2, 0.2), st.floats(0.2, 1.5), st.floats(0.01, 0.1),
 )
+@example(0.5, 0.0, np.pi, 0.0, 0.0, 0.5, 0.05)  # a rotation of exactly pi
+@example(0.5, 0.0, -np.pi, 0.1, -0.1, 1.0, 0.03)
 @settings(max_examples=40, deadline=None)
 def test_marker_covariance_from_the_projection_jacobian(tilt, tilt_y, yaw, x, y, z, length
                                                         ) -> None:
     """(J^T J)^-1 sigma^2 with J by central differences of cv2.projectPoints, for markers
-    facing the camera with some tilt (face-on, the tilt is unobservable to first order)."""
+    facing the camera with some tilt (face-on, the tilt is unobservable to first order).
+
+    The perturbed corners are handed to projectPoints already in the camera frame: through
+    cv2.Rodrigues, a rotation within 1e-7 of pi comes back as a vector whose axis sign is a
+    coin toss, and the differences measured OpenCV's conversion instead of the projection."""
     R = rot_x(np.pi + tilt) @ rot_y(tilt_y) @ rot_z(yaw)
     rvec, t = matrix_to_rvec(R), np.array([x, y, z])
     h = length / 2
@@ -281,8 +287,8 @@ def test_marker_covariance_from_the_projection_jacobian(tilt, tilt_y, yaw, x, y,
     K = np.array([[1000.0, 0, 0], [0, 1000.0, 0], [0, 0, 1]])
 
     def pixels(delta):
-        R_d = rvec_to_matrix(delta[3:]) @ R
-        uv, _ = cv2.projectPoints(corners, cv2.Rodrigues(R_d)[0], t + delta[:3], K, None)
+        corners_cam = corners @ (rvec_to_matrix(delta[3:]) @ R).T + t + delta[:3]
+        uv, _ = cv2.projectPoints(corners_cam, np.zeros(3), np.zeros(3), K, None)
         return uv.reshape(-1)
 
     eps = 1e-7
