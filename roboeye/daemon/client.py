@@ -70,27 +70,54 @@ class ApiClient:
 
     async def send_line(self, data: bytes) -> None:
         assert self._writer is not None
-        self._writer.write(data)
-        await self._writer.drain()
+        try:
+            self._writer.write(data)
+            await self._writer.drain()
+        except ConnectionError as error:
+            raise self._lost(error) from None
 
     async def read_reply(self) -> dict[str, Any]:
+        """The next line from the daemon, a JSON object; UserError if the connection ended
+        or the line is not one (not a daemon of ours at that path)."""
         assert self._reader is not None
-        line = await self._reader.readline()
+        try:
+            line = await self._reader.readline()
+        except ConnectionError as error:
+            raise self._lost(error) from None
+        except ValueError:  # a line over READ_LIMIT
+            raise UserError(f"--socket {self.path}: a reply longer than {READ_LIMIT} bytes"
+                            ) from None
         if not line:
-            raise UserError(f"--socket {self.path}: the daemon closed the connection")
-        return json.loads(line)
+            raise self._lost(None)
+        try:
+            reply = json.loads(line)
+        except ValueError:
+            reply = None
+        if not isinstance(reply, dict):
+            raise UserError(f"--socket {self.path}: not a roboeye daemon's reply: "
+                            f"{line[:60]!r}")
+        return reply
+
+    def _lost(self, error: OSError | None) -> UserError:
+        why = f" ({error.strerror or error})" if error is not None else ""
+        return UserError(f"--socket {self.path}: the daemon closed the connection{why}")
 
     async def request(self, op: str, **fields: Any) -> Any:
-        """One request and its reply's result; an error reply raises ApiRequestError."""
+        """One request and its reply's result; an error reply raises ApiRequestError.
+
+        One request is outstanding at a time, so an error reply with id null (the daemon
+        could not read our line as far as its id: over the line limit, too many connections)
+        is the answer to it."""
         async with self._lock:
             rid = next(self._ids)
             await self.send_line((json.dumps({"id": rid, "op": op, **fields}) + "\n").encode())
             while True:
                 reply = await self.read_reply()
-                if reply.get("id") == rid:
+                if reply.get("id") == rid or (reply.get("id") is None and
+                                              reply.get("ok") is False):
                     break
         if not reply.get("ok"):
-            error = reply.get("error") or {}
+            error = reply.get("error") if isinstance(reply.get("error"), dict) else {}
             raise ApiRequestError(error.get("code", "internal"), error.get("message", ""))
         return reply.get("result")
 

@@ -1,10 +1,21 @@
 """The API server: JSON lines on a Unix-domain socket (mode 0660), requests in docs/API.md.
 
 Hostile input cannot take the daemon down: lines over 1 MiB are discarded up to their newline
-and answered with an error, JSON that is not an object, too deeply nested, not UTF-8 or
-without an `op` gets an error reply with id null, and every handler's failure becomes an
-error reply. Each request runs as its own task (replies carry the request's id, so a slow
-`home` does not hold up an `estop` on the same connection).
+and answered with an error, JSON that is not an object, too deeply nested, not UTF-8, without
+an `op`, with an id that is not a string, a 64-bit integer or null, or with a number JSON
+turns into infinity or an integer past 64 bits gets an error reply, and every handler's
+failure (its reply that cannot be serialised included) becomes an error reply. Each request
+runs as its own task (replies carry the request's id, so a slow `home` does not hold up an
+`estop` on the same connection).
+
+Greedy clients only slow themselves (docs/API.md "Limits"): a connection has at most
+`in_flight` requests being handled (the next line is read when one of them is answered, and a
+reply waits while the client does not read), at most `connections` are served, `estop_reserve`
+more serve only `estop` (and are closed after `reserve_idle_s` without a byte, so nobody can
+hold them), and any past those get one error line and are closed at once, so the daemon's
+descriptors never run out. A storm of refused connections is logged twice: when it starts and
+when it is over, with the count. The socket path is only taken when it is free or a stale
+socket; a live socket, anything else and a symbolic link are refused (UserError).
 """
 
 from __future__ import annotations
@@ -12,10 +23,15 @@ from __future__ import annotations
 import asyncio
 import base64
 import contextlib
+import errno
 import json
 import math
 import os
 import re
+import resource
+import socket
+import stat
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -31,12 +47,34 @@ if TYPE_CHECKING:
 MAX_LINE_BYTES = 1 << 20
 MAX_DEPTH = 32
 OFFSET_FIELDS = ("offset_r_mm", "offset_z_mm", "offset_ef_mm", "marker_length_mm")
+#: Integers a request may hold (ids, task ids, any field): what SQLite and most JSON readers keep.
+INT64 = (-(1 << 63), (1 << 63) - 1)
+READ_CHUNK = 1 << 16
+#: Digits of an out-of-range integer id that are still echoed (Python converts at most 4300).
+MAX_ECHO_DIGITS = 4000
+#: Descriptors a raised soft limit gets when the hard limit is unlimited.
+UNLIMITED_FDS = 1 << 16
+
+
+@dataclass(frozen=True)
+class ConnectionLimits:
+    """What one client can take of the daemon (docs/API.md "Limits")."""
+
+    in_flight: int = 8  # requests of one connection being handled at once
+    connections: int = 64  # connections served
+    estop_reserve: int = 8  # more connections that serve only `estop`
+    reserve_idle_s: float = 2.0  # a reserve connection without a byte for this long is closed
+    storm_quiet_s: float = 5.0  # no refusal for this long ends a storm (its summary is logged)
 
 
 class ApiError(Exception):
-    def __init__(self, code: str, message: str) -> None:
+    """An error reply: `code`, a one-line message, and the id to answer with when the request
+    could not be read as far as its id (`rid`)."""
+
+    def __init__(self, code: str, message: str, rid: Any = None) -> None:
         super().__init__(message)
         self.code = code
+        self.rid = rid
 
 
 def _depth(value: Any, limit: int = MAX_DEPTH) -> int:
@@ -55,6 +93,41 @@ def _depth(value: Any, limit: int = MAX_DEPTH) -> int:
     return deepest
 
 
+class _BadNumber:
+    """A number of the request that JSON turns into infinity or that needs more than 64 bits,
+    kept as its text until the request's walk names its field."""
+
+    def __init__(self, text: str, why: str) -> None:
+        self.text, self.why = text, why
+
+    def echo(self) -> int | None:
+        """What an id of this text is answered with: the integer itself (while Python converts
+        it quickly), or null (infinity has no JSON)."""
+        return int(self.text) if self.why.startswith("integer") and \
+            len(self.text) <= MAX_ECHO_DIGITS else None
+
+
+def _decoder(bad: list[_BadNumber]) -> json.JSONDecoder:
+    """json's decoder, with the numbers a request may not hold collected into `bad`."""
+
+    def refuse(text: str, why: str) -> _BadNumber:
+        bad.append(_BadNumber(text, why))
+        return bad[-1]
+
+    def floating(text: str) -> float | _BadNumber:
+        value = float(text)
+        return refuse(text, "not a finite number") if math.isinf(value) else value
+
+    def integer(text: str) -> int | _BadNumber:
+        # 20 characters hold -2^63; a longer literal is never converted (a megabyte of digits).
+        if len(text) > 20 or not INT64[0] <= (value := int(text)) <= INT64[1]:
+            return refuse(text, "integer outside the 64-bit range (-2^63..2^63-1)")
+        return value
+
+    return json.JSONDecoder(parse_constant=_no_constant, parse_float=floating,
+                            parse_int=integer)
+
+
 def parse_request(line: bytes) -> dict[str, Any]:
     try:
         text = line.decode("utf-8")
@@ -63,15 +136,51 @@ def parse_request(line: bytes) -> dict[str, Any]:
     # Bracket depth before parsing: json's recursion on 10^5 nested arrays is itself an attack.
     if text.count("[") + text.count("{") > MAX_DEPTH and _bracket_depth(text) > MAX_DEPTH:
         raise ApiError("bad_request", f"request nested deeper than {MAX_DEPTH} levels")
+    bad: list[_BadNumber] = []
     try:
-        request = json.loads(text, parse_constant=_no_constant)
+        request = _decoder(bad).decode(text)
     except (ValueError, RecursionError) as error:
         raise ApiError("bad_request", f"not JSON ({str(error)[:80]})") from None
     if not isinstance(request, dict):
         raise ApiError("bad_request", f"expected a JSON object, got {type(request).__name__}")
+    rid = request.get("id")
+    if bad:
+        where, number = _first_bad_number(request)
+        echo = number.echo() if where == "id" else _jsonable_id(rid)
+        raise ApiError("bad_request", f"field '{where}' = {number.text[:40]}: {number.why}",
+                       echo)
+    if rid is not None and not isinstance(rid, str) and type(rid) is not int:
+        raise ApiError("bad_request", f"field 'id' = {json.dumps(rid)[:80]}: expected a string, "
+                       "an integer within 64 bits or null (docs/API.md)", rid)
     if not isinstance(request.get("op"), str):
-        raise ApiError("bad_request", "field 'op' missing or not a string")
+        raise ApiError("bad_request", "field 'op' missing or not a string", rid)
     return request
+
+
+def _jsonable_id(rid: Any) -> Any:
+    """An id as a reply can carry it: one that JSON could not carry back (1e400, with the
+    number inside a list) is answered with null."""
+    return None if _has_bad_number(rid) else rid
+
+
+def _has_bad_number(value: Any) -> bool:
+    return _first_bad_number(value) is not None if isinstance(value, (dict, list)) \
+        else isinstance(value, _BadNumber)
+
+
+def _first_bad_number(value: Any, where: str = "") -> tuple[str, _BadNumber] | None:
+    """The first bad number in document order, and its field's path (`tasks[0].xyz_mm[1]`);
+    the request is at most MAX_DEPTH deep, so recursion is safe."""
+    if isinstance(value, _BadNumber):
+        return where, value
+    items = (value.items() if isinstance(value, dict) else enumerate(value)
+             if isinstance(value, list) else ())
+    for key, item in items:
+        found = _first_bad_number(item, f"{where}[{key}]" if isinstance(key, int)
+                                  else f"{where}.{key}" if where else key)
+        if found is not None:
+            return found
+    return None
 
 
 def _no_constant(name: str) -> None:
@@ -99,104 +208,283 @@ def _bracket_depth(text: str) -> int:
     return deepest
 
 
-def _scalar_id(request: dict[str, Any]) -> Any:
-    rid = request.get("id")
-    return rid if rid is None or isinstance(rid, (str, int, float, bool)) else None
+def raise_fd_limit() -> int:
+    """Raise the soft limit of open descriptors to the hard one (systemd's default soft limit
+    is 1024); returns the soft limit in force. The connection cap keeps the daemon far below
+    it either way."""
+    soft, hard = resource.getrlimit(resource.RLIMIT_NOFILE)
+    target = hard if hard != resource.RLIM_INFINITY else max(soft, UNLIMITED_FDS)
+    if soft != resource.RLIM_INFINITY and soft < target:
+        with contextlib.suppress(ValueError, OSError):
+            resource.setrlimit(resource.RLIMIT_NOFILE, (target, hard))
+    return resource.getrlimit(resource.RLIMIT_NOFILE)[0]
+
+
+def bind_socket(path: Path) -> socket.socket:
+    """A Unix socket bound at `path` (mode 0660 from birth). The path is taken only when free
+    or a stale socket (nobody listening: ECONNREFUSED); a live socket, a file of another
+    kind or a symbolic link (never followed) raise UserError and are left as they are."""
+    sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    try:
+        try:
+            _bind(sock, path)
+        except OSError as error:
+            if error.errno != errno.EADDRINUSE:
+                raise
+            _remove_stale_socket(path)
+            _bind(sock, path)  # bind never replaces a file: one made meanwhile is refused
+    except OSError as error:
+        sock.close()
+        raise UserError(f"socket {path}: cannot listen there ({error.strerror or error})"
+                        ) from None
+    except BaseException:
+        sock.close()
+        raise
+    return sock
+
+
+def _bind(sock: socket.socket, path: Path) -> None:
+    old = os.umask(0o117)  # the socket is born 0660: no window with wider access
+    try:
+        sock.bind(str(path))
+    finally:
+        os.umask(old)
+
+
+def _remove_stale_socket(path: Path) -> None:
+    """Remove `path` if it is a socket nobody listens on; otherwise raise UserError."""
+    try:
+        mode = os.lstat(path).st_mode
+    except FileNotFoundError:
+        return
+    if stat.S_ISLNK(mode):
+        raise UserError(f"{path} is a symbolic link (not followed: give the socket's own "
+                        "path)")
+    if not stat.S_ISSOCK(mode):
+        raise UserError(f"{path} exists and is not a socket (not removed: give another path)")
+    with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as probe:
+        probe.setblocking(False)  # a full backlog must not block us: it is a live daemon too
+        code = probe.connect_ex(str(path))
+    if code == errno.ECONNREFUSED:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(path)
+        return
+    if code in (0, errno.EAGAIN, errno.EINPROGRESS):
+        raise UserError(f"another daemon is listening at {path} (stop it first, or give "
+                        "another path)")
+    raise UserError(f"socket {path}: cannot check who listens there ({os.strerror(code)})")
+
+
+class _Connection:
+    """One client's socket: its read loop, its requests in flight, its replies."""
+
+    def __init__(self, server: ApiServer, reader: asyncio.StreamReader,
+                 writer: asyncio.StreamWriter, estop_only: bool) -> None:
+        self.server = server
+        self.reader, self.writer = reader, writer
+        self.estop_only = estop_only
+        self.pending: set[asyncio.Task[None]] = set()
+        self.subscriptions: set[asyncio.Task[None]] = set()
+        self._lock = asyncio.Lock()
+
+    async def send(self, obj: dict[str, Any]) -> None:
+        """Write one reply or event, waiting while the client does not read (that is what
+        holds a greedy client back). A reply JSON cannot carry (NaN) becomes `internal`."""
+        try:
+            data = _encode(obj)
+        except (ValueError, TypeError, RecursionError) as error:
+            log.error("reply not serialisable", id=obj.get("id"), error=str(error)[:200])
+            data = _encode(self.server._error(obj.get("id"), "internal",
+                                              f"the reply could not be serialised ({error})"))
+        async with self._lock:
+            if self.writer.is_closing():
+                raise ConnectionResetError("the client has gone")
+            self.writer.write(data)
+            await self.writer.drain()
+
+    async def run(self) -> None:
+        try:
+            with contextlib.suppress(ConnectionError):
+                await self._read()
+            # EOF or a half-close (`nc -N`): every request read is answered before closing;
+            # a subscription ends here.
+            while waiting := self.pending - self.subscriptions:
+                await asyncio.wait(waiting)
+        finally:
+            for job in self.pending:
+                job.cancel()
+            self.writer.close()
+            with contextlib.suppress(Exception):
+                await self.writer.wait_closed()
+
+    async def _read(self) -> None:
+        buffer = bytearray()
+        discarding = False
+        while chunk := await self._chunk():
+            buffer += chunk
+            start = 0
+            while (newline := buffer.find(b"\n", start)) >= 0:
+                line, start = bytes(buffer[start:newline]), newline + 1
+                if discarding:
+                    discarding = False
+                elif len(line) > MAX_LINE_BYTES:
+                    await self._too_long()
+                elif line.strip():
+                    await self._dispatch(line)
+            del buffer[:start]
+            if len(buffer) > MAX_LINE_BYTES:  # skipped up to its newline, answered once
+                if not discarding:
+                    await self._too_long()
+                discarding = True
+                buffer.clear()
+
+    async def _too_long(self) -> None:
+        await self.send(self.server._error(None, "bad_request", f"line longer than "
+                                           f"{MAX_LINE_BYTES} bytes (1 MiB, docs/API.md)"))
+
+    async def _chunk(self) -> bytes:
+        """The next bytes; b"" at EOF and, on a reserve connection, after its idle time."""
+        if not self.estop_only:
+            return await self.reader.read(READ_CHUNK)
+        try:
+            return await asyncio.wait_for(self.reader.read(READ_CHUNK),
+                                          self.server.limits.reserve_idle_s)
+        except TimeoutError:
+            return b""
+
+    async def _dispatch(self, line: bytes) -> None:
+        """Start answering `line`, once fewer than `in_flight` requests are being answered."""
+        while len(self.pending) >= self.server.limits.in_flight:
+            await asyncio.wait(set(self.pending), return_when=asyncio.FIRST_COMPLETED)
+        job = asyncio.create_task(self.server._answer(line, self))
+        self.pending.add(job)
+        job.add_done_callback(self.pending.discard)
+        job.add_done_callback(self.subscriptions.discard)
+
+
+def _encode(obj: dict[str, Any]) -> bytes:
+    return (json.dumps(obj, allow_nan=False, default=_jsonable) + "\n").encode()
+
+
+class _RefusalLog:
+    """A storm of refused connections in two log lines: a warning when the first is refused,
+    and a summary with the count once none was for `quiet_s`."""
+
+    def __init__(self, limits: ConnectionLimits) -> None:
+        self.limits = limits
+        self.count = 0
+        self._task: asyncio.Task[None] | None = None
+
+    def note(self) -> None:
+        if self.count == 0:
+            log.warning("too many connections: refusing new ones until some close",
+                        connections=self.limits.connections,
+                        estop_reserve=self.limits.estop_reserve)
+        self.count += 1
+        if self._task is None:
+            self._task = asyncio.create_task(self._summary())
+
+    async def _summary(self) -> None:
+        loop = asyncio.get_running_loop()
+        started, seen = loop.time(), -1
+        while seen != self.count:
+            seen = self.count
+            await asyncio.sleep(self.limits.storm_quiet_s)
+        log.warning("connection storm over", refused=self.count,
+                    seconds=round(loop.time() - started - self.limits.storm_quiet_s, 1))
+        self.count, self._task = 0, None
+
+    def close(self) -> None:
+        if self._task is not None:
+            self._task.cancel()
 
 
 class ApiServer:
-    def __init__(self, daemon: Daemon, path: Path) -> None:
+    def __init__(self, daemon: Daemon, path: Path,
+                 limits: ConnectionLimits = ConnectionLimits()) -> None:
         self.d = daemon
         self.path = Path(path)
+        self.limits = limits
         self._server: asyncio.AbstractServer | None = None
-        self._connections: set[asyncio.Task[None]] = set()
+        self._inode: int | None = None  # of the socket we bound: only that one is removed
+        self._connections: dict[asyncio.Task[None], _Connection] = {}
+        self._refusals = _RefusalLog(limits)
         self.requests = 0
         self.errors = 0
 
     async def start(self) -> None:
+        raise_fd_limit()
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        with contextlib.suppress(FileNotFoundError):
-            self.path.unlink()
-        old = os.umask(0o117)  # the socket is born 0660: no window with wider access
-        try:
-            self._server = await asyncio.start_unix_server(self._serve, path=str(self.path))
-        finally:
-            os.umask(old)
+        sock = bind_socket(self.path)
+        self._inode = os.lstat(self.path).st_ino
+        self._server = await asyncio.start_unix_server(self._serve, sock=sock)
         os.chmod(self.path, 0o660)
 
     async def close(self) -> None:
+        self._refusals.close()
         if self._server is not None:
             self._server.close()
             for task in list(self._connections):
                 task.cancel()
             with contextlib.suppress(Exception):
                 await self._server.wait_closed()
-        with contextlib.suppress(FileNotFoundError):
-            self.path.unlink()
+        with contextlib.suppress(OSError):
+            if self._inode is not None and os.lstat(self.path).st_ino == self._inode:
+                os.unlink(self.path)
 
     # ------------------------------------------------------------------ connection
     async def _serve(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+        estop_only = self._admit()
+        if estop_only is None:
+            self._refuse(writer)
+            return
         task = asyncio.current_task()
         assert task is not None
-        self._connections.add(task)
-        lock = asyncio.Lock()
-        pending: set[asyncio.Task[None]] = set()
-
-        async def send(obj: dict[str, Any]) -> None:
-            data = (json.dumps(obj, allow_nan=False, default=_jsonable) + "\n").encode()
-            async with lock:
-                writer.write(data)
-                await writer.drain()
-
-        buffer = bytearray()
-        discarding = False
+        self._connections[task] = _Connection(self, reader, writer, estop_only)
         try:
-            while True:
-                chunk = await reader.read(65536)
-                if not chunk:
-                    break
-                buffer += chunk
-                while True:
-                    newline = buffer.find(b"\n")
-                    if newline < 0:
-                        if len(buffer) > MAX_LINE_BYTES:
-                            if not discarding:
-                                await send(self._error(None, "bad_request",
-                                                       f"line longer than {MAX_LINE_BYTES} bytes"))
-                            discarding = True
-                            buffer.clear()
-                        break
-                    line, buffer = bytes(buffer[:newline]), buffer[newline + 1:]
-                    if discarding:
-                        discarding = False
-                        continue
-                    if line.strip():
-                        job = asyncio.create_task(self._answer(line, send))
-                        pending.add(job)
-                        job.add_done_callback(pending.discard)
-        except (ConnectionError, asyncio.IncompleteReadError):
-            pass
+            # Cancelled by close(): the task ends here either way, and asyncio's stream
+            # callback would log a cancelled one as an error with a traceback.
+            with contextlib.suppress(asyncio.CancelledError):
+                await self._connections[task].run()
         finally:
-            for job in pending:
-                job.cancel()
-            self._connections.discard(task)
-            writer.close()
-            with contextlib.suppress(Exception):
-                await writer.wait_closed()
+            del self._connections[task]
+
+    def _admit(self) -> bool | None:
+        """False: served; True: served for `estop` only (the reserve); None: refused."""
+        reserve = sum(c.estop_only for c in self._connections.values())
+        if len(self._connections) - reserve < self.limits.connections:
+            return False
+        if reserve < self.limits.estop_reserve:
+            return True
+        return None
+
+    def _refuse(self, writer: asyncio.StreamWriter) -> None:
+        """One error line and the connection closed at once: its descriptor is free again."""
+        self._refusals.note()
+        reply = self._error(None, "busy", f"too many connections ({self.limits.connections}, "
+                            f"and {self.limits.estop_reserve} more for estop): try again later")
+        with contextlib.suppress(Exception):
+            writer.write(_encode(reply))
+        writer.close()
 
     def _error(self, rid: Any, code: str, message: str) -> dict[str, Any]:
         self.errors += 1
-        return {"id": rid, "ok": False, "error": {"code": code, "message": message}}
+        return {"id": rid, "ok": False, "error": {"code": code, "message": message[:300]}}
 
-    async def _answer(self, line: bytes, send) -> None:
+    async def _answer(self, line: bytes, conn: _Connection) -> None:
         self.requests += 1
-        rid = None
+        rid = op = None
         try:
             request = parse_request(line)
-            rid = _scalar_id(request)
-            op = request["op"]
+            rid, op = request.get("id"), request["op"]
+            if conn.estop_only and op != "estop":
+                raise ApiError("busy", "too many connections: only estop is served on this one "
+                               "(docs/API.md)")
             if op == "subscribe":
-                await self._subscribe(rid, request, send)
+                task = asyncio.current_task()
+                assert task is not None
+                conn.subscriptions.add(task)
+                await self._subscribe(rid, request, conn.send)
                 return
             handler = getattr(self, f"op_{op}", None)
             if handler is None:
@@ -204,7 +492,7 @@ class ApiServer:
             result = await handler(request)
             reply = {"id": rid, "ok": True, "result": result}
         except ApiError as error:
-            reply = self._error(rid, error.code, str(error))
+            reply = self._error(error.rid if rid is None else rid, error.code, str(error))
         except UserError as error:
             reply = self._error(rid, "bad_request", str(error))
         except ArmError as error:
@@ -212,10 +500,10 @@ class ApiServer:
         except (ConnectionError, asyncio.CancelledError):
             raise
         except Exception as error:
-            log.exception("request failed", op=str(locals().get("op")))
-            reply = self._error(rid, "internal", f"{type(error).__name__}: {error}"[:300])
+            log.exception("request failed", op=str(op))
+            reply = self._error(rid, "internal", f"{type(error).__name__}: {error}")
         with contextlib.suppress(ConnectionError):
-            await send(reply)
+            await conn.send(reply)
 
     async def _subscribe(self, rid: Any, request: dict[str, Any], send) -> None:
         from roboeye.daemon.events import KINDS
@@ -339,8 +627,9 @@ class ApiServer:
 
     def _task_id(self, request: dict[str, Any]) -> int:
         task_id = request.get("task_id")
-        if not isinstance(task_id, int) or isinstance(task_id, bool):
-            raise ApiError("bad_request", f"field 'task_id' = {task_id!r}: expected an integer")
+        if type(task_id) is not int or not 1 <= task_id <= INT64[1]:
+            raise ApiError("bad_request", f"field 'task_id' = {task_id!r}: expected a task id, "
+                           "an integer 1..2^63-1")
         return task_id
 
     async def op_task_result(self, request: dict[str, Any]) -> dict[str, Any]:
