@@ -13,11 +13,15 @@ import argparse
 import asyncio
 import json
 import sys
+import time
 from pathlib import Path
 
 from roboeye.errors import UserError
 
 EXIT_FAILED = 1
+#: How long `roboeye estop` keeps trying a daemon that refuses it for having too many
+#: connections (its reserve's idle holders are closed after 2 s).
+ESTOP_RETRY_S = 5.0
 
 
 def _client(subparsers, name: str, help_text: str, handler) -> argparse.ArgumentParser:
@@ -199,8 +203,23 @@ def _tasks_cancel(args: argparse.Namespace) -> int:
 
 
 def _estop(args: argparse.Namespace) -> int:
-    print(json.dumps(asyncio.run(_request(args.socket, "estop"))))
+    print(json.dumps(asyncio.run(_estop_request(args.socket))))
     return 0
+
+
+async def _estop_request(socket: str | None):
+    """`estop`, again on a fresh connection while the daemon refuses connections for being
+    full: its estop reserve is freed of idle holders within 2 s (docs/API.md "Limits")."""
+    from roboeye.daemon.client import ApiRequestError
+
+    deadline = time.monotonic() + ESTOP_RETRY_S
+    while True:
+        try:
+            return await _request(socket, "estop")
+        except ApiRequestError as error:
+            if error.code != "busy" or time.monotonic() >= deadline:
+                raise
+        await asyncio.sleep(0.1)
 
 
 def _watch(args: argparse.Namespace) -> int:

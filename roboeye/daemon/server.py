@@ -286,6 +286,15 @@ class _Connection:
         self.pending: set[asyncio.Task[None]] = set()
         self.subscriptions: set[asyncio.Task[None]] = set()
         self._lock = asyncio.Lock()
+        self._reserve_until = 0.0
+        if estop_only:
+            self.keep_reserve()
+
+    def keep_reserve(self) -> None:
+        """A reserve connection is kept `reserve_idle_s` after it was opened or last asked
+        for `estop`; other requests do not keep it (nobody can hold the reserve)."""
+        self._reserve_until = asyncio.get_running_loop().time() + \
+            self.server.limits.reserve_idle_s
 
     async def send(self, obj: dict[str, Any]) -> None:
         """Write one reply or event, waiting while the client does not read (that is what
@@ -294,8 +303,8 @@ class _Connection:
             data = _encode(obj)
         except (ValueError, TypeError, RecursionError) as error:
             log.error("reply not serialisable", id=obj.get("id"), error=str(error)[:200])
-            data = _encode(self.server._error(obj.get("id"), "internal",
-                                              f"the reply could not be serialised ({error})"))
+            data = _encode(self.server._error(obj.get("id"), "internal", "the reply could not "
+                                              f"be serialised ({str(error)[:200]})"))
         async with self._lock:
             if self.writer.is_closing():
                 raise ConnectionResetError("the client has gone")
@@ -343,12 +352,12 @@ class _Connection:
                                            f"{MAX_LINE_BYTES} bytes (1 MiB, docs/API.md)"))
 
     async def _chunk(self) -> bytes:
-        """The next bytes; b"" at EOF and, on a reserve connection, after its idle time."""
+        """The next bytes; b"" at EOF and, on a reserve connection, once it is not kept."""
         if not self.estop_only:
             return await self.reader.read(READ_CHUNK)
+        left = self._reserve_until - asyncio.get_running_loop().time()
         try:
-            return await asyncio.wait_for(self.reader.read(READ_CHUNK),
-                                          self.server.limits.reserve_idle_s)
+            return await asyncio.wait_for(self.reader.read(READ_CHUNK), max(0.0, left))
         except TimeoutError:
             return b""
 
@@ -368,7 +377,7 @@ def _encode(obj: dict[str, Any]) -> bytes:
 
 class _RefusalLog:
     """A storm of refused connections in two log lines: a warning when the first is refused,
-    and a summary with the count once none was for `quiet_s`."""
+    and a summary with the count once none was for `storm_quiet_s`."""
 
     def __init__(self, limits: ConnectionLimits) -> None:
         self.limits = limits
@@ -469,7 +478,7 @@ class ApiServer:
 
     def _error(self, rid: Any, code: str, message: str) -> dict[str, Any]:
         self.errors += 1
-        return {"id": rid, "ok": False, "error": {"code": code, "message": message[:300]}}
+        return {"id": rid, "ok": False, "error": {"code": code, "message": message}}
 
     async def _answer(self, line: bytes, conn: _Connection) -> None:
         self.requests += 1
@@ -477,9 +486,11 @@ class ApiServer:
         try:
             request = parse_request(line)
             rid, op = request.get("id"), request["op"]
-            if conn.estop_only and op != "estop":
-                raise ApiError("busy", "too many connections: only estop is served on this one "
-                               "(docs/API.md)")
+            if conn.estop_only:
+                if op != "estop":
+                    raise ApiError("busy", "too many connections: only estop is served on this "
+                                   "one (docs/API.md)")
+                conn.keep_reserve()
             if op == "subscribe":
                 task = asyncio.current_task()
                 assert task is not None
@@ -501,7 +512,7 @@ class ApiServer:
             raise
         except Exception as error:
             log.exception("request failed", op=str(op))
-            reply = self._error(rid, "internal", f"{type(error).__name__}: {error}")
+            reply = self._error(rid, "internal", f"{type(error).__name__}: {error}"[:300])
         with contextlib.suppress(ConnectionError):
             await conn.send(reply)
 

@@ -275,7 +275,10 @@ async def test_connections_past_the_cap_get_estop_only_then_are_closed(server) -
             assert refusal["id"] is None and refusal["error"]["code"] == "busy"
             assert "too many connections" in refusal["error"]["message"]
             writer.close()
-        for reader, _ in reserve:  # an idle reserve connection is closed: none can hold it
+        # A reserve connection is closed reserve_idle_s after its last estop, whatever else
+        # it sends: nobody can hold the reserve.
+        assert await _closed_while_asking(*reserve[1], LIMITS.reserve_idle_s + 1)
+        for reader, _ in [reserve[0], *reserve[2:]]:  # the one estop kept, and idle ones
             assert await asyncio.wait_for(reader.read(), LIMITS.reserve_idle_s + 2) == b""
         assert (await _ask(path, [_line(id=9, op="estop")], 1))[0]["ok"]
         for _, writer in normal:
@@ -287,6 +290,27 @@ async def test_connections_past_the_cap_get_estop_only_then_are_closed(server) -
     assert 1 <= len(about) <= 2, about
     assert about[-1].get("refused") == 20, about
     assert not any(e.get("exc_info") or e["log_level"] == "error" for e in logs), logs
+
+
+async def _closed_while_asking(reader: asyncio.StreamReader, writer: asyncio.StreamWriter,
+                               within_s: float) -> bool:
+    """Whether the daemon closes this connection within `within_s` while it keeps asking
+    for something else than estop (each answered `busy`)."""
+    loop = asyncio.get_running_loop()
+    deadline = loop.time() + within_s
+    while loop.time() < deadline:
+        with suppress(ConnectionError):
+            writer.write(_line(id=3, op="wait"))
+        try:
+            line = await asyncio.wait_for(reader.readline(), 0.1)
+        except TimeoutError:
+            continue
+        except ConnectionError:  # our write found it closed
+            return True
+        if not line:
+            return True
+        assert json.loads(line)["error"]["code"] == "busy"
+    return False
 
 
 def test_the_descriptor_limit_is_raised_to_the_hard_limit() -> None:
@@ -474,7 +498,7 @@ def test_a_greedy_client_slows_only_itself(daemon) -> None:
     """2000 `frame` and 30000 `status` pipelined without reading (issue 19: +1.2 GB, and 21 s
     for everyone else): the daemon's memory stays within a bound and another client's
     `status` is answered at once."""
-    assert daemon.request("frame", max_width=960)["ok"]
+    wait_until(lambda: daemon.request("frame")["ok"], 60, "the first camera frame")
     before = _rss_mb(daemon.proc.pid)
     payload = b"".join(_line(id=i, op="frame", max_width=1280) for i in range(2000)) + \
         b"".join(_line(id=i, op="status") for i in range(30000))
@@ -566,7 +590,6 @@ def test_a_connection_storm_leaves_estop_served(small_daemon) -> None:
     resource.prlimit(d.proc.pid, resource.RLIMIT_NOFILE, (512, 512))
     limits = ConnectionLimits()
     held = _hold(d.socket, limits.connections + limits.estop_reserve)
-    opened = time.monotonic()
     try:
         flood = _hold(d.socket, 600)
         refused = 0
@@ -577,11 +600,11 @@ def test_a_connection_storm_leaves_estop_served(small_daemon) -> None:
             refused += b"too many connections" in data
             sock.close()
         assert refused == len(flood)
-        # The held reserve connections are idle: closed after reserve_idle_s, so a fresh
-        # client's estop gets one of them.
-        time.sleep(max(0.0, opened + limits.reserve_idle_s + 0.5 - time.monotonic()))
-        reply = d.request("estop", timeout_s=30)
-        assert reply["ok"], reply
+        # The held reserve connections are idle: closed after reserve_idle_s, and
+        # `roboeye estop` tries again until it gets one of them.
+        estop = roboeye("estop", "--socket", str(d.socket), timeout_s=60)
+        assert estop.returncode == 0, estop.stderr
+        assert "state" in json.loads(estop.stdout)
     finally:
         for sock in held:
             sock.close()
