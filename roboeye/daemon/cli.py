@@ -209,15 +209,17 @@ def _estop(args: argparse.Namespace) -> int:
 
 async def _estop_request(socket: str | None):
     """`estop`, again on a fresh connection while the daemon refuses connections for being
-    full: its estop reserve is freed of idle holders within 2 s (docs/API.md "Limits")."""
-    from roboeye.daemon.client import ApiRequestError
+    full (its reply `busy`, or the connection closed before our request was read): its estop
+    reserve is freed of idle holders within 2 s (docs/API.md "Limits")."""
+    from roboeye.daemon.client import ApiRequestError, ConnectionLost
 
     deadline = time.monotonic() + ESTOP_RETRY_S
     while True:
         try:
             return await _request(socket, "estop")
-        except ApiRequestError as error:
-            if error.code != "busy" or time.monotonic() >= deadline:
+        except (ApiRequestError, ConnectionLost) as error:
+            refused = isinstance(error, ConnectionLost) or error.code == "busy"
+            if not refused or time.monotonic() >= deadline:
                 raise
         await asyncio.sleep(0.1)
 

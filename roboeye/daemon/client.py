@@ -30,6 +30,10 @@ class ApiRequestError(UserError):
         self.code = code
 
 
+class ConnectionLost(UserError):
+    """The daemon closed (or reset) the connection before answering."""
+
+
 class ApiClient:
     def __init__(self, path: str | os.PathLike[str]) -> None:
         self.path = str(path)
@@ -98,9 +102,9 @@ class ApiClient:
                             f"{line[:60]!r}")
         return reply
 
-    def _lost(self, error: OSError | None) -> UserError:
+    def _lost(self, error: OSError | None) -> ConnectionLost:
         why = f" ({error.strerror or error})" if error is not None else ""
-        return UserError(f"--socket {self.path}: the daemon closed the connection{why}")
+        return ConnectionLost(f"--socket {self.path}: the daemon closed the connection{why}")
 
     async def request(self, op: str, **fields: Any) -> Any:
         """One request and its reply's result; an error reply raises ApiRequestError.
