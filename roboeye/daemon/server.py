@@ -265,7 +265,9 @@ def _remove_stale_socket(path: Path) -> None:
     with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as probe:
         probe.setblocking(False)  # a full backlog must not block us: it is a live daemon too
         code = probe.connect_ex(str(path))
-    if code == errno.ECONNREFUSED:
+    if code == errno.ENOENT:  # gone meanwhile
+        return
+    if code == errno.ECONNREFUSED:  # stale: nobody listens
         with contextlib.suppress(FileNotFoundError):
             os.unlink(path)
         return
