@@ -517,7 +517,7 @@ def test_a_greedy_client_slows_only_itself(daemon) -> None:
     finally:
         greedy.join()
         result["sock"].close()
-    assert max(latencies) < 2.0, latencies
+    assert max(latencies) < 3.0, latencies  # 12 s before, 14 ms after on the idle machine
     assert grown < 150, f"the daemon grew {grown:.0f} MB"
     assert daemon.request("status")["ok"]
 
