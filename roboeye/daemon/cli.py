@@ -13,11 +13,15 @@ import argparse
 import asyncio
 import json
 import sys
+import time
 from pathlib import Path
 
 from roboeye.errors import UserError
 
 EXIT_FAILED = 1
+#: How long `roboeye estop` keeps trying a daemon that refuses it for having too many
+#: connections (its reserve's idle holders are closed after 2 s).
+ESTOP_RETRY_S = 5.0
 
 
 def _client(subparsers, name: str, help_text: str, handler) -> argparse.ArgumentParser:
@@ -203,7 +207,7 @@ def _tasks_cancel(args: argparse.Namespace) -> int:
 
 
 def _estop(args: argparse.Namespace) -> int:
-    print(json.dumps(asyncio.run(_request(args.socket, "estop", source="cli"))))
+    print(json.dumps(asyncio.run(_estop_request(args.socket))))
     return 0
 
 
@@ -212,6 +216,23 @@ def _resume(args: argparse.Namespace) -> int:
     print("e-stop reset: the arm may move again" if result["resumed"]
           else "the e-stop was not latched")
     return 0
+
+
+async def _estop_request(socket: str | None):
+    """`estop`, again on a fresh connection while the daemon refuses connections for being
+    full (its reply `busy`, or the connection closed before our request was read): its estop
+    reserve is freed of idle holders within 2 s (docs/API.md "Limits")."""
+    from roboeye.daemon.client import ApiRequestError, ConnectionLost
+
+    deadline = time.monotonic() + ESTOP_RETRY_S
+    while True:
+        try:
+            return await _request(socket, "estop", source="cli")
+        except (ApiRequestError, ConnectionLost) as error:
+            refused = isinstance(error, ConnectionLost) or error.code == "busy"
+            if not refused or time.monotonic() >= deadline:
+                raise
+        await asyncio.sleep(0.1)
 
 
 def _watch(args: argparse.Namespace) -> int:
