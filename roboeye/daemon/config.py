@@ -601,5 +601,5 @@ def _check_socket(config: DaemonConfig) -> None:
     path = config.socket_path
     _check_folder(config.path, "api.socket", path.parent)
     if os.path.lexists(path) and not stat.S_ISSOCK(path.lstat().st_mode):
-        raise ConfigError(f"{config.path}: key 'api.socket' = '{path}': expected a socket "
-                          "path (a file that is not a socket is there)")
+        raise ConfigError(f"{config.path}: key 'api.socket' = '{path}': exists and is not a "
+                          "socket (the daemon never replaces it)")

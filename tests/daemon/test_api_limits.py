@@ -542,8 +542,9 @@ def test_a_task_file_over_the_line_limit_fails_in_one_line(daemon, tmp_path, siz
     """Just over the limit (a whole line in the daemon's buffer) and far over (skipped up
     to its newline): one error, which answers the client's request (it hung, waiting for its
     own id)."""
-    big = tmp_path / "big.toml"
-    big.write_text(f'[[tasks]]\nkind = "teach"\nname = "{"n" * size}"\n')
+    big = tmp_path / "big.toml"  # valid tasks (each checked before sending), many of them
+    count = size // len('{"kind": "home"}, ') + 1
+    big.write_text("tasks = [" + ", ".join(['{kind = "home"}'] * count) + "]\n")
     proc = roboeye("tasks", "add", "--socket", str(daemon.socket), str(big), timeout_s=60)
     assert proc.returncode == 2, proc.stderr[-500:]
     [line] = proc.stderr.splitlines()
