@@ -23,13 +23,14 @@ def _task(daemon, task_id: int) -> dict:
     return daemon.request("task_result", task_id=task_id)["result"]
 
 
-def _assert_still(daemon, servo_deg: list[float], queued_id: int | None) -> None:
+def _assert_still(daemon, servo_deg: list[float], queued_id: int | None,
+                  fsm_states: tuple[str, ...] = ("ERROR_STATE", "NOP", "START")) -> None:
     """For HOLD_S: nothing moves, the FSM stays stopped, nothing starts."""
     deadline = time.monotonic() + HOLD_S
     while time.monotonic() < deadline:
         status = _status(daemon)
         assert status["arm"]["servo_deg"] == servo_deg, "the arm moved while e-stopped"
-        assert status["fsm"]["state"] in ("ERROR_STATE", "NOP", "START"), status["fsm"]
+        assert status["fsm"]["state"] in fsm_states, status["fsm"]
         assert status["task"] is None, status["task"]
         if queued_id is not None:
             assert _task(daemon, queued_id)["state"] == "queued"
@@ -93,3 +94,32 @@ def test_an_estop_mid_task_latches_across_a_restart_until_resume(tmp_path) -> No
         assert done["state"] == "done", done
     finally:
         assert second.stop() == 0
+
+
+def test_the_latch_is_the_daemons_on_firmware_without_an_estop(tmp_path) -> None:
+    """Visarm's firmware has no e-stop command (it answers only after a motion): the motion in
+    progress completes, and then nothing more moves, on the daemon's latch alone: a replay of
+    three waypoints stopped during the first never goes to the second."""
+    daemon = start_daemon(tmp_path, *SMALL, "--profile", "visarm", "--fast")  # load-proof
+    try:
+        assert (home := daemon.request("home"))["ok"], home
+        for step in (30, -45, 45):
+            assert daemon.request("jog", joint=0, step_deg=step)["ok"]
+            (teach,) = daemon.request("tasks_add", tasks=[{"kind": "teach", "name": "w"}]
+                                      )["result"]["ids"]
+            wait_until(lambda t=teach: _task(daemon, t)["state"] == "done", 60, "the teach")
+        ids = daemon.request("tasks_add", tasks=[
+            {"kind": "replay", "name": "w"}, {"kind": "home"}])["result"]["ids"]
+        wait_until(lambda: (s := _status(daemon))["task"] and s["arm"]["moving"], 120,
+                   "the replay to be moving")
+        reply = daemon.request("estop")["result"]
+        assert reply["firmware_stopped"] is False and reply["estop"]["latched"], reply
+        stopped = wait_until(lambda: (t := _task(daemon, ids[0]))["state"] != "running" and t,
+                             60, "the stopped replay to end")
+        assert stopped["state"] == "cancelled" and "e-stop" in stopped["result"]["reason"], \
+            stopped
+        servo_deg = _status(daemon)["arm"]["servo_deg"]
+        _assert_still(daemon, servo_deg, ids[1], ("READY",))  # no error state of its own
+        _assert_motion_refused(daemon)
+    finally:
+        assert daemon.stop() == 0
