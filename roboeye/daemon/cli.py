@@ -87,7 +87,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     _client(tasks_sub, "add", "queue the [[tasks]] of a TOML file", _tasks_add) \
         .add_argument("file", type=Path, help="task file ([[tasks]] tables, docs/API.md)")
     _client(tasks_sub, "list", "every task (--json: one object per line)", _tasks_list) \
-        .add_argument("--json", action="store_true", help="one JSON object per task per line")
+        .add_argument("--json", action="store_true",
+                      help="one JSON object per task per line: the full record (params, "
+                           "history, result), as the tasks_list request returns it")
     _client(tasks_sub, "cancel", "cancel a queued or running task", _tasks_cancel) \
         .add_argument("task_id", type=int, help="the task's id (roboeye tasks list)")
     headless = tasks_sub.add_parser(
@@ -184,7 +186,7 @@ def _tasks_list(args: argparse.Namespace) -> int:
     tasks = asyncio.run(_request(args.socket, "tasks_list"))["tasks"]
     for t in tasks:
         if args.json:
-            print(json.dumps({k: t[k] for k in ("id", "kind", "state", "attempts", "result")}))
+            print(json.dumps(t))
         else:
             reason = (t["result"] or {}).get("reason")
             print(f"{t['id']:4d} {t['kind']:15s} {t['state']:11s} attempts {t['attempts']}"
