@@ -74,6 +74,19 @@ class RunnerConfig:
     place_tolerance_mm: float = 10.0  # a placement seen farther off than this is done again
 
 
+#: A place given as `[x, y, z]` alone is a square this wide (a bin that takes one object).
+DEFAULT_PLACE_SIZE_MM = 50.0
+
+
+@dataclass(frozen=True)
+class PlaceShape:
+    """A place's footprint on the table: a square, `size_mm` a side, turned `yaw_deg` about
+    the world z (objects count as placed only inside it; its slots fit inside it)."""
+
+    size_mm: float = DEFAULT_PLACE_SIZE_MM
+    yaw_deg: float = 0.0
+
+
 @dataclass(frozen=True)
 class DaemonConfig:
     path: Path | None
@@ -88,6 +101,7 @@ class DaemonConfig:
     state_dir: Path
     socket_path: Path
     runner: RunnerConfig = field(default_factory=RunnerConfig)
+    place_shapes: dict[str, PlaceShape] = field(default_factory=dict)  # every place's
     sim: bool = False  # set by `roboeye run --sim`: enables the sim_truth request
 
 
@@ -164,9 +178,25 @@ def _xyz(section: _Section, key: str) -> tuple[float, float, float]:
     return (float(value[0]), float(value[1]), float(value[2]))
 
 
-def _places(data: Any, file: Path) -> dict[str, tuple[float, float, float]]:
+def _places(data: Any, file: Path
+            ) -> tuple[dict[str, tuple[float, float, float]], dict[str, PlaceShape]]:
+    """`name = [x, y, z]` (a DEFAULT_PLACE_SIZE_MM square), or
+    `name = {xyz_mm = [x, y, z], size_mm = 220, yaw_deg = 15}`."""
     section = _Section(data, file, "places")
-    return {name: _xyz(section, name) for name in section.data}
+    centres, shapes = {}, {}
+    for name, value in section.data.items():
+        if not isinstance(value, dict):
+            centres[name], shapes[name] = _xyz(section, name), PlaceShape()
+            continue
+        place = _Section(value, file, f"places.{name}")
+        place.unknown({"xyz_mm", "size_mm", "yaw_deg"})
+        if "xyz_mm" not in place.data:
+            raise ConfigError(f"{file}: key 'places.{name}.xyz_mm' is missing "
+                              "([x, y, z] in mm (world frame))")
+        centres[name] = _xyz(place, "xyz_mm")
+        shapes[name] = PlaceShape(place.number("size_mm", DEFAULT_PLACE_SIZE_MM, above=0.0),
+                                  place.number("yaw_deg", 0.0))
+    return centres, shapes
 
 
 def _bins(data: Any, file: Path, places: dict[str, Any]) -> tuple[dict[int, str], dict[str, str]]:
@@ -258,7 +288,7 @@ def parse_config(doc: dict[str, Any], file: Path) -> DaemonConfig:
         full_search_every=v.integer("full_search_every", 10, minimum=1),
     )
 
-    places = _places(doc.get("places", {}), file)
+    places, place_shapes = _places(doc.get("places", {}), file)
     by_marker, by_colour = _bins(doc.get("bins", {}), file, places)
 
     st = _Section(doc["state"], file, "state")
@@ -291,6 +321,7 @@ def parse_config(doc: dict[str, Any], file: Path) -> DaemonConfig:
         state_dir=st.path("dir", must_exist=False),
         socket_path=api.path("socket", must_exist=False),
         runner=runner,
+        place_shapes=place_shapes,
     )
 
 

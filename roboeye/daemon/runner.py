@@ -13,16 +13,25 @@ from __future__ import annotations
 
 import asyncio
 import json
+import math
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from roboeye.control.errors import ArmError
+from roboeye.daemon.config import PlaceShape
 from roboeye.daemon.perception import SeenObject
 from roboeye.daemon.queue import TaskRecord
 from roboeye.daemon.service import log
-from roboeye.daemon.slots import Footprint, PlacedMemory, SlotCamera, footprint_of
+from roboeye.daemon.slots import (
+    Footprint,
+    PlaceArea,
+    PlacedMemory,
+    Placing,
+    SlotCamera,
+    footprint_of,
+)
 from roboeye.errors import UserError
 from roboeye.fileio import atomic_write_text
 from roboeye.geometry import transform_points
@@ -65,7 +74,10 @@ class ObjectResult:
     planned_grasp_mm: list[float] | None = None
     achieved_grasp_mm: list[float] | None = None
     placed_mm: list[float] | None = None
-    placement_error_mm: float | None = None
+    placement_error_mm: float | None = None  # from the target (the slot), as the camera sees it
+    place: str | None = None  # the target place, when the target is one
+    place_error_mm: float | None = None  # from the place's centre, as the camera sees it
+    inside_place: bool | None = None  # its centre, as the camera sees it, on the place
     attempts: int = 0
     replans: int = 0  # after link faults and firmware resets
     moved_replans: int = 0  # the object had moved when looked at again before the grasp
@@ -180,6 +192,15 @@ class TaskRunner:
         p = np.asarray(xyz_world_mm, float).reshape(1, 3) / 1000.0
         return transform_points(self.d.perception.T_robot_world, p)[0]
 
+    def place_area(self, name: str) -> PlaceArea:
+        """The place's square on the table, in the robot frame (its size and turn from the
+        config, the world's z turned into the robot's)."""
+        centre = self.world_to_robot_m(self.place_world_mm(name))
+        shape = self.d.config.place_shapes.get(name, PlaceShape())
+        yaw = math.radians(shape.yaw_deg)
+        side = self.d.perception.T_robot_world[:3, :3] @ [math.cos(yaw), math.sin(yaw), 0.0]
+        return PlaceArea(centre, shape.size_mm / 1000.0, math.atan2(side[1], side[0]))
+
     @property
     def slot_spacing_m(self) -> float:
         return self.d.config.runner.slot_spacing_mm / 1000.0
@@ -259,10 +280,13 @@ class TaskRunner:
         raise TaskFailed(f"{select}: not seen (the camera sees {seen})")
 
     def _targets_m(self, target: dict[str, Any], obj: SeenObject, world: list[SeenObject]
-                   ) -> list[np.ndarray]:
-        """Where the object may be placed (its top face centre, robot frame), best first: a
-        place offers its free slots, the first one the arm reaches is taken."""
+                   ) -> tuple[list[np.ndarray], PlaceArea | None]:
+        """Where the object may be placed (its top face centre, robot frame), best first, and
+        the place's square when the target is a place: a place offers its free slots (those
+        the object fits on inside the place), the first one the arm reaches is taken; a stack
+        (`stack`) goes on the place's centre, `z_m` above it."""
         assert obj.profile is not None
+        area = None
         if "xyz_mm" in target:
             bases = [self.world_to_robot_m(target["xyz_mm"])]
         elif "to_marker_id" in target:
@@ -270,20 +294,24 @@ class TaskRunner:
             if not marks:
                 raise TaskFailed(f"target marker {target['to_marker_id']} not seen")
             bases = [marks[0].xyz_m * [1.0, 1.0, 0.0]]
+        elif target.get("stack"):
+            area = self.place_area(target["place"])
+            bases = [area.centre_robot_m]
         else:
-            centre = self.world_to_robot_m(self.place_world_mm(target["place"]))
-            top = (object_height_m(obj.profile),
-                   (obj.profile.marker_length_m or obj.profile.grasp_width_m) / 2)
+            area = self.place_area(target["place"])
+            placing = Placing(obj.key, footprint_of(obj).radius_m, object_height_m(obj.profile),
+                              (obj.profile.marker_length_m or obj.profile.grasp_width_m) / 2)
             camera = (None if self.d.latest_detections is None
                       or self.d.perception.mount == "wrist"  # it moves: seen from elsewhere
                       else SlotCamera(self.d.latest_detections.T_robot_cam,
                                       self.d.perception.calibration.camera))
-            bases = self.placed.free_slots_m(centre, self.slot_spacing_m, world, obj.key, top,
-                                             camera)
+            bases = self.placed.free_slots_m(area, self.slot_spacing_m, world, placing, camera)
             if not bases:
-                raise TaskFailed(f"no free slot left in the place {target['place']!r}")
+                raise TaskFailed(f"no free slot left in the place {target['place']!r} (an "
+                                 f"object of {1000 * 2 * placing.radius_m:.0f} mm across on a "
+                                 f"{1000 * area.side_m:.0f} mm place)")
         lift = np.array([0.0, 0.0, object_height_m(obj.profile) + target.get("z_m", 0.0)])
-        return [base + lift for base in bases]
+        return [base + lift for base in bases], area
 
     async def _attempt(self, select: dict[str, Any], target: dict[str, Any],
                        result: ObjectResult, progress: tuple[float, float]) -> ObjectResult:
@@ -292,7 +320,8 @@ class TaskRunner:
         await arm.ensure_ready()
         obj = await self._find(select)
         result.key = obj.key
-        targets_m = self._targets_m(target, obj, self.d.perception.world)
+        targets_m, area = self._targets_m(target, obj, self.d.perception.world)
+        result.place = target.get("place")
         for _ in range(3):  # re-plan while the object moves between the looks
             plan, place_m = self._plan_to_first(obj, targets_m)
             result.target_mm = _mm(place_m)
@@ -368,8 +397,14 @@ class TaskRunner:
         result.placed_mm = _mm(landed[0])
         result.placement_error_mm = round(1000 * error_m, 2)
         self.placed.remember(obj.key, Footprint(landed[0], footprint_of(obj).radius_m))
+        if area is not None:
+            result.place_error_mm = round(1000 * area.error_m(landed[0]), 2)
+            result.inside_place = area.contains(landed[0])
         if error_m > self.d.config.runner.place_tolerance_mm / 1000.0:
             raise _Retry(f"{obj.key} landed {1000 * error_m:.0f} mm from its target")
+        if result.inside_place is False:
+            raise _Retry(f"{obj.key} landed off the place {result.place!r} "
+                         f"({result.place_error_mm:.0f} mm from its centre)")
         result.ok = True
         return result
 
@@ -438,9 +473,8 @@ class TaskRunner:
             place = bins.get(key)  # type: ignore[arg-type]
             if place is None:
                 continue
-            centre = self.world_to_robot_m(self.place_world_mm(place))
-            if (np.linalg.norm(o.xyz_m[:2] - centre[:2]) <= self.slot_spacing_m / 2
-                    or self.placed.put_on(o.key, centre, self.slot_spacing_m)):
+            area = self.place_area(place)
+            if area.contains(o.xyz_m) or self.placed.put_on(o.key, area):
                 continue  # already in its bin
             if o.profile is None:
                 unknown.append(f"{o.key}: no object profile to grasp it by")
@@ -467,21 +501,48 @@ class TaskRunner:
         return out
 
     async def _do_stack(self, params: dict[str, Any]) -> dict[str, Any]:
-        """Armlab's stacking: the blocks (largest first) on top of each other at a place."""
+        """Armlab's stacking: the blocks (largest first) on top of each other at a place's
+        centre. Blocks of the stack already centred there (a stack begun before) stay and the
+        rest go on top of them; anything else where the stack goes is refused, never built on
+        by accident."""
         world = await self._survey()
         colours = params.get("colours") or sorted({o.colour for o in world if o.kind == "block"})
         blocks = [o for c in colours for o in self.d.perception.find(colour=c)
                   if o.profile is not None]
         blocks.sort(key=lambda o: -object_height_m(o.profile))  # type: ignore[arg-type]
-        results, z = [], 0.0
-        centre = self.place_world_mm(params["place"])
+        area = self.place_area(params["place"])
+        base, z = self._stack_base(area, blocks, world, params["place"])
+        blocks = [b for b in blocks if b.key not in base]
+        results = []
         for i, block in enumerate(blocks):
             result = await self.pick_and_place(
                 {"colour": block.colour, "block_class": block.block_class},
-                {"xyz_mm": list(centre), "z_m": z}, (i / len(blocks), 1 / len(blocks)))
+                {"place": params["place"], "stack": True, "z_m": z},
+                (i / len(blocks), 1 / len(blocks)))
             z += object_height_m(block.profile)  # type: ignore[arg-type]
             results.append(result)
         return {"objects": [r.to_json() for r in results]}
+
+    def _stack_base(self, area: PlaceArea, blocks: list[SeenObject], world: list[SeenObject],
+                    place: str) -> tuple[set[str], float]:
+        """What already stands where the stack goes (the place's centre, as wide as its
+        largest block): the keys of the stack's blocks centred there, and the height of the
+        top of what stands there above the place. TaskFailed when something that is not one
+        of the stack's blocks is in the way."""
+        reach = max((footprint_of(b).radius_m for b in blocks), default=0.0)
+        centre = area.centre_robot_m
+        there = {key: spot for key, spot in self.placed.standing_by_key(world, None).items()
+                 if np.linalg.norm(spot.top_robot_m[:2] - centre[:2]) < spot.radius_m + reach}
+        ours = {b.key for b in blocks}
+        tolerance = self.d.config.runner.place_tolerance_mm / 1000.0
+        strangers = sorted(key for key, spot in there.items() if key not in ours
+                           or np.linalg.norm(spot.top_robot_m[:2] - centre[:2]) > tolerance)
+        if strangers:
+            raise TaskFailed(f"stack on {place!r}: {', '.join(strangers)} stands where the "
+                             "stack goes and is not a block of it centred there (clear the "
+                             "place first)")
+        top = max((spot.top_robot_m[2] - centre[2] for spot in there.values()), default=0.0)
+        return set(there), max(0.0, top)
 
     async def _do_move_to(self, params: dict[str, Any]) -> dict[str, Any]:
         from roboeye.kinematics.ik import solve_ik
@@ -490,9 +551,12 @@ class TaskRunner:
 
         if "xyz_mm" in params:
             target = self.world_to_robot_m(params["xyz_mm"])
-        elif "place" in params:
-            target = self.world_to_robot_m(self.place_world_mm(params["place"]))
-            target[2] += APPROACH_HEIGHT_M
+        elif "place" in params:  # above the tallest object standing on the place
+            area = self.place_area(params["place"])
+            tops = [spot.top_robot_m[2] for spot in
+                    self.placed.on_area(area, await self._survey(), None)]
+            target = area.centre_robot_m.copy()
+            target[2] = max([target[2], *tops]) + APPROACH_HEIGHT_M
         else:
             await self.look()
             marks = self.d.perception.find(marker_id=params["marker_id"])

@@ -93,6 +93,14 @@ def _toml_value(value: Any) -> str:
     return repr(value)
 
 
+def _place_toml(xyz_mm: Any, shape: tuple[float, float] | None) -> str:
+    """A place's value in [places]: its centre, and its mat's size and turn when known."""
+    if shape is None:
+        return _toml_value(list(xyz_mm))
+    return (f"{{xyz_mm = {_toml_value(list(xyz_mm))}, size_mm = {shape[0]!r}, "
+            f"yaw_deg = {shape[1]!r}}}")
+
+
 def write_sim_config(directory: Path, setup: Any, profile_name: str, driver: str, port: str,
                      state_dir: Path, socket_path: Path, step_delay_ms: int,
                      with_blocks: bool = True, time_scale: float = 1.0) -> Path:
@@ -112,8 +120,9 @@ def write_sim_config(directory: Path, setup: Any, profile_name: str, driver: str
         f"[vision]\nobject_profiles = {_toml_value(setup.object_profiles)}\n"
         + (f"colour_profile = {_toml_value(setup.colour_profile)}\n" if with_blocks else "") +
         f"board_layout = {_toml_value(setup.board_layout)}",
-        "[places]\n" + "".join(f"{_toml_value(n)} = {_toml_value(list(v))}\n"
-                               for n, v in setup.places_mm.items()),
+        "[places]\n" + "".join(
+            f"{_toml_value(n)} = {_place_toml(v, setup.place_shapes.get(n))}\n"
+            for n, v in setup.places_mm.items()),
         "[bins.by_marker]\n" + "".join(f"{_toml_value(k)} = {_toml_value(v)}\n"
                                        for k, v in bins_marker.items()),
         "[bins.by_colour]\n" + "".join(f"{_toml_value(k)} = {_toml_value(v)}\n"

@@ -1,6 +1,12 @@
 """Slots of a place that takes several objects (a box, a bin), and the runner's memory of
 what it put there.
 
+A place is a square on the table (its size and turn from the config): a slot is used only
+when the whole footprint of the object put on it lies inside the place, whatever way the
+object lands turned (its footprint's circle); a place smaller than the object offers its
+centre alone. An object counts as on its place when its centre, as the camera sees it, is
+inside the square.
+
 A slot is taken when an object is seen on it, or when the runner put an object on it that the
 camera has not seen since: a short cube between taller ones can be hidden from a fixed camera,
 and a slot that only looks free must not get a second object stacked on the first. Among the
@@ -23,14 +29,51 @@ from roboeye.geometry import invert_transform, transform_points
 
 Array = NDArray[np.float64]
 
-#: Slots in units of the slot spacing: the centre, its four neighbours, then the corners.
-SLOT_OFFSETS = ((0, 0), (1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (-1, 1), (1, -1), (-1, -1))
+#: Rings of slots about a place's centre at most (9 x 9 slots): a large place with a small
+#: spacing does not make the slot choice slow.
+MAX_RINGS = 4
+#: Room for rounding when a footprint touches a place's edge exactly (metres).
+EDGE_EPS_M = 1e-9
 
 
-def slot_centres_m(centre_robot_m: Array, spacing_m: float) -> list[Array]:
-    """Every slot of a place (robot frame, on the place's plane), in the order they fill."""
-    return [centre_robot_m + np.array([dx * spacing_m, dy * spacing_m, 0.0])
-            for dx, dy in SLOT_OFFSETS]
+@dataclass(frozen=True)
+class PlaceArea:
+    """A place's footprint on the table: a square of side `side_m` about `centre_robot_m`
+    (robot frame, on the place's plane), its sides turned `yaw_rad` about the robot's z."""
+
+    centre_robot_m: Array
+    side_m: float
+    yaw_rad: float = 0.0
+
+    def _axes(self) -> Array:
+        c, s = math.cos(self.yaw_rad), math.sin(self.yaw_rad)
+        return np.array([[c, s], [-s, c]])
+
+    def local_xy(self, xyz_robot_m: Array) -> Array:
+        """A point's horizontal offset from the centre, along the place's sides."""
+        return self._axes() @ (np.asarray(xyz_robot_m, float)[:2] - self.centre_robot_m[:2])
+
+    def contains(self, xyz_robot_m: Array, radius_m: float = 0.0) -> bool:
+        """The point (with a circle of this radius about it) is inside the square."""
+        reach = self.side_m / 2 - radius_m + EDGE_EPS_M
+        return bool(np.all(np.abs(self.local_xy(xyz_robot_m)) <= reach))
+
+    def error_m(self, xyz_robot_m: Array) -> float:
+        """The point's horizontal distance from the centre."""
+        return float(np.linalg.norm(np.asarray(xyz_robot_m, float)[:2]
+                                    - self.centre_robot_m[:2]))
+
+    def slot_centres_m(self, spacing_m: float, radius_m: float) -> list[Array]:
+        """The slots a footprint of this radius fits on (a grid `spacing_m` apart along the
+        sides, centre first, then ring by ring, at most MAX_RINGS); the centre alone when none
+        fits."""
+        room = self.side_m / 2 - radius_m
+        n = min(MAX_RINGS, math.floor(room / spacing_m + 1e-9)) if room >= 0 else 0
+        steps = sorted(((i, j) for i in range(-n, n + 1) for j in range(-n, n + 1)),
+                       key=lambda ij: (max(abs(ij[0]), abs(ij[1])), abs(ij[0]) + abs(ij[1])))
+        back = self._axes().T  # the place's axes to the robot's
+        return [self.centre_robot_m + np.array([*(back @ (spacing_m * np.array(ij))), 0.0])
+                for ij in steps]
 
 
 @dataclass(frozen=True)
@@ -107,6 +150,16 @@ class SlotCamera:
                                       others)
 
 
+@dataclass(frozen=True)
+class Placing:
+    """The object being put on a place, as the slot choice needs it."""
+
+    key: str  # its world-model key: it does not take a slot it already stands on
+    radius_m: float  # its footprint's circle (any way it lands turned)
+    top_height_m: float  # its top face above the place
+    top_half_m: float  # half the width of the top face the camera must see
+
+
 class PlacedMemory:
     """Where this daemon put objects (robot frame), by world-model key, since it started."""
 
@@ -119,33 +172,53 @@ class PlacedMemory:
     def forget(self, key: str) -> None:
         self._placed.pop(key, None)
 
-    def put_on(self, key: str, centre_robot_m: Array, spacing_m: float) -> bool:
-        """This daemon put the object on one of the place's slots."""
+    def put_on(self, key: str, area: PlaceArea) -> bool:
+        """This daemon put the object on the place (its centre inside the place)."""
         placed = self._placed.get(key)
-        return placed is not None and any(
-            np.linalg.norm(placed.top_robot_m[:2] - slot[:2]) <= spacing_m / 2
-            for slot in slot_centres_m(centre_robot_m, spacing_m))
+        return placed is not None and area.contains(placed.top_robot_m)
+
+    def standing_by_key(self, world: Iterable[SeenObject], exclude: str | None
+                        ) -> dict[str, Footprint]:
+        """The objects on the table, by key: those seen, and those placed and not seen since.
+        A block is located on the plane of its top as if it stood on the table: one this
+        daemon put where it is seen (on another, say) keeps the top it was put at."""
+        out = {o.key: self._seen_footprint(o) for o in world if o.key != exclude}
+        out.update({key: p for key, p in self._placed.items()
+                    if key not in out and key != exclude})
+        return out
+
+    def _seen_footprint(self, obj: SeenObject) -> Footprint:
+        seen, placed = footprint_of(obj), self._placed.get(obj.key)
+        if (obj.kind == "block" and placed is not None and placed.top_robot_m[2]
+                > seen.top_robot_m[2] and np.linalg.norm(placed.top_robot_m[:2]
+                                                         - seen.top_robot_m[:2]) <= seen.radius_m):
+            return Footprint(np.array([*seen.top_robot_m[:2], placed.top_robot_m[2]]),
+                             seen.radius_m)
+        return seen
 
     def standing(self, world: Iterable[SeenObject], exclude: str | None) -> list[Footprint]:
         """The objects on the table: those seen, and those placed and not seen since."""
-        world = list(world)
-        seen = {o.key for o in world}
-        return ([footprint_of(o) for o in world if o.key != exclude]
-                + [p for key, p in self._placed.items() if key not in seen and key != exclude])
+        return list(self.standing_by_key(world, exclude).values())
 
-    def free_slots_m(self, centre_robot_m: Array, spacing_m: float, world: Iterable[SeenObject],
-                     placing_key: str, top: tuple[float, float], camera: SlotCamera | None
-                     ) -> list[Array]:
-        """The place's slots with nothing on them (the object being placed does not take a
-        slot it already stands on); those where the camera will see its top (height, half
-        width) come first, each group in filling order."""
-        others = self.standing(world, placing_key)
-        free = [slot for slot in slot_centres_m(centre_robot_m, spacing_m)
-                if all(np.linalg.norm(o.top_robot_m[:2] - slot[:2]) > spacing_m / 2
-                       for o in others)]
+    def on_area(self, area: PlaceArea, world: Iterable[SeenObject], exclude: str | None
+                ) -> list[Footprint]:
+        """The standing objects whose footprint reaches onto the place."""
+        return [o for o in self.standing(world, exclude)
+                if area.contains(o.top_robot_m, -o.radius_m)]
+
+    def free_slots_m(self, area: PlaceArea, spacing_m: float, world: Iterable[SeenObject],
+                     placing: Placing, camera: SlotCamera | None) -> list[Array]:
+        """The place's slots (those the object's footprint fits on) with nothing on them: no
+        other object's footprint overlaps the object's there, nor stands within half a
+        spacing of it. Those where the camera will see its top come first, each group in
+        filling order."""
+        others = self.standing(world, placing.key)
+        free = [slot for slot in area.slot_centres_m(spacing_m, placing.radius_m)
+                if all(np.linalg.norm(o.top_robot_m[:2] - slot[:2])
+                       > max(spacing_m / 2, o.radius_m + placing.radius_m) for o in others)]
         if camera is None:
             return free
-        height, half = top
-        seen = [camera.sees_top(np.add(slot, [0.0, 0.0, height]), half, others) for slot in free]
+        seen = [camera.sees_top(np.add(slot, [0.0, 0.0, placing.top_height_m]),
+                                placing.top_half_m, others) for slot in free]
         return ([s for s, v in zip(free, seen, strict=True) if v]
                 + [s for s, v in zip(free, seen, strict=True) if not v])

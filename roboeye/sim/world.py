@@ -120,6 +120,8 @@ class SimSetup:
     places_mm: dict[str, tuple[float, float, float]]
     object_profiles: Path
     colour_profile: str
+    #: Each place's mat: (side in mm, turn about the world z in degrees).
+    place_shapes: dict[str, tuple[float, float]] = dataclasses.field(default_factory=dict)
 
 
 def scaled_camera(camera: CameraModel, resolution: tuple[int, int]) -> CameraModel:
@@ -273,8 +275,10 @@ class SimWorld:
             shutil.copyfile(profiles_dir() / "objects" / name, objects_dir / name)
         places = {name: tuple(float(round(1000 * v, 3)) for v in place.centre_world_m)
                   for name, place in self.layout.places.items()}
+        shapes = {name: (round(1000 * place.side_m, 3), round(math.degrees(place.yaw_rad), 4))
+                  for name, place in self.layout.places.items()}
         return SimSetup(calibration, layout_file, places, objects_dir,  # type: ignore[arg-type]
-                        str(profiles_dir() / "colours" / "default.toml"))
+                        str(profiles_dir() / "colours" / "default.toml"), shapes)
 
     def _layout_toml(self) -> str:
         lines = ["# Fixed board markers of the simulated table (world frame = this board's).",
