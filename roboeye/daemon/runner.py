@@ -460,7 +460,8 @@ class TaskRunner:
 
     async def _do_sort(self, params: dict[str, Any]) -> dict[str, Any]:
         """Every object in view to its bin: by marker id ([bins.by_marker]) or by colour
-        ([bins.by_colour]), as Visarm. Objects already on their bin are left there."""
+        ([bins.by_colour]), as Visarm. Objects already on their bin are left there; those on
+        another bin go first (they free it)."""
         by = params["by"]
         bins = self.d.config.bins_by_marker if by == "marker" else self.d.config.bins_by_colour
         if not bins:
@@ -468,12 +469,14 @@ class TaskRunner:
         world = await self._survey()
         todo: list[tuple[dict[str, Any], str]] = []
         unknown: list[str] = []
-        for o in world:
+        areas = {place: self.place_area(place) for place in set(bins.values())}
+        for o in sorted(world, key=lambda o: not any(a.contains(o.xyz_m)
+                                                     for a in areas.values())):
             key = o.marker_id if by == "marker" else o.colour
             place = bins.get(key)  # type: ignore[arg-type]
             if place is None:
                 continue
-            area = self.place_area(place)
+            area = areas[place]
             if area.contains(o.xyz_m) or self.placed.put_on(o.key, area):
                 continue  # already in its bin
             if o.profile is None:

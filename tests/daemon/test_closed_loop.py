@@ -236,3 +236,73 @@ def test_stack_puts_the_blocks_on_top_of_each_other(tmp_path) -> None:
     box = truth["places_mm"]["box"]
     for block in blocks:
         assert np.linalg.norm(np.subtract(block["top_mm"][:2], box[:2])) < 12.0
+
+
+def _put_on_place(world, place: str, marker_id: int | None = None,
+                  colour: str | None = None) -> None:
+    """Stand an object (a cube by marker id, or a block by colour) on a place's centre."""
+    centre_mm = world.truth()["places_mm"][place]
+    obj = next(o for o in world.layout.objects
+               if (marker_id is not None and o.marker_id == marker_id)
+               or (colour is not None and o.colour == colour))
+    T = obj.T_world_obj.copy()
+    T[:2, 3] = np.asarray(centre_mm[:2]) / 1000.0
+    obj.move_to(T)
+
+
+def test_a_sort_reports_placed_only_what_the_truth_has_on_its_bin(tmp_path) -> None:
+    """50 mm bins, each sort's first bin taken by the other object (cube 2 on bin-1, one
+    block on the other's bin): every object ends on its own bin, and an object reported
+    placed (`ok`, `inside_place`) is on its bin by the simulator's truth; none is put beside
+    a bin (a 70 mm slot) or on the object standing there."""
+    colours: list[str] = []
+
+    async def occupy_the_bins(daemon, world) -> None:
+        _put_on_place(world, "bin-1", marker_id=2)
+        colours.extend(sorted(o.colour for o in world.layout.objects if o.kind == "block"))
+        _put_on_place(world, f"bin-{colours[0]}", colour=colours[1])
+
+    records, world = run_tasks(tmp_path, [{"kind": "sort", "by": "marker"},
+                                          {"kind": "sort", "by": "colour"}], occupy_the_bins,
+                               objects=2, blocks=2)
+    truth = world.truth()
+    assert set(truth["place_sides_mm"][f"bin-{c}"] for c in (1, 2, *colours)) == {50.0}
+    results = [r for record in records for r in record.result["objects"]]
+    for result in results:
+        true = next(o for o in truth["objects"] if (o["marker_id"], o["colour"]) == (
+            result["marker_id"], result["colour"]))
+        bin_ = f"bin-{result['marker_id'] or result['colour']}"
+        assert result["ok"] == (true["place"] == bin_), (result, true)  # the truth's mat
+        assert result["place"] == bin_
+        if result["ok"]:
+            assert result["inside_place"] and result["place_error_mm"] < 25.0
+    assert [r.state for r in records] == ["done", "done"], [r.result for r in records]
+    assert {(r["marker_id"], r["colour"]) for r in results} == {
+        (1, None), (2, None), (None, colours[0]), (None, colours[1])}
+    assert all(o["place"] == f"bin-{o['marker_id'] or o['colour']}"
+               and o["position_mm"][2] == 0.0 for o in truth["objects"])
+
+
+def test_a_place_with_a_cube_on_it_is_not_built_on_by_accident(tmp_path) -> None:
+    """Cube 1 stands on the box: move_to the box stops above the cube (not at its height),
+    and a stack there is refused, naming the cube, with no block moved."""
+    before: dict = {}
+
+    async def cube_on_the_box(daemon, world) -> None:
+        _put_on_place(world, "box", marker_id=1)
+        before.update({o["name"]: o["position_mm"] for o in world.truth()["objects"]})
+
+    records, world = run_tasks(tmp_path, [{"kind": "move_to", "place": "box"},
+                                          {"kind": "stack", "place": "box"}], cube_on_the_box,
+                               objects=1, blocks=2)
+    move, stack = records
+    truth = world.truth()
+    cube = next(o for o in truth["objects"] if o["marker_id"] == 1)
+    assert cube["place"] == "box" and cube["position_mm"] == before[cube["name"]]
+    assert move.state == "done", move.result
+    T_robot_world = np.array(truth["T_robot_world"])
+    cube_top_robot_mm = (T_robot_world[:3, :3] @ np.asarray(cube["top_mm"]) / 1000
+                         + T_robot_world[:3, 3]) * 1000
+    assert move.result["target_mm"][2] >= cube_top_robot_mm[2] + 40.0, move.result
+    assert stack.state == "failed" and "marker:1" in stack.result["reason"], stack.result
+    assert all(o["position_mm"] == before[o["name"]] for o in truth["objects"])
