@@ -514,7 +514,7 @@ class TaskRunner:
                   if o.profile is not None]
         blocks.sort(key=lambda o: -object_height_m(o.profile))  # type: ignore[arg-type]
         area = self.place_area(params["place"])
-        base, z = self._stack_base(area, blocks, world, params["place"])
+        base, z = self._stack_base(area, blocks, colours, world, params["place"])
         blocks = [b for b in blocks if b.key not in base]
         results = []
         for i, block in enumerate(blocks):
@@ -526,19 +526,23 @@ class TaskRunner:
             results.append(result)
         return {"objects": [r.to_json() for r in results]}
 
-    def _stack_base(self, area: PlaceArea, blocks: list[SeenObject], world: list[SeenObject],
-                    place: str) -> tuple[set[str], float]:
+    def _stack_base(self, area: PlaceArea, blocks: list[SeenObject], colours: list[str],
+                    world: list[SeenObject], place: str) -> tuple[set[str], float]:
         """What already stands where the stack goes (the place's centre, as wide as its
-        largest block): the keys of the stack's blocks centred there, and the height of the
-        top of what stands there above the place. TaskFailed when something that is not one
-        of the stack's blocks is in the way."""
+        largest block): the keys of the stack's blocks centred there (seen, or put there by
+        this daemon and hidden since under the others), and the height of the top of what
+        stands there above the place. TaskFailed when something that is not one of the
+        stack's blocks centred there is in the way."""
         reach = max((footprint_of(b).radius_m for b in blocks), default=0.0)
         centre = area.centre_robot_m
         there = {key: spot for key, spot in self.placed.standing_by_key(world, None).items()
                  if np.linalg.norm(spot.top_robot_m[:2] - centre[:2]) < spot.radius_m + reach}
         ours = {b.key for b in blocks}
+        # A block's world-model key is "block:<colour>#<track>" (perception.py).
+        ours_by_colour = {f"block:{c}" for c in colours}
         tolerance = self.d.config.runner.place_tolerance_mm / 1000.0
-        strangers = sorted(key for key, spot in there.items() if key not in ours
+        strangers = sorted(key for key, spot in there.items()
+                           if (key not in ours and key.split("#")[0] not in ours_by_colour)
                            or np.linalg.norm(spot.top_robot_m[:2] - centre[:2]) > tolerance)
         if strangers:
             raise TaskFailed(f"stack on {place!r}: {', '.join(strangers)} stands where the "

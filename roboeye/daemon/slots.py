@@ -181,7 +181,8 @@ class PlacedMemory:
                         ) -> dict[str, Footprint]:
         """The objects on the table, by key: those seen, and those placed and not seen since.
         A block is located on the plane of its top as if it stood on the table: one this
-        daemon put where it is seen (on another, say) keeps the top it was put at."""
+        daemon put higher (on another) and sees about where it put it keeps where it was put
+        (as its placement check measured it, at its height)."""
         out = {o.key: self._seen_footprint(o) for o in world if o.key != exclude}
         out.update({key: p for key, p in self._placed.items()
                     if key not in out and key != exclude})
@@ -192,8 +193,7 @@ class PlacedMemory:
         if (obj.kind == "block" and placed is not None and placed.top_robot_m[2]
                 > seen.top_robot_m[2] and np.linalg.norm(placed.top_robot_m[:2]
                                                          - seen.top_robot_m[:2]) <= seen.radius_m):
-            return Footprint(np.array([*seen.top_robot_m[:2], placed.top_robot_m[2]]),
-                             seen.radius_m)
+            return placed
         return seen
 
     def standing(self, world: Iterable[SeenObject], exclude: str | None) -> list[Footprint]:

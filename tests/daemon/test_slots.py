@@ -8,6 +8,7 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from roboeye.calibration.camera_file import load_camera
+from roboeye.daemon.perception import SeenObject
 from roboeye.daemon.slots import (
     Footprint,
     PlaceArea,
@@ -188,3 +189,27 @@ def test_a_free_slot_overlaps_nothing_standing(area, spacing, radius, others) ->
         if not any(np.allclose(slot, f) for f in free):
             assert any(np.linalg.norm(o.top_robot_m[:2] - slot[:2])
                        <= max(spacing / 2, o.radius_m + radius) for o in standing)
+
+
+def _seen_block(key: str, xyz_m) -> SeenObject:
+    T = np.eye(4)
+    T[:3, 3] = xyz_m
+    return SeenObject(key, "block", None, key.split(":")[1].split("#")[0], "large", T, 1.0,
+                      "confirmed", 0.0, None)
+
+
+def test_a_block_put_on_another_keeps_the_top_it_was_put_at() -> None:
+    """The camera locates a block as if it stood on the table: one this daemon put on
+    another (top 63 mm) and sees about there (on the table plane, 25 mm, a parallax away)
+    stands where it was put; a block seen elsewhere, or a marker, is where it is seen."""
+    memory = PlacedMemory()
+    put = Footprint(np.add(CENTRE_M, [0.0, 0.0, 0.063]), 0.027)
+    memory.remember("block:red#1", put)
+    seen = _seen_block("block:red#1", np.add(CENTRE_M, [0.012, 0.0, 0.025]))
+    assert np.allclose(memory.standing_by_key([seen], None)["block:red#1"].top_robot_m,
+                       put.top_robot_m)
+    moved = _seen_block("block:red#1", np.add(CENTRE_M, [0.1, 0.0, 0.025]))
+    assert np.allclose(memory.standing_by_key([moved], None)["block:red#1"].top_robot_m,
+                       moved.xyz_m)
+    assert memory.on_area(PlaceArea(CENTRE_M, 0.05), [moved], None) == []
+    assert len(memory.on_area(PlaceArea(CENTRE_M, 0.05), [seen], None)) == 1
