@@ -76,6 +76,8 @@ class RunnerConfig:
 
 #: A place given as `[x, y, z]` alone is a square this wide (a bin that takes one object).
 DEFAULT_PLACE_SIZE_MM = 50.0
+#: No place is wider than this (mm): far beyond any arm's reach, a typo rather than a table.
+MAX_PLACE_SIZE_MM = 2000.0
 
 
 @dataclass(frozen=True)
@@ -194,8 +196,13 @@ def _places(data: Any, file: Path
             raise ConfigError(f"{file}: key 'places.{name}.xyz_mm' is missing "
                               "([x, y, z] in mm (world frame))")
         centres[name] = _xyz(place, "xyz_mm")
-        shapes[name] = PlaceShape(place.number("size_mm", DEFAULT_PLACE_SIZE_MM, above=0.0),
-                                  place.number("yaw_deg", 0.0))
+        size = place.number("size_mm", DEFAULT_PLACE_SIZE_MM, above=0.0)
+        if not size <= MAX_PLACE_SIZE_MM:  # (NaN too)
+            raise place.fail("size_mm", f"a number > 0 and <= {MAX_PLACE_SIZE_MM:g} (mm)")
+        yaw = place.number("yaw_deg", 0.0)
+        if not -360.0 <= yaw <= 360.0:
+            raise place.fail("yaw_deg", "a number from -360 to 360 (degrees)")
+        shapes[name] = PlaceShape(size, yaw)
     return centres, shapes
 
 

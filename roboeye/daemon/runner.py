@@ -492,7 +492,8 @@ class TaskRunner:
             except TaskFailed as error:
                 failures.append(str(error))
                 results.append(ObjectResult(str(select), select.get("marker_id"),
-                                            select.get("colour"), [], reason=str(error)))
+                                            select.get("colour"), [], place=place,
+                                            reason=str(error)))
                 continue
             results.append(result)
             await self.d.store.save_result(self.current.id,

@@ -37,6 +37,11 @@ def test_a_place_has_a_size_and_a_turn_or_is_a_default_bin(tmp_path) -> None:
     ({"xyz_mm": [1, 2, 3], "size_mm": "big"}, "places.box.size_mm"),
     ({"xyz_mm": [1, 2, 3], "yaw_deg": True}, "places.box.yaw_deg"),
     ({"xyz_mm": [1, 2, 3], "side_mm": 220}, "places.box.side_mm"),
+    ({"xyz_mm": [1, 2, 3], "size_mm": float("nan")}, "places.box.size_mm"),
+    ({"xyz_mm": [1, 2, 3], "size_mm": float("inf")}, "places.box.size_mm"),
+    ({"xyz_mm": [1, 2, 3], "size_mm": 2001}, "places.box.size_mm"),
+    ({"xyz_mm": [1, 2, 3], "yaw_deg": float("nan")}, "places.box.yaw_deg"),
+    ({"xyz_mm": [1, 2, 3], "yaw_deg": 400}, "places.box.yaw_deg"),
 ])
 def test_a_bad_place_is_one_error_naming_its_key(tmp_path, box, key) -> None:
     with pytest.raises(ConfigError) as error:
