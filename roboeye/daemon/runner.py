@@ -515,7 +515,7 @@ class TaskRunner:
                   if o.profile is not None]
         blocks.sort(key=lambda o: -object_height_m(o.profile))  # type: ignore[arg-type]
         area = self.place_area(params["place"])
-        base, z = self._stack_base(area, blocks, colours, world, params["place"])
+        base, z = self._stack_base(area, blocks, params.get("colours"), world, params["place"])
         blocks = [b for b in blocks if b.key not in base]
         results = []
         for i, block in enumerate(blocks):
@@ -527,24 +527,31 @@ class TaskRunner:
             results.append(result)
         return {"objects": [r.to_json() for r in results]}
 
-    def _stack_base(self, area: PlaceArea, blocks: list[SeenObject], colours: list[str],
+    def _stack_base(self, area: PlaceArea, blocks: list[SeenObject], colours: list[str] | None,
                     world: list[SeenObject], place: str) -> tuple[set[str], float]:
         """What already stands where the stack goes (the place's centre, as wide as its
         largest block): the keys of the stack's blocks centred there (seen, or put there by
         this daemon and hidden since under the others), and the height of the top of what
         stands there above the place. TaskFailed when something that is not one of the
-        stack's blocks centred there is in the way."""
+        stack's blocks (of its `colours`; any block when None) centred there is in the way."""
         reach = max((footprint_of(b).radius_m for b in blocks), default=0.0)
         centre = area.centre_robot_m
-        there = {key: spot for key, spot in self.placed.standing_by_key(world, None).items()
-                 if np.linalg.norm(spot.top_robot_m[:2] - centre[:2]) < spot.radius_m + reach}
-        ours = {b.key for b in blocks}
-        # A block's world-model key is "block:<colour>#<track>" (perception.py).
-        ours_by_colour = {f"block:{c}" for c in colours}
         tolerance = self.d.config.runner.place_tolerance_mm / 1000.0
-        strangers = sorted(key for key, spot in there.items()
-                           if (key not in ours and key.split("#")[0] not in ours_by_colour)
-                           or np.linalg.norm(spot.top_robot_m[:2] - centre[:2]) > tolerance)
+        camera_m = (None if self.d.latest_detections is None
+                    else self.d.latest_detections.T_robot_cam[:3, 3])
+        there = {key: spot for key, spot in
+                 self.placed.standing_by_key(world, None, camera_m).items()
+                 if np.linalg.norm(spot.top_robot_m[:2] - centre[:2]) < spot.radius_m + reach}
+        # A block's world-model key is "block:<colour>#<track>" (perception.py).
+        ours = {f"block:{c}" for c in colours} if colours else None
+
+        def part_of_the_stack(key: str, spot: Footprint) -> bool:
+            kind = key.split("#")[0]
+            return (kind in ours if ours is not None else kind.startswith("block:")) and bool(
+                np.linalg.norm(spot.top_robot_m[:2] - centre[:2]) <= max(
+                    tolerance, spot.radius_m / math.sqrt(2)))
+
+        strangers = sorted(k for k, spot in there.items() if not part_of_the_stack(k, spot))
         if strangers:
             raise TaskFailed(f"stack on {place!r}: {', '.join(strangers)} stands where the "
                              "stack goes and is not a block of it centred there (clear the "

@@ -127,6 +127,15 @@ def visible_top(camera_robot_m: Array, top_robot_m: Array, half_width_m: float,
     return True
 
 
+def seen_on_plane(camera_m: Array, top_m: Array, plane_z_m: float) -> Array:
+    """Where the camera's ray through `top_m` meets the plane z = `plane_z_m`: where a block
+    whose top is at `top_m` is located when taken to stand on the table (its top that high)."""
+    along = np.asarray(top_m, float) - camera_m
+    if abs(along[2]) < 1e-9:  # level with the camera: never on a table below it
+        return np.asarray(top_m, float)
+    return camera_m + (plane_z_m - camera_m[2]) / along[2] * along
+
+
 @dataclass(frozen=True)
 class SlotCamera:
     """The fixed camera as the slot choice needs it: where it is and what it frames."""
@@ -177,24 +186,41 @@ class PlacedMemory:
         placed = self._placed.get(key)
         return placed is not None and area.contains(placed.top_robot_m)
 
-    def standing_by_key(self, world: Iterable[SeenObject], exclude: str | None
-                        ) -> dict[str, Footprint]:
+    def standing_by_key(self, world: Iterable[SeenObject], exclude: str | None,
+                        camera_m: Array | None = None) -> dict[str, Footprint]:
         """The objects on the table, by key: those seen, and those placed and not seen since.
         A block is located on the plane of its top as if it stood on the table: one this
-        daemon put higher (on another) and sees about where it put it keeps where it was put
-        (as its placement check measured it, at its height)."""
-        out = {o.key: self._seen_footprint(o) for o in world if o.key != exclude}
-        out.update({key: p for key, p in self._placed.items()
-                    if key not in out and key != exclude})
+        daemon put higher (on another) and sees where the camera would see it (`camera_m`,
+        robot frame) keeps where it was put, at its height (as its placement check measured
+        it), under the key it is seen by now (tracking may give it a new one)."""
+        placed = {k: p for k, p in self._placed.items() if k != exclude}
+        out = {}
+        for obj in world:
+            if obj.key == exclude:
+                continue
+            key = self._put_there(obj, placed, camera_m)
+            out[obj.key] = placed.pop(key) if key is not None else footprint_of(obj)
+        seen = {o.key for o in world}
+        out.update({key: p for key, p in placed.items() if key not in seen})
         return out
 
-    def _seen_footprint(self, obj: SeenObject) -> Footprint:
-        seen, placed = footprint_of(obj), self._placed.get(obj.key)
-        if (obj.kind == "block" and placed is not None and placed.top_robot_m[2]
-                > seen.top_robot_m[2] and np.linalg.norm(placed.top_robot_m[:2]
-                                                         - seen.top_robot_m[:2]) <= seen.radius_m):
-            return placed
-        return seen
+    @staticmethod
+    def _put_there(obj: SeenObject, placed: dict[str, Footprint], camera_m: Array | None
+                   ) -> str | None:
+        """The key of a block of `obj`'s colour that this daemon put higher than `obj` is
+        located and that the camera would see where it sees `obj` (at the same place when
+        `camera_m` is not known)."""
+        if obj.kind != "block":
+            return None
+        colour = obj.key.split("#")[0]  # "block:<colour>#<track>" (perception.py)
+        for key, spot in placed.items():
+            if key.split("#")[0] != colour or spot.top_robot_m[2] <= obj.xyz_m[2]:
+                continue
+            where = (spot.top_robot_m if camera_m is None
+                     else seen_on_plane(camera_m, spot.top_robot_m, float(obj.xyz_m[2])))
+            if np.linalg.norm(where[:2] - obj.xyz_m[:2]) <= footprint_of(obj).radius_m:
+                return key
+        return None
 
     def standing(self, world: Iterable[SeenObject], exclude: str | None) -> list[Footprint]:
         """The objects on the table: those seen, and those placed and not seen since."""

@@ -4,6 +4,7 @@ share one loop, so a test can move an object or reset the firmware at a chosen s
 from __future__ import annotations
 
 import asyncio
+import itertools
 from collections.abc import Awaitable, Callable
 from pathlib import Path
 
@@ -306,3 +307,29 @@ def test_a_place_with_a_cube_on_it_is_not_built_on_by_accident(tmp_path) -> None
     assert move.result["target_mm"][2] >= cube_top_robot_mm[2] + 40.0, move.result
     assert stack.state == "failed" and "marker:1" in stack.result["reason"], stack.result
     assert all(o["position_mm"] == before[o["name"]] for o in truth["objects"])
+
+
+def test_a_stack_begun_before_is_built_on_not_taken_apart(tmp_path) -> None:
+    """Two blocks stacked on the box by a first task; a second stack of every colour leaves
+    them standing and puts the third block on top of them, not on the box."""
+    from roboeye.profiles import load_robot_profile
+    from roboeye.sim.world import SimWorld, SimWorldSpec
+
+    setup = SimWorld(SimWorldSpec(load_robot_profile("braccio"), seed=3, n_marker_cubes=1,
+                                  n_blocks=3, resolution=(320, 180)))
+    first = sorted(o.colour for o in setup.layout.objects if o.kind == "block")[:2]
+    records, world = run_tasks(tmp_path, [{"kind": "stack", "place": "box", "colours": first},
+                                          {"kind": "stack", "place": "box"}],
+                               objects=1, blocks=3)
+    assert [r.state for r in records] == ["done", "done"], [r.result for r in records]
+    assert len(records[0].result["objects"]) == 2
+    assert [o["colour"] for o in records[1].result["objects"]] == [
+        c for c in {o.colour for o in setup.layout.objects if o.kind == "block"}
+        if c not in first]
+    truth = world.truth()
+    blocks = sorted((o for o in truth["objects"] if o["kind"] == "block"),
+                    key=lambda o: o["position_mm"][2])
+    assert blocks[0]["position_mm"][2] == 0.0
+    for below, above in itertools.pairwise(blocks):  # each resting on the one below
+        assert above["position_mm"][2] == pytest.approx(below["top_mm"][2], abs=1e-6)
+    assert blocks[-1]["colour"] not in first

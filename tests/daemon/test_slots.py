@@ -213,3 +213,35 @@ def test_a_block_put_on_another_keeps_the_top_it_was_put_at() -> None:
                        moved.xyz_m)
     assert memory.on_area(PlaceArea(CENTRE_M, 0.05), [moved], None) == []
     assert len(memory.on_area(PlaceArea(CENTRE_M, 0.05), [seen], None)) == 1
+
+
+@settings(max_examples=300, deadline=None)
+@given(cam=st.tuples(st.floats(-0.2, 0.1), st.floats(-0.2, 0.2), st.floats(0.4, 0.8)),
+       spot=st.tuples(st.floats(0.1, 0.35), st.floats(-0.3, 0.3)),
+       height=st.floats(0.05, 0.2), seen_z=st.floats(0.02, 0.04),
+       noise=st.tuples(st.floats(-0.005, 0.005), st.floats(-0.005, 0.005)),
+       beside=st.floats(0.035, 0.2), track=st.integers(1, 99))
+def test_a_block_put_on_a_stack_is_known_by_where_the_camera_sees_it(
+        cam, spot, height, seen_z, noise, beside, track) -> None:
+    """A block this daemon put on a stack (top `height` up) is located by the camera as if it
+    stood on the table, a parallax off, maybe under a new track key: it stands where it was
+    put (once, under the new key). Another block of its colour seen elsewhere on the table,
+    (farther than its footprint radius, 25 mm, and the 5 mm noise), or a block of another
+    colour there, is where it is seen."""
+    from roboeye.daemon.slots import seen_on_plane
+
+    camera = np.array(cam)
+    put = Footprint(np.array([*spot, height]), 0.027)
+    assume(seen_z < height - 0.005)
+    memory = PlacedMemory()
+    memory.remember("block:red#1", put)
+    seen_at = np.add(seen_on_plane(camera, put.top_robot_m, seen_z), [*noise, 0.0])
+    standing = memory.standing_by_key([_seen_block(f"block:red#{track}", seen_at)], None,
+                                      camera)
+    assert len(standing) == 1 and np.allclose(standing[f"block:red#{track}"].top_robot_m,
+                                              put.top_robot_m)
+    elsewhere = np.add(seen_at, [beside, 0.0, 0.0])
+    for other in (_seen_block(f"block:red#{track}", elsewhere),
+                  _seen_block("block:blue#7", seen_at)):
+        standing = memory.standing_by_key([other], None, camera)
+        assert np.allclose(standing[other.key].top_robot_m, other.xyz_m)
