@@ -193,6 +193,7 @@ class PlacedMemory:
         daemon put higher (on another) and sees where the camera would see it (`camera_m`,
         robot frame) keeps where it was put, at its height (as its placement check measured
         it), under the key it is seen by now (tracking may give it a new one)."""
+        world = list(world)
         placed = {k: p for k, p in self._placed.items() if k != exclude}
         out = {}
         for obj in world:
