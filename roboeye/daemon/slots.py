@@ -195,7 +195,7 @@ class PlacedMemory:
         it), under the key it is seen by now (tracking may give it a new one)."""
         world = list(world)
         placed = {k: p for k, p in self._placed.items() if k != exclude}
-        out = {}
+        out: dict[str, Footprint] = {}
         for obj in world:
             if obj.key == exclude:
                 continue
