@@ -87,6 +87,21 @@ class RunnerConfig:
     place_tolerance_mm: float = 10.0  # a placement seen farther off than this is done again
 
 
+#: A place given as `[x, y, z]` alone is a square this wide (a bin that takes one object).
+DEFAULT_PLACE_SIZE_MM = 50.0
+#: No place is wider than this (mm): far beyond any arm's reach, a typo rather than a table.
+MAX_PLACE_SIZE_MM = 2000.0
+
+
+@dataclass(frozen=True)
+class PlaceShape:
+    """A place's footprint on the table: a square, `size_mm` a side, turned `yaw_deg` about
+    the world z (objects count as placed only inside it; its slots fit inside it)."""
+
+    size_mm: float = DEFAULT_PLACE_SIZE_MM
+    yaw_deg: float = 0.0
+
+
 @dataclass(frozen=True)
 class DaemonConfig:
     path: Path | None
@@ -101,6 +116,7 @@ class DaemonConfig:
     state_dir: Path
     socket_path: Path
     runner: RunnerConfig = field(default_factory=RunnerConfig)
+    place_shapes: dict[str, PlaceShape] = field(default_factory=dict)  # every place's
     sim: bool = False  # set by `roboeye run --sim`: enables the sim_truth request
 
 
@@ -122,6 +138,12 @@ class Range:
             return False
         return self.minimum <= value <= self.maximum
 
+
+#: The keys of a place's table (`name = {xyz_mm = [...], size_mm = ..., yaw_deg = ...}`).
+PLACE_RANGES: dict[str, Range] = {
+    "size_mm": Range(1, MAX_PLACE_SIZE_MM),
+    "yaw_deg": Range(-360, 360),
+}
 
 #: Every numeric key of the file -> its range ("places.NAME": each coordinate of a place).
 RANGES: dict[str, Range] = {
@@ -181,10 +203,14 @@ def _escape(c: str) -> str:
 class _Section:
     """One table of the file, with typed getters whose errors name `section.key`."""
 
-    def __init__(self, data: Any, file: Path, name: str) -> None:
+    def __init__(self, data: Any, file: Path, name: str,
+                 ranges: dict[str, Range] | None = None) -> None:
+        """`ranges`: this table's keys -> their ranges, when they are not RANGES' "name.key"
+        (a place's table: PLACE_RANGES)."""
         if not isinstance(data, dict):
             raise ConfigError(f"{file}: [{name}]: expected a table")
         self.data, self.file, self.name = data, file, name
+        self.ranges = ranges
 
     def where(self, key: str) -> str:
         return f"{self.file}: key '{self.name}.{_key_text(key)}'"
@@ -206,8 +232,8 @@ class _Section:
         return value
 
     def number(self, key: str, default: Any = ...) -> Any:
-        """A number inside RANGES[section.key] (finite; an integer key takes ints only)."""
-        bounds = RANGES[f"{self.name}.{key}"]
+        """A number inside its range (finite; an integer key takes ints only)."""
+        bounds = self.ranges[key] if self.ranges is not None else RANGES[f"{self.name}.{key}"]
         kind = int if bounds.integer else (int, float)
         expected = f"{'an integer' if bounds.integer else 'a number'} in {bounds}"
         value = self.get(key, kind, expected, default)
@@ -280,9 +306,26 @@ def _xyz(section: _Section, key: str) -> tuple[float, float, float]:
     return (float(value[0]), float(value[1]), float(value[2]))
 
 
-def _places(data: Any, file: Path) -> dict[str, tuple[float, float, float]]:
+def _places(data: Any, file: Path
+            ) -> tuple[dict[str, tuple[float, float, float]], dict[str, PlaceShape]]:
+    """`name = [x, y, z]` (a DEFAULT_PLACE_SIZE_MM square), or
+    `name = {xyz_mm = [x, y, z], size_mm = 220, yaw_deg = 15}`."""
     section = _Section(data, file, "places")
-    return {section.name_key(name, "a place name"): _xyz(section, name) for name in section.data}
+    centres, shapes = {}, {}
+    for key, value in section.data.items():
+        name = section.name_key(key, "a place name")
+        if not isinstance(value, dict):
+            centres[name], shapes[name] = _xyz(section, name), PlaceShape()
+            continue
+        place = _Section(value, file, f"places.{_key_text(name)}", ranges=PLACE_RANGES)
+        place.unknown({"xyz_mm", "size_mm", "yaw_deg"})
+        if "xyz_mm" not in place.data:
+            raise ConfigError(f"{place.where('xyz_mm')} is missing ([x, y, z] in mm (world "
+                              "frame))")
+        centres[name] = _xyz(place, "xyz_mm")
+        shapes[name] = PlaceShape(place.number("size_mm", DEFAULT_PLACE_SIZE_MM),
+                                  place.number("yaw_deg", 0.0))
+    return centres, shapes
 
 
 def _bins(data: Any, file: Path, places: dict[str, Any]) -> tuple[dict[int, str], dict[str, str]]:
@@ -410,7 +453,7 @@ def parse_config(doc: dict[str, Any], file: Path) -> DaemonConfig:
         full_search_every=v.number("full_search_every", 10),
     )
 
-    places = _places(doc.get("places", {}), file)
+    places, place_shapes = _places(doc.get("places", {}), file)
     by_marker, by_colour = _bins(doc.get("bins", {}), file, places)
 
     st = _Section(doc["state"], file, "state")
@@ -443,6 +486,7 @@ def parse_config(doc: dict[str, Any], file: Path) -> DaemonConfig:
         state_dir=st.path("dir", must_exist=False),
         socket_path=_socket(api),
         runner=runner,
+        place_shapes=place_shapes,
     )
 
 

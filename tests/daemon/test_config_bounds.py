@@ -31,6 +31,10 @@ SECTIONS = {"arm": cfg.ArmConfig, "camera": cfg.CameraConfig, "vision": cfg.Visi
             "runner": cfg.RunnerConfig}
 
 
+#: How the simulated setup's config names the box (a table: its centre, size and turn).
+BOX = '"box" = {xyz_mm = ['
+
+
 @pytest.fixture(scope="module")
 def setup_dir(tmp_path_factory) -> Path:
     """A simulated world's setup (calibration, objects, board layout) and its config, with a
@@ -79,7 +83,7 @@ def with_number(base: str, key: str, value: object) -> str:
     if isinstance(value, float) and not math.isfinite(value):
         literal = "nan" if math.isnan(value) else ("inf" if value > 0 else "-inf")
     if section == "places":
-        return base.replace('"box" = [', f'"box" = [{literal}, 0, 0]\n"box-old" = [', 1)
+        return base.replace(BOX, f'"box" = [{literal}, 0, 0]\n"box-old" = {BOX[8:]}', 1)
     lines = [line for line in base.splitlines() if not line.startswith(f"{name} = ")]
     text = "\n".join(lines) + "\n"
     if f"[{section}]\n" not in text:
@@ -179,6 +183,11 @@ def known_keys(setup_dir: Path, tmp_path: Path) -> set[str]:
         listed = re.search(r"expected one of ([^)]*)\)", str(error.value))
         assert listed, error.value
         keys |= {f"{section}.{k}" for k in listed.group(1).split(", ")}
+    with pytest.raises(ConfigError) as error:  # a place's own table
+        parse(base.replace(BOX, '"box" = {zz_probe = 1, xyz_mm = [', 1), tmp_path)
+    listed = re.search(r"expected one of ([^)]*)\)", str(error.value))
+    assert listed, error.value
+    keys |= {f"places.NAME.{k}" for k in listed.group(1).split(", ") if k != "xyz_mm"}
     return keys
 
 
@@ -197,9 +206,9 @@ def test_docs_config_md_lists_every_key_with_the_loaders_range_and_default(
     assert set(table) == known_keys(setup_dir, tmp_path)
     assert set(RANGES) <= set(table)
     for key, (limits, default) in table.items():
-        if key in RANGES:
-            assert limits == f"{RANGES[key]}" + (" (integer)" if RANGES[key].integer else ""), \
-                key
+        bounds = RANGES.get(key) or cfg.PLACE_RANGES.get(key.removeprefix("places.NAME."))
+        if bounds is not None:
+            assert limits == f"{bounds}" + (" (integer)" if bounds.integer else ""), key
         section, _, name = key.partition(".")
         if section in SECTIONS:
             field = next(f for f in fields(SECTIONS[section]) if f.name == name)
@@ -252,7 +261,7 @@ def test_marker_ids_of_the_objects_and_the_board_must_be_in_the_dictionary(
 def test_a_name_key_that_is_empty_spaced_controlled_or_long_is_refused(
         setup_dir, tmp_path, table, name) -> None:
     key = tomllib_key(name)
-    old, new = (('"box" = [', f'{key} = [1, 2, 3]\n"box" = [') if table == "places" else
+    old, new = ((BOX, f'{key} = [1, 2, 3]\n{BOX}') if table == "places" else
                 ('"blue" = "bin-blue"', f'{key} = "bin-blue"'))
     message = refused(edited(setup_dir, tmp_path, old, new))
     assert f"key '{table}." in message and "name" in message and len(message) < 400
@@ -333,7 +342,7 @@ def test_any_name_key_is_a_plain_name_or_refused(setup_dir, tmp_path_factory, ta
                                                  name: str) -> None:
     assume(name not in ("box", "bin-blue", "bin-1", "bin-2", "blue"))  # TOML duplicates
     base = (setup_dir / "config.toml").read_text()
-    old, new = (('"box" = [', f'{tomllib_key(name)} = [1, 2, 3]\n"box" = [')
+    old, new = ((BOX, f'{tomllib_key(name)} = [1, 2, 3]\n{BOX}')
                 if table == "places" else
                 ('"blue" = "bin-blue"', f'{tomllib_key(name)} = "bin-blue"'))
     try:
@@ -413,7 +422,7 @@ RUN_REFUSES = [
     ("layout-dictionary", "", "", lambda c, t: (t / "setup/LAYOUT.toml").write_text(
         (t / "setup/LAYOUT.toml").read_text().replace("DICT_4X4_50", "DICT_5X5_50"))),
     ("fps-range", "width = 960", "width = 960\nfps = 1e9", None),
-    ("place-range", '"box" = [', '"box" = [1e300, 0, 0]\n"box-old" = [', None),
+    ("place-range", BOX, f'"box" = [1e300, 0, 0]\n"box-old" = {BOX[8:]}', None),
 ]
 
 
