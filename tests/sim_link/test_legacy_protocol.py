@@ -12,7 +12,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from roboeye.control.driver_legacy import LegacyRoboEyeDriver, StateUnknown
-from roboeye.control.errors import ArmError, LinkTimeout, MotionFailed
+from roboeye.control.errors import ArmError, MotionFailed
 from roboeye.control.frames import State
 from roboeye.sim.emulator_legacy import LegacyConfig, LegacyRoboEyeEmulator
 from roboeye.sim.faults import ByteFault, ByteFaults
@@ -190,7 +190,7 @@ def test_driver_on_a_board_that_reboots_when_the_port_opens() -> None:
     run_virtual(session())
 
 
-def test_reopened_without_a_reboot_the_state_is_unknown_not_nop() -> None:
+def test_reopened_without_a_reboot_the_state_is_learnt_not_assumed() -> None:
     async def session() -> None:
         board = legacy_board(reset_on_open=False)
         emulator: LegacyRoboEyeEmulator = board.emulator  # type: ignore[assignment]
@@ -200,36 +200,37 @@ def test_reopened_without_a_reboot_the_state_is_unknown_not_nop() -> None:
         await first.initialize()
         await first.close()
         driver = LegacyRoboEyeDriver(board.factory, reset_wait_s=0.5)
-        state = await driver.connect()  # a board left in READY says nothing
-        assert (state.state, state.servo_deg) == ("UNKNOWN", None)
-        assert "did not reboot" in (state.error or "")
-        for refused in (driver.initialize, driver.release):
-            with pytest.raises(StateUnknown, match="state is unknown"):
-                await refused()
-        assert emulator.state is State.READY  # nothing was sent
+        state = await driver.connect()  # a board left in READY says nothing: probed with 3
+        assert (state.state, state.servo_deg) == ("READY", None)
+        assert emulator.state is State.LOAD_TRAJECTORY and driver.load_open
+        with pytest.raises(MotionFailed, match="already initialised"):
+            await driver.initialize()
         point = [(100, 90, 90, 90, 90, 10)]
-        state = await driver.execute_keypoints(point, 2)  # byte 3: a load in READY
+        state = await driver.execute_keypoints(point, 2)  # the packet, no second 3
         assert (state.state, state.servo_deg) == ("READY", point[0])
+        assert [e.points for e in emulator.executions] == [tuple(point)]
         await driver.close()
         board.close()
 
     run_virtual(session())
 
 
-def test_unknown_state_move_on_a_board_left_in_nop_does_nothing() -> None:
+def test_unknown_state_move_on_a_board_left_in_nop_is_refused_and_sends_nothing() -> None:
     async def session() -> None:
         board = legacy_board(reset_on_open=False)
         emulator: LegacyRoboEyeEmulator = board.emulator  # type: ignore[assignment]
         await asyncio.sleep(3.0)  # booted, in NOP, before any host opened the port
         driver = LegacyRoboEyeDriver(board.factory, reset_wait_s=0.5)
         assert (await driver.connect()).state == "UNKNOWN"
-        with pytest.raises(LinkTimeout, match="state is now unknown"):
+        assert driver.possible == {State.NOP, State.ERROR_STATE, State.END}
+        with pytest.raises(StateUnknown, match="only `initialize` can be sent"):
             await driver.execute_keypoints([(100, 90, 90, 90, 90, 10)], 2)
-        with pytest.raises(LinkTimeout):
-            await driver.home()  # NOP ignores 2 as well
+        with pytest.raises(StateUnknown, match="only `initialize` can be sent"):
+            await driver.home()
         assert (await driver.status()).state == "UNKNOWN"
         assert emulator.state is State.NOP and emulator.executions == []
         assert not emulator.attached
+        assert (await driver.initialize()).state == "READY"
         await driver.close()
         board.close()
 
