@@ -125,5 +125,20 @@ $(PROBE_ELF): sim/pca9685_probe.cpp $(WIRE_OBJS) $(BUILD)/arduino/libcore.a
 	$(AVR_CXX) $(AVR_CXXFLAGS) -c $< -o $(BUILD)/sim/pca9685_probe.o
 	$(AVR_CXX) $(AVR_LDFLAGS) $(BUILD)/sim/pca9685_probe.o $(WIRE_OBJS) $(BUILD)/arduino/libcore.a -lm -o $@
 
+# ------------------------------------------------ the original RoboEye firmware (simavr)
+# Never committed: tests/control/legacy_firmware.py joins the three .ino files of a checkout
+# of claudioverardo/roboeye outside this repository into SKETCH (as the Arduino IDE does:
+# the files in order, Arduino.h and the function prototypes first) and builds it here, with
+# the avr sources of the Arduino Servo library (SERVO: a checkout of arduino-libraries/Servo).
+.PHONY: original
+original: $(BUILD)/arduino/libcore.a
+	@test -n "$(SKETCH)" -a -n "$(SERVO)" -a -n "$(ORIGINAL_ELF)" || \
+	  { echo "usage: make original SKETCH=sketch.cpp SERVO=servo-checkout ORIGINAL_ELF=out.elf" >&2; exit 2; }
+	@mkdir -p $(dir $(ORIGINAL_ELF))
+	$(AVR_CXX) $(AVR_CXXFLAGS) -I$(SERVO)/src -c $(SKETCH) -o $(ORIGINAL_ELF:.elf=-sketch.o)
+	$(AVR_CXX) $(AVR_CXXFLAGS) -I$(SERVO)/src -c $(SERVO)/src/avr/Servo.cpp -o $(ORIGINAL_ELF:.elf=-servo.o)
+	$(AVR_CXX) $(AVR_LDFLAGS) $(ORIGINAL_ELF:.elf=-sketch.o) $(ORIGINAL_ELF:.elf=-servo.o) \
+	  $(BUILD)/arduino/libcore.a -lm -o $(ORIGINAL_ELF)
+
 clean:
 	rm -rf $(BUILD)
