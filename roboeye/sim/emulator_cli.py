@@ -42,6 +42,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--boot-s", type=float_in(0.0, 60.0), default=0.5,
         help="visarm / roboeye-legacy: the bootloader's delay after a reset (port open)"
     )
+    parser.add_argument(
+        "--no-auto-reset", action="store_true",
+        help="visarm / roboeye-legacy: the board does not reboot when a host opens the port "
+             "(its auto-reset disabled): no boot bytes then, and the state kept across opens"
+    )
     parser.add_argument("--link-dir", type=Path, help="directory for the stable port symlink")
     parser.add_argument(
         "--unplug-every-s", type=float_in(0.01, 86400.0), metavar="S",
@@ -87,8 +92,9 @@ async def _serve(args: argparse.Namespace) -> None:
     # client that signals as soon as it reads it must find them.
     for signum in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
         loop.add_signal_handler(signum, stop.set)
+    reset_on_open = args.firmware != "roboeye" and not args.no_auto_reset  # USB Unos reboot
     pty = PtyFirmware(make_emulator_factory(args), to_firmware, to_host, link_dir=args.link_dir,
-                      reset_on_open=args.firmware != "roboeye")  # USB Unos reboot on open
+                      reset_on_open=reset_on_open)
     chaos = None
     try:
         print(pty.path, flush=True)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+import time
 from collections.abc import Iterator
 
 import pytest
@@ -152,3 +153,26 @@ def test_legacy_driver_from_the_command_line(capsys) -> None:
     assert lines[3]["servo_deg"] == [100, 82, 100, 90, 90, 41]
     assert lines[4]["servo_deg"] == [87, 81, 99, 95, 90, 0]  # the firmware's own home
     assert lines[5]["servo_deg"] is None  # released: no servo holds a position
+
+
+def test_legacy_driver_on_a_board_that_does_not_reboot(capsys) -> None:
+    """Two `roboeye arm` sessions on one board with its auto-reset disabled: the first finds
+    it in NOP or some state it cannot tell from NOP, the second finds it READY."""
+    process, path = serve("--firmware", "roboeye-legacy", "--soft-start-s", "0.1",
+                          "--boot-s", "0.1", "--no-auto-reset")
+    options = ("--port", path, "--driver", "roboeye-legacy", "--reset-wait-s", "0.5",
+               "--time-scale", "0.1")
+    try:
+        time.sleep(1.5)  # booted before any host opened the port: its boot bytes are gone
+        first, lines, _ = arm(capsys, *options, "status", "initialize", "move:100,80,100,90,90,40")
+        second, again, _ = arm(capsys, *options, "status", "move:101,80,100,90,90,41", "home",
+                               "release")
+    finally:
+        process.terminate()
+        process.wait(5)
+    assert first == 0 and second == 0, (lines, again)
+    assert [line["state"] for line in lines] == ["UNKNOWN", "READY", "READY"]
+    assert "NOP, ERROR_STATE or END" in lines[0]["firmware_error"]
+    assert [line["state"] for line in again] == ["READY", "READY", "READY", "NOP"]
+    assert again[0]["servo_deg"] is None  # READY, where it was left: not reported
+    assert again[2]["servo_deg"] == [87, 81, 99, 95, 90, 0]
