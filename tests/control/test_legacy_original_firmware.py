@@ -6,6 +6,7 @@ disabled. Simulated time runs slower than wall time: the driver's waits are scal
 
 from __future__ import annotations
 
+import asyncio
 import os
 import select
 import subprocess
@@ -19,6 +20,8 @@ import pytest
 
 from roboeye.control.driver_legacy import LegacyRoboEyeDriver, StateUnknown
 from roboeye.control.transport import SerialLink, serial_factory
+from roboeye.sim.emulator_legacy import LegacyConfig, LegacyRoboEyeEmulator
+from roboeye.sim.virtual_time import run_virtual
 
 from ..firmware.simlink import read_pulse_frames
 from . import legacy_firmware
@@ -52,16 +55,17 @@ class Board:
 
     def wait_booted(self, timeout_s: float = 60.0) -> None:
         """Its boot bytes read by nobody who matters: a board powered on before any host."""
-        fd = os.open(self.path, os.O_RDWR | os.O_NOCTTY)
+        fd = self.open_raw()
         try:
-            tty.setraw(fd, termios.TCSANOW)
-            seen, deadline = b"", time.monotonic() + timeout_s
-            while not seen.endswith(BOOT):
-                assert time.monotonic() < deadline, f"no boot bytes from {self.path}: {seen.hex()}"
-                if select.select([fd], [], [], 0.2)[0]:
-                    seen += os.read(fd, 64)
+            assert read_until(fd, lambda seen: seen.endswith(BOOT), timeout_s).endswith(BOOT)
         finally:
             os.close(fd)
+
+    def open_raw(self) -> int:
+        """The port opened without pyserial's flush of what the firmware sent before."""
+        fd = os.open(self.path, os.O_RDWR | os.O_NOCTTY)
+        tty.setraw(fd, termios.TCSANOW)
+        return fd
 
     def largest_offset_since(self, count: int, pose: tuple[int, ...]) -> float:
         """How far (degrees) the servos were from `pose` after the first `count` 20 ms
@@ -76,6 +80,19 @@ class Board:
     def stop(self) -> None:
         self.process.terminate()
         self.process.wait(10)
+
+
+def read_until(fd: int, done, timeout_s: float, quiet_s: float | None = None) -> bytes:
+    """What the port sends until `done(seen)`, or `quiet_s` without a byte, or the timeout."""
+    seen, deadline = b"", time.monotonic() + timeout_s
+    last = time.monotonic()
+    while not done(seen) and time.monotonic() < deadline:
+        if quiet_s is not None and time.monotonic() - last > quiet_s:
+            break
+        if select.select([fd], [], [], 0.05)[0]:
+            seen += os.read(fd, 4096)
+            last = time.monotonic()
+    return seen
 
 
 @pytest.fixture(scope="module")
@@ -169,3 +186,51 @@ async def test_the_original_firmware_that_reboots_on_open(elf: Path, tmp_path: P
         await driver.close()
     finally:
         board.stop()
+
+
+#: Host bytes and how long the firmware needs for them (s): every byte the state learning
+#: sends, in every idle state, from a board booted in NOP.
+SCRIPT = [
+    (bytes((3,)), 0), (bytes((255,)), 0),  # NOP drops them
+    (bytes((1,)), 6),  # initialise: echo, (1, 2), the soft start, (2, 3), the joint bytes
+    (bytes((3,)), 0),  # the probe in READY: echo, (3, 4)
+    (bytes((255, 255)), 0),  # the open load ended: (4, 8)
+    (bytes((3,)), 0), (bytes((1,)), 0), (bytes((2,)), 0),  # ERROR_STATE drops them
+    (bytes((0,)), 1),  # release: echo, (8, 7), 1 s, (7, 1)
+    (bytes((1,)), 6),
+    (bytes((3, 2, 1, 2, *POINT)), 0),  # a keypoints packet, echoed, waiting for its check
+    (bytes((3,)), 0),  # the probe there: echo, (6, 8), not run
+    (bytes((0,)), 1),
+    (bytes((0,)), 0),  # 0 in NOP: echo, (1, 9), serial off
+    (bytes((1,)), 0), (bytes((3,)), 0),  # END: nothing
+]
+
+
+def test_the_emulator_answers_the_state_learning_bytes_as_the_original_firmware(
+    board: Board,
+) -> None:
+    async def emulated() -> list[bytes]:
+        out = bytearray()
+        emulator = LegacyRoboEyeEmulator(out.extend, LegacyConfig(boot_s=0))
+        await asyncio.sleep(1.5)  # the boot bytes, 1 s, (0, 1)
+        replies = []
+        for data, firmware_s in SCRIPT:
+            start = len(out)
+            emulator.receive(data)
+            await asyncio.sleep(firmware_s + 0.5)
+            replies.append(bytes(out[start:]))
+        emulator.close()
+        return replies
+
+    board.wait_booted()
+    fd = board.open_raw()
+    try:
+        real = []
+        for data, firmware_s in SCRIPT:
+            os.write(fd, data)
+            time.sleep(firmware_s * 4)  # simulated time runs slower than wall time
+            real.append(read_until(fd, lambda _: False, 60.0, quiet_s=1.2))
+    finally:
+        os.close(fd)
+    assert run_virtual(emulated()) == real
+    assert real[3] == bytes((3, 3, 4)) and real[-5] == bytes((3, 6, 8))
