@@ -225,7 +225,7 @@ class LegacyRoboEyeDriver(StreamDriver):
         except TimeoutError:
             reply = b""
         reply += await reader.drain(self.reply_timeout_s)
-        learnt = _after_probe(finishing + reply) or _after_probe(reply)
+        learnt = state_after_probe(finishing, reply)
         if learnt is None:
             self._lose(f"no boot bytes, and the probe 3 was answered {reply.hex()}, not as the "
                        "firmware's source answers it in any state")
@@ -500,28 +500,47 @@ class LegacyRoboEyeDriver(StreamDriver):
         raise NotSupported("the original RoboEye firmware has no e-stop command")
 
 
-def _after_probe(reply: bytes) -> tuple[State | None, tuple[int, ...] | None] | None:
-    """The state after the probe 3 from everything the firmware sent meanwhile, or None if
-    the source never sends that: first what it was finishing (FINISHING, READY's joint
-    bytes), then the probe's answer. (None, None) is a silence (NOP, ERROR_STATE or END)."""
-    state: State | None = None
-    joints: tuple[int, ...] | None = None
-    rest = reply
-    while (reached := FINISHING.get(rest[:2])) is not None:
-        state, rest = reached, rest[2:]
+Learnt = tuple[State | None, tuple[int, ...] | None]  # a state (None: a silence), joints
+
+
+def _finished(data: bytes) -> tuple[Learnt, bytes] | None:
+    """What the firmware sends when it finishes something (FINISHING, READY's joint bytes)
+    stripped from the front of `data`, the last state reached, and the rest; None if `data`
+    starts with a fragment (the port opened while the firmware was sending)."""
+    learnt: Learnt = (None, None)
+    while (reached := FINISHING.get(data[:2])) is not None:
+        data = data[2:]
         if reached is State.READY:
-            if len(rest) < N_JOINTS:
+            if len(data) < N_JOINTS:
                 return None
-            joints, rest = tuple(rest[:N_JOINTS]), rest[N_JOINTS:]
-    answers = {
-        bytes((CMD_LOAD, State.READY, State.LOAD_TRAJECTORY)): State.LOAD_TRAJECTORY,
-        bytes((CMD_LOAD, State.POINTWISE_TRAJECTORY, State.ERROR_STATE)): State.ERROR_STATE,
-        bytes((CMD_LOAD, State.KEYPOINTS_TRAJECTORY, State.ERROR_STATE)): State.ERROR_STATE,
-    }
-    if rest in answers:
-        if answers[rest] is State.ERROR_STATE:
-            joints = None
-        return answers[rest], joints
-    if rest or state is State.READY:  # READY would have answered the probe
+            learnt, data = (reached, tuple(data[:N_JOINTS])), data[N_JOINTS:]
+        else:
+            learnt = (reached, None)
+    return learnt, data
+
+
+#: The answers to the probe 3 in the states that answer it.
+PROBE_ANSWERS = {
+    bytes((CMD_LOAD, State.READY, State.LOAD_TRAJECTORY)): State.LOAD_TRAJECTORY,
+    bytes((CMD_LOAD, State.POINTWISE_TRAJECTORY, State.ERROR_STATE)): State.ERROR_STATE,
+    bytes((CMD_LOAD, State.KEYPOINTS_TRAJECTORY, State.ERROR_STATE)): State.ERROR_STATE,
+}
+
+
+def state_after_probe(finishing: bytes, reply: bytes) -> Learnt | None:
+    """The state after the probe 3 from what the firmware was finishing when the port opened
+    and its reply; None if the firmware's source never sends that. (None, None) is a silence:
+    NOP, ERROR_STATE or END."""
+    whole = _finished(finishing)
+    if whole is None or whole[1]:  # a fragment: the port opened while it was sending
+        finishing = b""
+    parsed = _finished(finishing + reply)
+    if parsed is None:
+        return None
+    (state, joints), answer = parsed
+    if answer in PROBE_ANSWERS:
+        reached = PROBE_ANSWERS[answer]
+        return reached, joints if reached is State.LOAD_TRAJECTORY else None
+    if answer or state is State.READY:  # READY would have answered the probe
         return None
     return state, None

@@ -13,12 +13,18 @@ from collections.abc import AsyncIterator, Sequence
 
 import pytest
 
-from roboeye.control.driver_legacy import LegacyRoboEyeDriver, StateUnknown
+from roboeye.control.driver_legacy import (
+    EFFECTS,
+    LegacyRoboEyeDriver,
+    StateUnknown,
+    state_after_probe,
+)
 from roboeye.control.errors import MotionFailed
 from roboeye.control.frames import State
 from roboeye.control.transport import SerialLink, serial_factory
 from roboeye.sim.emulator_legacy import LegacyConfig, LegacyRoboEyeEmulator
 from roboeye.sim.pty_link import PtyFirmware
+from roboeye.sim.virtual_time import run_virtual
 
 HOME = (87, 81, 99, 95, 90, 0)
 CONFIG = LegacyConfig(boot_s=0.05, start_s=0.1, initialize_s=0.4, release_s=0.6)
@@ -227,3 +233,63 @@ async def test_a_board_that_reboots_still_reads_its_boot_bytes() -> None:
     finally:
         await driver.close()
         pty.close()
+
+
+J = (90, 91, 92, 93, 94, 95)
+LOAD, ERROR = State.LOAD_TRAJECTORY, State.ERROR_STATE
+
+
+@pytest.mark.parametrize(
+    ("finishing", "reply", "learnt"),
+    [
+        ((), (), (None, None)),  # NOP, ERROR_STATE or END
+        ((), (3, 3, 4), (LOAD, None)),  # READY
+        ((), (3, 5, 8), (ERROR, None)), ((), (3, 6, 8), (ERROR, None)),  # a waiting packet
+        ((2, 3, *J), (3, 3, 4), (LOAD, J)),  # a soft start ended before the probe
+        ((), (6, 3, *J, 3, 3, 4), (LOAD, J)),  # ... a trajectory after it
+        ((5, 3, *J), (2, 3, *HOME, 3, 3, 4), (LOAD, HOME)),  # several: the last counts
+        ((), (7, 1), (State.NOP, None)), ((7, 1), (), (State.NOP, None)),  # a release ended
+        ((93, 94, 95), (3, 3, 4), (LOAD, None)),  # a fragment of joint bytes: ignored
+        ((4, 6), (3, 6, 8), (ERROR, None)),  # opened as a packet echo ended
+        ((2, 3, *J), (), None),  # READY that did not answer the probe
+        ((), (2, 3, 90, 91), None),  # joint bytes cut short
+        ((), (3, 3), None), ((), (3, 3, 4, 0), None), ((), (1, 1, 2), None), ((), (9,), None),
+    ],
+)
+def test_every_reply_the_source_can_send_to_the_probe_and_nothing_else(
+    finishing: tuple[int, ...], reply: tuple[int, ...], learnt
+) -> None:
+    assert state_after_probe(bytes(finishing), bytes(reply)) == learnt
+
+
+#: Host bytes that take a freshly booted emulator into each idle state.
+INTO = {State.NOP: b"", State.READY: bytes((1,)), State.ERROR_STATE: bytes((1, 3, 255, 255)),
+        State.END: bytes((0,))}
+ASKED = {0: State.RELEASE, 1: State.INITIALIZE, 2: State.READY, 3: State.LOAD_TRAJECTORY}
+
+
+@pytest.mark.parametrize("byte", sorted(EFFECTS))
+@pytest.mark.parametrize("state", sorted(INTO))
+def test_the_driver_s_byte_effects_are_the_firmware_s(state: State, byte: int) -> None:
+    """EFFECTS, the driver's rule for what it may send from an ambiguous state, against the
+    emulator (checked byte for byte against the original firmware in simavr)."""
+
+    async def observe() -> tuple[bytes, State]:
+        out = bytearray()
+        emulator = LegacyRoboEyeEmulator(out.extend, LegacyConfig(boot_s=0, start_s=0,
+                                                                  initialize_s=0.1))
+        await asyncio.sleep(0.1)  # booted: in NOP
+        for value in INTO[state]:
+            emulator.receive(bytes((value,)))
+            await asyncio.sleep(0.5)
+        assert emulator.state is state
+        start = len(out)
+        emulator.receive(bytes((byte,)))
+        await asyncio.sleep(0.01)
+        emulator.close()
+        return bytes(out[start:]), emulator.state
+
+    reply, after = run_virtual(observe())
+    acted = reply[:3] == bytes((byte, state, ASKED[byte])) and after in (ASKED[byte], State.NOP)
+    assert acted == (state in EFFECTS[byte].acts), (reply.hex(), after)
+    assert (reply == b"" and after is state) == (state in EFFECTS[byte].ignored)
