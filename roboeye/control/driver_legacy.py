@@ -154,6 +154,8 @@ class LegacyRoboEyeDriver(StreamDriver):
         self.banner: Banner | None = None
         self.joints: tuple[int, ...] | None = None
         self.unknown_reason = "not connected"
+        #: why the firmware is in ERROR_STATE, when the driver knows
+        self.error_reason: str | None = None
         self._lock = asyncio.Lock()
 
     @property
@@ -209,6 +211,7 @@ class LegacyRoboEyeDriver(StreamDriver):
         self.possible = possible
         self.load_open = False
         self.joints = None
+        self.error_reason = None
         self.unknown_reason = reason
 
     # ----------------------------------------------------------- state learning
@@ -240,8 +243,8 @@ class LegacyRoboEyeDriver(StreamDriver):
         else:
             self.state, self.joints = state, joints
             if state is State.ERROR_STATE:
-                self.unknown_reason = ("a trajectory a previous host loaded was waiting for "
-                                       "its check byte: the probe discarded it (not run)")
+                self.error_reason = ("a trajectory a previous host loaded was waiting for its "
+                                     "check byte: the probe discarded it, not run; release it")
 
     # ------------------------------------------------------------------ bytes
     async def _read(self, n: int, timeout_s: float, what: str) -> bytes:
@@ -372,8 +375,11 @@ class LegacyRoboEyeDriver(StreamDriver):
             self._lose(f"transition {pair.hex()}")
             raise ProtocolError(f"roboeye-legacy: unknown state {pair[1]}") from None
         self.state = reached
+        self.error_reason = None
         if reached is not nxt:
             self.joints = None if reached is not State.READY else self.joints
+            if reached is State.ERROR_STATE:
+                self.error_reason = f"went to ERROR_STATE, expected {nxt.name}"
             raise MotionFailed(f"roboeye-legacy: went to {reached.name}, expected {nxt.name}")
 
     async def _joint_bytes(self, expected: Sequence[int] | None) -> None:
@@ -390,7 +396,8 @@ class LegacyRoboEyeDriver(StreamDriver):
         if self.state is None:
             error = f"{self.unknown_reason}; it may be in {names(self.possible)}: {self._hint()}"
             return ArmState("UNKNOWN", None, error)
-        return ArmState(state_name(self.state), self.joints, None)
+        error = self.error_reason if self.state is State.ERROR_STATE else None
+        return ArmState(state_name(self.state), self.joints, error)
 
     async def initialize(self) -> ArmState:
         async with self._lock:
@@ -460,6 +467,7 @@ class LegacyRoboEyeDriver(StreamDriver):
             if echo[:-2] != packet:
                 await self._command(CHECK_DISCARD, State.ERROR_STATE)
                 self.joints = None
+                self.error_reason = "a trajectory's echo differed: discarded, not executed"
                 raise MotionFailed("roboeye-legacy: trajectory echo differs; discarded, not "
                                    "executed (the firmware is in ERROR_STATE: release it)")
             await self._command(CHECK_RUN, State.READY,

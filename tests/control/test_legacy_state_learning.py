@@ -171,7 +171,7 @@ async def test_a_trajectory_waiting_for_its_check_byte_is_discarded_not_run(
     try:
         state = await driver.connect()
         assert state.state == "ERROR_STATE"
-        assert "discarded" in driver.unknown_reason
+        assert "waiting for its check byte: the probe discarded it, not run" in state.error
         assert (await driver.release()).state == "NOP"
     finally:
         await driver.close()
