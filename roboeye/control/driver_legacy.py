@@ -63,9 +63,10 @@ HOME_STEP_MS = 30  # a keypoints move home: the source's default trajectoryDelta
 MARGIN_S = 1.0  # on top of the firmware's own delays
 #: The states the firmware waits for host bytes in (the others are busy, or pass at once).
 IDLE_STATES = frozenset({State.NOP, State.READY, State.ERROR_STATE, State.END})
-#: How the firmware answers while it is finishing something (its own bytes, no host byte):
+#: What the firmware sends when it finishes something (its own bytes, no host byte): a boot,
 #: a soft start, a trajectory or a release, each into READY (6 joint bytes follow) or NOP.
 FINISHING = {
+    bytes((State.START, State.NOP)): State.NOP,  # the boot's end, its banner missed
     bytes((State.INITIALIZE, State.READY)): State.READY,
     bytes((State.POINTWISE_TRAJECTORY, State.READY)): State.READY,
     bytes((State.KEYPOINTS_TRAJECTORY, State.READY)): State.READY,

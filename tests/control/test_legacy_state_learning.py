@@ -249,6 +249,7 @@ LOAD, ERROR = State.LOAD_TRAJECTORY, State.ERROR_STATE
         ((), (6, 3, *J, 3, 3, 4), (LOAD, J)),  # ... a trajectory after it
         ((5, 3, *J), (2, 3, *HOME, 3, 3, 4), (LOAD, HOME)),  # several: the last counts
         ((), (7, 1), (State.NOP, None)), ((7, 1), (), (State.NOP, None)),  # a release ended
+        ((170, 87, 81), (0, 1), (State.NOP, None)),  # a boot whose first byte was lost
         ((93, 94, 95), (3, 3, 4), (LOAD, None)),  # a fragment of joint bytes: ignored
         ((4, 6), (3, 6, 8), (ERROR, None)),  # opened as a packet echo ended
         ((2, 3, *J), (), None),  # READY that did not answer the probe
