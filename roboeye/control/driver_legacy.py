@@ -221,6 +221,8 @@ class LegacyRoboEyeDriver(StreamDriver):
         `seen`: the first bytes of what the board was finishing when the port opened."""
         reader = self._reader_or_fail()
         finishing = seen + await reader.drain(self.reply_timeout_s)
+        if self._late_boot(finishing):
+            return
         await self._send(bytes((CMD_LOAD,)))
         settle_s = self.settle_s if self.settle_s is not None else self._firmware_s(
             self._delays.initialize_s)
@@ -229,7 +231,13 @@ class LegacyRoboEyeDriver(StreamDriver):
         except TimeoutError:
             reply = b""
         reply += await reader.drain(self.reply_timeout_s)
+        if self._late_boot(finishing + reply):  # the probe went to the bootloader or NOP
+            return
         learnt = state_after_probe(finishing, reply)
+        if learnt is None and bytes((N_JOINTS, MAX_POINTS)) in finishing + reply:
+            self._lose(f"the boot bytes came after reset_wait_s = {self.reset_wait_s:g} s: the "
+                       "board reboots when the port opens, give it longer")
+            return
         if learnt is None:
             self._lose(f"no boot bytes, and the probe 3 was answered {reply.hex()}, not as the "
                        "firmware's source answers it in any state")
@@ -246,6 +254,18 @@ class LegacyRoboEyeDriver(StreamDriver):
             if state is State.ERROR_STATE:
                 self.error_reason = ("a trajectory a previous host loaded was waiting for its "
                                      "check byte: the probe discarded it, not run; release it")
+
+    def _late_boot(self, data: bytes) -> bool:
+        """The board rebooted after all (later than reset_wait_s): `data` ends with its boot
+        bytes and (START, NOP); whatever came before them is from before the reboot."""
+        boot = data[-BANNER_BYTES - 2 :]
+        if len(boot) < BANNER_BYTES + 2 or boot[:2] != bytes((N_JOINTS, MAX_POINTS)):
+            return False
+        if boot[-2:] != bytes((State.START, State.NOP)):
+            return False
+        self.banner = Banner.decode(boot)
+        self.state = State.NOP
+        return True
 
     # ------------------------------------------------------------------ bytes
     async def _read(self, n: int, timeout_s: float, what: str) -> bytes:

@@ -235,6 +235,23 @@ async def test_a_board_that_reboots_still_reads_its_boot_bytes() -> None:
         pty.close()
 
 
+
+@pytest.mark.parametrize("boot_s", [0.05, 0.8], ids=["before-the-probe", "after-the-probe"])
+async def test_a_board_that_reboots_later_than_reset_wait_s(boot_s: float) -> None:
+    """The boot bytes come after reset_wait_s: before the probe, or after it (the bootloader
+    swallowed it): the boot is read, not taken for an unknown reply."""
+    config = LegacyConfig(boot_s=boot_s, start_s=0.1)
+    pty = PtyFirmware(lambda send: LegacyRoboEyeEmulator(send, config), reset_on_open=True)
+    driver = LegacyRoboEyeDriver(serial_factory(pty.path), reset_wait_s=0.01,
+                                 reply_timeout_s=0.3, settle_s=1.5)
+    try:
+        state = await driver.connect()
+        assert (state.state, driver.home_deg) == ("NOP", HOME)
+        assert (await driver.initialize()).servo_deg == HOME
+    finally:
+        await driver.close()
+        pty.close()
+
 J = (90, 91, 92, 93, 94, 95)
 LOAD, ERROR = State.LOAD_TRAJECTORY, State.ERROR_STATE
 
