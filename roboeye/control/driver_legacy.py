@@ -17,7 +17,8 @@ driver learns its state from the firmware's own replies, never assuming NOP: it 
 load command 3, which READY echoes and answers (3, 4), which a trajectory waiting for its
 check byte answers (5|6, 8) (discarded into ERROR_STATE: it never runs), and which NOP,
 ERROR_STATE and END drop without a word. A firmware still busy (a soft start, a release)
-answers once it is done, so the driver waits `settle_s` before it calls a silence a silence.
+answers once it is done, so the driver waits `settle_s` before it calls a silence a silence;
+boot bytes that come later than `reset_wait_s` are still read as the reboot they are.
 After (3, 4) the firmware waits in LOAD_TRAJECTORY for a packet: the driver reports READY
 (position unknown) and sends the next trajectory without a load command; `home` is then a
 keypoints move to the home position, `release` first ends the load into ERROR_STATE (an
