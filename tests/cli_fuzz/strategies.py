@@ -489,6 +489,7 @@ COMMANDS = {
     "tasks run": daemon_config(("tasks", "run")),
     "status": daemon_client(("status",)),
     "estop": daemon_client(("estop",)),
+    "resume": daemon_client(("resume",)),
     "watch": daemon_client(("watch",)),
     "tasks add": daemon_client(("tasks", "add")),
     "tasks list": daemon_client(("tasks", "list")),
