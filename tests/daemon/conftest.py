@@ -92,6 +92,24 @@ def start_daemon(tmp_path: Path, *args: str, state_dir: Path | None = None,
     raise AssertionError(f"daemon did not come up:\n{log.read_text()[-3000:]}")
 
 
+def v4l2_setup_config(folder: Path) -> Path:
+    """A simulated world's setup (calibration, objects, board layout) in `folder` and its
+    config, with a V4L2 camera of the calibrated size and an arm port that answers nothing:
+    a config a user could have, that loads but cannot start a daemon here."""
+    from roboeye.daemon.simrun import write_sim_config
+    from roboeye.profiles import load_robot_profile
+    from roboeye.sim.world import SimWorld, SimWorldSpec
+
+    world = SimWorld(SimWorldSpec(load_robot_profile("braccio"), n_marker_cubes=2, n_blocks=1,
+                                  resolution=(960, 540)))
+    setup = world.write_setup(folder / "setup")
+    config = write_sim_config(folder, setup, "braccio", "roboeye", "/dev/null",
+                              folder / "state", folder / "api.sock", 10)
+    config.write_text(config.read_text().replace(
+        'source = "sim"', 'source = "v4l2"\nwidth = 960\nheight = 540'))
+    return config
+
+
 def wait_until(predicate, timeout_s: float, what: str, poll_s: float = 0.2):
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:

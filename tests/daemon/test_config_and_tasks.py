@@ -16,12 +16,9 @@ from hypothesis import strategies as st
 
 from roboeye.daemon.queue import TaskStore
 from roboeye.daemon.server import ApiError, parse_request
-from roboeye.daemon.simrun import write_sim_config
 from roboeye.daemon.supervisor import LatestSlot
-from roboeye.profiles import load_robot_profile
-from roboeye.sim.world import SimWorld, SimWorldSpec
 
-from .conftest import PROJECT_DIR, daemon_env
+from .conftest import PROJECT_DIR, daemon_env, v4l2_setup_config
 
 
 def roboeye(*args: str) -> subprocess.CompletedProcess:
@@ -31,16 +28,7 @@ def roboeye(*args: str) -> subprocess.CompletedProcess:
 
 @pytest.fixture(scope="module")
 def good_config(tmp_path_factory) -> Path:
-    tmp = tmp_path_factory.mktemp("config")
-    world = SimWorld(SimWorldSpec(load_robot_profile("braccio"), n_marker_cubes=2, n_blocks=1,
-                                  resolution=(960, 540)))
-    setup = world.write_setup(tmp / "setup")
-    config = write_sim_config(tmp, setup, "braccio", "roboeye", "/dev/null", tmp / "state",
-                              tmp / "api.sock", 10)
-    text = config.read_text().replace('source = "sim"', 'source = "v4l2"\nwidth = 960\n'
-                                      'height = 540')
-    config.write_text(text)
-    return config
+    return v4l2_setup_config(tmp_path_factory.mktemp("config"))
 
 
 def test_a_good_config_checks(good_config) -> None:

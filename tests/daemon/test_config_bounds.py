@@ -21,11 +21,8 @@ from hypothesis import strategies as st
 
 from roboeye.daemon import config as cfg
 from roboeye.daemon.config import RANGES, ConfigError, check_config, load_config
-from roboeye.daemon.simrun import write_sim_config
-from roboeye.profiles import load_robot_profile
-from roboeye.sim.world import SimWorld, SimWorldSpec
 
-from .conftest import PROJECT_DIR, daemon_env
+from .conftest import PROJECT_DIR, daemon_env, v4l2_setup_config
 
 SECTIONS = {"arm": cfg.ArmConfig, "camera": cfg.CameraConfig, "vision": cfg.VisionConfig,
             "runner": cfg.RunnerConfig}
@@ -40,13 +37,7 @@ def setup_dir(tmp_path_factory) -> Path:
     """A simulated world's setup (calibration, objects, board layout) and its config, with a
     V4L2 camera of the calibrated size and an arm port that answers nothing."""
     tmp = tmp_path_factory.mktemp("setup")
-    world = SimWorld(SimWorldSpec(load_robot_profile("braccio"), n_marker_cubes=2, n_blocks=1,
-                                  resolution=(960, 540)))
-    setup = world.write_setup(tmp / "setup")
-    config = write_sim_config(tmp, setup, "braccio", "roboeye", "/dev/null", tmp / "state",
-                              tmp / "api.sock", 10)
-    config.write_text(config.read_text().replace(
-        'source = "sim"', 'source = "v4l2"\nwidth = 960\nheight = 540'))
+    v4l2_setup_config(tmp)
     return tmp
 
 
