@@ -31,7 +31,7 @@ import argparse
 import json
 import sys
 import time
-from dataclasses import replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -44,15 +44,17 @@ from roboeye.geometry import (
     rot_y,
     rotation_angle_between,
     rvec_to_matrix,
+    transform_points,
 )
 from roboeye.progress import progress
 from roboeye.sim import render as R
-from roboeye.sim.marker_detections import simulate_marker_detection
+from roboeye.sim.marker_detections import detection_from_corners, simulate_marker_detection
 from roboeye.sim.scenes import look_at
 from roboeye.tracking.manager import MarkerTracker
 from roboeye.tracking.measurement import MarkerNoiseModel
 from roboeye.tracking.track import Outcome
 from roboeye.vision.detector import MarkerDetection, MarkerDetector
+from roboeye.vision.pose import object_points
 
 DICTIONARY = "DICT_4X4_50"
 LENGTH_M = 0.04
@@ -335,6 +337,273 @@ def outliers(
     }
 
 
+# -- 4. mis-stated, anisotropic noise on constant-velocity and start-stop streams (issue 20) --
+#: The streams of part 4: speeds (m/s) and how the detections state their noise (x real).
+STREAM_SPEEDS_M_S = (0.05, 0.1, 0.2, 0.35, 0.5)
+STREAM_FACTORS = (0.1, 0.3, 1.0, 3.0, 10.0)
+#: Corner noise of part 4 (px, the major axis; the minor one is a third of it) and the shift
+#: of all four corners together (px): a shake the fit's residual never shows.
+STREAM_SIGMA_PX = 0.4
+STREAM_COMMON_PX = 0.3
+#: Outliers in part 4: this fraction of the frames after warm-up, half of them a jump of
+#: 3-8 cm in a random direction, half the wrong planar solution ranked first.
+OUTLIER_FRACTION = 0.05
+#: How long one constant-velocity stream lasts (at most 0.9 m of travel, at least 3 s).
+STREAM_TRAVEL_M = 0.9
+
+
+def cv_path(speed_m_s: float, duration_s: float, rng: np.random.Generator):
+    """p(t) of a constant-velocity pass through a point 0.7 m in front of the camera, in a
+    random direction (up to 30 degrees out of the image plane), centred on duration/2; and
+    the unit direction."""
+    heading, elevation = rng.uniform(0.0, 2.0 * np.pi), rng.uniform(-0.5, 0.5)
+    direction = np.array(
+        [np.cos(heading) * np.cos(elevation), np.sin(heading) * np.cos(elevation),
+         np.sin(elevation)]
+    )
+    centre = np.array([0.0, 0.02, DISTANCE_M])
+
+    def position(t_s: float) -> np.ndarray:
+        return centre + direction * speed_m_s * (t_s - duration_s / 2.0)
+
+    return position, direction
+
+
+#: The start-stop stream: (phase end s, velocity sign): still, out, still, back, still.
+START_STOP = ((1.5, 0.0), (3.5, 1.0), (5.0, 0.0), (7.0, -1.0), (8.5, 0.0))
+
+
+def start_stop_path(speed_m_s: float, rng: np.random.Generator):
+    """p(t) of START_STOP (still, 2 s out at speed_m_s, still, 2 s back, still), and the unit
+    direction of the outward move."""
+    _, direction = cv_path(speed_m_s, 1.0, rng)
+    start = np.array([0.0, 0.02, DISTANCE_M]) - direction * speed_m_s
+
+    def position(t_s: float) -> np.ndarray:
+        travel, begin = 0.0, 0.0
+        for end, sign in START_STOP:
+            travel += sign * speed_m_s * (min(max(t_s, begin), end) - begin)
+            begin = end
+        return start + direction * travel
+
+    return position, direction
+
+
+#: Pose noise of part 4 on top of the corners' (a shake, rolling shutter): position (m) and
+#: orientation (rad) standard deviations along the axes of a random frame drawn per stream.
+SHAKE_M = np.array([0.0008, 0.0008, 0.003])
+SHAKE_RAD = np.radians([0.2, 0.2, 0.6])
+
+
+@dataclass(frozen=True)
+class StreamNoise:
+    """The noise of one stream: the corner noise's axes in the image (2x2 rows) and the
+    shake's axes (3x3 rotation)."""
+
+    corner_axes: np.ndarray
+    shake_axes: np.ndarray
+
+    @classmethod
+    def draw(cls, rng: np.random.Generator) -> StreamNoise:
+        angle = rng.uniform(0.0, np.pi)
+        corner_axes = np.array([[np.cos(angle), np.sin(angle)], [-np.sin(angle), np.cos(angle)]])
+        return cls(corner_axes, rvec_to_matrix(rng.normal(size=3)))
+
+
+def noisy_detection(T_true: np.ndarray, noise: StreamNoise, rng: np.random.Generator):
+    """A detection of the marker at T_true: anisotropic corner noise (STREAM_SIGMA_PX along
+    the first image axis of `noise`, a third of it along the second) plus a common shift of
+    all corners, through the detector's planar PnP (the pose, its reprojection error and the
+    other planar solution as a detector reports them); then both solutions shaken alike."""
+    corners = CAMERA.project_points(transform_points(T_true, object_points(LENGTH_M)))
+    local = rng.normal(size=(4, 2)) * np.array([STREAM_SIGMA_PX, STREAM_SIGMA_PX / 3.0])
+    shift = local @ noise.corner_axes + rng.normal(0.0, STREAM_COMMON_PX, 2)
+    d = detection_from_corners(CAMERA, corners + shift, LENGTH_M, 5)
+    move = noise.shake_axes @ (rng.normal(size=3) * SHAKE_M)
+    turn = rvec_to_matrix(noise.shake_axes @ (rng.normal(size=3) * SHAKE_RAD))
+
+    def shaken(rvec: np.ndarray, tvec: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return matrix_to_rvec(turn @ rvec_to_matrix(rvec)), tvec + move
+
+    rvec, tvec = shaken(d.rvec, d.tvec)
+    alternative = None
+    if d.alternative is not None:
+        alternative = (*shaken(d.alternative[0], d.alternative[1]), d.alternative[2])
+    return replace(d, rvec=rvec, tvec=tvec, alternative=alternative)
+
+
+def outlier(d: MarkerDetection, rng: np.random.Generator) -> tuple[MarkerDetection, str]:
+    """A corrupted detection: a jump of 3-8 cm (no alternative), or the planar solutions
+    swapped (the wrong one first); (detection, kind)."""
+    if d.alternative is not None and rng.random() < 0.5:
+        r, t, e = d.alternative
+        swapped = (d.rvec, d.tvec, d.reprojection_error_px)
+        return replace(d, rvec=r, tvec=t, reprojection_error_px=e, alternative=swapped), "flip"
+    step = rng.normal(size=3)
+    jump = rng.uniform(0.03, 0.08) * step / np.linalg.norm(step)
+    return replace(d, tvec=d.tvec + jump, alternative=None), "jump"
+
+
+def stream(path, duration_s: float, factor: float, rng: np.random.Generator):
+    """(t, T_true, detection as stated, corruption kind or None) of one stream: the marker
+    follows `path`, detections state `factor` x their reprojection error, OUTLIER_FRACTION
+    of the frames after warm-up are corrupted."""
+    times = frame_times(rng, int(duration_s * FPS))
+    noise = StreamNoise.draw(rng)
+    R_true = rot_x(np.pi + 0.44) @ rot_y(0.1)
+    frames = []
+    for t in times:
+        T_true = make_transform(R_true, path(float(t)))
+        d = stated(noisy_detection(T_true, noise, rng), factor)
+        kind = None
+        if t >= WARMUP_S and rng.random() < OUTLIER_FRACTION:
+            d, kind = outlier(d, rng)
+        frames.append((float(t), T_true, d, kind))
+    return frames
+
+
+def track_stream(frames) -> list:
+    """Each frame's filtered pose through MarkerTracker as the daemon builds it (default
+    noise model, the marker length known), None while no track is reported."""
+    tracker = MarkerTracker(marker_length_m=LENGTH_M)
+    poses = []
+    for t, _, d, _ in frames:
+        snapshots = tracker.update_detections(t, [d])
+        poses.append(snapshots[0].T_frame_object if snapshots else None)
+    return poses
+
+
+def stream_errors(frames, poses, direction: np.ndarray, speed_m_s: float, keep) -> dict:
+    """The errors of one stream over the frames `keep(t)` selects: filtered position error
+    vectors and angles, raw ones (uncorrupted frames only), and the along-track errors in
+    frames of motion (speed x the mean frame interval; positive: behind the truth)."""
+    frame_motion = speed_m_s * float(np.mean(np.diff([f[0] for f in frames])))
+    out = {"filtered": [], "raw": [], "filtered_angle": [], "raw_angle": [], "behind": []}
+    for (t, T_true, d, kind), T in zip(frames, poses, strict=True):
+        if not keep(t) or T is None:
+            continue
+        error = T[:3, 3] - T_true[:3, 3]
+        out["filtered"].append(error)
+        out["filtered_angle"].append(rotation_angle_between(T[:3, :3], T_true[:3, :3]))
+        out["behind"].append(-float(error @ direction) / frame_motion)
+        if kind is None:
+            out["raw"].append(d.tvec - T_true[:3, 3])
+            out["raw_angle"].append(_angle_to(d.rvec, T_true[:3, :3]))
+    return out
+
+
+def jitter(errors: list[np.ndarray]) -> float:
+    """RMS distance of the error vectors from their mean (a constant lag is not jitter)."""
+    e = np.array(errors)
+    return float(np.sqrt(np.mean(np.sum((e - e.mean(axis=0)) ** 2, axis=1))))
+
+
+def rms(values) -> float:
+    return float(np.sqrt(np.mean(np.square(values))))
+
+
+def stream_figures(runs: list[dict]) -> dict[str, float]:
+    """Pooled figures of the streams of one scenario: jitter ratios raw / filtered (position:
+    spread about the mean error of each stream; orientation: RMS angle to the truth) and the
+    lag (mean along-track error in frames of motion; its standard error over the streams)."""
+    ratio_p = np.mean([jitter(r["raw"]) / jitter(r["filtered"]) for r in runs])
+    ratio_o = rms(np.concatenate([r["raw_angle"] for r in runs])) / rms(
+        np.concatenate([r["filtered_angle"] for r in runs])
+    )
+    lags = [float(np.mean(r["behind"])) for r in runs]
+    return {
+        "position_jitter_ratio": round(float(ratio_p), 3),
+        "orientation_jitter_ratio": round(float(ratio_o), 3),
+        "lag_frames": round(float(np.mean(lags)), 3),
+        "lag_se_frames": round(float(np.std(lags) / np.sqrt(len(lags))), 3),
+    }
+
+
+def constant_velocity(speed_m_s: float, factor: float, n: int, seed: int) -> dict[str, float]:
+    """`n` constant-velocity streams at speed_m_s (fresh track each); figures after warm-up."""
+    runs = []
+    for k in range(n):
+        rng = np.random.default_rng([seed, k])
+        duration = max(3.0, STREAM_TRAVEL_M / speed_m_s)
+        path, direction = cv_path(speed_m_s, duration, rng)
+        frames = stream(path, duration, factor, rng)
+        poses = track_stream(frames)
+        runs.append(stream_errors(frames, poses, direction, speed_m_s, lambda t: t >= WARMUP_S))
+    return stream_figures(runs)
+
+
+#: After a start or a stop, this long is the catch-up; the moving phases' lag is taken after it.
+SETTLE_S = 0.5
+
+
+def _moving_settled(t_s: float) -> bool:
+    """In a moving phase of START_STOP, SETTLE_S or more after its start."""
+    begin = 0.0
+    for end, sign in START_STOP:
+        if sign and begin + SETTLE_S <= t_s < end:
+            return True
+        begin = end
+    return False
+
+
+def _after_stop(t_s: float) -> bool:
+    """Within SETTLE_S after a stop of START_STOP."""
+    begin = 0.0
+    for end, sign in START_STOP:
+        if not sign and begin > 0.0 and begin <= t_s < begin + SETTLE_S:
+            return True
+        begin = end
+    return False
+
+
+def starts_and_stops(speed_m_s: float, factor: float, n: int, seed: int) -> dict[str, float]:
+    """`n` START_STOP streams: the jitter and lag of the settled moving phases, and the
+    overshoot after the stops (the largest distance past the stopping point, in frames of
+    motion; the raw measurements' own spread puts a floor under it)."""
+    runs, overshoot = [], []
+    for k in range(n):
+        rng = np.random.default_rng([seed, k])
+        path, direction = start_stop_path(speed_m_s, rng)
+        frames = stream(path, START_STOP[-1][0], factor, rng)
+        poses = track_stream(frames)
+        runs.append(stream_errors(frames, poses, direction, speed_m_s, _moving_settled))
+        after = stream_errors(frames, poses, direction, speed_m_s, _after_stop)
+        overshoot.append(max(0.0, *(abs(b) for b in after["behind"])))
+    return {**stream_figures(runs), "overshoot_frames": round(float(np.mean(overshoot)), 3)}
+
+
+def misstated_streams(n: int) -> dict[str, dict[str, float]]:
+    """Part 4, every scenario: constant velocity at each speed and stated factor, and starts
+    and stops at the slowest, a middle and the fastest speed; `n` streams each."""
+    results = {}
+    scenarios = [("cv", v, f) for v in STREAM_SPEEDS_M_S for f in STREAM_FACTORS]
+    scenarios += [("start-stop", v, f) for v in (0.05, 0.2, 0.5) for f in STREAM_FACTORS]
+    for kind, v, f in progress(scenarios, "tracking: mis-stated streams"):
+        run = constant_velocity if kind == "cv" else starts_and_stops
+        seed = int(v * 1000) * 100 + STREAM_FACTORS.index(f)
+        results[f"{kind} {v:g} m/s x{f:g}"] = run(v, f, n, seed)
+    return results
+
+
+def _report_streams(results: dict[str, dict[str, float]], n: int) -> dict[str, float]:
+    """Print part 4's table; the worst case of each figure."""
+    print(f"mis-stated anisotropic noise, 5 % outliers ({n} streams per scenario):")
+    print(f"  {'scenario':28} {'pos ratio':>9} {'ori ratio':>9} {'lag (fr)':>9} {'+-se':>6}"
+          f" {'overshoot':>9}")
+    for name, r in results.items():
+        over = f"{r['overshoot_frames']:9.2f}" if "overshoot_frames" in r else f"{'':9}"
+        print(f"  {name:28} {r['position_jitter_ratio']:9.2f} {r['orientation_jitter_ratio']:9.2f}"
+              f" {r['lag_frames']:+9.2f} {r['lag_se_frames']:6.2f} {over}")
+    worst = {
+        "position_jitter_ratio": min(r["position_jitter_ratio"] for r in results.values()),
+        "orientation_jitter_ratio": min(r["orientation_jitter_ratio"] for r in results.values()),
+        "lag_frames": max(abs(r["lag_frames"]) for r in results.values()),
+        "overshoot_frames": max(r.get("overshoot_frames", 0.0) for r in results.values()),
+    }
+    print(f"  worst: {worst}")
+    return worst
+
+
 FACTORS = (1.0, 0.2, 5.0)
 
 
@@ -412,13 +681,27 @@ def _figures(static: dict, parts: list[tuple[float, dict, dict]]) -> dict[str, f
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="fewer frames (about a minute)")
+    parser.add_argument("--streams-only", action="store_true",
+                        help="only part 4 (mis-stated noise on moving streams)")
     args = parser.parse_args()
     start = time.perf_counter()
+    figures: dict[str, object] = {}
+    if not args.streams_only:
+        figures.update(stated_factor_parts(args.quick))
+    n_streams = 3 if args.quick else 8
+    figures["streams_worst"] = _report_streams(misstated_streams(n_streams), n_streams)
+    print(f"time {time.perf_counter() - start:.1f} s")
+    print(json.dumps(figures))
+    return 0
+
+
+def stated_factor_parts(quick: bool) -> dict[str, object]:
+    """Parts 1-3 at each of FACTORS (printed); their JSON figures."""
     frames = rendered_detections(300, np.random.default_rng(2026))
     corners = np.array([m[0].corners_px for t, m in frames if m and t >= WARMUP_S])
     sigma = float(np.sqrt(np.mean(np.var(corners, axis=0))))
-    passes, n = (10, 600) if args.quick else (40, 2400)
-    figures = {}
+    passes, n = (10, 600) if quick else (40, 2400)
+    figures: dict[str, object] = {}
     for factor in progress(FACTORS, "tracking: stated-noise factors"):
         static = static_rendered(frames, factor)
         parts = []
@@ -429,9 +712,8 @@ def main() -> int:
             parts.append((sig, move, out))
         _report(factor, static, parts, passes, n)
         figures[f"stated_x{factor:g}"] = _figures(static, parts)
-    print(f"time {time.perf_counter() - start:.1f} s")
-    print(json.dumps({**figures, "corner_sigma_px": round(sigma, 4)}))
-    return 0
+    figures["corner_sigma_px"] = round(sigma, 4)
+    return figures
 
 
 if __name__ == "__main__":
