@@ -1,15 +1,24 @@
-"""Per-track measurement noise learnt from the innovations, and the NIS monitor.
+"""Per-track measurement noise learnt from the measurements alone, and the NIS monitor.
 
-A detector's stated noise (the corners' reprojection error through the PnP Jacobian) has the
-right shape but often the wrong size: a 4-corner fit leaves little residual, and a webcam's
-rolling shutter, flicker and compression or another detector's corners add noise the residual
-never shows. The tracker therefore scales the stated covariance by two factors learnt online,
-one for the position block and one for the rotation block (R = D R_stated D with
-D = diag(sqrt(s_p) I3, sqrt(s_r) I3)), by covariance matching on the innovations: each
-offered measurement, accepted or not, gives one estimate of s per block from its innovation
-against a motion model's prediction (`prior_observation`, `NoiseEstimator.observe`); the
-scale is their median over a window (robust to the outliers and to the starts and stops
-among them), clipped to fixed bounds.
+A detector's stated noise (the corners' reprojection error through the PnP Jacobian) is often
+wrong in size and in shape: a 4-corner fit leaves little residual, and a shake, a rolling
+shutter or a shift of all corners together adds noise the residual never shows, larger along
+some axes than others. The tracker therefore corrects the stated covariance by a 6x6 matrix M
+learnt online: R = L M L^T with L the Cholesky factor of the stated covariance (M = I: the
+statement is right; M = s I: right in shape, off in size by s in variance).
+
+M is learnt from the measurements, not from the filter's innovations: learnt from the
+innovations, the noise grows with anything the motion model gets wrong (a moving target
+behind a prediction looks like noise), and a larger noise makes the filter smoother, slower
+and further behind, so the noise grows again: smoothness bought with lag. Here each
+measurement z1 is compared with the chord of its neighbours z0 and z2 (position, and the
+orientation as a left rotation vector), r = z1 - ((1 - w) z0 + w z2) with w the fraction of
+the interval at which z1 was taken: under constant velocity r is noise only, with covariance
+R1 + (1 - w)^2 R0 + w^2 R2, whatever the filter does. Whitened by the same sum of stated
+covariances, r has covariance M. Outliers (jumps, planar flips) and the frames of a start or
+a stop are a minority among these and are trimmed: M is a re-weighted covariance of the
+window that keeps the samples within a chi-square gate of the estimate (corrected for the
+trimmed tail), three passes from a median start.
 
 The normalised innovation squared (NIS) of accepted measurements is monitored: for a
 consistent filter its mean is the measurement's 6 degrees of freedom.
@@ -17,125 +26,168 @@ consistent filter its mean is the measurement's 6 degrees of freedom.
 
 from __future__ import annotations
 
-import bisect
-import math
 from collections import deque
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 from numpy.typing import NDArray
 
+from roboeye.geometry import matrix_to_rvec
+from roboeye.tracking.rodrigues import rotation_matrix
+
 Array = NDArray[np.float64]
 
-#: Median of a chi-square with 3 degrees of freedom, divided by 3 (its mean is 1).
-CHI2_3_MEDIAN_PER_DOF = 0.78867
 #: Degrees of freedom of a pose measurement: the expected NIS of a consistent filter.
 NIS_DOF = 6
-_BLOCKS = (slice(0, 3), slice(3, 6))
+#: Median of a chi-square with 1 degree of freedom (its mean is 1).
+_CHI2_1_MEDIAN = 0.454936
+_TRIM_PASSES = 3
 
 
 @dataclass(frozen=True)
 class NoiseAdaptation:
-    """How the noise scale is learnt: window (measurements), bounds on the variance scale."""
+    """How the noise correction is learnt: the window (chords of three measurements), the
+    samples before it is used, the bounds on its eigenvalues (variance ratios real / stated),
+    the gate that trims outliers, and the NIS monitor's window."""
 
-    window: int = 60
-    min_samples: int = 5  # until then the stated noise is taken as it is
-    min_scale: float = 1.0 / 400.0  # the noise 20 times smaller than stated ...
-    max_scale: float = 400.0  # ... to 20 times larger
+    window: int = 90
+    min_samples: int = 8  # until then the stated noise is taken as it is
+    # Along the axis stated best, a detector can be off by far more than in its overall
+    # size (a marker's stated lateral noise is a hundredth of its depth noise; a shake of the
+    # camera is not): the bounds only keep a degenerate window finite.
+    min_scale: float = 1e-4  # the noise 100 times smaller than stated ...
+    max_scale: float = 1e6  # ... to 1000 times larger
+    trim_probability: float = 0.975
+    max_chord_s: float = 0.5  # three measurements spread wider than this make no chord
     nis_window: int = 30  # measurements in the running mean of the NIS
-    max_prior_ratio: float = 2.0  # a prediction vaguer than this (x R) says little about R
 
 
-def prior_observation(q: float, c: float, scale: float) -> float:
-    """One measurement's estimate of s for a 3-vector block, given the current one.
+@lru_cache(maxsize=8)
+def _trim_constants(dof: int, probability: float) -> tuple[float, float]:
+    """(gate, consistency factor) of a covariance from the samples inside a chi-square gate:
+    a Gaussian's samples with d^2 <= gate have E[x x^T] = factor * C."""
+    from scipy.stats import chi2  # slow to import; only needed once
 
-    With q = y^T R^-1 y / 3 and c = tr(R^-1 C) / 3 of the innovation y ~ N(0, C + s R),
-    E[q] = c + s. The estimate is the part of q the measurement noise accounts for under the
-    current scale, scale * (q / median(chi2_3 / 3)) / (c + scale): positive, median-unbiased
-    when the prediction is sharp (c << s), a partial step when it is vague.
-    """
-    return scale * (q / CHI2_3_MEDIAN_PER_DOF) / (c + scale)
+    gate = float(chi2.ppf(probability, dof))
+    return gate, float(chi2.cdf(gate, dof + 2) / probability)
+
+
+def chord_residual(
+    samples: tuple[tuple[float, Array, Array, Array], ...],
+) -> tuple[Array, Array]:
+    """(r, S) of three (t, position, rotation matrix, stated 6x6 covariance) samples: the
+    middle one's departure from the chord of the outer two, and the sum of stated
+    covariances that whitens it."""
+    (t0, p0, R0, C0), (t1, p1, R1, C1), (t2, p2, R2, C2) = samples
+    w = (t1 - t0) / (t2 - t0)
+    chord = matrix_to_rvec(R2 @ R0.T)
+    R_between = rotation_matrix(w * chord) @ R0
+    r = np.concatenate([p1 - ((1.0 - w) * p0 + w * p2), matrix_to_rvec(R1 @ R_between.T)])
+    return r, C1 + (1.0 - w) ** 2 * C0 + w**2 * C2
+
+
+#: The stated covariance's blocks are trusted in shape up to this ratio of their smallest to
+#: their mean variance (see `whitening`).
+_SHAPE_FLOOR = 0.1
+
+
+def whitening(C: Array) -> Array | None:
+    """L with L L^T the stated covariance, its position and rotation blocks each widened by
+    _SHAPE_FLOOR x their mean variance along every axis (cross terms dropped); None when a
+    block is not positive definite.
+
+    A marker's stated position noise is a thin needle along the line of sight (laterally a
+    hundredth of its depth noise), its direction turning as the marker moves; a correction
+    learnt in the stated noise's own coordinates would carry the real lateral noise (a shake
+    of the camera) along the needle of one frame into the needle of the next, where it is
+    no noise at all. Whitened by a rounder statement, the correction stays well conditioned
+    and the cross terms are learnt from the data."""
+    L = np.zeros((6, 6))
+    for block in (slice(0, 3), slice(3, 6)):
+        B = C[block, block]
+        B = (B + B.T) / 2.0 + _SHAPE_FLOOR * np.trace(B) / 3.0 * np.eye(3)
+        try:
+            L[block, block] = np.linalg.cholesky(B)
+        except np.linalg.LinAlgError:
+            return None
+    return L if np.all(np.isfinite(L)) else None
+
+
+def robust_covariance(u: Array, probability: float) -> Array:
+    """Covariance (about zero) of the rows of u, outliers trimmed: a median start per axis,
+    then passes of the corrected covariance of the samples inside the chi-square gate."""
+    dof = u.shape[1]
+    gate, factor = _trim_constants(dof, probability)
+    floor = 1e-12 * max(float(np.mean(u**2)), 1e-300)  # a degenerate axis stays invertible
+    M = np.diag(np.median(u**2, axis=0) / _CHI2_1_MEDIAN + floor)
+    for _ in range(_TRIM_PASSES):
+        d2 = np.einsum("ni,ni->n", u, np.linalg.solve(M + floor * np.eye(dof), u.T).T)
+        kept = u[d2 <= gate]
+        if len(kept) <= dof:
+            break
+        M = kept.T @ kept / (len(kept) * factor)
+    return M
 
 
 class NoiseEstimator:
-    """The variance scales (position, rotation) of one track and its NIS statistics."""
+    """The learnt correction of one track's stated noise, and its NIS statistics."""
 
     def __init__(self, config: NoiseAdaptation | None = None) -> None:
         self.config = config or NoiseAdaptation()
-        # Per block: the window's samples in arrival order, and the same sorted (the median
-        # of every offered measurement, without sorting the window each time).
-        self._samples: tuple[deque[float], deque[float]] = (deque(), deque())
-        self._sorted: tuple[list[float], list[float]] = ([], [])
-        self.scales = np.ones(2)  # variance scales: position, rotation
+        self._recent: deque[tuple[float, Array, Array, Array]] = deque(maxlen=3)
+        self._whitened: deque[Array] = deque(maxlen=self.config.window)
+        self.correction = np.eye(6)  # M: whitened real covariance
         self.nis: float | None = None  # the latest accepted measurement's
         self.nis_mean: float | None = None
         self._nis_count = 0
 
     @property
+    def scales(self) -> Array:
+        """Mean variance ratio real / stated of the position and the rotation block."""
+        diagonal = np.diag(self.correction)
+        return np.array([diagonal[:3].mean(), diagonal[3:].mean()])
+
+    @property
     def sigma_scales(self) -> tuple[float, float]:
         """Real noise / stated noise (standard deviations): position, rotation."""
-        return float(np.sqrt(self.scales[0])), float(np.sqrt(self.scales[1]))
+        position, rotation = np.sqrt(self.scales)
+        return float(position), float(rotation)
 
     def apply(self, R_stated: Array) -> Array:
-        """The stated 6x6 covariance scaled to the noise seen so far."""
-        d = np.repeat(np.sqrt(self.scales), 3)
-        return R_stated * np.outer(d, d)
+        """The stated 6x6 covariance corrected to the noise seen so far."""
+        if np.array_equal(self.correction, np.eye(6)):
+            return R_stated
+        L = whitening(R_stated)
+        return R_stated if L is None else L @ self.correction @ L.T
 
-    def observe(
-        self,
-        residuals: Array,
-        prior_covariances: Array,
-        leading: int,
-        R_stated: Array,
-    ) -> None:
-        """Learn from an offered measurement (accepted or not, so a scale far too small
-        cannot lock the track out), given each motion model's residual z - H x_j (n, 6) and
-        prediction covariance H P_j H^T (n, 6, 6).
+    def observe(self, t_s: float, T_frame_object: Array, R_stated: Array) -> None:
+        """Learn from an offered measurement (accepted or not, so a statement far too small
+        cannot lock the track out): its time, pose (the solution the track judged it by)
+        and stated covariance."""
+        recent = self._recent
+        if recent and (t_s <= recent[-1][0] or t_s - recent[0][0] > self.config.max_chord_s):
+            recent.clear()  # out of order, or too long since the last ones: start afresh
+        recent.append((t_s, T_frame_object[:3, 3].copy(), T_frame_object[:3, :3].copy(),
+                       R_stated))
+        if len(recent) < 3:
+            return
+        r, S = chord_residual(tuple(recent))
+        L = whitening(S)
+        if L is None:
+            return  # a singular statement says nothing about its correction
+        u = np.linalg.solve(L, r)
+        if not np.all(np.isfinite(u)):
+            return
+        self._whitened.append(u)
+        if len(self._whitened) >= self.config.min_samples:
+            self._learn()
 
-        The leading model's innovation is used (chosen before the measurement is seen, so
-        the choice does not favour small residuals), unless its prediction is too vague to
-        say much about R (spread tr(R^-1 C) / 3 above `max_prior_ratio` times the scale):
-        then the sharpest model's (a partial step when that one is vague too). Without
-        that, a scale far too small would leave only the wide manoeuvre model in charge,
-        whose residuals are far below its spread, and the scale would sink further instead
-        of recovering.
-        """
-        residuals = np.asarray(residuals)
-        prior_covariances = np.asarray(prior_covariances)
-        n = len(residuals)
-        # Both blocks and every model in one solve: R_k^-1 [C_0 .. C_n-1 | y_0 .. y_n-1].
-        R = np.stack([R_stated[block, block] for block in _BLOCKS])
-        rhs = np.stack(
-            [
-                np.concatenate(
-                    [*prior_covariances[:, block, block], residuals[:, block].T], axis=1
-                )
-                for block in _BLOCKS
-            ]
-        )  # (2, 3, 3n + n)
-        try:
-            solved = np.linalg.solve(R, rhs)
-        except np.linalg.LinAlgError:
-            return  # a singular stated noise says nothing about its scale
-        for k, block in enumerate(_BLOCKS):
-            spreads = np.trace(solved[k, :, : 3 * n].reshape(3, n, 3), axis1=0, axis2=2) / 3.0
-            limit = self.config.max_prior_ratio * self.scales[k]
-            model = leading if spreads[leading] <= limit else int(np.nanargmin(spreads))
-            q = float(residuals[model, block] @ solved[k, :, 3 * n + model]) / 3.0
-            self._add(k, prior_observation(q, float(spreads[model]), float(self.scales[k])))
-
-    def _add(self, k: int, observation: float) -> None:
-        samples, ordered = self._samples[k], self._sorted[k]
-        if math.isfinite(observation):
-            samples.append(observation)
-            bisect.insort(ordered, observation)
-            if len(samples) > self.config.window:
-                del ordered[bisect.bisect_left(ordered, samples.popleft())]
-        n = len(ordered)
-        if n >= self.config.min_samples:
-            half = n // 2
-            median = ordered[half] if n % 2 else (ordered[half - 1] + ordered[half]) / 2.0
-            self.scales[k] = min(max(median, self.config.min_scale), self.config.max_scale)
+    def _learn(self) -> None:
+        M = robust_covariance(np.array(self._whitened), self.config.trim_probability)
+        values, vectors = np.linalg.eigh((M + M.T) / 2.0)
+        values = np.clip(values, self.config.min_scale, self.config.max_scale)
+        self.correction = (vectors * values) @ vectors.T
 
     def accepted(self, nis: float) -> None:
         """Record the NIS of an accepted measurement (a running mean over `nis_window`)."""

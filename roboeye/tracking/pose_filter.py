@@ -290,6 +290,19 @@ class PoseFilter:
         self.R_ref = rotation_matrix(d) @ self.R_ref
         self.x_models[:, _ORIENTATION] -= d
 
+    def reorient(self, R_frame_object: Array, covariance: Array) -> None:
+        """Restart the orientation (not the position or velocity) at a measured one, with its
+        3x3 covariance and the initial spread of the angular rate: the track held the wrong
+        planar solution."""
+        rates = slice(9, 12)
+        for block in (_ORIENTATION, rates):
+            self.P_models[:, block, :] = 0.0
+            self.P_models[:, :, block] = 0.0
+        self.P_models[:, _ORIENTATION, _ORIENTATION] = covariance
+        self.P_models[:, rates, rates] = np.eye(3) * self.motion.initial_rate_std_rad_s**2
+        self.x_models[:, 6:12] = 0.0
+        self.R_ref = R_frame_object.copy()
+
     # -- filtering ---------------------------------------------------------------------------
     def predict(self, dt_s: float) -> None:
         """Mix the models, then advance each by dt_s seconds (0 does nothing; the caller

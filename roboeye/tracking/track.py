@@ -1,6 +1,6 @@
 """One tracked object: a pose filter (IMM), its gate, its learnt noise and its lifecycle.
 
-Each measurement's stated covariance is scaled by the track's learnt noise scale
+Each measurement's stated covariance is corrected by the track's learnt noise
 (noise_adaptation) before gating and updating; the NIS of accepted measurements is kept and
 reported in the snapshot.
 """
@@ -8,24 +8,32 @@ reported in the snapshot.
 from __future__ import annotations
 
 import itertools
+from collections import deque
 from dataclasses import dataclass, field
 from enum import StrEnum
 
 import numpy as np
 from numpy.typing import NDArray
 
-from roboeye.geometry import matrix_to_rvec
+from roboeye.geometry import make_transform, matrix_to_rvec
 from roboeye.tracking.gating import chi2_gate, normalised_innovation_squared
 from roboeye.tracking.lifecycle import LifecycleConfig, TrackState, next_state
 from roboeye.tracking.measurement import PoseMeasurement
 from roboeye.tracking.noise_adaptation import NoiseAdaptation, NoiseEstimator
 from roboeye.tracking.pose_filter import MODELS, Innovation, MotionNoise, PoseFilter
+from roboeye.tracking.rodrigues import rotation_matrix
 
 Array = NDArray[np.float64]
 
 
 #: Tail probability of the path test before a restart (see Track._restart).
 RESTART_PROBABILITY = 0.99
+#: The track holds the wrong planar solution when, of the last FLIP_WINDOW measurements
+#: offered with an alternative, at least FLIP_MAJORITY were taken as the alternative: the
+#: detector ranks the right solution first far more often than not (a track started on a
+#: flipped first measurement would otherwise keep taking the flip of every right one).
+FLIP_WINDOW = 8
+FLIP_MAJORITY = 6
 
 
 class Outcome(StrEnum):
@@ -111,6 +119,7 @@ class Track:
         self.hits = 1
         self.rejections = 0
         self.rejected: list[tuple[float, PoseMeasurement]] = []
+        self._took_alternative: deque[bool] = deque(maxlen=FLIP_WINDOW)
         self.size_m = measurement.size_m
         previous = getattr(self, "state", TrackState.TENTATIVE)
         self.state = next_state(previous, 1, True, 0.0, self.config.lifecycle)
@@ -159,16 +168,13 @@ class Track:
         passing = [(o, inn) for o, inn in evaluated if np.any(inn.model_nis <= gates)]
         chosen = max(passing, key=lambda item: item[1].log_likelihood, default=None)
         observed = evaluated[0][1] if chosen is None else chosen[1]
-        self.noise.observe(
-            observed.model_residuals,
-            observed.model_prior_covariances,
-            observed.leading_model,
-            measurement.covariance,
-        )
+        self.noise.observe(self.t, self._measured_pose(observed), measurement.covariance)
         if chosen is not None:
             outcome, innovation = chosen
             self.filter.update(innovation, self.measurement_covariance(measurement))
             self.noise.accepted(innovation.nis)
+            if len(candidates) > 1:
+                self._check_flip(outcome is Outcome.ALTERNATIVE, measurement)
             self._accepted(measurement)
             self.outcome = outcome
             self._updated = True
@@ -186,6 +192,21 @@ class Track:
             return self.outcome
         self.outcome = Outcome.REJECTED
         return self.outcome
+
+    def _check_flip(self, took_alternative: bool, measurement: PoseMeasurement) -> None:
+        """Count the alternative's wins; on a majority, turn the track to the detector's
+        first choice (this measurement's primary)."""
+        self._took_alternative.append(took_alternative)
+        if sum(self._took_alternative) < FLIP_MAJORITY:
+            return
+        covariance = self.measurement_covariance(measurement)[3:6, 3:6]
+        self.filter.reorient(measurement.T_frame_object[:3, :3], covariance)
+        self._took_alternative.clear()
+
+    def _measured_pose(self, innovation: Innovation) -> Array:
+        """The pose an innovation measured (its symmetry turned to the track's)."""
+        z = innovation.z
+        return make_transform(rotation_matrix(z[3:6]) @ self.filter.R_ref, z[0:3])
 
     def _restart(self) -> bool:
         """Restart from the last three rejected measurements if they lie on one constant-
