@@ -37,6 +37,7 @@ import numpy as np
 
 from roboeye.camera_model import CameraModel
 from roboeye.geometry import (
+    invert_transform,
     make_transform,
     matrix_to_rvec,
     project_to_so3,
@@ -345,54 +346,78 @@ STREAM_FACTORS = (0.1, 0.3, 1.0, 3.0, 10.0)
 #: of all four corners together (px): a shake the fit's residual never shows.
 STREAM_SIGMA_PX = 0.4
 STREAM_COMMON_PX = 0.3
-#: Outliers in part 4: this fraction of the frames after warm-up, half of them a jump of
-#: 3-8 cm in a random direction, half the wrong planar solution ranked first.
-OUTLIER_FRACTION = 0.05
-#: How long one constant-velocity stream lasts (at most 0.9 m of travel, at least 3 s).
-STREAM_TRAVEL_M = 0.9
-
-
-def cv_path(speed_m_s: float, duration_s: float, rng: np.random.Generator):
-    """p(t) of a constant-velocity pass through a point 0.7 m in front of the camera, in a
-    random direction (up to 30 degrees out of the image plane), centred on duration/2; and
-    the unit direction."""
-    heading, elevation = rng.uniform(0.0, 2.0 * np.pi), rng.uniform(-0.5, 0.5)
-    direction = np.array(
-        [np.cos(heading) * np.cos(elevation), np.sin(heading) * np.cos(elevation),
-         np.sin(elevation)]
-    )
-    centre = np.array([0.0, 0.02, DISTANCE_M])
-
-    def position(t_s: float) -> np.ndarray:
-        return centre + direction * speed_m_s * (t_s - duration_s / 2.0)
-
-    return position, direction
-
-
-#: The start-stop stream: (phase end s, velocity sign): still, out, still, back, still.
-START_STOP = ((1.5, 0.0), (3.5, 1.0), (5.0, 0.0), (7.0, -1.0), (8.5, 0.0))
-
-
-def start_stop_path(speed_m_s: float, rng: np.random.Generator):
-    """p(t) of START_STOP (still, 2 s out at speed_m_s, still, 2 s back, still), and the unit
-    direction of the outward move."""
-    _, direction = cv_path(speed_m_s, 1.0, rng)
-    start = np.array([0.0, 0.02, DISTANCE_M]) - direction * speed_m_s
-
-    def position(t_s: float) -> np.ndarray:
-        travel, begin = 0.0, 0.0
-        for end, sign in START_STOP:
-            travel += sign * speed_m_s * (min(max(t_s, begin), end) - begin)
-            begin = end
-        return start + direction * travel
-
-    return position, direction
-
-
 #: Pose noise of part 4 on top of the corners' (a shake, rolling shutter): position (m) and
 #: orientation (rad) standard deviations along the axes of a random frame drawn per stream.
 SHAKE_M = np.array([0.0008, 0.0008, 0.003])
 SHAKE_RAD = np.radians([0.2, 0.2, 0.6])
+#: Outliers in part 4: this fraction of the frames after warm-up, half of them a jump of
+#: 3-8 cm in a random direction, half the wrong planar solution ranked first.
+OUTLIER_FRACTION = 0.05
+#: A constant-velocity stream lasts this long; its camera follows the marker (a wrist camera
+#: over a conveyor) so that the marker crosses only CV_DRIFT_M of the view meanwhile.
+CV_DURATION_S = 8.0
+CV_DRIFT_M = 0.3
+#: The start-stop stream: (phase end s, velocity sign): still, out, still, back, still.
+START_STOP = ((2.0, 0.0), (4.0, 1.0), (6.5, 0.0), (8.5, -1.0), (11.0, 0.0))
+#: After a start or a stop, this long is the catch-up; lag and jitter are taken after it.
+SETTLE_S = 0.5
+R_STREAM = rot_x(np.pi + 0.44) @ rot_y(0.1)  # the marker's orientation, 25 degrees off-axis
+CENTRE = np.array([0.0, 0.02, DISTANCE_M])
+
+
+def random_direction(rng: np.random.Generator) -> np.ndarray:
+    """A unit vector in a random heading, up to 30 degrees out of the image plane."""
+    heading, elevation = rng.uniform(0.0, 2.0 * np.pi), rng.uniform(-0.5, 0.5)
+    return np.array(
+        [np.cos(heading) * np.cos(elevation), np.sin(heading) * np.cos(elevation),
+         np.sin(elevation)]
+    )
+
+
+@dataclass(frozen=True)
+class Path:
+    """A marker's motion in the tracker's frame and the camera's pose, both over time."""
+
+    speed_m_s: float
+    direction: np.ndarray
+    duration_s: float
+    camera_speed_m_s: float  # the camera translates along `direction` at this speed
+    phases: tuple[tuple[float, float], ...]  # (end s, velocity sign) of the marker
+
+    def marker(self, t_s: float) -> np.ndarray:
+        """T_frame_marker at t_s."""
+        travel, begin = 0.0, 0.0
+        for end, sign in self.phases:
+            travel += sign * (min(max(t_s, begin), end) - begin)
+            begin = end
+        start = CENTRE - self.direction * self.speed_m_s * self._middle()
+        return make_transform(R_STREAM, start + self.direction * self.speed_m_s * travel)
+
+    def _middle(self) -> float:
+        """Half the largest outward travel time: the path is centred on CENTRE."""
+        travel = peak = 0.0
+        begin = 0.0
+        for end, sign in self.phases:
+            travel += sign * (end - begin)
+            peak, begin = max(peak, travel), end
+        return peak / 2.0
+
+    def camera(self, t_s: float) -> np.ndarray:
+        """T_frame_cam at t_s (the identity while the camera stands)."""
+        offset = self.camera_speed_m_s * (t_s - self.duration_s / 2.0)
+        return make_transform(np.eye(3), self.direction * offset)
+
+
+def cv_path(speed_m_s: float, rng: np.random.Generator) -> Path:
+    """Constant velocity for CV_DURATION_S, the camera following all but CV_DRIFT_M of it."""
+    camera_speed = speed_m_s - CV_DRIFT_M / CV_DURATION_S
+    return Path(speed_m_s, random_direction(rng), CV_DURATION_S, camera_speed,
+                ((CV_DURATION_S, 1.0),))
+
+
+def start_stop_path(speed_m_s: float, rng: np.random.Generator) -> Path:
+    """START_STOP in front of a standing camera."""
+    return Path(speed_m_s, random_direction(rng), START_STOP[-1][0], 0.0, START_STOP)
 
 
 @dataclass(frozen=True)
@@ -410,12 +435,13 @@ class StreamNoise:
         return cls(corner_axes, rvec_to_matrix(rng.normal(size=3)))
 
 
-def noisy_detection(T_true: np.ndarray, noise: StreamNoise, rng: np.random.Generator):
-    """A detection of the marker at T_true: anisotropic corner noise (STREAM_SIGMA_PX along
-    the first image axis of `noise`, a third of it along the second) plus a common shift of
-    all corners, through the detector's planar PnP (the pose, its reprojection error and the
-    other planar solution as a detector reports them); then both solutions shaken alike."""
-    corners = CAMERA.project_points(transform_points(T_true, object_points(LENGTH_M)))
+def noisy_detection(T_cam_marker: np.ndarray, noise: StreamNoise, rng: np.random.Generator):
+    """A detection of the marker at T_cam_marker: anisotropic corner noise (STREAM_SIGMA_PX
+    along the first image axis of `noise`, a third of it along the second) plus a common
+    shift of all corners, through the detector's planar PnP (the pose, its reprojection error
+    and the other planar solution as a detector reports them); then both solutions shaken
+    alike."""
+    corners = CAMERA.project_points(transform_points(T_cam_marker, object_points(LENGTH_M)))
     local = rng.normal(size=(4, 2)) * np.array([STREAM_SIGMA_PX, STREAM_SIGMA_PX / 3.0])
     shift = local @ noise.corner_axes + rng.normal(0.0, STREAM_COMMON_PX, 2)
     d = detection_from_corners(CAMERA, corners + shift, LENGTH_M, 5)
@@ -444,51 +470,65 @@ def outlier(d: MarkerDetection, rng: np.random.Generator) -> tuple[MarkerDetecti
     return replace(d, tvec=d.tvec + jump, alternative=None), "jump"
 
 
-def stream(path, duration_s: float, factor: float, rng: np.random.Generator):
-    """(t, T_true, detection as stated, corruption kind or None) of one stream: the marker
-    follows `path`, detections state `factor` x their reprojection error, OUTLIER_FRACTION
-    of the frames after warm-up are corrupted."""
-    times = frame_times(rng, int(duration_s * FPS))
+@dataclass(frozen=True)
+class StreamFrame:
+    t_s: float
+    T_true: np.ndarray  # T_frame_marker
+    T_frame_cam: np.ndarray
+    detection: MarkerDetection  # as stated, in the camera frame
+    corruption: str | None  # "jump", "flip" or None
+
+    def raw(self) -> np.ndarray:
+        """The detection's pose in the tracker's frame."""
+        d = self.detection
+        return self.T_frame_cam @ make_transform(rvec_to_matrix(d.rvec), d.tvec)
+
+
+def stream(path: Path, factor: float, rng: np.random.Generator) -> list[StreamFrame]:
+    """The frames of one stream: the marker follows `path`, detections state `factor` x their
+    reprojection error, OUTLIER_FRACTION of the frames after warm-up are corrupted."""
     noise = StreamNoise.draw(rng)
-    R_true = rot_x(np.pi + 0.44) @ rot_y(0.1)
     frames = []
-    for t in times:
-        T_true = make_transform(R_true, path(float(t)))
-        d = stated(noisy_detection(T_true, noise, rng), factor)
+    for t in frame_times(rng, int(path.duration_s * FPS)):
+        T_true, T_frame_cam = path.marker(float(t)), path.camera(float(t))
+        d = stated(noisy_detection(invert_transform(T_frame_cam) @ T_true, noise, rng), factor)
         kind = None
         if t >= WARMUP_S and rng.random() < OUTLIER_FRACTION:
             d, kind = outlier(d, rng)
-        frames.append((float(t), T_true, d, kind))
+        frames.append(StreamFrame(float(t), T_true, T_frame_cam, d, kind))
     return frames
 
 
-def track_stream(frames) -> list:
+def track_stream(frames: list[StreamFrame]) -> list[np.ndarray | None]:
     """Each frame's filtered pose through MarkerTracker as the daemon builds it (default
-    noise model, the marker length known), None while no track is reported."""
+    noise model, the marker length known, the camera's pose per frame), None while no
+    track is reported."""
     tracker = MarkerTracker(marker_length_m=LENGTH_M)
     poses = []
-    for t, _, d, _ in frames:
-        snapshots = tracker.update_detections(t, [d])
+    for f in frames:
+        snapshots = tracker.update_detections(f.t_s, [f.detection], f.T_frame_cam)
         poses.append(snapshots[0].T_frame_object if snapshots else None)
     return poses
 
 
-def stream_errors(frames, poses, direction: np.ndarray, speed_m_s: float, keep) -> dict:
+def stream_errors(frames: list[StreamFrame], poses, path: Path, keep) -> dict[str, list]:
     """The errors of one stream over the frames `keep(t)` selects: filtered position error
     vectors and angles, raw ones (uncorrupted frames only), and the along-track errors in
     frames of motion (speed x the mean frame interval; positive: behind the truth)."""
-    frame_motion = speed_m_s * float(np.mean(np.diff([f[0] for f in frames])))
-    out = {"filtered": [], "raw": [], "filtered_angle": [], "raw_angle": [], "behind": []}
-    for (t, T_true, d, kind), T in zip(frames, poses, strict=True):
-        if not keep(t) or T is None:
+    frame_motion = path.speed_m_s * float(np.mean(np.diff([f.t_s for f in frames])))
+    out: dict[str, list] = {"filtered": [], "raw": [], "filtered_angle": [], "raw_angle": [],
+                            "behind": []}
+    for f, T in zip(frames, poses, strict=True):
+        if not keep(f.t_s) or T is None:
             continue
-        error = T[:3, 3] - T_true[:3, 3]
+        error = T[:3, 3] - f.T_true[:3, 3]
         out["filtered"].append(error)
-        out["filtered_angle"].append(rotation_angle_between(T[:3, :3], T_true[:3, :3]))
-        out["behind"].append(-float(error @ direction) / frame_motion)
-        if kind is None:
-            out["raw"].append(d.tvec - T_true[:3, 3])
-            out["raw_angle"].append(_angle_to(d.rvec, T_true[:3, :3]))
+        out["filtered_angle"].append(rotation_angle_between(T[:3, :3], f.T_true[:3, :3]))
+        out["behind"].append(-float(error @ path.direction) / frame_motion)
+        if f.corruption is None:
+            raw = f.raw()
+            out["raw"].append(raw[:3, 3] - f.T_true[:3, 3])
+            out["raw_angle"].append(rotation_angle_between(raw[:3, :3], f.T_true[:3, :3]))
     return out
 
 
@@ -502,82 +542,99 @@ def rms(values) -> float:
     return float(np.sqrt(np.mean(np.square(values))))
 
 
-def stream_figures(runs: list[dict]) -> dict[str, float]:
-    """Pooled figures of the streams of one scenario: jitter ratios raw / filtered (position:
-    spread about the mean error of each stream; orientation: RMS angle to the truth) and the
-    lag (mean along-track error in frames of motion; its standard error over the streams)."""
-    ratio_p = np.mean([jitter(r["raw"]) / jitter(r["filtered"]) for r in runs])
-    ratio_o = rms(np.concatenate([r["raw_angle"] for r in runs])) / rms(
+def jitter_ratios(runs: list[dict[str, list]]) -> tuple[float, float]:
+    """Raw / filtered over the streams of a scenario: position (jitter of each stream, mean
+    over the streams) and orientation (RMS angle to the truth, pooled)."""
+    position = np.mean([jitter(r["raw"]) / jitter(r["filtered"]) for r in runs])
+    orientation = rms(np.concatenate([r["raw_angle"] for r in runs])) / rms(
         np.concatenate([r["filtered_angle"] for r in runs])
     )
+    return float(position), orientation
+
+
+def lag_figures(runs: list[dict[str, list]]) -> dict[str, float]:
+    """The lag: mean along-track error in frames of motion (mean over the streams) and its
+    standard error over the streams."""
     lags = [float(np.mean(r["behind"])) for r in runs]
     return {
-        "position_jitter_ratio": round(float(ratio_p), 3),
-        "orientation_jitter_ratio": round(float(ratio_o), 3),
         "lag_frames": round(float(np.mean(lags)), 3),
         "lag_se_frames": round(float(np.std(lags) / np.sqrt(len(lags))), 3),
     }
 
 
-def constant_velocity(speed_m_s: float, factor: float, n: int, seed: int) -> dict[str, float]:
-    """`n` constant-velocity streams at speed_m_s (fresh track each); figures after warm-up."""
-    runs = []
+def _phase_test(phases, moving: bool, from_s: float):
+    """keep(t): in a (moving or still) phase, from_s or more after its beginning (after
+    WARMUP_S in any case)."""
+
+    def keep(t_s: float) -> bool:
+        begin = 0.0
+        for end, sign in phases:
+            if bool(sign) == moving and begin + from_s <= t_s < end and t_s >= WARMUP_S:
+                return True
+            begin = end
+        return False
+
+    return keep
+
+
+def run_streams(make_path, speed_m_s: float, factor: float, n: int, seed: int):
+    """`n` streams of one scenario: [(path, frames, filtered poses)]."""
+    out = []
     for k in range(n):
         rng = np.random.default_rng([seed, k])
-        duration = max(3.0, STREAM_TRAVEL_M / speed_m_s)
-        path, direction = cv_path(speed_m_s, duration, rng)
-        frames = stream(path, duration, factor, rng)
-        poses = track_stream(frames)
-        runs.append(stream_errors(frames, poses, direction, speed_m_s, lambda t: t >= WARMUP_S))
-    return stream_figures(runs)
+        path = make_path(speed_m_s, rng)
+        frames = stream(path, factor, rng)
+        out.append((path, frames, track_stream(frames)))
+    return out
 
 
-#: After a start or a stop, this long is the catch-up; the moving phases' lag is taken after it.
-SETTLE_S = 0.5
+def constant_velocity(speed_m_s: float, factor: float, n: int, seed: int) -> dict[str, float]:
+    """Figures of `n` constant-velocity streams (a fresh track each), after warm-up."""
+    runs = [stream_errors(frames, poses, path, lambda t: t >= WARMUP_S)
+            for path, frames, poses in run_streams(cv_path, speed_m_s, factor, n, seed)]
+    position, orientation = jitter_ratios(runs)
+    return {"position_jitter_ratio": round(position, 3),
+            "orientation_jitter_ratio": round(orientation, 3), **lag_figures(runs)}
 
 
-def _moving_settled(t_s: float) -> bool:
-    """In a moving phase of START_STOP, SETTLE_S or more after its start."""
-    begin = 0.0
-    for end, sign in START_STOP:
-        if sign and begin + SETTLE_S <= t_s < end:
-            return True
-        begin = end
-    return False
+def starts_and_stops(speed_m_s: float, factor: float, n: int, seed: int) -> dict[str, float]:
+    """Figures of `n` START_STOP streams: jitter in the still spells (SETTLE_S after a stop
+    on; orientation over the whole stream), lag in the moving phases (SETTLE_S after a start
+    on), and the overshoot after a stop: the largest distance past the stopping point within
+    SETTLE_S, in frames of motion (mean over the streams; the raw measurements' own spread
+    puts a floor under it)."""
+    still, moving, whole, overshoot = [], [], [], []
+    for path, frames, poses in run_streams(start_stop_path, speed_m_s, factor, n, seed):
+        still.append(stream_errors(frames, poses, path, _phase_test(START_STOP, False, SETTLE_S)))
+        moving.append(stream_errors(frames, poses, path, _phase_test(START_STOP, True, SETTLE_S)))
+        whole.append(stream_errors(frames, poses, path, lambda t: t >= WARMUP_S))
+        stops = stream_errors(frames, poses, path, lambda t: _after_stop(t))
+        overshoot.append(max([0.0, *(abs(b) for b in stops["behind"])]))
+    return {
+        "position_jitter_ratio": round(jitter_ratios(still)[0], 3),
+        "orientation_jitter_ratio": round(jitter_ratios(whole)[1], 3),
+        "moving_position_jitter_ratio": round(jitter_ratios(moving)[0], 3),
+        **lag_figures(moving),
+        "overshoot_frames": round(float(np.mean(overshoot)), 3),
+    }
 
 
 def _after_stop(t_s: float) -> bool:
     """Within SETTLE_S after a stop of START_STOP."""
-    begin = 0.0
+    begin, moving = 0.0, False
     for end, sign in START_STOP:
-        if not sign and begin > 0.0 and begin <= t_s < begin + SETTLE_S:
+        if moving and not sign and begin <= t_s < begin + SETTLE_S:
             return True
-        begin = end
+        begin, moving = end, bool(sign)
     return False
 
 
-def starts_and_stops(speed_m_s: float, factor: float, n: int, seed: int) -> dict[str, float]:
-    """`n` START_STOP streams: the jitter and lag of the settled moving phases, and the
-    overshoot after the stops (the largest distance past the stopping point, in frames of
-    motion; the raw measurements' own spread puts a floor under it)."""
-    runs, overshoot = [], []
-    for k in range(n):
-        rng = np.random.default_rng([seed, k])
-        path, direction = start_stop_path(speed_m_s, rng)
-        frames = stream(path, START_STOP[-1][0], factor, rng)
-        poses = track_stream(frames)
-        runs.append(stream_errors(frames, poses, direction, speed_m_s, _moving_settled))
-        after = stream_errors(frames, poses, direction, speed_m_s, _after_stop)
-        overshoot.append(max(0.0, *(abs(b) for b in after["behind"])))
-    return {**stream_figures(runs), "overshoot_frames": round(float(np.mean(overshoot)), 3)}
-
-
 def misstated_streams(n: int) -> dict[str, dict[str, float]]:
-    """Part 4, every scenario: constant velocity at each speed and stated factor, and starts
-    and stops at the slowest, a middle and the fastest speed; `n` streams each."""
+    """Part 4, every scenario: constant velocity and starts and stops at each speed and
+    stated factor; `n` streams each."""
     results = {}
-    scenarios = [("cv", v, f) for v in STREAM_SPEEDS_M_S for f in STREAM_FACTORS]
-    scenarios += [("start-stop", v, f) for v in (0.05, 0.2, 0.5) for f in STREAM_FACTORS]
+    scenarios = [(kind, v, f) for kind in ("cv", "start-stop") for v in STREAM_SPEEDS_M_S
+                 for f in STREAM_FACTORS]
     for kind, v, f in progress(scenarios, "tracking: mis-stated streams"):
         run = constant_velocity if kind == "cv" else starts_and_stops
         seed = int(v * 1000) * 100 + STREAM_FACTORS.index(f)
@@ -585,20 +642,29 @@ def misstated_streams(n: int) -> dict[str, dict[str, float]]:
     return results
 
 
+STREAM_COLUMNS = (
+    ("position_jitter_ratio", "pos ratio"),
+    ("orientation_jitter_ratio", "ori ratio"),
+    ("lag_frames", "lag (fr)"),
+    ("lag_se_frames", "+-se"),
+    ("overshoot_frames", "overshoot"),
+    ("moving_position_jitter_ratio", "moving pos"),
+)
+
+
 def _report_streams(results: dict[str, dict[str, float]], n: int) -> dict[str, float]:
     """Print part 4's table; the worst case of each figure."""
     print(f"mis-stated anisotropic noise, 5 % outliers ({n} streams per scenario):")
-    print(f"  {'scenario':28} {'pos ratio':>9} {'ori ratio':>9} {'lag (fr)':>9} {'+-se':>6}"
-          f" {'overshoot':>9}")
+    print(f"  {'scenario':24}" + "".join(f" {title:>10}" for _, title in STREAM_COLUMNS))
     for name, r in results.items():
-        over = f"{r['overshoot_frames']:9.2f}" if "overshoot_frames" in r else f"{'':9}"
-        print(f"  {name:28} {r['position_jitter_ratio']:9.2f} {r['orientation_jitter_ratio']:9.2f}"
-              f" {r['lag_frames']:+9.2f} {r['lag_se_frames']:6.2f} {over}")
+        cells = (f" {r[key]:10.2f}" if key in r else f" {'':10}" for key, _ in STREAM_COLUMNS)
+        print(f"  {name:24}" + "".join(cells))
+    values = results.values()
     worst = {
-        "position_jitter_ratio": min(r["position_jitter_ratio"] for r in results.values()),
-        "orientation_jitter_ratio": min(r["orientation_jitter_ratio"] for r in results.values()),
-        "lag_frames": max(abs(r["lag_frames"]) for r in results.values()),
-        "overshoot_frames": max(r.get("overshoot_frames", 0.0) for r in results.values()),
+        "position_jitter_ratio": min(r["position_jitter_ratio"] for r in values),
+        "orientation_jitter_ratio": min(r["orientation_jitter_ratio"] for r in values),
+        "lag_frames": max(abs(r["lag_frames"]) for r in values),
+        "overshoot_frames": max(r.get("overshoot_frames", 0.0) for r in values),
     }
     print(f"  worst: {worst}")
     return worst

@@ -51,7 +51,7 @@ class NoiseAdaptation:
     samples before it is used, the bounds on its eigenvalues (variance ratios real / stated),
     the gate that trims outliers, and the NIS monitor's window."""
 
-    window: int = 90
+    window: int = 240  # 8 s at 30 fps: a fluctuating R costs smoothing
     min_samples: int = 8  # until then the stated noise is taken as it is
     # Along the axis stated best, a detector can be off by far more than in its overall
     # size (a marker's stated lateral noise is a hundredth of its depth noise; a shake of the
@@ -87,31 +87,20 @@ def chord_residual(
     return r, C1 + (1.0 - w) ** 2 * C0 + w**2 * C2
 
 
-#: The stated covariance's blocks are trusted in shape up to this ratio of their smallest to
-#: their mean variance (see `whitening`).
-_SHAPE_FLOOR = 0.1
-
-
 def whitening(C: Array) -> Array | None:
-    """L with L L^T the stated covariance, its position and rotation blocks each widened by
-    _SHAPE_FLOOR x their mean variance along every axis (cross terms dropped); None when a
-    block is not positive definite.
+    """A diagonal L whose L L^T has the size of the stated covariance (the mean variance of
+    its position block, and of its rotation block) and none of its shape; None when a size
+    is not positive and finite.
 
-    A marker's stated position noise is a thin needle along the line of sight (laterally a
-    hundredth of its depth noise), its direction turning as the marker moves; a correction
-    learnt in the stated noise's own coordinates would carry the real lateral noise (a shake
-    of the camera) along the needle of one frame into the needle of the next, where it is
-    no noise at all. Whitened by a rounder statement, the correction stays well conditioned
-    and the cross terms are learnt from the data."""
-    L = np.zeros((6, 6))
-    for block in (slice(0, 3), slice(3, 6)):
-        B = C[block, block]
-        B = (B + B.T) / 2.0 + _SHAPE_FLOOR * np.trace(B) / 3.0 * np.eye(3)
-        try:
-            L[block, block] = np.linalg.cholesky(B)
-        except np.linalg.LinAlgError:
-            return None
-    return L if np.all(np.isfinite(L)) else None
+    The size follows what the statement knows well (distance, corner noise); its shape does
+    not: a marker's stated position noise is a thin needle along the line of sight whose
+    direction comes from the noisy pose of each frame, so a correction learnt in the stated
+    shape's own coordinates would carry the real lateral noise (a shake of the camera) into
+    another direction each frame. The shape of R is therefore learnt from the data alone."""
+    sizes = np.array([np.trace(C[0:3, 0:3]), np.trace(C[3:6, 3:6])]) / 3.0
+    if not np.all(np.isfinite(sizes) & (sizes > 0.0)):
+        return None
+    return np.diag(np.repeat(np.sqrt(sizes), 3))
 
 
 def robust_covariance(u: Array, probability: float) -> Array:

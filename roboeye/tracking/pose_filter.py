@@ -70,9 +70,18 @@ class MotionNoise:
     angular_accel_psd: float = 2e-5
     manoeuvre_speed_change_m_s: float = 0.15
     manoeuvre_rate_change_rad_s: float = 1.0
-    switch_rate_hz: float = 1.0  # how often the motion changes kind
+    # How often the motion changes kind. Each frame the IMM mixes every model's estimate into
+    # the others in this proportion: the still model's zero velocity and the manoeuvre
+    # model's jumpy one leak into the steady model as a process noise far above its own
+    # (at 1 Hz, a thousand times its white acceleration), so a faster rate smooths less.
+    switch_rate_hz: float = 0.2
     initial_speed_std_m_s: float = 0.5
     initial_rate_std_rad_s: float = 1.0
+    # The models are weighed by Student's t likelihoods of this many degrees of freedom
+    # (None: Gaussian): one measurement a few sigma out, common with a detector's heavy
+    # tails, must not hand the track to the manoeuvre model (whose wide prediction explains
+    # anything), while a start, many sigma out in every frame after it, still does at once.
+    likelihood_dof: float | None = 4.0
 
 
 def _pairs(values: Array, rates: Array) -> Array:
@@ -177,6 +186,15 @@ class Innovation:
         filter in charge (chosen before the measurement is seen, so unbiased; the mixture's
         moment-matched spread would be inflated by the unlikely manoeuvre model)."""
         return float(self.model_nis[self.leading_model])
+
+
+def _log_kernel(nis: Array, motion: MotionNoise) -> Array:
+    """log of the likelihood's dependence on the NIS: Gaussian (-nis / 2), or Student's t
+    with `motion.likelihood_dof` degrees of freedom over a 6-vector."""
+    nu = motion.likelihood_dof
+    if nu is None:
+        return -0.5 * nis
+    return -0.5 * (nu + 6.0) * np.log1p(nis / nu)
 
 
 def _log_sum_exp(values: Array) -> float:
@@ -343,7 +361,7 @@ class PoseFilter:
             nis = np.array([_batch_nis(r, S) for r in residuals])
         sign, log_det = np.linalg.slogdet(S)
         with np.errstate(invalid="ignore"):  # an infinite NIS: -inf, as a singular S
-            ll = np.where(sign > 0, -0.5 * (nis + log_det), -np.inf)
+            ll = np.where(sign > 0, -0.5 * log_det + _log_kernel(nis, self.motion), -np.inf)
         with np.errstate(divide="ignore"):
             log_mu = np.log(self.mu)
         leading = int(np.argmax(self.mu))

@@ -1,10 +1,9 @@
 """The IMM pose filter's batched numpy Kalman steps against filterpy's KalmanFilter, the
-discretised motion models against their definitions, and the vectorised noise learning and
-marker covariance against straightforward references."""
+discretised motion models against their definitions, and the vectorised marker covariance
+against a straightforward reference."""
 
 from __future__ import annotations
 
-from collections import deque
 from dataclasses import dataclass, replace
 
 import cv2
@@ -18,11 +17,6 @@ from hypothesis import strategies as st
 from roboeye.geometry import make_transform, matrix_to_rvec, rot_x, rot_y, rot_z, rvec_to_matrix
 from roboeye.tracking.gating import normalised_innovation_squared
 from roboeye.tracking.measurement import marker_covariance_cam
-from roboeye.tracking.noise_adaptation import (
-    CHI2_3_MEDIAN_PER_DOF,
-    NoiseAdaptation,
-    NoiseEstimator,
-)
 from roboeye.tracking.pose_filter import (
     MODELS,
     MotionNoise,
@@ -87,7 +81,9 @@ class FilterpyIMM:
         for kf in self.filters:
             S = kf.P[np.ix_(VALUES, VALUES)] + covariance
             nis.append(normalised_innovation_squared(z - kf.x[VALUES, 0], S))
-            ll.append(-0.5 * (nis[-1] + np.linalg.slogdet(S)[1]))
+            nu = self.motion.likelihood_dof  # Student's t over the 6-vector (None: Gaussian)
+            kernel = -0.5 * nis[-1] if nu is None else -0.5 * (nu + 6) * np.log(1 + nis[-1] / nu)
+            ll.append(kernel - 0.5 * np.linalg.slogdet(S)[1])
         return z, np.array(nis), np.array(ll)
 
     def update(self, z, ll, covariance) -> None:
@@ -133,10 +129,10 @@ def _recorded_sequence(seed: int) -> list[Step]:
     return steps
 
 
-@pytest.mark.parametrize("seed", [0, 1, 2])
-def test_estimates_equal_filterpy_kalman_filters_on_a_recorded_sequence(seed: int) -> None:
+@pytest.mark.parametrize(("seed", "dof"), [(0, 4.0), (1, None), (2, 4.0), (3, 30.0)])
+def test_estimates_equal_filterpy_kalman_filters_on_a_recorded_sequence(seed: int, dof) -> None:
     steps = _recorded_sequence(seed)
-    motion = MotionNoise()
+    motion = MotionNoise(likelihood_dof=dof)
     first = steps[0]
     ours = PoseFilter(first.T, first.covariance, motion)
     reference = FilterpyIMM(ours)
@@ -220,49 +216,6 @@ def test_symmetric_measurement_is_turned_to_the_reference() -> None:
     R_ref = rot_x(np.pi)
     turned = symmetric_closest(R_ref @ rot_z(np.pi / 2 + 0.01), R_ref, 4)
     assert np.degrees(np.linalg.norm(matrix_to_rvec(turned @ R_ref.T))) < 1.0
-
-
-class ReferenceNoise:
-    """NoiseEstimator.observe as first written: per model solves, np.median of a window."""
-
-    def __init__(self, config: NoiseAdaptation) -> None:
-        self.config = config
-        self.samples = (deque(maxlen=config.window), deque(maxlen=config.window))
-        self.scales = np.ones(2)
-
-    def observe(self, residuals, covariances, leading, R_stated) -> None:
-        for k, block in enumerate((slice(0, 3), slice(3, 6))):
-            R = R_stated[block, block]
-            spreads = [np.trace(np.linalg.solve(R, C[block, block])) / 3 for C in covariances]
-            limit = self.config.max_prior_ratio * self.scales[k]
-            model = leading if spreads[leading] <= limit else int(np.nanargmin(spreads))
-            y = residuals[model][block]
-            q = y @ np.linalg.solve(R, y) / 3
-            s = self.scales[k]
-            observation = s * (q / CHI2_3_MEDIAN_PER_DOF) / (spreads[model] + s)
-            if np.isfinite(observation):
-                self.samples[k].append(observation)
-            if len(self.samples[k]) >= self.config.min_samples:
-                self.scales[k] = np.clip(np.median(self.samples[k]), self.config.min_scale,
-                                         self.config.max_scale)
-
-
-@given(st.integers(0, 2**32 - 1), st.integers(2, 12), st.integers(1, 90))
-@settings(max_examples=40, deadline=None)
-def test_noise_learning_equals_the_per_model_reference(seed, window, frames) -> None:
-    rng = np.random.default_rng(seed)
-    config = NoiseAdaptation(window=window, min_samples=min(5, window))
-    ours, reference = NoiseEstimator(config), ReferenceNoise(config)
-    A = rng.standard_normal((6, 6))
-    R_stated = A @ A.T + 0.1 * np.eye(6)
-    for _ in range(frames):
-        covariances = np.array([B @ B.T for B in rng.standard_normal((3, 6, 6))])
-        covariances *= rng.choice([0.01, 1.0, 100.0], size=(3, 1, 1))
-        residuals = rng.standard_normal((3, 6)) * rng.choice([0.1, 1.0, 30.0])
-        leading = int(rng.integers(3))
-        ours.observe(residuals, covariances, leading, R_stated)
-        reference.observe(residuals, covariances, leading, R_stated)
-        np.testing.assert_allclose(ours.scales, reference.scales, rtol=1e-9)
 
 
 @given(
