@@ -1,4 +1,5 @@
-"""Issue #9 part 3: noise learnt from the innovations, NIS, no lag at starts and stops.
+"""Issue #9 part 3 and issue 20: noise learnt from the measurements, NIS, no lag at starts and
+stops.
 
 The streams are ground-truth motion plus corner noise drawn here, through the detector's own
 planar PnP (roboeye.sim.marker_detections); the stated noise (the reprojection error the
@@ -18,8 +19,9 @@ from roboeye.camera_model import CameraModel
 from roboeye.geometry import make_transform, rot_x, rot_y, rotation_angle_between, rvec_to_matrix
 from roboeye.sim.marker_detections import simulate_marker_detection
 from roboeye.tracking.manager import MarkerTracker
-from roboeye.tracking.measurement import MarkerNoiseModel
+from roboeye.tracking.measurement import MarkerNoiseModel, PoseMeasurement
 from roboeye.tracking.noise_adaptation import NoiseAdaptation, NoiseEstimator
+from roboeye.tracking.rodrigues import rotation_matrix
 from roboeye.tracking.track import Outcome
 
 FOCAL_PX = 1100.0
@@ -155,16 +157,101 @@ def test_outliers_stay_out_whatever_the_stated_noise(factor: float) -> None:
     assert rotation_angle_between(final.T_frame_object[:3, :3], R_TRUE) < np.radians(2.0)
 
 
+def _random_covariance(rng: np.random.Generator, anisotropy: float = 10.0) -> np.ndarray:
+    """A 6x6 covariance of random axes: position about 1-3 mm, rotation about 0.3-1 degree,
+    each block's axes up to `anisotropy` apart in standard deviation, mildly correlated (no
+    combination far below the rotations' own second-order terms)."""
+    A = rng.normal(size=(6, 6)) * 0.15 + np.eye(6)
+    sd = np.concatenate([2e-3 * anisotropy ** rng.uniform(-0.5, 0.5, 3),
+                         1e-2 * anisotropy ** rng.uniform(-0.5, 0.5, 3)])
+    return (A * sd) @ (A * sd).T
+
+
+def _learn(estimator: NoiseEstimator, R_real: np.ndarray, R_stated: np.ndarray, speed: float,
+           rng: np.random.Generator, n: int = 300, outliers: float = 0.0) -> None:
+    """Offer n poses of a marker at constant velocity (and turning) with noise R_real,
+    stated as R_stated; a fraction `outliers` of them 5 cm off or turned 60 degrees."""
+    velocity = speed * rng.normal(size=3) / np.sqrt(3.0)
+    turn_rate = rng.normal(size=3) * 0.3
+    for t in _times(rng, n, 30.0):
+        noise = rng.multivariate_normal(np.zeros(6), R_real)
+        p = np.array([0.0, 0.0, 0.7]) + velocity * t + noise[:3]
+        R = rotation_matrix(noise[3:]) @ rotation_matrix(turn_rate * t) @ R_TRUE
+        if rng.random() < outliers:
+            p = p + 0.05 * np.array([1.0, 0.0, 0.0])
+            R = rotation_matrix([1.05, 0.0, 0.0]) @ R
+        estimator.observe(float(t), make_transform(R, p), R_stated)
+
+
+@settings(max_examples=25, deadline=None, derandomize=True)
+@given(seed=st.integers(0, 2**31), log_factor=st.floats(-1.0, 1.0),
+       speed=st.floats(0.0, 0.5), shape_only=st.booleans())
+def test_learnt_noise_is_the_real_one_whatever_the_statement_and_the_motion(
+    seed, log_factor, speed, shape_only
+) -> None:
+    """The real covariance (anisotropic, correlated) is learnt from a statement off by
+    0.1x-10x in size, or right in size and isotropic; at rest or moving at up to 0.5 m/s
+    (a moving marker's motion is not noise), with 5 % outliers among the measurements."""
+    rng = np.random.default_rng(seed)
+    R_real = _random_covariance(rng)
+    if shape_only:
+        sizes = np.repeat([np.trace(R_real[:3, :3]), np.trace(R_real[3:, 3:])], 3) / 3.0
+        R_stated = np.diag(sizes)
+    else:
+        R_stated = R_real / (10.0**log_factor) ** 2
+    estimator = NoiseEstimator()
+    _learn(estimator, R_real, R_stated, speed, rng, outliers=0.05)
+    learnt = estimator.apply(R_stated)
+    # Whitened by the real covariance, the learnt one is the identity to sampling error: the
+    # mean eigenvalue within 20 %, the extreme ones of a 6x6 sample covariance of a window
+    # of overlapping chords within a factor of 2.5 (a statement 10x off: a factor of 100).
+    L = np.linalg.cholesky(R_real)
+    whitened = np.linalg.solve(L, np.linalg.solve(L, learnt).T)
+    eigenvalues = np.linalg.eigvalsh(whitened)
+    assert 0.8 < eigenvalues.mean() < 1.25, eigenvalues
+    assert eigenvalues.min() > 0.4 and eigenvalues.max() < 2.5, eigenvalues
+
+
+def test_learnt_noise_does_not_grow_with_speed() -> None:
+    """The same noise at rest and at 0.5 m/s: the same learnt covariance (the innovations of
+    a moving target, behind any prediction, would have made it larger)."""
+    R_real = _random_covariance(np.random.default_rng(3))
+    learnt = []
+    for speed in (0.0, 0.5):
+        estimator = NoiseEstimator()
+        _learn(estimator, R_real, R_real, speed, np.random.default_rng(4))
+        learnt.append(estimator.apply(R_real))
+    np.testing.assert_allclose(learnt[1], learnt[0], rtol=0.05, atol=1e-12)
+
+
+def test_learnt_noise_is_bounded_and_stated_until_enough_samples() -> None:
+    rng = np.random.default_rng(5)
+    R = _random_covariance(rng)
+    config = NoiseAdaptation(min_samples=8)
+    estimator = NoiseEstimator(config)
+    _learn(estimator, R, R, 0.1, rng, n=config.min_samples + 1)  # min_samples - 1 chords
+    assert estimator.apply(R) is R
+    huge = R.copy()
+    huge[:3, :] *= 1e7  # a position noise of kilometres, the rotation's as stated
+    huge[:, :3] *= 1e7
+    estimator = NoiseEstimator(config)
+    _learn(estimator, huge, R, 0.1, rng)
+    assert np.allclose(np.diag(estimator.correction)[:3], config.max_scale)
+    assert np.linalg.eigvalsh(estimator.correction).max() <= config.max_scale * (1 + 1e-9)
+
+
 def test_nis_is_reported_and_near_its_expectation_on_consistent_data() -> None:
-    """Constant velocity with the stated noise right: the NIS averages its 6 dof."""
+    """Constant velocity with Gaussian noise of a correlated, anisotropic covariance stated
+    3 times too large: once the noise is learnt, the NIS averages its 6 dof."""
     rng = np.random.default_rng(41)
-    tracker = _tracker()
-    velocity = np.array([0.03, -0.02, 0.0])
+    R_real = _random_covariance(rng)
+    tracker = MarkerTracker()
+    velocity = np.array([0.1, -0.05, 0.02])
     nis, scales = [], []
     for t in _times(rng, 900, 30.0):
-        p = np.array([-0.1, 0.05, 0.7]) + velocity * t
-        d = simulate_marker_detection(CAMERA, make_transform(R_TRUE, p), LENGTH, 0.25, rng, 1)
-        snapshot = tracker.update_detections(float(t), [d])[0]
+        noise = rng.multivariate_normal(np.zeros(6), R_real)
+        T = make_transform(rotation_matrix(noise[3:]) @ R_TRUE, velocity * t + noise[:3])
+        snapshot = tracker.update(float(t), [PoseMeasurement(1, T, R_real * 9.0)])[0]
         if t > 3.0:
             nis.append(snapshot.nis)
             scales.append(snapshot.noise_scale)
@@ -172,64 +259,4 @@ def test_nis_is_reported_and_near_its_expectation_on_consistent_data() -> None:
     assert 5.2 < np.mean(nis) < 6.8
     assert 4.5 < np.median(nis) < 6.2  # chi-square(6) median: 5.35
     assert 5.0 < snapshot.nis_mean < 7.5
-    assert np.allclose(np.mean(scales, axis=0), 1.0, atol=0.15)
-
-
-def _random_covariance(rng: np.random.Generator) -> np.ndarray:
-    A = rng.normal(size=(6, 6))
-    scales = np.repeat(10.0 ** rng.uniform(-4, -1, 2), 3)
-    return (A @ A.T + 0.5 * np.eye(6)) * np.outer(scales, scales)
-
-
-@settings(max_examples=30, deadline=None, derandomize=True)
-@given(
-    seed=st.integers(0, 2**31),
-    position_scale=st.floats(0.01, 100.0),
-    rotation_scale=st.floats(0.01, 100.0),
-)
-def test_scale_matches_rejected_innovations_of_a_sharp_prediction(
-    seed, position_scale, rotation_scale
-) -> None:
-    rng = np.random.default_rng(seed)
-    R = _random_covariance(rng)
-    C = R * 1e-3  # a prediction far sharper than the measurement
-    d = np.repeat(np.sqrt([position_scale, rotation_scale]), 3)
-    true = R * np.outer(d, d) + C
-    estimator = NoiseEstimator()
-    for _ in range(30):  # starts at 1: the early observations are partial steps
-        for y in rng.multivariate_normal(np.zeros(6), true, size=8):
-            estimator.observe([y], [C], 0, R)
-    learnt = estimator.scales  # a median of 60: about 14 % (1 sigma) in variance
-    assert learnt[0] == pytest.approx(position_scale, rel=0.5)
-    assert learnt[1] == pytest.approx(rotation_scale, rel=0.5)
-
-
-def test_scale_is_bounded_and_ignores_a_minority_of_outliers() -> None:
-    rng = np.random.default_rng(5)
-    R = _random_covariance(rng)
-    config = NoiseAdaptation()
-    estimator = NoiseEstimator(config)
-    for _ in range(200):
-        y = rng.multivariate_normal(np.zeros(6), R * 1e8)
-        estimator.observe([y], [np.zeros((6, 6))], 0, R)
-    assert np.all(estimator.scales == config.max_scale)
-    estimator = NoiseEstimator(config)
-    for i in range(300):
-        y = rng.multivariate_normal(np.zeros(6), R * 4.0)
-        if i % 5 == 0:
-            y = y * 100.0  # a fifth of them wild
-        estimator.observe([y], [np.zeros((6, 6))], 0, R)
-    assert np.allclose(estimator.scales, 4.0, rtol=0.4)
-
-
-def test_a_vague_leading_model_does_not_drag_the_scale_down() -> None:
-    """The manoeuvre model in charge (a spread 1000 times R, its residuals far smaller):
-    the scale is learnt from the sharp model's innovations, and reaches the truth."""
-    rng = np.random.default_rng(8)
-    R = _random_covariance(rng)
-    sharp, vague = R * 1e-2, R * 1e3
-    estimator = NoiseEstimator()
-    for _ in range(200):
-        y = rng.multivariate_normal(np.zeros(6), 9.0 * R + sharp)
-        estimator.observe([y, y], [sharp, vague], 1, R)
-    assert np.allclose(estimator.scales, 9.0, rtol=0.3)
+    assert np.allclose(np.mean(scales, axis=0), 1.0 / 3.0, rtol=0.15)
