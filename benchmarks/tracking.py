@@ -1,4 +1,4 @@
-"""Tracking benchmark: Kalman-filtered marker poses against the raw detections (issues #6, #9).
+"""Tracking benchmark: Kalman-filtered marker poses against the raw detections (issues #6, #9, 20).
 
 Every part runs three times: with the noise the detections state (their reprojection error)
 as it is, 5x too small and 5x too large (each detection's reprojection errors multiplied by
@@ -22,7 +22,30 @@ as it is, 5x too small and 5x too large (each detection's reprojection errors mu
    outlier "passes" when the track accepted the corrupted solution as its measurement; the
    largest deviation from a run without the corruption (in steady spells) is shown too.
 
-Usage: benchmarks/tracking.py [--quick]   (last line: JSON)
+4. Issue 20, no smoothness bought with lag: streams drawn here without the tracker's models,
+   fed to MarkerTracker as the daemon builds it (default noise model, marker length known,
+   the camera's pose per frame). Constant velocity at 0.05-0.5 m/s for 8 s (the camera
+   follows all but 0.3 m of it, a wrist camera over a conveyor) and starts and stops (2 s
+   still, 2 s out, 2.5 s still, 2 s back, 2.5 s still, standing camera), each with the
+   detections stating x0.1, x0.3, x1, x3 and x10 their fit's reprojection error. The noise
+   is larger than any statement shows and anisotropic: corner noise 0.4 px along a random
+   image axis and a third of it across, a shift of all corners together (0.3 px) and a
+   pose shake (0.8/0.8/3 mm, 0.2/0.2/0.6 degrees along random axes), and 5 % of the frames
+   after warm-up are a jump of 3-8 cm or the planar solutions swapped. Figures per scenario
+   (8 streams, 3 with --quick, a fresh track each):
+   - position jitter ratio: raw / filtered RMS distance of the position error from its mean
+     over the stream (a constant lag is not counted as jitter; raw: uncorrupted frames);
+     start-stop: over the still spells from 0.5 s after a stop;
+   - orientation jitter ratio: raw / filtered RMS angle to the truth;
+   - lag (frames): the mean along-track error (behind the truth: positive) divided by the
+     motion of one frame (speed x mean frame interval), after the 1 s warm-up (start-stop:
+     in the moving phases from 0.5 s after a start); for a constant velocity this is the
+     time shift that best aligns the filtered track with the truth; its standard error over
+     the streams is shown;
+   - overshoot (start-stop): the largest distance from the truth along the track within
+     0.5 s after a stop, in frames of motion (the raw noise puts a floor under it).
+
+Usage: benchmarks/tracking.py [--quick] [--streams-only]   (last line: JSON)
 """
 
 from __future__ import annotations

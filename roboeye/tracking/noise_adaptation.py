@@ -4,8 +4,10 @@ A detector's stated noise (the corners' reprojection error through the PnP Jacob
 wrong in size and in shape: a 4-corner fit leaves little residual, and a shake, a rolling
 shutter or a shift of all corners together adds noise the residual never shows, larger along
 some axes than others. The tracker therefore corrects the stated covariance by a 6x6 matrix M
-learnt online: R = L M L^T with L the Cholesky factor of the stated covariance (M = I: the
-statement is right; M = s I: right in shape, off in size by s in variance).
+learnt online: R = L M L^T with L = diag(sqrt(s_p) I3, sqrt(s_r) I3) the size of the stated
+covariance (s_p, s_r: the mean variance of its position and rotation blocks; see
+`whitening`). The statement's size follows each frame's distance and corner noise; M is the
+real noise in units of it, shape and correlations included, learnt from the data.
 
 M is learnt from the measurements, not from the filter's innovations: learnt from the
 innovations, the noise grows with anything the motion model gets wrong (a moving target
@@ -14,8 +16,8 @@ and further behind, so the noise grows again: smoothness bought with lag. Here e
 measurement z1 is compared with the chord of its neighbours z0 and z2 (position, and the
 orientation as a left rotation vector), r = z1 - ((1 - w) z0 + w z2) with w the fraction of
 the interval at which z1 was taken: under constant velocity r is noise only, with covariance
-R1 + (1 - w)^2 R0 + w^2 R2, whatever the filter does. Whitened by the same sum of stated
-covariances, r has covariance M. Outliers (jumps, planar flips) and the frames of a start or
+R1 + (1 - w)^2 R0 + w^2 R2, whatever the filter does. Scaled by the size of the same sum of
+stated covariances, r has covariance M. Outliers (jumps, planar flips) and the frames of a start or
 a stop are a minority among these and are trimmed: M is a re-weighted covariance of the
 window that keeps the samples within a chi-square gate of the estimate (corrected for the
 trimmed tail), three passes from a median start.
@@ -164,8 +166,8 @@ class NoiseEstimator:
         r, S = chord_residual(tuple(recent))
         L = whitening(S)
         if L is None:
-            return  # a singular statement says nothing about its correction
-        u = np.linalg.solve(L, r)
+            return  # a statement without a size says nothing about its correction
+        u = r / np.diag(L)
         if not np.all(np.isfinite(u)):
             return
         self._whitened.append(u)
