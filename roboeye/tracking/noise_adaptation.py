@@ -62,6 +62,9 @@ class NoiseAdaptation:
     max_scale: float = 1e6  # ... to 1000 times larger
     trim_probability: float = 0.975
     max_chord_s: float = 0.5  # three measurements spread wider than this make no chord
+    # The window changes by a small fraction per chord: relearnt every few (per frame, the
+    # learning cost as much as the filter).
+    relearn_every: int = 4
     nis_window: int = 30  # measurements in the running mean of the NIS
 
 
@@ -128,6 +131,7 @@ class NoiseEstimator:
         self.config = config or NoiseAdaptation()
         self._recent: deque[tuple[float, Array, Array, Array]] = deque(maxlen=3)
         self._whitened: deque[Array] = deque(maxlen=self.config.window)
+        self._chords = 0
         self.correction = np.eye(6)  # M: whitened real covariance
         self.nis: float | None = None  # the latest accepted measurement's
         self.nis_mean: float | None = None
@@ -171,7 +175,11 @@ class NoiseEstimator:
         if not np.all(np.isfinite(u)):
             return
         self._whitened.append(u)
-        if len(self._whitened) >= self.config.min_samples:
+        self._chords += 1
+        n = len(self._whitened)
+        if n >= self.config.min_samples and (
+            n == self.config.min_samples or self._chords % self.config.relearn_every == 0
+        ):
             self._learn()
 
     def _learn(self) -> None:
