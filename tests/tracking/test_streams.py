@@ -39,8 +39,8 @@ BENCH = _benchmark()
 )
 def test_constant_velocity_is_smoothed_without_lag(speed_m_s, factor, seed) -> None:
     """8 s at constant velocity: lag within a frame, jitter well below the raw detections'
-    (the tracker of issue 20 lagged up to 1.9 frames here and smoothed position by about 1x,
-    orientation by as little as 0.02x: it kept a flipped solution)."""
+    (on these streams the tracker of issue 20 lagged up to 1.4 frames and smoothed position by
+    about 1x, orientation by as little as 0.15x: it kept a flipped solution)."""
     figures = BENCH.constant_velocity(speed_m_s, factor, 1, seed)
     assert abs(figures["lag_frames"]) <= 1.0, figures
     assert figures["position_jitter_ratio"] >= 2.5, figures
@@ -54,7 +54,7 @@ def test_constant_velocity_is_smoothed_without_lag(speed_m_s, factor, seed) -> N
 def test_starts_and_stops_neither_lag_nor_overshoot(speed_m_s, factor, seed) -> None:
     """Still, 2 s out, still, 2 s back, still: lag within a frame while moving, at most
     three frames of motion past a stop, and still spells smoothed at least 4x (the tracker of
-    issue 20 overshot by up to 10 frames and smoothed still spells by about 1x)."""
+    issue 20 overshot by up to 4.5 frames and smoothed still spells by about 1x)."""
     figures = BENCH.starts_and_stops(speed_m_s, factor, 1, seed)
     assert abs(figures["lag_frames"]) <= 1.0, figures
     assert figures["overshoot_frames"] <= 3.0, figures
