@@ -24,7 +24,7 @@ import numpy as np
 from roboeye.control.errors import ArmError
 from roboeye.daemon.estop import EStopped
 from roboeye.daemon.perception import SeenObject
-from roboeye.daemon.queue import TaskRecord
+from roboeye.daemon.queue import FINAL, TaskRecord
 from roboeye.daemon.service import log
 from roboeye.daemon.slots import Footprint, PlacedMemory, SlotCamera, footprint_of
 from roboeye.errors import UserError
@@ -57,6 +57,11 @@ class TaskFailed(Exception):
 
 class TaskCancelled(Exception):
     pass
+
+
+class NotCancellable(Exception):
+    """A task that has ended (done, failed, cancelled) cannot be cancelled; the message says
+    which and how it ended, for the operator who asked."""
 
 
 @dataclass
@@ -122,9 +127,15 @@ class TaskRunner:
                     await self._execute(fresh)
 
     async def cancel(self, task_id: int) -> TaskRecord | None:
+        """The task after the cancel: `cancelled` when it was queued or interrupted, still
+        `running` when it runs (it stops after its current motion); None when there is no
+        such task; NotCancellable when it has already ended."""
         record = await self.d.store.get(task_id)
         if record is None:
             return None
+        if record.state in FINAL:
+            raise NotCancellable(f"task {task_id} ({record.kind}) is already {record.state}: "
+                                 "nothing to cancel")
         if record.state in ("queued", "interrupted"):
             record = await self.d.store.set_state(task_id, "cancelled", self.d.now(), "cancelled")
             self.d.bus.publish("task", {"id": task_id, "state": "cancelled"})

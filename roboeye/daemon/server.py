@@ -40,6 +40,7 @@ from roboeye.control.errors import ArmError, NotSupported
 from roboeye.daemon.arm import ArmBusy
 from roboeye.daemon.estop import EStopped
 from roboeye.daemon.queue import QueueError
+from roboeye.daemon.runner import NotCancellable
 from roboeye.daemon.service import log
 from roboeye.daemon.tasks import check_tasks
 from roboeye.errors import UserError
@@ -664,7 +665,10 @@ class ApiServer:
         return record.to_json()
 
     async def op_task_cancel(self, request: dict[str, Any]) -> dict[str, Any]:
-        record = await self.d.runner.cancel(self._task_id(request))
+        try:
+            record = await self.d.runner.cancel(self._task_id(request))
+        except NotCancellable as error:
+            raise ApiError("not_cancellable", str(error)) from None
         if record is None:
             raise ApiError("not_found", f"task {request.get('task_id')}: no such task")
         return record.to_json()

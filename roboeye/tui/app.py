@@ -211,8 +211,18 @@ class ConsoleApp(App[None]):
             self.notify(f"queued {kind}: task {', '.join(map(str, result.get('ids', [])))}")
 
     async def on_cancel_request(self, message: CancelRequest) -> None:
-        if await self._send("task_cancel", "cancel", task_id=message.task_id) is not None:
-            self.notify(f"cancelled task {message.task_id}")
+        """Say what the daemon did: cancelled at once, stopping after the motion, or refused
+        (the refusal's message is the daemon's)."""
+        name = f"task {message.task_id} ({message.kind})"
+        result = await self._send("task_cancel", f"cancel {name}", task_id=message.task_id)
+        if result is None:
+            return
+        state = result.get("state")
+        if state == "running":
+            self.notify(f"{name} stops after its current motion", severity="warning")
+        else:
+            self.notify(f"cancelled {name} at once" if state == "cancelled"
+                        else f"cancel {name}: the daemon says it is {state}")
 
     async def on_jog_request(self, message: JogRequest) -> None:
         await self._send("jog", "jog", joint=message.joint, step_deg=message.step_deg)

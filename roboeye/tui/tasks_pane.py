@@ -1,5 +1,6 @@
 """Tasks: buttons that queue the daemon's task kinds (on the object selected in Objects), and the
-queue with each task's state, attempts and result; cancel the highlighted task, or queue a
+queue with each task's state, attempts and result; cancel the running task (or, when none
+runs, the highlighted queued one: the pane says which before `c` is pressed), or queue a
 stopped (cancelled, e.g. by the e-stop) or failed one again."""
 
 from __future__ import annotations
@@ -24,6 +25,8 @@ ACTIONS = {"task-home": ("Home", False), "task-move": ("Move to", True),
 
 #: Task states the operator may queue again (`q`): stopped by them or the e-stop, or failed.
 REQUEUEABLE = ("cancelled", "failed")
+#: Task states a cancel still acts on (docs/API.md `task_cancel`).
+CANCELLABLE = ("queued", "interrupted", "running")
 
 
 class TaskRequest(Message):
@@ -35,9 +38,30 @@ class TaskRequest(Message):
 
 
 class CancelRequest(Message):
-    def __init__(self, task_id: Any) -> None:
+    """Cancel this task (the one the pane showed as what `c` cancels)."""
+
+    def __init__(self, task_id: int, kind: str) -> None:
         super().__init__()
         self.task_id = task_id
+        self.kind = kind
+
+
+def cancel_target(running: dict[str, Any] | None, highlighted: dict[str, Any] | None
+                  ) -> tuple[dict[str, Any] | None, str]:
+    """What `c` cancels, and what the pane says about it: the running task when one runs,
+    else the highlighted task if it has not ended; else nothing, and why."""
+    if running is not None:
+        return running, f"c cancels the running task {task_name(running)}"
+    if highlighted is None:
+        return None, "nothing to cancel: no task runs"
+    if highlighted.get("state") in CANCELLABLE:
+        return highlighted, f"c cancels the highlighted task {task_name(highlighted)}"
+    return None, (f"nothing to cancel: no task runs, and task {task_name(highlighted)} is "
+                  f"already {highlighted.get('state')}")
+
+
+def task_name(task: dict[str, Any]) -> str:
+    return f"{task.get('id')} ({task.get('kind')})"
 
 
 def object_target(key: str) -> dict[str, Any]:
@@ -99,6 +123,7 @@ class TasksPane(Vertical):
         self.object_key: str | None = None
         self._places: tuple[str, ...] = ()
         self._tasks: dict[str, dict[str, Any]] = {}
+        self._running: dict[str, Any] | None = None
 
     def compose(self) -> ComposeResult:
         with Horizontal(id="tasks-buttons"):
@@ -109,7 +134,9 @@ class TasksPane(Vertical):
         table: DataTable = DataTable(id="tasks-table", cursor_type="row", zebra_stripes=True)
         table.add_columns("id", "kind", "state", "attempts", "result")
         yield table
-        yield Button("Cancel task (c)", id="tasks-cancel", variant="warning", compact=True)
+        with Horizontal(id="tasks-cancel-row"):
+            yield Button("Cancel (c)", id="tasks-cancel", variant="warning", compact=True)
+            yield Static(id="tasks-cancel-target")
 
     def select_object(self, key: str | None) -> None:
         self.object_key = key
@@ -131,6 +158,16 @@ class TasksPane(Vertical):
                           key=str(task.get("id")))
         if keep is not None and keep in {str(t.get("id")) for t in snapshot.tasks}:
             table.move_cursor(row=table.get_row_index(keep), animate=False)
+        running = snapshot.status.get("task")
+        self._running = running if isinstance(running, dict) else None
+        self._show_cancel_target()
+
+    def _show_cancel_target(self) -> None:
+        _, what = cancel_target(self._running, self._tasks.get(self.highlighted_task or ""))
+        self.query_one("#tasks-cancel-target", Static).update(what)
+
+    def on_data_table_row_highlighted(self, event: DataTable.RowHighlighted) -> None:
+        self._show_cancel_target()
 
     @property
     def highlighted_task(self) -> str | None:
@@ -163,6 +200,8 @@ class TasksPane(Vertical):
         self.post_message(TaskRequest({"kind": task.get("kind"), **params}))
 
     def request_cancel(self) -> None:
-        task_id = self.highlighted_task
-        if task_id is not None:
-            self.post_message(CancelRequest(int(task_id) if task_id.isdigit() else task_id))
+        task, what = cancel_target(self._running, self._tasks.get(self.highlighted_task or ""))
+        if task is None:
+            self.notify(what, severity="warning")
+            return
+        self.post_message(CancelRequest(int(task.get("id", 0)), str(task.get("kind"))))

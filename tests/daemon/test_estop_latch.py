@@ -78,6 +78,9 @@ def test_an_estop_mid_task_latches_across_a_restart_until_resume(tmp_path) -> No
         _assert_motion_refused(second)
         _assert_still(second, status["arm"]["servo_deg"], ids[1])
         assert second.request("task_cancel", task_id=ids[1])["result"]["state"] == "cancelled"
+        again = second.request("task_cancel", task_id=ids[1])  # ended: refused, not "ok"
+        assert again["error"]["code"] == "not_cancellable", again
+        assert f"task {ids[1]} (home) is already cancelled" in again["error"]["message"]
         # The reset alone moves nothing and starts nothing.
         resumed = second.request("resume", source="test operator")["result"]
         assert resumed["resumed"] and not resumed["estop"]["latched"]

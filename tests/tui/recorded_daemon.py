@@ -18,6 +18,8 @@ class RecordedDaemon:
         self.socket_path = socket_path
         self.replies = replies if replies is not None else json.loads(REPLIES.read_text())
         self.requests: list[dict[str, Any]] = []
+        #: op -> (code, message): answered with that error reply instead (a refusal).
+        self.errors: dict[str, tuple[str, str]] = {}
         self._server: asyncio.AbstractServer | None = None
 
     async def __aenter__(self) -> RecordedDaemon:
@@ -34,7 +36,11 @@ class RecordedDaemon:
             request = json.loads(line)
             self.requests.append(request)
             op = request.get("op")
-            if op in self.replies:
+            if op in self.errors:
+                code, message = self.errors[op]
+                reply = {"id": request.get("id"), "ok": False,
+                         "error": {"code": code, "message": message}}
+            elif op in self.replies:
                 reply = {"id": request.get("id"), "ok": True, "result": self.replies[op]}
             else:
                 reply = {"id": request.get("id"), "ok": False,

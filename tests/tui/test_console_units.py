@@ -125,3 +125,72 @@ async def test_q_queues_a_stopped_task_again_with_its_fields(recorded_daemon) ->
             await pilot.pause(0.5)
     added = [r["tasks"] for r in recorded_daemon.requests if r.get("op") == "tasks_add"]
     assert added == [[{"kind": "pick_and_place", "marker_id": 2, "place": "box"}]]
+
+
+def notes_of(app) -> list[str]:
+    """Every notification the app shows from now on (the tests run them hidden)."""
+    shown: list[str] = []
+    notify = app.notify
+
+    def record(message: str, *args, **kwargs) -> None:
+        shown.append(str(message))
+        notify(message, *args, **kwargs)
+
+    app.notify = record
+    return shown
+
+
+async def _press_on_row(pilot, app, table_id: str, row: str, *keys: str) -> None:
+    table = app.query_one(table_id)
+    table.move_cursor(row=table.get_row_index(row))
+    await pilot.pause()
+    await pilot.press(*keys)
+    await pilot.pause(0.5)
+
+
+def _task(task_id: int, kind: str, state: str) -> dict:
+    return {"id": task_id, "kind": kind, "state": state, "attempts": 1, "params": {},
+            "history": [], "result": None}
+
+
+async def test_c_cancels_what_the_pane_names_and_says_what_the_daemon_did(
+        recorded_daemon) -> None:
+    from roboeye.tui.app import ConsoleApp
+
+    done, running, queued = (_task(1, "home", "done"), _task(2, "pick_and_place", "running"),
+                             _task(3, "sort", "queued"))
+    status = recorded_daemon.replies["status"]
+    recorded_daemon.replies["tasks_list"] = {"tasks": [done, running, queued]}
+    recorded_daemon.replies["status"] = {**status, "task": {
+        "id": 2, "kind": "pick_and_place", "state": "running", "progress": 0.3,
+        "step": "marker:2: approach"}}
+    recorded_daemon.replies["task_cancel"] = running
+    app = ConsoleApp(recorded_daemon.socket_path, poll=False)
+    async with app.run_test(size=(120, 36)) as pilot:
+        shown = notes_of(app)
+        await app.refresh_snapshot()
+        app.action_show_pane("tasks")
+        await pilot.pause()
+        target = app.query_one("#tasks-cancel-target")
+        # A task runs: c cancels it, whichever row is highlighted (here the long-done one).
+        await _press_on_row(pilot, app, "#tasks-table", "1", "c")
+        assert "running task 2 (pick_and_place)" in str(target.render())
+        assert shown[-1] == "task 2 (pick_and_place) stops after its current motion"
+        # None runs: a done task is not cancelled (nothing sent), a queued one is.
+        recorded_daemon.replies["status"] = status
+        recorded_daemon.replies["tasks_list"] = {"tasks": [done, {**running, "state": "done"},
+                                                           queued]}
+        await app.refresh_snapshot()
+        await _press_on_row(pilot, app, "#tasks-table", "1", "c")
+        assert "task 1 (home) is already done" in shown[-1]
+        recorded_daemon.replies["task_cancel"] = {**queued, "state": "cancelled"}
+        await _press_on_row(pilot, app, "#tasks-table", "3", "c")
+        assert shown[-1] == "cancelled task 3 (sort) at once"
+        # The daemon refuses (the task ended meanwhile): its reason is shown, no success.
+        recorded_daemon.errors["task_cancel"] = (
+            "not_cancellable", "task 3 (sort) is already done: nothing to cancel")
+        await _press_on_row(pilot, app, "#tasks-table", "3", "c")
+        assert shown[-1].startswith("cancel task 3 (sort): not_cancellable: task 3 (sort) is "
+                                    "already done")
+    cancels = [r["task_id"] for r in recorded_daemon.requests if r.get("op") == "task_cancel"]
+    assert cancels == [2, 3, 3]
