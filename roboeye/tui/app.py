@@ -19,6 +19,7 @@ from textual.css.query import NoMatches
 from textual.widgets import Button, DataTable, Footer, Header, Static, TabbedContent, TabPane
 
 from roboeye.tui.client import ConsoleLink, DaemonUnreachable, RequestFailed
+from roboeye.tui.confirm import TwoPress
 from roboeye.tui.dashboard import Dashboard
 from roboeye.tui.manual_pane import JogRequest, ManualPane, TeachRequest
 from roboeye.tui.objects import ObjectSelected, ObjectsPane
@@ -54,7 +55,7 @@ class ConsoleApp(App[None]):
         self.snapshot = DaemonSnapshot()
         self.online = False
         self._poll = poll
-        self._resume_asked_s: float | None = None
+        self._resume = TwoPress(RESUME_CONFIRM_S)
 
     def compose(self) -> ComposeResult:
         yield Header(show_clock=False, icon="")
@@ -165,12 +166,9 @@ class ConsoleApp(App[None]):
 
     async def action_resume(self) -> None:
         """Two presses: the first asks, the second (within RESUME_CONFIRM_S) resets."""
-        now = time.monotonic()
-        if self._resume_asked_s is None or now - self._resume_asked_s > RESUME_CONFIRM_S:
-            self._resume_asked_s = now
+        if not self._resume.confirmed():
             self.notify("press ctrl+r again to reset the e-stop", severity="warning")
             return
-        self._resume_asked_s = None
         result = await self._send("resume", "resume", source="console")
         if result is not None:
             self.notify("e-stop reset: queued tasks run on" if result.get("resumed")

@@ -12,6 +12,7 @@ from textual.containers import Horizontal, Vertical
 from textual.message import Message
 from textual.widgets import DataTable, Static
 
+from roboeye.tui.confirm import TwoPress
 from roboeye.tui.snapshot import DaemonSnapshot, number, vector
 
 #: Jog step sizes in degrees, cycled with [ and ].
@@ -59,6 +60,8 @@ class ManualPane(Horizontal):
         self.sequence_name = "teach-1"
         self.waypoints = 0
         self._joint_names: list[str] = []
+        self._tasks: list[dict[str, Any]] = []
+        self._replay = TwoPress()
 
     def compose(self) -> ComposeResult:
         table: DataTable = DataTable(id="manual-joints", cursor_type="row")
@@ -84,6 +87,7 @@ class ManualPane(Horizontal):
             for i, joint in enumerate(joints):
                 table.add_row(names[i], "-", number(joint.get("min_deg"), 0),
                               number(joint.get("max_deg"), 0), key=str(i))
+        self._tasks = snapshot.tasks
         self.waypoints = taught_waypoints(snapshot.tasks, self.sequence_name)
         for i in range(min(len(servo), table.row_count)):
             table.update_cell(str(i), table.ordered_columns[1].key, number(servo[i], 1))
@@ -96,7 +100,7 @@ class ManualPane(Horizontal):
     def _show_teach(self) -> None:
         self.query_one("#manual-teach", Static).update(Text.assemble(
             ("Teach ", "bold"), f"{self.sequence_name}: {self.waypoints} waypoints\n",
-            "r records the pose, p replays the sequence"))
+            "r records the pose (queue idle), p twice replays"))
 
     def _selected_joint(self) -> int | None:
         table = self.query_one("#manual-joints", DataTable)
@@ -115,7 +119,20 @@ class ManualPane(Horizontal):
         self.refresh_bindings()
 
     def action_record(self) -> None:
+        """Only with the queue idle: a teach queued behind a task would record the pose that
+        task leaves, not the one on screen."""
+        busy = [t for t in self._tasks if t.get("state") in ("running", "queued", "interrupted")]
+        if busy:
+            task = busy[0]
+            self.notify(f"not recorded: task {task.get('id')} ({task.get('kind')}) is "
+                        f"{task.get('state')}, the pose would be the one after it; wait for "
+                        "the queue to empty (or cancel it in Tasks)", severity="warning")
+            return
         self.post_message(TeachRequest("teach", self.sequence_name))
 
     def action_replay(self) -> None:
+        if not self._replay.confirmed():
+            self.notify(f"press p again to replay {self.sequence_name} ({self.waypoints} "
+                        "waypoints): the arm moves", severity="warning")
+            return
         self.post_message(TeachRequest("replay", self.sequence_name))

@@ -52,9 +52,14 @@ class ObjectSelected(Message):
 
 
 class ObjectsPane(Horizontal):
+    """The chosen object is the operator's: it changes only when they move the cursor, never
+    because the daemon's list changed (rows reordered, the object out of view for a while);
+    an object out of view stays chosen, shown as not seen now, without a cursor elsewhere."""
+
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
         self._objects: dict[str, dict[str, Any]] = {}
+        self.chosen: str | None = None
 
     def compose(self) -> ComposeResult:
         table: DataTable = DataTable(id="objects-table", cursor_type="row", zebra_stripes=True)
@@ -64,28 +69,36 @@ class ObjectsPane(Horizontal):
             yield Static(id="objects-detail", classes="card")
             yield Static("waiting for a camera frame", id="objects-preview")
 
-    @property
-    def selected_key(self) -> str | None:
-        return cursor_key(self.query_one("#objects-table", DataTable))
-
     def show(self, snapshot: DaemonSnapshot) -> None:
         table = self.query_one("#objects-table", DataTable)
-        keep = self.selected_key
         self._objects = {str(o.get("key")): o for o in snapshot.objects if isinstance(o, dict)}
-        table.clear()
-        for key, item in self._objects.items():
-            table.add_row(*object_row(item), key=key)
-        if keep in self._objects:
-            table.move_cursor(row=table.get_row_index(keep), animate=False)
+        with table.prevent(DataTable.RowHighlighted):  # a refill is not the operator's choice
+            table.clear()
+            for key, item in self._objects.items():
+                table.add_row(*object_row(item), key=key)
+            if self.chosen in self._objects:
+                table.move_cursor(row=table.get_row_index(self.chosen), animate=False)
+        if self.chosen is None and self._objects:  # the first list: its first row, as shown
+            self._choose(cursor_key(table))
+        table.show_cursor = self.chosen is None or self.chosen in self._objects
         self._show_detail()
+
+    def _choose(self, key: str | None) -> None:
+        self.chosen = key
+        self.post_message(ObjectSelected(key))
 
     def _show_detail(self) -> None:
-        self.query_one("#objects-detail", Static).update(
-            object_detail(self._objects.get(self.selected_key or "")))
+        detail = object_detail(self._objects.get(self.chosen or ""))
+        if self.chosen is not None and self.chosen not in self._objects:
+            detail = Text.assemble((self.chosen, "bold"), " is not seen now: it stays chosen; "
+                                   "move the cursor to choose another", style="yellow")
+        self.query_one("#objects-detail", Static).update(detail)
 
     def on_data_table_row_highlighted(self, event: DataTable.RowHighlighted) -> None:
+        event.stop()
+        self.query_one("#objects-table", DataTable).show_cursor = True
+        self._choose(event.row_key.value if event.row_key else None)
         self._show_detail()
-        self.post_message(ObjectSelected(event.row_key.value if event.row_key else None))
 
     def show_frame(self, reply: dict[str, Any]) -> None:
         preview = self.query_one("#objects-preview", Static)

@@ -124,6 +124,7 @@ class TasksPane(Vertical):
         self._places: tuple[str, ...] = ()
         self._tasks: dict[str, dict[str, Any]] = {}
         self._running: dict[str, Any] | None = None
+        self._seen: set[str] = set()
 
     def compose(self) -> ComposeResult:
         with Horizontal(id="tasks-buttons"):
@@ -140,8 +141,14 @@ class TasksPane(Vertical):
 
     def select_object(self, key: str | None) -> None:
         self.object_key = key
+        self._show_selected()
+
+    def _show_selected(self) -> None:
+        key = self.object_key
+        away = key is not None and key not in self._seen
         self.query_one("#tasks-selected", Static).update(
-            f"selected object: {key or 'none (choose one in Objects)'}")
+            f"selected object: {key or 'none (choose one in Objects)'}"
+            f"{' (not seen now)' if away else ''}")
 
     def show(self, snapshot: DaemonSnapshot) -> None:
         places = tuple(sorted((snapshot.status.get("places") or {}).keys()))
@@ -149,6 +156,8 @@ class TasksPane(Vertical):
             self._places = places
             self.query_one("#tasks-place", Select).set_options((p, p) for p in places)
         self._tasks = {str(t.get("id")): t for t in snapshot.tasks}
+        self._seen = {str(o.get("key")) for o in snapshot.objects if isinstance(o, dict)}
+        self._show_selected()
         table = self.query_one("#tasks-table", DataTable)
         keep = self.highlighted_task
         table.clear()

@@ -194,3 +194,67 @@ async def test_c_cancels_what_the_pane_names_and_says_what_the_daemon_did(
                                     "already done")
     cancels = [r["task_id"] for r in recorded_daemon.requests if r.get("op") == "task_cancel"]
     assert cancels == [2, 3, 3]
+
+
+async def test_the_chosen_object_stays_the_operators_while_the_list_changes(
+        recorded_daemon) -> None:
+    """Chosen by a cursor move; the daemon's list reordered, the object out of view, then
+    back: still it, and a pick is of it."""
+    from roboeye.tui.app import ConsoleApp
+
+    objects = recorded_daemon.replies["objects"]["objects"]
+    chosen = objects[2]["key"]
+    recorded_daemon.replies["tasks_add"] = {"ids": [9]}
+    app = ConsoleApp(recorded_daemon.socket_path, poll=False)
+    async with app.run_test(size=(120, 36)) as pilot:
+        await app.refresh_snapshot()
+        app.action_show_pane("objects")
+        await pilot.pause()
+        await pilot.press("down", "down")
+        await pilot.pause()
+        tasks = app.query_one("TasksPane")
+        assert tasks.object_key == chosen
+        for shown in ([o for o in objects if o["key"] != chosen],  # out of view
+                      [*reversed(objects)]):  # back, elsewhere in the list
+            recorded_daemon.replies["objects"] = {"objects": shown}
+            await app.refresh_snapshot()
+            await pilot.pause()
+            assert tasks.object_key == chosen
+            assert app.query_one("ObjectsPane").chosen == chosen
+        table = app.query_one("#objects-table")
+        assert table.coordinate_to_cell_key(table.cursor_coordinate).row_key.value == chosen
+        app.action_show_pane("tasks")
+        await pilot.pause()
+        app.query_one("#tasks-place").value = "box"
+        await pilot.click("#task-pick")
+        await pilot.pause(0.5)
+    added = [r["tasks"] for r in recorded_daemon.requests if r.get("op") == "tasks_add"]
+    marker_id = objects[2]["marker_id"]
+    assert added == [[{"kind": "pick_and_place", "marker_id": marker_id, "place": "box"}]]
+
+
+async def test_teach_waits_for_an_idle_queue_and_replay_asks_first(recorded_daemon) -> None:
+    from roboeye.tui.app import ConsoleApp
+
+    recorded_daemon.replies["tasks_add"] = {"ids": [9]}
+    app = ConsoleApp(recorded_daemon.socket_path, poll=False)
+    async with app.run_test(size=(120, 36)) as pilot:
+        shown = notes_of(app)
+        for state in ("running", "queued"):
+            recorded_daemon.replies["tasks_list"] = {"tasks": [_task(4, "sort", state)]}
+            await app.refresh_snapshot()
+            app.action_show_pane("manual")
+            await pilot.press("r")
+            await pilot.pause(0.3)
+            assert f"not recorded: task 4 (sort) is {state}" in shown[-1]
+        recorded_daemon.replies["tasks_list"] = {"tasks": [_task(4, "sort", "done")]}
+        await app.refresh_snapshot()
+        await pilot.press("r")
+        await pilot.press("p")
+        await pilot.pause(0.3)
+        assert "press p again to replay teach-1" in shown[-1]
+        await pilot.press("p")
+        await pilot.pause(0.5)
+    added = [r["tasks"][0]["kind"] for r in recorded_daemon.requests
+             if r.get("op") == "tasks_add"]
+    assert added == ["teach", "replay"]
