@@ -14,7 +14,7 @@ searches.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -77,8 +77,11 @@ class SeenObject:
     T_robot_object: Array
     confidence: float
     state: str
-    age_s: float
+    age_s: float  # since the track began
     profile: ObjectProfile | None
+    #: When it was last detected (the daemon's clock, as the status' `t_s`); a coasting
+    #: object's position is a prediction from then on.
+    seen_t_s: float | None = None
 
     @property
     def xyz_m(self) -> Array:
@@ -99,6 +102,7 @@ class SeenObject:
             "rpy_deg": [round(math.degrees(a), 2) for a in (roll, pitch, yaw)],
             "age_s": round(self.age_s, 3), "confidence": round(self.confidence, 3),
             "state": self.state,
+            "seen_t_s": None if self.seen_t_s is None else round(self.seen_t_s, 3),
         }
         if T_world_robot is not None:
             world = transform_points(T_world_robot, self.xyz_m[None])[0]
@@ -221,7 +225,11 @@ class Perception:
         blocks = self.block_tracker.update(t, measurements)
         model = build_world_model(markers, blocks, self.block_classes,
                                   self.marker_tracker.config.lifecycle)
-        self.world = [self._seen(o) for o in model]
+        seen_t_s = {f"{kind}:{track.track_id}": t - track.since_update_s
+                    for kind, tracks in (("marker", markers), ("block", blocks))
+                    for track in tracks}
+        self.world = [replace(self._seen(o), seen_t_s=seen_t_s.get(o.object_id))
+                      for o in model]
         return self.world
 
     def _seen(self, o: WorldObject) -> SeenObject:

@@ -86,6 +86,15 @@ class ObjectResult:
         return dict(self.__dict__)
 
 
+def selection_name(select: dict[str, Any]) -> str:
+    """How a task's messages name the object it selects: "marker 4", "red block",
+    "red small block", "small block" (never a Python dict or a None)."""
+    if select.get("marker_id") is not None:
+        return f"marker {select['marker_id']}"
+    words = [str(select[k]) for k in ("colour", "block_class") if select.get(k) is not None]
+    return " ".join([*words, "block"]) if words else "any object"
+
+
 def _mm(xyz_m: Any) -> list[float]:
     return [round(1000 * float(v), 2) for v in np.asarray(xyz_m).reshape(3)]
 
@@ -253,7 +262,7 @@ class TaskRunner:
         """One object (selected by marker_id, colour or block_class) to a target (place name,
         marker id or xyz in the world frame, mm)."""
         runner = self.d.config.runner
-        result = ObjectResult(key=str(select), marker_id=select.get("marker_id"),
+        result = ObjectResult(key=selection_name(select), marker_id=select.get("marker_id"),
                               colour=select.get("colour"), target_mm=[])
         lo, span = progress
         grasp_failures = 0
@@ -280,7 +289,7 @@ class TaskRunner:
         may hide it from the camera) goes home and the scene is looked at once more."""
         for homed in (False, True) if clear_view else (False,):
             if homed:
-                log.info("object not seen: looking again from home", object=str(select))
+                log.info("object not seen: looking again from home", object=selection_name(select))
             world = await (self._survey() if homed else self.look())
             found = [o for o in self.d.perception.find(select.get("marker_id"),
                                                        select.get("colour"),
@@ -289,7 +298,7 @@ class TaskRunner:
             if found:
                 return found[0]
         seen = ", ".join(o.key for o in world) or "nothing"
-        raise TaskFailed(f"{select}: not seen (the camera sees {seen})")
+        raise TaskFailed(f"{selection_name(select)}: not seen (the camera sees {seen})")
 
     def _targets_m(self, target: dict[str, Any], obj: SeenObject, world: list[SeenObject]
                    ) -> list[np.ndarray]:
@@ -487,7 +496,7 @@ class TaskRunner:
                                                    (i / len(todo), 1 / len(todo)))
             except TaskFailed as error:
                 failures.append(str(error))
-                results.append(ObjectResult(str(select), select.get("marker_id"),
+                results.append(ObjectResult(selection_name(select), select.get("marker_id"),
                                             select.get("colour"), [], reason=str(error)))
                 continue
             results.append(result)

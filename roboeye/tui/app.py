@@ -18,6 +18,7 @@ from textual.containers import Horizontal
 from textual.css.query import NoMatches
 from textual.widgets import Button, DataTable, Footer, Header, Static, TabbedContent, TabPane
 
+from roboeye.tui.camera_pane import CameraPane
 from roboeye.tui.client import ConsoleLink, DaemonUnreachable, RequestFailed
 from roboeye.tui.confirm import TwoPress
 from roboeye.tui.dashboard import Dashboard
@@ -27,17 +28,17 @@ from roboeye.tui.profiles_pane import ProfileSave, ProfilesPane
 from roboeye.tui.snapshot import DaemonSnapshot
 from roboeye.tui.tasks_pane import CancelRequest, TaskRequest, TasksPane
 
-#: Seconds between polls of status, objects and tasks; the frame preview is polled less often.
+#: Seconds between polls of status, objects and tasks (and the frame, on the Camera pane).
 POLL_S = 0.5
-FRAME_EVERY_POLLS = 4
 #: Seconds between reconnection attempts while the daemon is unreachable.
 RETRY_S = 1.0
 #: The second ctrl+r within this many seconds resets the e-stop (a reset is deliberate).
 RESUME_CONFIRM_S = 3.0
 PANES = (("dashboard", "Dashboard", "f1"), ("objects", "Objects", "f2"),
-         ("profiles", "Profiles", "f3"), ("tasks", "Tasks", "f4"), ("manual", "Manual", "f5"))
+         ("profiles", "Profiles", "f3"), ("tasks", "Tasks", "f4"), ("manual", "Manual", "f5"),
+         ("camera", "Camera", "f6"))
 
-PANE_WIDGETS = (Dashboard, ObjectsPane, ProfilesPane, TasksPane, ManualPane)
+PANE_WIDGETS = (Dashboard, ObjectsPane, ProfilesPane, TasksPane, ManualPane, CameraPane)
 
 
 class ConsoleApp(App[None]):
@@ -83,16 +84,14 @@ class ConsoleApp(App[None]):
     # -- the daemon's state, down to the panes ---------------------------------------------
     @work(exclusive=True, group="poll")
     async def poll_daemon(self) -> None:
-        polls = 0
         with contextlib.suppress(NoMatches):  # a reply that came as the app closed
             while True:
                 try:
-                    await self.refresh_snapshot(with_frame=polls % FRAME_EVERY_POLLS == 0)
+                    await self.refresh_snapshot(with_frame=True)
                 except DaemonUnreachable as error:
                     self._set_offline(str(error))
                     await asyncio.sleep(RETRY_S)
                     continue
-                polls += 1
                 await asyncio.sleep(POLL_S)
 
     async def refresh_snapshot(self, with_frame: bool = False) -> None:
@@ -106,12 +105,13 @@ class ConsoleApp(App[None]):
         self.snapshot = DaemonSnapshot(status, objects, tasks, profiles)
         self._set_online()
         self.show_snapshot()
-        if with_frame and self.query_one(TabbedContent).active == "objects":
+        if with_frame and self.query_one(TabbedContent).active == "camera":
+            camera = self.query_one(CameraPane)
             try:
-                frame = await self.client.request("frame", max_width=320)
+                frame = await self.client.request("frame", max_width=camera.wanted_width_px)
             except RequestFailed:
                 return
-            self.query_one(ObjectsPane).show_frame(frame)
+            camera.show_frame(frame)
 
     def show_snapshot(self) -> None:
         for pane in PANE_WIDGETS:
@@ -123,7 +123,9 @@ class ConsoleApp(App[None]):
         latched = estop.get("latched") is True
         self.query_one("#state-line", Static).update(Text.assemble(
             ("FSM ", "bold"), (str(fsm.get("state", "?")), "bold"), f"   {doing}",
-            ("   E-STOPPED" if latched else "", "bold reverse")))
+            ("   E-STOPPED" if latched else "", "bold reverse"),
+            (f"   {self.snapshot.stale_note()}" if self.snapshot.stale_note() else "",
+             "bold yellow")))
         banner = self.query_one("#estop-banner", Static)
         banner.display = latched
         if latched:
@@ -136,6 +138,9 @@ class ConsoleApp(App[None]):
 
     def _set_offline(self, reason: str) -> None:
         self.online = False
+        if self.snapshot.status and self.snapshot.stale_since is None:
+            self.snapshot.stale_since = time.time()
+            self.show_snapshot()  # the last known state, marked stale on every pane
         banner = self.query_one("#banner", Static)
         banner.update(Text(f"Daemon unreachable at {self.client.socket_path} ({reason}); "
                            f"retrying every {RETRY_S:g} s. Start it with `roboeye run --sim`.",
@@ -198,6 +203,7 @@ class ConsoleApp(App[None]):
 
     def on_object_selected(self, message: ObjectSelected) -> None:
         self.query_one(TasksPane).select_object(message.key)
+        self.query_one(CameraPane).chosen = message.key
 
     async def on_task_request(self, message: TaskRequest) -> None:
         kind = message.task["kind"]

@@ -6,10 +6,10 @@ from __future__ import annotations
 from rich.table import Table
 from rich.text import Text
 from textual.app import ComposeResult
-from textual.containers import Horizontal, Vertical
+from textual.containers import Horizontal, VerticalScroll
 from textual.widgets import ProgressBar, Static
 
-from roboeye.tui.snapshot import DaemonSnapshot, number
+from roboeye.tui.snapshot import DaemonSnapshot, number, shown
 
 #: How many FSM transitions the dashboard lists, newest first.
 TRANSITIONS_SHOWN = 4
@@ -20,9 +20,17 @@ def short_state(name: object) -> str:
     return str(name or "?").removesuffix("_TRAJECTORY")
 
 
+def stale_line(snapshot: DaemonSnapshot) -> Text:
+    """The first line of a card while the daemon is down: what follows is the last known."""
+    note = snapshot.stale_note()
+    return Text(note + "\n", style="bold yellow") if note else Text()
+
+
 def fsm_text(snapshot: DaemonSnapshot) -> Text:
     fsm = snapshot.section("fsm")
-    text = Text.assemble(("FSM  ", "bold"), (str(fsm.get("state", "?")), "bold reverse"), "\n")
+    text = stale_line(snapshot)
+    text.append_text(Text.assemble(("FSM  ", "bold"),
+                                   (str(fsm.get("state", "?")), "bold reverse"), "\n"))
     transitions = fsm.get("transitions") or []
     if not transitions:
         text.append("no transitions yet\n", style="dim")
@@ -40,14 +48,16 @@ def link_camera_text(snapshot: DaemonSnapshot) -> Text:
     link, camera = snapshot.section("link"), snapshot.section("camera")
     arm = snapshot.section("arm")
     up = link.get("connected")
-    text = Text.assemble(("Link  ", "bold"), (f"{link.get('port', '?')}  ", ""),
-                         ("connected" if up else "DOWN", "green" if up else "bold red"), "\n")
+    text = stale_line(snapshot)
+    text.append_text(Text.assemble(
+        ("Link  ", "bold"), (f"{shown(link.get('port'))}  ", ""),
+        ("connected" if up else "DOWN", "green" if up else "bold red"), "\n"))
     text.append(f"rtt {number(link.get('rtt_ms'), 1, ' ms')}  "
-                f"retx {link.get('retransmissions', '-')}  resets {link.get('resets', '-')}  "
-                f"reconnects {link.get('reconnects', '-')}\n")
+                f"retx {shown(link.get('retransmissions'))}  resets {shown(link.get('resets'))}"
+                f"  reconnects {shown(link.get('reconnects'))}\n")
     text.append("Camera  ", style="bold")
-    text.append(f"{camera.get('source', '?')}  {number(camera.get('fps'), 1, ' fps')}  dropped "
-                f"{camera.get('dropped', '-')}  frame->track p95 "
+    text.append(f"{shown(camera.get('source'))}  {number(camera.get('fps'), 1, ' fps')}  dropped "
+                f"{shown(camera.get('dropped'))}  frame->track p95 "
                 f"{number(camera.get('frame_to_track_ms_p95'), 0, ' ms')}\n")
     text.append("Arm  ", style="bold")
     moving = "moving" if arm.get("moving") else "still"
@@ -59,8 +69,8 @@ def task_text(snapshot: DaemonSnapshot) -> tuple[Text, float | None]:
     task = snapshot.status.get("task")
     if not isinstance(task, dict):
         return Text("Task  idle", style="dim"), None
-    text = Text.assemble(("Task  ", "bold"), f"#{task.get('id', '?')} {task.get('kind', '?')} "
-                         f"{task.get('state', '')}  {task.get('step', '') or ''}")
+    text = Text.assemble(("Task  ", "bold"), f"#{shown(task.get('id'))} {shown(task.get('kind'))} "
+                         f"{task.get('state') or ''}  {task.get('step') or ''}")
     progress = task.get("progress")
     return text, float(progress) if isinstance(progress, int | float) else None
 
@@ -74,11 +84,13 @@ def health_table(snapshot: DaemonSnapshot) -> Table:
         table.add_row(name, number(item.get("rate_hz"), 1, " Hz"),
                       number(item.get("latency_ms"), 1, " ms"),
                       Text(str(errors), style="red" if errors else ""),
-                      str(item.get("restarts", "-")))
+                      shown(item.get("restarts")))
     return table
 
 
-class Dashboard(Vertical):
+class Dashboard(VerticalScroll):
+    """Scrolls when the terminal is too short for every card (80x24 with a task running)."""
+
     def compose(self) -> ComposeResult:
         with Horizontal(id="dash-top"):
             yield Static(id="dash-fsm", classes="card")

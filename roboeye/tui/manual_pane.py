@@ -92,6 +92,7 @@ class ManualPane(Horizontal):
         for i in range(min(len(servo), table.row_count)):
             table.update_cell(str(i), table.ordered_columns[1].key, number(servo[i], 1))
         self.query_one("#manual-pose", Static).update(Text.assemble(
+            (snapshot.stale_note() + "\n" if snapshot.stale_note() else "", "bold yellow"),
             ("Tip ", "bold"), f"{vector(arm.get('ee_xyz_mm'))} mm (robot frame)\n",
             ("Servos ", "bold"), f"{vector(servo, 0)}\n",
             ("Step ", "bold"), f"{self.step_deg:g} deg  ([ ] change, +/- or arrows jog)"))

@@ -13,13 +13,15 @@ from textual.containers import Horizontal, Vertical
 from textual.message import Message
 from textual.widgets import Button, DataTable, Input, Label, Static
 
-from roboeye.tui.snapshot import DaemonSnapshot, number
+from roboeye.tui.snapshot import DaemonSnapshot, number, shown
 
 #: The editable fields, their labels, and whether the value must be positive.
 FIELDS = (("offset_r_mm", "offset r (mm, radial)", False),
           ("offset_z_mm", "offset z (mm, vertical)", False),
           ("offset_ef_mm", "offset ef (mm, behind tip)", False),
           ("marker_length_mm", "marker length (mm)", True))
+#: The table's headers of FIELDS: short, so the table fits beside the form at 80 columns.
+COLUMNS = ("r mm", "z mm", "ef mm", "len mm")
 
 
 class ProfileSave(Message):
@@ -56,7 +58,7 @@ class ProfilesPane(Horizontal):
 
     def compose(self) -> ComposeResult:
         table: DataTable = DataTable(id="profiles-table", cursor_type="row")
-        table.add_columns("object", "marker", *(label.split(" (")[0] for _, label, _ in FIELDS))
+        table.add_columns("object", "marker", *COLUMNS)
         yield table
         with Vertical(id="profiles-form", classes="card"):
             yield Static("select an object", id="profiles-name")
@@ -73,7 +75,7 @@ class ProfilesPane(Horizontal):
         table = self.query_one("#profiles-table", DataTable)
         table.clear()
         for name, profile in sorted(self._profiles.items()):
-            table.add_row(name, str(profile.get("marker_id", "-")),
+            table.add_row(name, shown(profile.get("marker_id")),
                           *(number(profile.get(key), 1) for key, _, _ in FIELDS), key=name)
         if self._editing is None and self._profiles:
             self._edit(sorted(self._profiles)[0])

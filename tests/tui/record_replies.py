@@ -1,6 +1,6 @@
 """Record what a real daemon answers the console, for the snapshot tests:
 `python -m tests.tui.record_replies` starts `roboeye run --sim --fast` (tests/tui/live_daemon.py),
-lets it finish a home task and writes data/daemon_replies.json. Run it again when the API's
+lets it finish a home and a pick and writes data/daemon_replies.json. Run it again when the API's
 shapes change, then `pytest tests/tui --snapshot-update` and look at the new pictures."""
 
 from __future__ import annotations
@@ -10,6 +10,7 @@ import json
 import tempfile
 from pathlib import Path
 
+from roboeye.daemon.queue import FINAL
 from tests.tui.live_daemon import LiveDaemon
 from tests.tui.recorded_daemon import REPLIES
 
@@ -19,8 +20,10 @@ READ_OPS = ("status", "objects", "tasks_list", "profiles")
 
 async def record(daemon: LiveDaemon) -> dict[str, object]:
     await daemon.wait_ready()
-    (task_id,) = (await daemon.request("tasks_add", tasks=[{"kind": "home"}]))["ids"]
-    while (await daemon.request("task_result", task_id=task_id))["state"] != "done":
+    # A home, then a pick whose planned path the plan views draw.
+    _, task_id = (await daemon.request("tasks_add", tasks=[
+        {"kind": "home"}, {"kind": "pick_and_place", "marker_id": 2, "place": "box"}]))["ids"]
+    while (await daemon.request("task_result", task_id=task_id))["state"] not in FINAL:
         await asyncio.sleep(0.5)
     replies: dict[str, object] = {op: await daemon.request(op) for op in READ_OPS}
     replies["frame"] = await daemon.request("frame", max_width=320)

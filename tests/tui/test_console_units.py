@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
+from rich.style import Style
 
 from roboeye.tui.preview import decode_jpeg_b64, half_block_text
 from roboeye.tui.profiles_pane import FIELDS, parse_fields
@@ -258,3 +259,139 @@ async def test_teach_waits_for_an_idle_queue_and_replay_asks_first(recorded_daem
     added = [r["tasks"][0]["kind"] for r in recorded_daemon.requests
              if r.get("op") == "tasks_add"]
     assert added == ["teach", "replay"]
+
+
+def _text(app, selector: str) -> str:
+    return str(app.query_one(selector).render())
+
+
+async def test_last_seen_is_the_last_detection_and_a_down_daemon_is_marked_stale(
+        recorded_daemon) -> None:
+    """A track 702 s old, seen 1.5 s ago, says so; no 'None' on screen; once the daemon stops
+    answering, the FSM, link, tip and objects shown are marked as the last known."""
+    from roboeye.tui.app import ConsoleApp
+
+    status = recorded_daemon.replies["status"]
+    first = recorded_daemon.replies["objects"]["objects"][0]
+    recorded_daemon.replies["status"] = {**status, "t_s": 1000.0}
+    recorded_daemon.replies["objects"] = {"objects": [
+        {**first, "age_s": 702.0, "seen_t_s": 998.5}]}
+    app = ConsoleApp(recorded_daemon.socket_path, poll=False)
+    async with app.run_test(size=(120, 36)) as pilot:
+        await app.refresh_snapshot()
+        app.action_show_pane("objects")
+        await pilot.pause()
+        detail = _text(app, "#objects-detail")
+        assert "last seen 1.5 s ago" in detail and "tracked for 702 s" in detail
+        row = app.query_one("#objects-table").get_row(first["key"])
+        assert "1.5s" in row and "702.0" not in row
+        app.action_show_pane("profiles")
+        await pilot.pause()
+        profiles = app.query_one("#profiles-table")
+        cells = [str(c) for key in profiles.rows for c in profiles.get_row(key)]
+        assert "None" not in cells and "-" in cells  # a block's profile has no marker
+        for selector in ("#state-line", "#dash-fsm", "#dash-link", "#manual-pose",
+                         "#objects-detail"):
+            assert "STALE" not in _text(app, selector)
+        app._set_offline("test: the daemon stopped")
+        await pilot.pause()
+        for selector in ("#state-line", "#dash-fsm", "#dash-link", "#manual-pose",
+                         "#objects-detail"):
+            assert "STALE: last known at" in _text(app, selector), selector
+        await app.refresh_snapshot()  # back: the marks go
+        await pilot.pause()
+        assert "STALE" not in _text(app, "#dash-fsm")
+
+
+PATH_MM = [[0.0, 0.0, 300.0], [50.0, 20.0, 200.0], [100.0, 40.0, 60.0], [100.0, 40.0, 40.0]]
+
+
+def _planned(task_id: int, state: str, path: list | None) -> dict:
+    objects = [] if path is None else [{"key": "marker:2", "path_world_mm": path,
+                                        "target_world_mm": [200.0, -30.0, 45.0],
+                                        "planned_grasp_mm": [151.1, 51.2, 22.4]}]
+    return {**_task(task_id, "pick_and_place", state), "result": {"objects": objects}}
+
+
+def test_the_plan_shown_is_the_running_tasks_never_an_older_one() -> None:
+    from roboeye.tui.plan_view import current_plan
+    from roboeye.tui.snapshot import DaemonSnapshot
+
+    old = _planned(1, "done", [[9.0, 9.0, 9.0], [8.0, 8.0, 8.0]])
+    running = {"id": 2, "kind": "pick_and_place", "state": "running"}
+    snapshot = DaemonSnapshot(status={"task": running}, tasks=[old, _planned(2, "running", None)])
+    assert current_plan(snapshot) is None  # it has not planned yet: the old path is not its
+    snapshot.tasks[1] = _planned(2, "running", PATH_MM)
+    plan = current_plan(snapshot)
+    assert plan is not None and plan.task_id == 2 and plan.paths_mm == [PATH_MM]
+    assert "plan of task 2 (pick_and_place, runs)" in plan.caption()
+    assert current_plan(DaemonSnapshot(tasks=[old])).task_id == 1  # idle: the last plan
+
+
+async def test_objects_and_camera_show_the_plan_before_the_motion_and_the_frame_large(
+        recorded_daemon) -> None:
+    """The running task's planned path (saved before its first motion) is drawn in the plan
+    view; the Camera pane asks for a frame as wide as its cells and fills them."""
+    from roboeye.tui.app import ConsoleApp
+    from roboeye.tui.plan_view import PATH_BGR
+
+    recorded_daemon.replies["status"] = {**recorded_daemon.replies["status"], "task": {
+        "id": 2, "kind": "pick_and_place", "state": "running", "progress": 0.2,
+        "step": "marker:2: approach"}}
+    recorded_daemon.replies["tasks_list"] = {"tasks": [_planned(2, "running", PATH_MM)]}
+    path_colour = "#{:02x}{:02x}{:02x}".format(*PATH_BGR[::-1])
+    app = ConsoleApp(recorded_daemon.socket_path, poll=False)
+    async with app.run_test(size=(160, 48)) as pilot:
+        app.action_show_pane("objects")
+        await pilot.pause()
+        await app.refresh_snapshot()
+        await pilot.pause()
+        plan = app.query_one("#objects-plan").content
+        assert "plan of task 2 (pick_and_place, runs)" in str(plan)
+        cells = [s.style for s in plan.spans if isinstance(s.style, Style)]
+        styles = {str(c.name) for style in cells for c in (style.color, style.bgcolor) if c}
+        assert path_colour in styles
+        app.action_show_pane("camera")
+        await pilot.pause()
+        await app.refresh_snapshot(with_frame=True)
+        await pilot.pause()
+        image = app.query_one("#camera-image")
+        lines = str(image.render()).splitlines()
+        width, height = len(lines[0]), len(lines)
+        assert width >= image.size.width - 1 or height >= image.size.height - 1
+        assert width >= 90 and height >= 25  # the old preview was about 40x22
+        frames = [r for r in recorded_daemon.requests if r.get("op") == "frame"]
+        assert frames and frames[-1]["max_width"] == image.size.width
+
+
+@pytest.mark.parametrize("pane", ["objects", "profiles", "tasks", "manual"])
+async def test_every_table_fits_80x24_and_the_dashboard_scrolls(recorded_daemon,
+                                                                 pane: str) -> None:
+    """At 80x24 no table's columns run past its edge (they were cut to a letter), and the
+    dashboard, taller than the screen with a task running, scrolls to its last rows."""
+    from textual.widgets import DataTable
+
+    from roboeye.tui.app import ConsoleApp
+    from roboeye.tui.dashboard import Dashboard
+
+    recorded_daemon.replies["status"] = {**recorded_daemon.replies["status"], "task": {
+        "id": 2, "kind": "pick_and_place", "state": "running", "progress": 0.2,
+        "step": "marker:2: approach"}}
+    app = ConsoleApp(recorded_daemon.socket_path, poll=False)
+    async with app.run_test(size=(80, 24)) as pilot:
+        await app.refresh_snapshot()
+        app._set_offline("test")  # the stale line makes the dashboard taller still
+        app.action_show_pane(pane)
+        await pilot.pause()
+        for table in app.query_one(f"TabPane#{pane}").query(DataTable):
+            assert table.virtual_size.width <= table.scrollable_content_region.width, (
+                f"{table.id}: {table.virtual_size.width} columns in "
+                f"{table.scrollable_content_region.width}")
+        app.action_show_pane("dashboard")
+        await pilot.pause()
+        dashboard = app.query_one(Dashboard)
+        dashboard.scroll_end(animate=False)
+        await pilot.pause()
+        health = app.query_one("#dash-health")
+        rows = len(app.snapshot.section("health")) + 1 + 2  # and the header, the border
+        assert health.region.height == rows and health.region.bottom <= dashboard.region.bottom
