@@ -756,7 +756,8 @@ def _profile_json(obj) -> dict[str, Any]:
             "offset_z_mm": round(obj.offset_z_m * 1000, 3),
             "offset_ef_mm": round(obj.offset_ef_m * 1000, 3),
             "marker_length_mm": None if obj.marker_length_m is None
-            else round(obj.marker_length_m * 1000, 3)}
+            else round(obj.marker_length_m * 1000, 3),
+            "file": str(obj.path)}
 
 
 def update_object_profile(path: Path, name: str, fields: dict[str, float]) -> None:

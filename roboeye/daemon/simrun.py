@@ -26,6 +26,8 @@ from roboeye.errors import UserError
 DRIVER_OF_PROTOCOL = {"roboeye-fsm": "roboeye", "visarm-ascii": "visarm"}
 #: Camera frames per second of simulated time under --fast (a look takes 3 of them).
 FAST_CAMERA_FPS = 3.0
+#: The directory, in the state directory, that holds the sim's object profiles.
+SIM_OBJECT_PROFILES = "object-profiles"
 
 
 @dataclass(frozen=True)
@@ -126,6 +128,19 @@ def write_sim_config(directory: Path, setup: Any, profile_name: str, driver: str
     return file
 
 
+def kept_object_profiles(world_profiles: Path, state_dir: Path) -> Path:
+    """The sim's object profiles, in its state directory: the world's copy on the first start,
+    and from then on the files as the operator left them (a `profile_update` writes there), so
+    an edit survives a restart with the same --state-dir. Only files the world has and the
+    state directory lacks are copied in."""
+    kept = state_dir / SIM_OBJECT_PROFILES
+    kept.mkdir(parents=True, exist_ok=True)
+    for file in sorted(world_profiles.glob("*.toml")):
+        if not (kept / file.name).exists():
+            shutil.copyfile(file, kept / file.name)
+    return kept
+
+
 async def run_sim(options: SimOptions, announce=print, on_ready=None) -> int:
     from roboeye.daemon.supervisor import Daemon
     from roboeye.profiles import load_robot_profile
@@ -152,11 +167,15 @@ async def run_sim(options: SimOptions, announce=print, on_ready=None) -> int:
         # command line's are the user's, relative to where the command was typed.
         state_dir = options.state_dir.absolute() if options.state_dir else runtime / "state"
         socket_path = options.socket.absolute() if options.socket else runtime / "roboeye.sock"
+        setup = dataclasses.replace(setup, object_profiles=kept_object_profiles(
+            setup.object_profiles, state_dir))
         config_file = write_sim_config(runtime, setup, options.profile, driver, port,
                                        state_dir, socket_path, int(profile.step_delay_ms_min),
                                        options.blocks > 0, options.time_scale)
         config: DaemonConfig = load_config(config_file)
-        announce(f"roboeye run --sim: runtime directory {runtime}, socket {socket_path}")
+        announce(f"roboeye run --sim: runtime directory {runtime}, socket {socket_path}, "
+                 f"object profiles {setup.object_profiles} (edits kept there across restarts "
+                 "with the same --state-dir)")
         daemon = Daemon(config, camera_source=world.camera_source(), link_factory=factory,
                         sim_truth=world.truth, record_path=options.record)
         return await daemon.run(on_ready)

@@ -18,7 +18,7 @@ from roboeye.tui.snapshot import DaemonSnapshot, number, shown
 #: The editable fields, their labels, and whether the value must be positive.
 FIELDS = (("offset_r_mm", "offset r (mm, radial)", False),
           ("offset_z_mm", "offset z (mm, vertical)", False),
-          ("offset_ef_mm", "offset ef (mm, behind tip)", False),
+          ("offset_ef_mm", "offset ef (mm, behind)", False),
           ("marker_length_mm", "marker length (mm)", True))
 #: The table's headers of FIELDS: short, so the table fits beside the form at 80 columns.
 COLUMNS = ("r mm", "z mm", "ef mm", "len mm")
@@ -67,6 +67,7 @@ class ProfilesPane(Horizontal):
                 yield Input(id=f"field-{key}", type="text", compact=True)
             yield Button("Save (ctrl+s)", id="profiles-save", variant="primary", compact=True)
             yield Static(id="profiles-message")
+            yield Static(id="profiles-file")
 
     def show(self, snapshot: DaemonSnapshot) -> None:
         if snapshot.profiles == self._profiles:
@@ -84,6 +85,8 @@ class ProfilesPane(Horizontal):
         self._editing = name
         profile = self._profiles.get(name, {})
         self.query_one("#profiles-name", Static).update(Text(name, style="bold"))
+        self.query_one("#profiles-file", Static).update(Text(
+            f"saved to {profile['file']}" if profile.get("file") else "", style="dim"))
         for key, _, _ in FIELDS:
             value = profile.get(key)
             self.query_one(f"#field-{key}", Input).value = "" if value is None else f"{value:g}"

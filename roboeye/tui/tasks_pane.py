@@ -23,6 +23,9 @@ ACTIONS = {"task-home": ("Home", False), "task-move": ("Move to", True),
            "task-release": ("Release", False)}
 
 
+#: Why Move to refuses a block: the daemon's move_to goes to a marker, a place or a point.
+MOVE_TO_BLOCK = "Move to goes to a marker (choose one in Objects), not to a block"
+
 #: Task states the operator may queue again (`q`): stopped by them or the e-stop, or failed.
 REQUEUEABLE = ("cancelled", "failed")
 #: Task states a cancel still acts on (docs/API.md `task_cancel`).
@@ -80,7 +83,8 @@ def task_for(action: str, object_key: str | None, place: str | None) -> dict[str
         case "task-home":
             return {"kind": "home"}
         case "task-move":
-            return {"kind": "move_to", **object_target(object_key or "")}
+            target = object_target(object_key or "")
+            return {"kind": "move_to", **target} if "marker_id" in target else None
         case "task-pick":
             if place is None:
                 return None
@@ -191,7 +195,9 @@ class TasksPane(Vertical):
         task = task_for(str(event.button.id), self.object_key,
                         place if isinstance(place, str) else None)
         if task is None:
-            self.notify("choose an object in Objects (and a place) first", severity="warning")
+            self.notify(MOVE_TO_BLOCK if event.button.id == "task-move" and self.object_key
+                        else "choose an object in Objects (and a place) first",
+                        severity="warning")
             return
         self.post_message(TaskRequest(task))
 

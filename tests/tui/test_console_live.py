@@ -20,6 +20,7 @@ from textual.widgets import DataTable, Input, Select, Static, TabbedContent
 from roboeye.daemon.client import ApiClient
 from roboeye.tui.app import PANES, ConsoleApp
 from tests.tui.live_daemon import LiveDaemon
+from tests.tui.notes import notes_of
 
 pytestmark = pytest.mark.timeout(900)
 SIZE = (120, 36)
@@ -104,8 +105,27 @@ async def test_operator_session(daemon: LiveDaemon) -> None:
         await until(pilot, lambda: "box" in [v for _, v in place._options], "the places")
         place.value = "box"
         await pilot.click("#task-pick")
-        task = await until(pilot, lambda: _task_row(app, "pick_and_place", "done"),
-                           "the pick done in the task table", timeout_s=600)
+        steps: set[str] = set()
+
+        def pick_done() -> str | None:
+            running = app.snapshot.status.get("task")
+            if isinstance(running, dict) and running.get("step"):
+                steps.add(running["step"])
+            return _task_row(app, "pick_and_place", "done")
+
+        task = await until(pilot, pick_done, "the pick done in the task table", timeout_s=600)
+        # Its steps named the object in words, never a Python dict or a None.
+        assert steps and not any(m in s for s in steps for m in ("{", "None")), steps
+        # The finished pick is not cancelled: the console says so, the daemon never asked.
+        shown = notes_of(app)
+        await choose_row(pilot, app.query_one("#tasks-table", DataTable), task)
+        await pilot.press("c")
+        assert f"task {task} (pick_and_place) is already done" in shown[-1]
+        # Objects seen in the last frames say so, however old their tracks are.
+        seen = [o for o in app.snapshot.objects if o["state"] == "confirmed"]
+        ago = [app.snapshot.seen_ago_s(o) for o in seen]
+        assert seen and all(a is not None and a < 5 for a in ago), seen
+        assert max(o["age_s"] - a for o, a in zip(seen, ago, strict=True)) > 5, seen
         record = await daemon.request("task_result", task_id=int(task))
         grasp_z_mm = record["result"]["objects"][0]["planned_grasp_mm"][2]
         assert grasp_z_mm == pytest.approx(marker_z_mm + new_offset_z, abs=3.0)
@@ -143,11 +163,28 @@ async def test_banner_while_the_daemon_is_down_and_recovery(daemon: LiveDaemon) 
     async with app.run_test(size=SIZE) as pilot:
         await until(pilot, lambda: app.online, "the console online")
         assert not banner().display
-        await asyncio.to_thread(daemon.stop, signal.SIGTERM)
+        before = (await daemon.request("profiles"))["profiles"]["aruco-cube-30"]
+        saved_z = before["offset_z_mm"] + 3.5
+        await daemon.request("profile_update", name="aruco-cube-30",
+                             fields={"offset_z_mm": saved_z})
+        async with ApiClient(daemon.socket_path) as other:  # a second client, subscribed
+            await other.request("subscribe", events=["task"])
+            await asyncio.to_thread(daemon.stop, signal.SIGTERM)
         await until(pilot, lambda: banner().display and not app.online, "the banner")
         assert "unreachable" in str(banner().render())
+        log = daemon.log_path.read_text()
+        assert "Traceback" not in log and "CancelledError" not in log, log[-3000:]
+        assert "STALE: last known at" in str(app.query_one("#dash-fsm").render())
         await asyncio.to_thread(daemon.start)
         await until(pilot, lambda: app.online and not banner().display, "the reconnection")
+        # The offset saved before the stop is still there, in the state directory's file,
+        # and the Profiles pane says where that is.
+        profile = (await daemon.request("profiles"))["profiles"]["aruco-cube-30"]
+        assert profile["offset_z_mm"] == pytest.approx(saved_z)
+        assert Path(profile["file"]).is_relative_to(daemon.state_dir)
+        await pilot.press("f3")
+        await choose_row(pilot, app.query_one("#profiles-table", DataTable), "aruco-cube-30")
+        assert str(daemon.state_dir) in str(app.query_one("#profiles-file", Static).render())
 
 
 async def _servo(daemon: LiveDaemon, joint: int, expected: float) -> bool:

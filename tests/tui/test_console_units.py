@@ -14,6 +14,7 @@ from rich.style import Style
 from roboeye.tui.preview import decode_jpeg_b64, half_block_text
 from roboeye.tui.profiles_pane import FIELDS, parse_fields
 from roboeye.tui.tasks_pane import ACTIONS, object_target, result_summary, task_for
+from tests.tui.notes import notes_of
 
 finite = st.floats(min_value=-1e6, max_value=1e6, allow_nan=False)
 
@@ -58,6 +59,9 @@ def test_buttons_that_need_an_object_wait_for_one() -> None:
     assert task_for("task-pick", "marker:2", "box") == {
         "kind": "pick_and_place", "marker_id": 2, "place": "box"}
     assert task_for("task-sort-colour", None, None) == {"kind": "sort", "by": "colour"}
+    # The daemon's move_to takes no block: the console never sends one it would refuse.
+    assert task_for("task-move", "block:red#1", None) is None
+    assert task_for("task-move", "marker:4", None) == {"kind": "move_to", "marker_id": 4}
 
 
 def test_half_blocks_show_two_pixel_rows_per_cell() -> None:
@@ -126,19 +130,6 @@ async def test_q_queues_a_stopped_task_again_with_its_fields(recorded_daemon) ->
             await pilot.pause(0.5)
     added = [r["tasks"] for r in recorded_daemon.requests if r.get("op") == "tasks_add"]
     assert added == [[{"kind": "pick_and_place", "marker_id": 2, "place": "box"}]]
-
-
-def notes_of(app) -> list[str]:
-    """Every notification the app shows from now on (the tests run them hidden)."""
-    shown: list[str] = []
-    notify = app.notify
-
-    def record(message: str, *args, **kwargs) -> None:
-        shown.append(str(message))
-        notify(message, *args, **kwargs)
-
-    app.notify = record
-    return shown
 
 
 async def _press_on_row(pilot, app, table_id: str, row: str, *keys: str) -> None:
