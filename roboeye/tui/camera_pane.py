@@ -35,8 +35,10 @@ class CameraPane(Vertical):
 
     @property
     def wanted_width_px(self) -> int:
-        """The frame width that fills the image's cells (one pixel column per cell)."""
-        return max(16, min(MAX_FRAME_WIDTH, self.query_one("#camera-image").size.width))
+        """Two pixel columns per cell of the image: the console's downscale to one (a cell
+        is one pixel wide, two high) averages them, for a sharper picture than the daemon's
+        frame at exactly the cells' width."""
+        return max(16, min(MAX_FRAME_WIDTH, 2 * self.query_one("#camera-image").size.width))
 
     def show(self, snapshot: DaemonSnapshot) -> None:
         self._snapshot = snapshot

@@ -143,7 +143,7 @@ def test_an_unreachable_or_unseen_object_fails_with_its_reason(tmp_path) -> None
     records, _ = run_tasks(tmp_path, [{"kind": "pick_and_place", "marker_id": 9,
                                        "place": "box"}, {"kind": "home"}])
     assert records[0].state == "failed"
-    assert "not seen" in records[0].result["reason"]
+    assert "marker 9: not seen" in records[0].result["reason"]  # in words, not {'marker_id': 9}
     assert records[1].state == "done"
 
 

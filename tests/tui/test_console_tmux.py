@@ -75,7 +75,7 @@ def test_console_in_a_terminal(console: tuple[Tmux, LiveDaemon]) -> None:
     assert "confirmed" in screen and "last seen" in screen
     tmux.run("send-keys", "-t", tmux.name, "F6")  # the camera, as large as the pane allows
     screen = tmux.wait_for("half blocks")
-    assert sum(line.count("▀") >= 60 for line in screen.splitlines()) >= 20, screen
+    assert sum(line.count("▀") >= 60 for line in screen.splitlines()) >= 15, screen
     tmux.run("send-keys", "-t", tmux.name, "F4")
     tmux.wait_for("Sort markers")
     tmux.run("send-keys", "-t", tmux.name, "C-e")

@@ -203,8 +203,11 @@ async def test_the_chosen_object_stays_the_operators_while_the_list_changes(
         app.action_show_pane("objects")
         await pilot.pause()
         await pilot.press("down", "down")
-        await pilot.pause()
         tasks = app.query_one("TasksPane")
+        for _ in range(50):  # the highlight's message reaches Tasks through the app
+            if tasks.object_key == chosen:
+                break
+            await pilot.pause(0.1)
         assert tasks.object_key == chosen
         for shown in ([o for o in objects if o["key"] != chosen],  # out of view
                       [*reversed(objects)]):  # back, elsewhere in the list
@@ -352,7 +355,7 @@ async def test_objects_and_camera_show_the_plan_before_the_motion_and_the_frame_
         assert width >= image.size.width - 1 or height >= image.size.height - 1
         assert width >= 90 and height >= 25  # the old preview was about 40x22
         frames = [r for r in recorded_daemon.requests if r.get("op") == "frame"]
-        assert frames and frames[-1]["max_width"] == image.size.width
+        assert frames and frames[-1]["max_width"] == 2 * image.size.width
 
 
 @pytest.mark.parametrize("pane", ["objects", "profiles", "tasks", "manual"])
