@@ -44,7 +44,7 @@ def run_tasks(tmp_path: Path, tasks: list[dict], meddle: Meddle | None = None,
             daemon.now())
         daemon.runner.wake.set()
         helper = asyncio.create_task(meddle(daemon, out["world"])) if meddle else None
-        while not all((await daemon.store.get(i)).state in FINAL for i in ids):
+        while not all(r.state in FINAL for r in [await daemon.store.get(i) for i in ids]):
             await asyncio.sleep(0.5)
         out["records"] = [await daemon.store.get(i) for i in ids]
         if helper is not None:
