@@ -26,7 +26,7 @@ from roboeye.control.errors import ArmError
 from roboeye.daemon.config import PlaceShape
 from roboeye.daemon.estop import EStopped
 from roboeye.daemon.perception import SeenObject
-from roboeye.daemon.queue import TaskRecord
+from roboeye.daemon.queue import FINAL, TaskRecord
 from roboeye.daemon.service import log
 from roboeye.daemon.slots import (
     Footprint,
@@ -68,6 +68,11 @@ class TaskCancelled(Exception):
     pass
 
 
+class NotCancellable(Exception):
+    """A task that has ended (done, failed, cancelled) cannot be cancelled; the message says
+    which and how it ended, for the operator who asked."""
+
+
 @dataclass
 class ObjectResult:
     key: str
@@ -91,6 +96,15 @@ class ObjectResult:
 
     def to_json(self) -> dict[str, Any]:
         return dict(self.__dict__)
+
+
+def selection_name(select: dict[str, Any]) -> str:
+    """How a task's messages name the object it selects: "marker 4", "red block",
+    "red small block", "small block" (never a Python dict or a None)."""
+    if select.get("marker_id") is not None:
+        return f"marker {select['marker_id']}"
+    words = [str(select[k]) for k in ("colour", "block_class") if select.get(k) is not None]
+    return " ".join([*words, "block"]) if words else "any object"
 
 
 def _mm(xyz_m: Any) -> list[float]:
@@ -134,9 +148,15 @@ class TaskRunner:
                     await self._execute(fresh)
 
     async def cancel(self, task_id: int) -> TaskRecord | None:
+        """The task after the cancel: `cancelled` when it was queued or interrupted, still
+        `running` when it runs (it stops after its current motion); None when there is no
+        such task; NotCancellable when it has already ended."""
         record = await self.d.store.get(task_id)
         if record is None:
             return None
+        if record.state in FINAL:
+            raise NotCancellable(f"task {task_id} ({record.kind}) is already {record.state}: "
+                                 "nothing to cancel")
         if record.state in ("queued", "interrupted"):
             record = await self.d.store.set_state(task_id, "cancelled", self.d.now(), "cancelled")
             self.d.bus.publish("task", {"id": task_id, "state": "cancelled"})
@@ -263,7 +283,7 @@ class TaskRunner:
         """One object (selected by marker_id, colour or block_class) to a target (place name,
         marker id or xyz in the world frame, mm)."""
         runner = self.d.config.runner
-        result = ObjectResult(key=str(select), marker_id=select.get("marker_id"),
+        result = ObjectResult(key=selection_name(select), marker_id=select.get("marker_id"),
                               colour=select.get("colour"), target_mm=[])
         lo, span = progress
         grasp_failures = 0
@@ -290,7 +310,7 @@ class TaskRunner:
         may hide it from the camera) goes home and the scene is looked at once more."""
         for homed in (False, True) if clear_view else (False,):
             if homed:
-                log.info("object not seen: looking again from home", object=str(select))
+                log.info("object not seen: looking again from home", object=selection_name(select))
             world = await (self._survey() if homed else self.look())
             found = [o for o in self.d.perception.find(select.get("marker_id"),
                                                        select.get("colour"),
@@ -299,7 +319,7 @@ class TaskRunner:
             if found:
                 return found[0]
         seen = ", ".join(o.key for o in world) or "nothing"
-        raise TaskFailed(f"{select}: not seen (the camera sees {seen})")
+        raise TaskFailed(f"{selection_name(select)}: not seen (the camera sees {seen})")
 
     def _targets_m(self, target: dict[str, Any], obj: SeenObject, world: list[SeenObject]
                    ) -> tuple[list[np.ndarray], PlaceArea | None]:
@@ -513,7 +533,7 @@ class TaskRunner:
                                                    (i / len(todo), 1 / len(todo)))
             except TaskFailed as error:
                 failures.append(str(error))
-                results.append(ObjectResult(str(select), select.get("marker_id"),
+                results.append(ObjectResult(selection_name(select), select.get("marker_id"),
                                             select.get("colour"), [], place=place,
                                             reason=str(error)))
                 continue
