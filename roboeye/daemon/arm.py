@@ -117,6 +117,14 @@ class ArmLink:
     def mirror(self):
         return getattr(self.driver, "mirror", None)
 
+    def live_servo_deg(self) -> tuple[float, ...] | None:
+        """Where the servos are commanded now: during a motion the firmware's STATUS replies
+        (our firmware, polled by the mirror while it moves), else the last confirmed pose."""
+        mirror = self.mirror
+        if self.moving and mirror is not None and mirror.joints is not None:
+            return tuple(float(v) for v in mirror.joints)
+        return self.servo_deg
+
     def _update(self, state: ArmState) -> ArmState:
         if state.state != self.state:
             self.transitions.append({"t_s": round(asyncio.get_running_loop().time(), 3),

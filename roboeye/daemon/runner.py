@@ -127,6 +127,8 @@ class TaskRunner:
         #: Keypoints that put a grasped, not yet released object back where it was picked.
         self._put_back: list[np.ndarray] | None = None
         self.placed = PlacedMemory()
+        #: This task's objects (pick_and_place appends each as it starts), for `_show_plan`.
+        self._objects: list[ObjectResult] = []
 
     # ----------------------------------------------------------------- queue loop
     async def run(self) -> None:
@@ -182,6 +184,7 @@ class TaskRunner:
         note = "re-planned from a fresh look" if record.state == "interrupted" else None
         record = await store.set_state(record.id, "running", self.d.now(), note, attempt=True)
         self.current, self.step, self.progress = record, "start", 0.0
+        self._objects = []
         bus.publish("task", {"id": record.id, "kind": record.kind, "state": "running"})
         log.info("task running", task=record.id, kind=record.kind, fsm=self.d.arm.state)
         handler = getattr(self, f"_do_{record.kind}")
@@ -202,7 +205,7 @@ class TaskRunner:
             state, reason = (("cancelled", self._stopped_reason()) if self.d.latch.latched
                              else ("failed", f"arm: {type(error).__name__}: {error}"))
         result = {**result, "reason": reason} if reason else result
-        result.setdefault("objects", [])
+        result.setdefault("objects", [o.to_json() for o in self._objects])  # as far as it got
         await store.set_state(record.id, state, self.d.now(), reason, result=result)
         bus.publish("task", {"id": record.id, "kind": record.kind, "state": state,
                              "reason": reason})
@@ -210,6 +213,14 @@ class TaskRunner:
                  fsm=self.d.arm.state)
         self._cancel.discard(record.id)
         self.current, self.step = None, None
+
+    async def _show_plan(self) -> None:
+        """The task's objects so far, the one about to move with its planned path, in the
+        task's record before the arm moves (so an operator sees the path in time to stop it);
+        the task's end replaces it with the final result."""
+        assert self.current is not None
+        await self.d.store.save_result(self.current.id,
+                                       {"objects": [o.to_json() for o in self._objects]})
 
     def _stopped_reason(self) -> str:
         return (f"stopped by the e-stop ({self.d.latch.source}): not re-planned; queue it "
@@ -285,6 +296,7 @@ class TaskRunner:
         runner = self.d.config.runner
         result = ObjectResult(key=selection_name(select), marker_id=select.get("marker_id"),
                               colour=select.get("colour"), target_mm=[])
+        self._objects.append(result)
         lo, span = progress
         grasp_failures = 0
         while True:
@@ -377,6 +389,7 @@ class TaskRunner:
             if self.d.recording is not None:
                 self.d.recording.planned_path(self.d.now(), transform_points(
                     self.d.perception.T_robot_world, np.array(result.path_world_mm) / 1000.0))
+            await self._show_plan()
             i_above = labels.index("above object")
             self._checkpoint(f"{obj.key}: approach", lo + 0.2 * span)
             await arm.execute(keypoints[1: i_above + 1])

@@ -549,7 +549,8 @@ class ApiServer:
         d = self.d
         arm = d.arm
         runner = d.runner
-        servo = list(arm.servo_deg) if arm.servo_deg is not None else None
+        live = arm.live_servo_deg()  # moves with the arm, not only at a motion's end
+        servo = list(live) if live is not None else None
         joints_deg = ee_mm = None
         if servo is not None:
             import numpy as np
