@@ -1,10 +1,9 @@
 """The API server: JSON lines on a Unix-domain socket (mode 0660), requests in docs/API.md.
 
 Hostile input cannot take the daemon down: lines over 1 MiB are discarded up to their newline
-and answered with an error, JSON that is not an object, too deeply nested, not UTF-8, without
-an `op`, with an id that is not a string, a 64-bit integer or null, or with a number JSON
-turns into infinity or an integer past 64 bits gets an error reply, and every handler's
-failure (its reply that cannot be serialised included) becomes an error reply. Each request
+and answered with an error, a line that is not a request (api_requests.parse_request) gets an
+error reply, and every handler's failure (its reply that cannot be serialised included)
+becomes an error reply. Each request
 runs as its own task (replies carry the request's id, so a slow `home` does not hold up an
 `estop` on the same connection).
 
@@ -23,25 +22,23 @@ from __future__ import annotations
 import asyncio
 import base64
 import contextlib
-import errno
 import json
 import math
 import os
 import re
-import resource
-import socket
-import stat
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from roboeye.control.errors import ArmError, NotSupported
+from roboeye.daemon.api_requests import INT64, MAX_LINE_BYTES, ApiError, parse_request
 from roboeye.daemon.arm import ArmBusy
 from roboeye.daemon.estop import EStopped
 from roboeye.daemon.queue import QueueError
 from roboeye.daemon.runner import NotCancellable
 from roboeye.daemon.service import log
+from roboeye.daemon.socket_path import bind_socket, raise_fd_limit
 from roboeye.daemon.tasks import check_tasks
 from roboeye.errors import UserError
 from roboeye.fileio import atomic_write_text
@@ -49,16 +46,8 @@ from roboeye.fileio import atomic_write_text
 if TYPE_CHECKING:
     from roboeye.daemon.supervisor import Daemon
 
-MAX_LINE_BYTES = 1 << 20
-MAX_DEPTH = 32
 OFFSET_FIELDS = ("offset_r_mm", "offset_z_mm", "offset_ef_mm", "marker_length_mm")
-#: Integers a request may hold (ids, task ids, any field): what SQLite and most JSON readers keep.
-INT64 = (-(1 << 63), (1 << 63) - 1)
 READ_CHUNK = 1 << 16
-#: Digits of an out-of-range integer id that are still echoed (Python converts at most 4300).
-MAX_ECHO_DIGITS = 4000
-#: Descriptors a raised soft limit gets when the hard limit is unlimited.
-UNLIMITED_FDS = 1 << 16
 
 
 @dataclass(frozen=True)
@@ -70,216 +59,6 @@ class ConnectionLimits:
     estop_reserve: int = 8  # more connections that serve only `estop`
     reserve_idle_s: float = 2.0  # a reserve connection without a byte for this long is closed
     storm_quiet_s: float = 5.0  # no refusal for this long ends a storm (its summary is logged)
-
-
-class ApiError(Exception):
-    """An error reply: `code`, a one-line message, and the id to answer with when the request
-    could not be read as far as its id (`rid`)."""
-
-    def __init__(self, code: str, message: str, rid: Any = None) -> None:
-        super().__init__(message)
-        self.code = code
-        self.rid = rid
-
-
-def _depth(value: Any, limit: int = MAX_DEPTH) -> int:
-    """Nesting depth, stopping early past `limit`."""
-    stack = [(value, 1)]
-    deepest = 0
-    while stack:
-        item, depth = stack.pop()
-        deepest = max(deepest, depth)
-        if deepest > limit:
-            return deepest
-        if isinstance(item, dict):
-            stack.extend((v, depth + 1) for v in item.values())
-        elif isinstance(item, list):
-            stack.extend((v, depth + 1) for v in item)
-    return deepest
-
-
-class _BadNumber:
-    """A number of the request that JSON turns into infinity or that needs more than 64 bits,
-    kept as its text until the request's walk names its field."""
-
-    def __init__(self, text: str, why: str) -> None:
-        self.text, self.why = text, why
-
-    def echo(self) -> int | None:
-        """What an id of this text is answered with: the integer itself (while Python converts
-        it quickly), or null (infinity has no JSON)."""
-        return int(self.text) if self.why.startswith("integer") and \
-            len(self.text) <= MAX_ECHO_DIGITS else None
-
-
-def _decoder(bad: list[_BadNumber]) -> json.JSONDecoder:
-    """json's decoder, with the numbers a request may not hold collected into `bad`."""
-
-    def refuse(text: str, why: str) -> _BadNumber:
-        bad.append(_BadNumber(text, why))
-        return bad[-1]
-
-    def floating(text: str) -> float | _BadNumber:
-        value = float(text)
-        return refuse(text, "not a finite number") if math.isinf(value) else value
-
-    def integer(text: str) -> int | _BadNumber:
-        # 20 characters hold -2^63; a longer literal is never converted (a megabyte of digits).
-        if len(text) > 20 or not INT64[0] <= (value := int(text)) <= INT64[1]:
-            return refuse(text, "integer outside the 64-bit range (-2^63..2^63-1)")
-        return value
-
-    return json.JSONDecoder(parse_constant=_no_constant, parse_float=floating,
-                            parse_int=integer)
-
-
-def parse_request(line: bytes) -> dict[str, Any]:
-    try:
-        text = line.decode("utf-8")
-    except UnicodeDecodeError:
-        raise ApiError("bad_request", "request is not UTF-8") from None
-    # Bracket depth before parsing: json's recursion on 10^5 nested arrays is itself an attack.
-    if text.count("[") + text.count("{") > MAX_DEPTH and _bracket_depth(text) > MAX_DEPTH:
-        raise ApiError("bad_request", f"request nested deeper than {MAX_DEPTH} levels")
-    bad: list[_BadNumber] = []
-    try:
-        request = _decoder(bad).decode(text)
-    except (ValueError, RecursionError) as error:
-        raise ApiError("bad_request", f"not JSON ({str(error)[:80]})") from None
-    if not isinstance(request, dict):
-        raise ApiError("bad_request", f"expected a JSON object, got {type(request).__name__}")
-    rid = request.get("id")
-    if bad:
-        where, number = _first_bad_number(request)
-        echo = number.echo() if where == "id" else _jsonable_id(rid)
-        raise ApiError("bad_request", f"field '{where}' = {number.text[:40]}: {number.why}",
-                       echo)
-    if rid is not None and not isinstance(rid, str) and type(rid) is not int:
-        raise ApiError("bad_request", f"field 'id' = {json.dumps(rid)[:80]}: expected a string, "
-                       "an integer within 64 bits or null (docs/API.md)", rid)
-    if not isinstance(request.get("op"), str):
-        raise ApiError("bad_request", "field 'op' missing or not a string", rid)
-    return request
-
-
-def _jsonable_id(rid: Any) -> Any:
-    """An id as a reply can carry it: one that JSON could not carry back (1e400, with the
-    number inside a list) is answered with null."""
-    return None if _has_bad_number(rid) else rid
-
-
-def _has_bad_number(value: Any) -> bool:
-    return _first_bad_number(value) is not None if isinstance(value, (dict, list)) \
-        else isinstance(value, _BadNumber)
-
-
-def _first_bad_number(value: Any, where: str = "") -> tuple[str, _BadNumber] | None:
-    """The first bad number in document order, and its field's path (`tasks[0].xyz_mm[1]`);
-    the request is at most MAX_DEPTH deep, so recursion is safe."""
-    if isinstance(value, _BadNumber):
-        return where, value
-    items = (value.items() if isinstance(value, dict) else enumerate(value)
-             if isinstance(value, list) else ())
-    for key, item in items:
-        found = _first_bad_number(item, f"{where}[{key}]" if isinstance(key, int)
-                                  else f"{where}.{key}" if where else key)
-        if found is not None:
-            return found
-    return None
-
-
-def _no_constant(name: str) -> None:
-    raise ValueError(f"{name} is not JSON")
-
-
-def _bracket_depth(text: str) -> int:
-    depth = deepest = 0
-    in_string = escaped = False
-    for ch in text:
-        if in_string:
-            if escaped:
-                escaped = False
-            elif ch == "\\":
-                escaped = True
-            elif ch == '"':
-                in_string = False
-        elif ch == '"':
-            in_string = True
-        elif ch in "[{":
-            depth += 1
-            deepest = max(deepest, depth)
-        elif ch in "]}":
-            depth -= 1
-    return deepest
-
-
-def raise_fd_limit() -> int:
-    """Raise the soft limit of open descriptors to the hard one (systemd's default soft limit
-    is 1024); returns the soft limit in force. The connection cap keeps the daemon far below
-    it either way."""
-    soft, hard = resource.getrlimit(resource.RLIMIT_NOFILE)
-    target = hard if hard != resource.RLIM_INFINITY else max(soft, UNLIMITED_FDS)
-    if soft != resource.RLIM_INFINITY and soft < target:
-        with contextlib.suppress(ValueError, OSError):
-            resource.setrlimit(resource.RLIMIT_NOFILE, (target, hard))
-    return resource.getrlimit(resource.RLIMIT_NOFILE)[0]
-
-
-def bind_socket(path: Path) -> socket.socket:
-    """A Unix socket bound at `path` (mode 0660 from birth). The path is taken only when free
-    or a stale socket (nobody listening: ECONNREFUSED); a live socket, a file of another
-    kind or a symbolic link (never followed) raise UserError and are left as they are."""
-    sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
-    try:
-        try:
-            _bind(sock, path)
-        except OSError as error:
-            if error.errno != errno.EADDRINUSE:
-                raise
-            _remove_stale_socket(path)
-            _bind(sock, path)  # bind never replaces a file: one made meanwhile is refused
-    except OSError as error:
-        sock.close()
-        raise UserError(f"socket {path}: cannot listen there ({error.strerror or error})"
-                        ) from None
-    except BaseException:
-        sock.close()
-        raise
-    return sock
-
-
-def _bind(sock: socket.socket, path: Path) -> None:
-    old = os.umask(0o117)  # the socket is born 0660: no window with wider access
-    try:
-        sock.bind(str(path))
-    finally:
-        os.umask(old)
-
-
-def _remove_stale_socket(path: Path) -> None:
-    """Remove `path` if it is a socket nobody listens on; otherwise raise UserError."""
-    try:
-        mode = os.lstat(path).st_mode
-    except FileNotFoundError:
-        return
-    if stat.S_ISLNK(mode):
-        raise UserError(f"{path} is a symbolic link (not followed: give the socket's own "
-                        "path)")
-    if not stat.S_ISSOCK(mode):
-        raise UserError(f"{path} exists and is not a socket (not removed: give another path)")
-    with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as probe:
-        probe.setblocking(False)  # a full backlog must not block us: it is a live daemon too
-        code = probe.connect_ex(str(path))
-    if code == errno.ENOENT:  # gone meanwhile
-        return
-    if code == errno.ECONNREFUSED:  # stale: nobody listens
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(path)
-        return
-    if code in (0, errno.EAGAIN, errno.EINPROGRESS):
-        raise UserError(f"another daemon is listening at {path} (stop it first, or give "
-                        "another path)")
-    raise UserError(f"socket {path}: cannot check who listens there ({os.strerror(code)})")
 
 
 class _Connection:

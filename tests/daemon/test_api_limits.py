@@ -31,16 +31,11 @@ import structlog
 from hypothesis import given
 from hypothesis import strategies as st
 
+from roboeye.daemon.api_requests import MAX_LINE_BYTES, ApiError, parse_request
 from roboeye.daemon.events import EventBus
 from roboeye.daemon.queue import TaskStore
-from roboeye.daemon.server import (
-    MAX_LINE_BYTES,
-    ApiError,
-    ApiServer,
-    ConnectionLimits,
-    parse_request,
-    raise_fd_limit,
-)
+from roboeye.daemon.server import ApiServer, ConnectionLimits
+from roboeye.daemon.socket_path import raise_fd_limit
 from roboeye.errors import UserError
 
 from .conftest import PROJECT_DIR, SMALL, DaemonProcess, daemon_env, start_daemon, wait_until

@@ -14,8 +14,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
+from roboeye.daemon.api_requests import ApiError, parse_request
 from roboeye.daemon.queue import TaskStore
-from roboeye.daemon.server import ApiError, parse_request
 from roboeye.daemon.supervisor import LatestSlot
 
 from .conftest import PROJECT_DIR, daemon_env, v4l2_setup_config
