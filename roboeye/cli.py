@@ -98,6 +98,23 @@ def _silence_stdout() -> None:
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
 
 
+def _stdout_closed() -> bool:
+    """Whether the command was started with stdout closed (`>&-`): Python then has no
+    sys.stdout, and the first file the command opens would take descriptor 1 and receive
+    what it prints."""
+    if sys.stdout is None:
+        return True
+    try:
+        fd = sys.stdout.fileno()
+    except (OSError, ValueError):  # not a file: captured in tests
+        return False
+    try:
+        os.fstat(fd)
+    except OSError:
+        return True
+    return False
+
+
 def _run(args: argparse.Namespace) -> int:
     status = int(args.handler(args) or 0)
     sys.stdout.flush()  # a full disk on stdout fails here, inside the error handling
@@ -105,6 +122,10 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    if _stdout_closed():
+        print("roboeye: stdout is closed (>&-): nowhere to write the output; redirect it "
+              "(>/dev/null to discard it)", file=sys.stderr)
+        return EXIT_USAGE
     try:
         args = build_parser().parse_args(argv)
     except SystemExit as stop:  # --help, or argparse's one-line usage error (status 2)

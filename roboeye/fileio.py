@@ -7,6 +7,9 @@ Every output of every command goes through here, so the rules hold everywhere:
 - `OutputSet` writes several files as one step: each is staged beside its target as it is
   produced, and all are renamed into place only when everything has been computed; an error
   or an interrupt before that removes the staged files and leaves the old outputs alone;
+- two outputs of one command are never one file (the same path, or paths that a symlink or
+  a hard link make one file): `check_distinct` refuses them before any work, and `OutputSet`
+  refuses a second file for a target it already holds, so nothing is written over itself;
 - every failure (read-only folder, a parent that is a file, a full disk) is a UserError that
   names the path.
 """
@@ -60,6 +63,36 @@ def _output_target(path: str | os.PathLike[str]) -> Path:
     return target
 
 
+def _identity(path: Path) -> tuple[object, ...]:
+    """What makes two paths one file: the device and inode of an existing file (a hard or
+    symbolic link shares them), else the path with every symlink resolved."""
+    real = os.path.realpath(path)
+    try:
+        info = os.stat(real)
+    except OSError:
+        return ("path", real)
+    return ("inode", info.st_dev, info.st_ino)
+
+
+def check_distinct(
+    outputs: dict[str, str | os.PathLike[str]],
+    inputs: Iterable[str | os.PathLike[str]] = (),
+) -> None:
+    """Refuse, before anything is computed or written, two outputs that are one file, or an
+    output that is one of the command's `inputs`; `outputs` maps what names each output for
+    people (an option) to its path."""
+    seen = {_identity(Path(path)): (f"the input {path}", Path(path)) for path in inputs}
+    for what, path in outputs.items():
+        given = Path(path)
+        key = _identity(given)
+        if key in seen:
+            other, other_path = seen[key]
+            same = "" if other_path == given else f" (as {other_path})"
+            raise OutputError(f"{given}: {what} would be written over {other}{same}: "
+                              "give it another path (nothing written)")
+        seen[key] = (what, given)
+
+
 class OutputSet:
     """Files written all or nothing: `add` stages, `commit` renames every staged file.
 
@@ -79,9 +112,10 @@ class OutputSet:
     def add(self, path: str | os.PathLike[str], data: bytes) -> None:
         given = Path(path)
         target = _output_target(given)
-        for entry in [e for e in self._staged if e[1] == target]:  # written again: last wins
-            entry[0].unlink(missing_ok=True)
-            self._staged.remove(entry)
+        key = _identity(target)
+        if any(_identity(staged) == key for _, staged, _ in self._staged):
+            raise OutputError(f"{given}: two outputs of this command would be this one file, "
+                              "the second over the first: refused (nothing written)")
         try:
             mode = stat.S_IMODE(target.stat().st_mode)
         except FileNotFoundError:

@@ -329,3 +329,85 @@ def test_a_read_only_folder_and_an_unreadable_profile_are_one_line(tmp_path: Pat
     assert done.returncode == 2
     assert done.stderr == (f"roboeye fk: {profile}: cannot read the profile file "
                            "(Permission denied)\n")
+
+
+# ------------------------------------------------------------------ issue 20: outputs, stdout
+def _intrinsics_args(out: str, *more: str) -> list[str]:
+    return ["calibrate", "intrinsics", "--pattern", "checkerboard", "--inner-corners", "9x6",
+            "--square-mm", "30", "-o", out, *more]
+
+
+@pytest.mark.parametrize("clash", ["report-default", "report-same", "report-symlink",
+                                   "report-hardlink", "report-via-dotdot", "output-is-a-view",
+                                   "report-is-a-view"])
+def test_two_outputs_of_intrinsics_are_never_one_file(tmp_path: Path, capsys,
+                                                      clash: str) -> None:
+    images = _views(tmp_path, 5)
+    camera = tmp_path / "camera.yaml"
+    more: list[str] = []
+    if clash == "report-default":
+        camera = tmp_path / "camera.png"  # the report's default path: OUT with .png
+    elif clash == "report-same":
+        more = ["--report", str(camera)]
+    elif clash == "report-symlink":
+        (tmp_path / "link.png").symlink_to(camera)
+        more = ["--report", str(tmp_path / "link.png")]
+    elif clash == "report-hardlink":
+        camera.write_text("old camera")
+        os.link(camera, tmp_path / "hard.png")
+        more = ["--report", str(tmp_path / "hard.png")]
+    elif clash == "report-via-dotdot":
+        (tmp_path / "sub").mkdir()
+        more = ["--report", str(tmp_path / "sub" / ".." / "camera.yaml")]
+    elif clash == "output-is-a-view":
+        camera = Path(images[0])
+    else:
+        more = ["--report", images[1]]
+    before = {p: p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()}
+    status, out, err = run(capsys, *_intrinsics_args(str(camera), *more), *images)
+    assert status == 2 and one_line(err, "would be written over", "nothing written"), err
+    assert out == ""
+    assert {p: p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()} == before
+
+
+def test_detect_never_draws_two_images_into_one_file(tmp_path: Path, capsys) -> None:
+    sample = Path(__file__).parent / "data/rendered-sample/rendered-sample_00.jpg"
+    for folder in ("a", "b"):
+        (tmp_path / folder).mkdir()
+        shutil.copy(sample, tmp_path / folder / "view.jpg")
+    drawn = tmp_path / "drawn"
+    status, out, err = run(capsys, "detect", str(tmp_path / "a/view.jpg"),
+                           str(tmp_path / "b/view.jpg"), "--dictionary", "DICT_4X4_50",
+                           "--draw", str(drawn))
+    assert status == 2 and one_line(err, "drawn/view.png", "image 2", "image 1"), err
+    assert out == "" and not drawn.exists()
+    # A drawing over its own image (--draw into the image's folder, a .png image).
+    png = tmp_path / "a" / "view.png"
+    cv2.imwrite(str(png), cv2.imread(str(sample)))
+    before = png.read_bytes()
+    status, _, err = run(capsys, "detect", str(png), "--dictionary", "DICT_4X4_50",
+                         "--draw", str(tmp_path / "a"))
+    assert status == 2 and one_line(err, "view.png", "over the input"), err
+    assert png.read_bytes() == before
+
+
+def _with_stdout_closed(*argv: str, cwd: Path) -> subprocess.CompletedProcess[str]:
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).parent.parent)}
+    return subprocess.run([sys.executable, "-m", "roboeye.cli", *argv], cwd=cwd, env=env,
+                          stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                          timeout=300, preexec_fn=lambda: os.close(1))
+
+
+@pytest.mark.parametrize("argv", [
+    ["fk", "--profile", "braccio", "--joints-deg", "0", "0", "0", "0", "0"],
+    ["ik", "--profile", "braccio", "--xyz-mm", "200", "0", "100"],
+    ["--help"],
+    ["markers", "print", "--dictionary", "DICT_4X4_50", "--ids", "1", "--length-mm", "30",
+     "--dpi", "50", "--output", "m.pdf"],
+    ["render-scenes", "out", "--count", "1", "--markers", "1"],
+])
+def test_a_closed_stdout_is_one_line_and_writes_nothing(tmp_path: Path, argv: list[str]) -> None:
+    done = _with_stdout_closed(*argv, cwd=tmp_path)
+    assert done.returncode == 2, done.stderr
+    assert one_line(done.stderr, "stdout is closed"), done.stderr
+    assert list(tmp_path.iterdir()) == []  # no output file took descriptor 1

@@ -142,3 +142,19 @@ def test_markers_print_refuses_a_special_output(tmp_path: Path, capsys, kind: st
     err = capsys.readouterr().err
     assert status == 2 and err.count("\n") == 1 and str(out) in err
     assert [p.name for p in tmp_path.iterdir()] == ["m.pdf"]
+
+
+@pytest.mark.parametrize("second", ["same", "symlink", "hardlink"])
+def test_an_output_set_refuses_a_second_file_for_one_target(tmp_path: Path, second: str) -> None:
+    target = tmp_path / "camera.yaml"
+    target.write_bytes(b"old")
+    other = {"same": target, "symlink": tmp_path / "link", "hardlink": tmp_path / "hard"}[second]
+    if second == "symlink":
+        other.symlink_to(target)
+    elif second == "hardlink":
+        os.link(target, other)
+    with pytest.raises(OutputError, match="two outputs of this command"), OutputSet() as outputs:
+        outputs.add(target, b"camera")
+        outputs.add(other, b"report")
+    assert target.read_bytes() == b"old"
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]

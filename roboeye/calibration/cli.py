@@ -159,8 +159,12 @@ def _intrinsics(args: argparse.Namespace) -> int:
     from roboeye.calibration.camera_file import camera_opencv_bytes, camera_ros_bytes
     from roboeye.calibration.intrinsics import calibrate_intrinsics
     from roboeye.calibration.reports import intrinsics_report_png
-    from roboeye.fileio import OutputSet
+    from roboeye.fileio import OutputSet, check_distinct
 
+    report = args.report or args.output.with_suffix(".png")
+    check_distinct({"the camera file (-o)": args.output,
+                    "the report (--report; default: -o with .png)": report},
+                   inputs=args.images or ())
     pattern = _pattern(args)
     if args.device is not None:
         views, size = _capture_views(args.device, pattern, args.views)
@@ -177,7 +181,6 @@ def _intrinsics(args: argparse.Namespace) -> int:
                                   min_views=args.min_views, name=args.name)
     png = intrinsics_report_png(result)
     camera_bytes = camera_opencv_bytes if args.format == "opencv" else camera_ros_bytes
-    report = args.report or args.output.with_suffix(".png")
     with OutputSet() as outputs:  # both files or neither
         outputs.add(args.output, camera_bytes(result.camera))
         outputs.add(report, png)

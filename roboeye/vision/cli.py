@@ -101,6 +101,11 @@ def _marker_json(marker: Any) -> dict[str, Any]:
     return item
 
 
+def _drawing(out_dir: Path, image: str) -> Path:
+    """Where --draw puts the drawing of one image."""
+    return out_dir / (Path(image).stem + ".png")
+
+
 def _human(path: str, result: Any) -> str:
     lines = [f"{path}: {len(result.markers)} marker(s) in {result.timing_ms['total']:.1f} ms"]
     for m in result.markers:
@@ -139,7 +144,7 @@ def run_detect(args: argparse.Namespace) -> int:
     import cv2
 
     from roboeye.calibration.camera_file import load_camera
-    from roboeye.fileio import OutputSet
+    from roboeye.fileio import OutputSet, check_distinct
     from roboeye.vision.detector import MarkerDetector, marker_lengths_from_profiles
     from roboeye.vision.drawing import draw_detections
 
@@ -157,6 +162,9 @@ def run_detect(args: argparse.Namespace) -> int:
         roi_refinement_method=args.refinement,
     )
     out_dir = Path(args.draw) if args.draw else None
+    if out_dir is not None:
+        check_distinct({f"the drawing of image {i + 1} ({path})": _drawing(out_dir, path)
+                        for i, path in enumerate(args.images)}, inputs=args.images)
     status = 0
     drawings = OutputSet()  # kept only if every image was read: all or nothing
     for index, path in enumerate(args.images):
@@ -195,7 +203,7 @@ def run_detect(args: argparse.Namespace) -> int:
         if out_dir is not None:
             drawn = draw_detections(image, result.markers, camera, detector.length_of)
             _, encoded = cv2.imencode(".png", drawn)
-            drawings.add(out_dir / (Path(path).stem + ".png"), encoded.tobytes())
+            drawings.add(_drawing(out_dir, path), encoded.tobytes())
     if status == 0:
         drawings.commit()
     else:
