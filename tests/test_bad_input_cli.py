@@ -9,16 +9,24 @@ import shutil
 import subprocess
 import sys
 import time
+import tomllib
+from dataclasses import replace
 from pathlib import Path
 
 import cv2
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from roboeye.calibration.camera_file import load_camera, save_camera_ros
 from roboeye.cli import main
 from roboeye.errors import CalibrationFileError, ProfileError
-from roboeye.vision.blocks_profile import load_colour_profile
+from roboeye.vision.blocks_profile import (
+    format_colour_profile,
+    load_colour_profile,
+    parse_colour_profile,
+)
 
 from .calibration.rendered import CHECKERBOARD, rendered_views
 
@@ -411,3 +419,35 @@ def test_a_closed_stdout_is_one_line_and_writes_nothing(tmp_path: Path, argv: li
     assert done.returncode == 2, done.stderr
     assert one_line(done.stderr, "stdout is closed"), done.stderr
     assert list(tmp_path.iterdir()) == []  # no output file took descriptor 1
+
+
+@pytest.mark.parametrize("name", ['a b]"x', 'x"', "a.b", "red]", "", "a\nb", "1red", "r" * 33,
+                                  "rouge\u00e9", "a=b", "[x]", "a\\b", "-red", "x#y"])
+def test_blocks_tune_refuses_a_name_that_is_no_toml_key(tmp_path: Path, capsys,
+                                                        name: str) -> None:
+    image = tmp_path / "frame.png"
+    frame = np.full((120, 160, 3), 200, np.uint8)
+    frame[40:80, 60:100] = (0, 0, 220)  # a red square on a grey table
+    cv2.imwrite(str(image), frame)
+    out = tmp_path / "mine.toml"
+    status, _, err = run(capsys, "blocks", "tune", str(image), "--roi", "60,40,40,40",
+                         "--name", name, "--out", str(out))
+    assert status == 2 and one_line(err, "--name"), err
+    assert not out.exists()
+    assert run(capsys, "blocks", "tune", str(image), "--roi", "60,40,40,40", "--name",
+               "deep_red-2", "--out", str(out))[0] == 0
+    assert "deep_red-2" in {c.name for c in load_colour_profile(out).colours}
+
+
+@settings(max_examples=200, deadline=None)
+@given(names=st.lists(st.text(min_size=1, max_size=12), min_size=1, max_size=4, unique=True),
+       comment=st.text(st.characters(exclude_categories=()), max_size=40))
+def test_any_colour_name_and_comment_round_trip_through_the_toml(names: list[str],
+                                                                 comment: str) -> None:
+    profile = load_colour_profile("default")
+    colour = profile.colours[0]
+    tuned = replace(profile, colours=tuple(replace(colour, name=n) for n in names))
+    text = format_colour_profile(tuned, comment)
+    text.encode("utf-8")  # what is written: no lone surrogate of an undecodable path
+    parsed = parse_colour_profile(tomllib.loads(text), Path("x.toml"))
+    assert [c.name for c in parsed.colours] == names

@@ -34,7 +34,9 @@ def register(subparsers: Any) -> None:
     tune.add_argument("--out", help="where to write the profile (default: over --profile, "
                                     "unless that is a shipped profile)")
     tune.add_argument("--roi", help="x,y,w,h of a region of one colour (pixels)")
-    tune.add_argument("--name", help="the colour name of the --roi region")
+    tune.add_argument("--name", type=_colour_name,
+                      help="the colour name of the --roi region: a letter, then up to 31 "
+                           "letters, digits, '_' or '-'")
     tune.add_argument(
         "--clusters",
         type=int_in(1, MAX_CLUSTERS),
@@ -57,6 +59,16 @@ def register(subparsers: Any) -> None:
     )
     detect.add_argument("--json", action="store_true", help="one JSON line per image")
     detect.set_defaults(handler=run_detect)
+
+
+def _colour_name(text: str) -> str:
+    """A colour name that is a TOML bare key, so the profile written reads back as itself."""
+    from roboeye.vision.blocks_profile import COLOUR_NAME
+
+    if not COLOUR_NAME.fullmatch(text):
+        raise argparse.ArgumentTypeError(
+            f"{text[:40]!r}: expected a letter, then up to 31 letters, digits, '_' or '-'")
+    return text
 
 
 def _read_image(path: str) -> Any:

@@ -9,6 +9,7 @@ that colour again, which undoes brightness and colour-temperature changes of the
 from __future__ import annotations
 
 import os
+import re
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -29,6 +30,14 @@ DETECTION_MAXIMA = {
     "opening_px": 31,
 }
 MAX_BLOCK_MM = 500.0
+#: A colour name given on the command line (`blocks tune --name`): a TOML bare key, so it is
+#: written as `[colours.NAME]` and read back as itself.
+COLOUR_NAME = re.compile(r"[A-Za-z][A-Za-z0-9_-]{0,31}")
+_BARE_KEY = re.compile(r"[A-Za-z0-9_-]+")
+#: What TOML allows neither in a comment nor unescaped in a string: control characters but tab.
+_CONTROL = re.compile(r"[\x00-\x08\x0a-\x1f\x7f]")
+#: ... and, in a comment, lone surrogates (undecodable bytes of a path) that UTF-8 cannot hold.
+_COMMENT_UNSAFE = re.compile(r"[\x00-\x08\x0a-\x1f\x7f\ud800-\udfff]")
 
 
 @dataclass(frozen=True)
@@ -141,9 +150,18 @@ def _list(values: tuple[float, ...] | tuple[int, ...]) -> str:
     return "[" + ", ".join(f"{v:g}" for v in values) + "]"
 
 
+def _toml_key(name: str) -> str:
+    """`name` as a TOML key: bare when it may be, else a basic string with escapes (a
+    profile loaded with a quoted colour name is written back with the same name)."""
+    if _BARE_KEY.fullmatch(name):
+        return name
+    escaped = name.replace("\\", "\\\\").replace('"', '\\"')
+    return '"' + _CONTROL.sub(lambda m: f"\\u{ord(m.group()):04x}", escaped) + '"'
+
+
 def format_colour_profile(profile: ColourProfile, comment: str = "") -> str:
     """TOML text of a profile (comment lines first), readable back by `load_colour_profile`."""
-    lines = [f"# {line}" for line in comment.splitlines()]
+    lines = [f"# {_COMMENT_UNSAFE.sub('?', line)}" for line in comment.split("\n")]
     lines.append("# Colour ranges for roboeye.vision.blocks: OpenCV HSV (H 0-179, S, V 0-255);")
     lines.append("# a hue range with min > max wraps through 0 (red).")
     if profile.table_bgr is not None:
@@ -165,7 +183,7 @@ def format_colour_profile(profile: ColourProfile, comment: str = "") -> str:
     for colour in profile.colours:
         lines += [
             "",
-            f"[colours.{colour.name}]",
+            f"[colours.{_toml_key(colour.name)}]",
             f"h = {_list(colour.h)}",
             f"s = {_list(colour.s)}",
             f"v = {_list(colour.v)}",
