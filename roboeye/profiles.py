@@ -30,6 +30,23 @@ Array = NDArray[np.float64]
 PROFILES_ENV = "ROBOEYE_PROFILES_DIR"
 
 
+#: Bounds of what a real arm can have (docs/PROFILES.md): beyond them a value is a typo or
+#: corruption, refused where it is read rather than overflowing deep inside the planner.
+MAX_LINK_MM = 2000.0  # |a_mm|, |d_mm|, tool_length_mm: a desk arm's links are < 0.5 m
+MAX_ANGLE_DEG = 360.0  # every angle, limit and servo angle lies in -360..360
+MIN_RANGE_DEG = 1.0  # a joint or servo range is a range, not a single point
+MAX_HEIGHT_MM = 1000.0  # |z_min_mm|, safety_radius_mm
+MAX_JOINTS = 12
+MAX_STEP_DELAY_MS = 10_000.0
+MAX_KEYPOINTS = 10_000  # firmware buffers hold hundreds; host-streamed arms use 1000
+SERVO_STEP_DEG = (1e-3, 10.0)  # one Dynamixel tick is 0.088, a hobby servo's 1
+MAX_JOINT_VELOCITY_DEG_S = 3600.0
+BAUD_RANGE = (300, 4_500_000)
+MAX_GRIPPER_MM = 500.0  # open_width_mm, grasp_width_mm
+MAX_OFFSET_MM = 1000.0  # an object's grasp offsets and marker length
+MAX_MARKER_ID = 4095  # the largest dictionary file holds 4096 markers
+
+
 #: Where a wheel carries the shipped profiles (setup.py's build step copies profiles/ there).
 PACKAGED_PROFILES = Path(__file__).resolve().parent / "default_profiles"
 
@@ -192,22 +209,34 @@ class _Table:
             raise self.fail(name, "a value (missing)")
         return default
 
-    def number(self, name: str, default: Any = None, *, positive: bool = False) -> float:
+    def number(
+        self, name: str, default: Any = None, *, positive: bool = False,
+        lo: float = -math.inf, hi: float = math.inf,
+    ) -> float:
+        """A finite number (> 0 if `positive`) within lo..hi, the bounds of a real device."""
         value = self._get(name, _REQUIRED if default is None else default)
         if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(
             value
         ):
-            raise self.fail(name, "a finite number", value)
+            raise self.fail(name, "a finite number", _shown(value))
         if positive and value <= 0:
             raise self.fail(name, "a number > 0", value)
+        lo = max(lo, 0.0) if positive else lo
+        if not lo <= value <= hi:
+            raise self.fail(name, f"a number in {lo:g}..{hi:g}", value)
         return float(value)
 
-    def integer(self, name: str, default: Any = None, *, minimum: int | None = None) -> int:
+    def integer(
+        self, name: str, default: Any = None, *, minimum: int | None = None,
+        maximum: int | None = None,
+    ) -> int:
         value = self._get(name, _REQUIRED if default is None else default)
         if isinstance(value, bool) or not isinstance(value, int):
             raise self.fail(name, "an integer", value)
         if minimum is not None and value < minimum:
             raise self.fail(name, f"an integer >= {minimum}", value)
+        if maximum is not None and value > maximum:
+            raise self.fail(name, f"an integer in {minimum}..{maximum}", value)
         return value
 
     def string(self, name: str, default: Any = None) -> str:
@@ -229,11 +258,30 @@ class _Table:
             raise self.fail(name, f"a list of {length} numbers", value)
         return tuple(float(v) for v in value)
 
-    def interval(self, name: str) -> tuple[float, float]:
+    def interval(
+        self, name: str, bound: float = math.inf, min_span: float = 0.0
+    ) -> tuple[float, float]:
+        """[min, max] with min <= max, both within -bound..bound, max - min >= min_span."""
         lo, hi = self.numbers(name, 2)
         if lo > hi:
             raise self.fail(name, "[min, max] with min <= max", [lo, hi])
+        if not -bound <= lo <= hi <= bound:
+            raise self.fail(name, f"[min, max] within {-bound:g}..{bound:g}", [lo, hi])
+        if hi - lo < min_span:
+            raise self.fail(name, f"[min, max] at least {min_span:g} apart (a range, not a "
+                            "single point)", [lo, hi])
         return lo, hi
+
+    def angle_range(self, name: str) -> tuple[float, float]:
+        """A joint or servo range in degrees (MAX_ANGLE_DEG, MIN_RANGE_DEG)."""
+        return self.interval(name, MAX_ANGLE_DEG, MIN_RANGE_DEG)
+
+    def angle(self, name: str, default: Any = None) -> float:
+        return self.number(name, default, lo=-MAX_ANGLE_DEG, hi=MAX_ANGLE_DEG)
+
+    def length(self, name: str, bound: float = MAX_LINK_MM, default: Any = None) -> float:
+        """A signed length in millimetres within -bound..bound."""
+        return self.number(name, default, lo=-bound, hi=bound)
 
     def table(self, name: str) -> _Table:
         value = self._get(name, _REQUIRED)
@@ -249,6 +297,13 @@ class _Table:
 
 
 _REQUIRED = object()
+
+
+def _shown(value: Any) -> Any:
+    """A value as an error message shows it: a huge integer by its size, not its digits."""
+    if isinstance(value, int) and not isinstance(value, bool) and abs(value) >= 10**30:
+        return f"an integer of {len(str(abs(value)))} digits"
+    return value
 
 
 def _read_toml(path: Path) -> dict[str, Any]:
@@ -268,32 +323,31 @@ def resolve_robot_profile_path(name_or_path: str | os.PathLike[str]) -> Path:
 
 
 def _joint(table: _Table) -> JointSpec:
-    limits_deg = table.interval("limits_deg")
-    zero = table.number("servo_zero_deg")
+    limits_deg = table.angle_range("limits_deg")
+    zero = table.angle("servo_zero_deg")
     sign = table.integer("servo_sign")
     if sign not in (1, -1):
         raise table.fail("servo_sign", "1 or -1", sign)
-    servo_limits = table.interval("servo_limits_deg")
+    servo_limits = table.angle_range("servo_limits_deg")
     # The joint range the servo can reach, intersected with the declared joint limits.
     q_from_servo = sorted(((servo_limits[0] - zero) * sign, (servo_limits[1] - zero) * sign))
     lo = max(limits_deg[0], q_from_servo[0])
     hi = min(limits_deg[1], q_from_servo[1])
-    if lo > hi:
+    if hi - lo < MIN_RANGE_DEG:
         raise table.fail(
             "limits_deg",
-            f"a range overlapping the servo range {list(servo_limits)} through "
+            f"a range overlapping the servo range {list(servo_limits)} by at least "
+            f"{MIN_RANGE_DEG:g} deg through "
             f"servo_zero_deg {zero} and servo_sign {sign}",
             list(limits_deg),
         )
-    radius = table.number("safety_radius_mm", 0.0)
-    if radius < 0:
-        raise table.fail("safety_radius_mm", "a number >= 0", radius)
+    radius = table.number("safety_radius_mm", 0.0, lo=0.0, hi=MAX_HEIGHT_MM)
     return JointSpec(
         name=table.string("name"),
-        a_m=table.number("a_mm") / 1000.0,
-        d_m=table.number("d_mm") / 1000.0,
-        alpha_rad=math.radians(table.number("alpha_deg")),
-        theta_offset_rad=math.radians(table.number("theta_offset_deg")),
+        a_m=table.length("a_mm") / 1000.0,
+        d_m=table.length("d_mm") / 1000.0,
+        alpha_rad=math.radians(table.angle("alpha_deg")),
+        theta_offset_rad=math.radians(table.angle("theta_offset_deg")),
         limits_rad=(math.radians(lo), math.radians(hi)),
         servo_zero_deg=zero,
         servo_sign=sign,
@@ -310,24 +364,28 @@ def load_robot_profile(name_or_path: str | os.PathLike[str]) -> RobotProfile:
 
 def _parse_robot_profile(data: dict[str, Any], path: Path) -> RobotProfile:
     root = _Table(data, path)
-    joints = tuple(_joint(t) for t in root.tables("joints"))
+    joint_tables = root.tables("joints")
+    if len(joint_tables) > MAX_JOINTS:
+        raise root.fail("joints", f"at most {MAX_JOINTS} [[joints]] tables", len(joint_tables))
+    joints = tuple(_joint(t) for t in joint_tables)
     names = [j.name for j in joints]
     if len(set(names)) != len(names):
         raise root.fail("joints", "unique joint names", names)
     motion = root.table("motion")
     delay = motion.table("step_delay_ms")
-    delay_min = delay.number("min", positive=True)
-    delay_max = delay.number("max", positive=True)
-    delay_default = delay.number("default", positive=True)
+    delay_min, delay_max, delay_default = (
+        delay.number(key, positive=True, lo=0.0, hi=MAX_STEP_DELAY_MS)
+        for key in ("min", "max", "default"))
     if not delay_min <= delay_default <= delay_max:
         raise delay.fail("default", f"min <= default <= max ({delay_min}..{delay_max})",
                          delay_default)
     gripper_table = root.table("gripper")
     gripper = GripperSpec(
-        servo_open_deg=gripper_table.number("servo_open_deg"),
-        servo_closed_deg=gripper_table.number("servo_closed_deg"),
-        servo_limits_deg=gripper_table.interval("servo_limits_deg"),
-        open_width_m=(gripper_table.number("open_width_mm", positive=True) / 1000.0
+        servo_open_deg=gripper_table.angle("servo_open_deg"),
+        servo_closed_deg=gripper_table.angle("servo_closed_deg"),
+        servo_limits_deg=gripper_table.angle_range("servo_limits_deg"),
+        open_width_m=(gripper_table.number("open_width_mm", positive=True, hi=MAX_GRIPPER_MM)
+                      / 1000.0
                       if "open_width_mm" in gripper_table.data else None),
     )
     for key in ("servo_open_deg", "servo_closed_deg"):
@@ -341,7 +399,7 @@ def _parse_robot_profile(data: dict[str, Any], path: Path) -> RobotProfile:
         if not lo <= value <= hi:
             raise root.fail("home_servo_deg", f"entry {i} within its servo limits [{lo}, {hi}]",
                             value)
-    tool_length = root.number("tool_length_mm", positive=True)
+    tool_length = root.number("tool_length_mm", positive=True, hi=MAX_LINK_MM)
     if tool_length > joints[-1].d_m * 1000.0 + 1e-9:
         raise root.fail("tool_length_mm", f"at most the last joint's d_mm "
                         f"({joints[-1].d_m * 1000.0})", tool_length)
@@ -354,16 +412,17 @@ def _parse_robot_profile(data: dict[str, Any], path: Path) -> RobotProfile:
         gripper=gripper,
         home_servo_deg=home,
         tool_length_m=tool_length / 1000.0,
-        z_min_m=root.number("z_min_mm") / 1000.0,
+        z_min_m=root.length("z_min_mm", MAX_HEIGHT_MM) / 1000.0,
         step_delay_ms_min=delay_min,
         step_delay_ms_max=delay_max,
         step_delay_ms_default=delay_default,
-        max_keypoints=motion.integer("max_keypoints", minimum=2),
-        servo_step_deg=motion.number("servo_step_deg", positive=True),
-        max_joint_velocity_rad_s=math.radians(
-            motion.number("max_joint_velocity_deg_s", positive=True)),
+        max_keypoints=motion.integer("max_keypoints", minimum=2, maximum=MAX_KEYPOINTS),
+        servo_step_deg=motion.number("servo_step_deg", positive=True, lo=SERVO_STEP_DEG[0],
+                                     hi=SERVO_STEP_DEG[1]),
+        max_joint_velocity_rad_s=math.radians(motion.number(
+            "max_joint_velocity_deg_s", positive=True, hi=MAX_JOINT_VELOCITY_DEG_S)),
         firmware_protocol=firmware.string("protocol"),
-        firmware_baud=firmware.integer("baud", minimum=1),
+        firmware_baud=firmware.integer("baud", minimum=BAUD_RANGE[0], maximum=BAUD_RANGE[1]),
     )
     if not profile.within_limits(profile.home_joints_rad, tol_rad=1e-6):
         raise root.fail("home_servo_deg", "a pose within every joint's limits_deg", list(home))
@@ -375,22 +434,22 @@ def _object(table: _Table) -> ObjectProfile:
     has_class = "block_class" in table.data
     if has_marker == has_class:
         raise table.fail("marker_id", "exactly one of marker_id or block_class")
-    marker_length = table.number("marker_length_mm", positive=True) / 1000.0 if has_marker else None
-    width = table.number("grasp_width_mm", positive=True)
+    marker_length = (table.number("marker_length_mm", positive=True, hi=MAX_OFFSET_MM) / 1000.0
+                     if has_marker else None)
+    width = table.number("grasp_width_mm", positive=True, hi=MAX_GRIPPER_MM)
     symmetry = table.number("yaw_symmetry_deg", 360.0, positive=True)
     if symmetry > 360.0:
         raise table.fail("yaw_symmetry_deg", "a number in (0, 360]", symmetry)
-    offset_ef = table.number("offset_ef_mm")
-    if offset_ef < 0:
-        raise table.fail("offset_ef_mm", "a number >= 0", offset_ef)
+    offset_ef = table.number("offset_ef_mm", lo=0.0, hi=MAX_OFFSET_MM)
     return ObjectProfile(
         name=table.string("name"),
         path=table.path,
-        marker_id=table.integer("marker_id", minimum=0) if has_marker else None,
+        marker_id=(table.integer("marker_id", minimum=0, maximum=MAX_MARKER_ID)
+                   if has_marker else None),
         block_class=table.string("block_class") if has_class else None,
         marker_length_m=marker_length,
-        offset_r_m=table.number("offset_r_mm") / 1000.0,
-        offset_z_m=table.number("offset_z_mm") / 1000.0,
+        offset_r_m=table.length("offset_r_mm", MAX_OFFSET_MM) / 1000.0,
+        offset_z_m=table.length("offset_z_mm", MAX_OFFSET_MM) / 1000.0,
         offset_ef_m=offset_ef / 1000.0,
         grasp_width_m=width / 1000.0,
         yaw_symmetry_rad=math.radians(symmetry),

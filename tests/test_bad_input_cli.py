@@ -22,6 +22,7 @@ from hypothesis import strategies as st
 from roboeye.calibration.camera_file import load_camera, save_camera_ros
 from roboeye.cli import main
 from roboeye.errors import CalibrationFileError, ProfileError
+from roboeye.profiles import load_object_profiles, load_robot_profile
 from roboeye.vision.blocks_profile import (
     format_colour_profile,
     load_colour_profile,
@@ -451,3 +452,71 @@ def test_any_colour_name_and_comment_round_trip_through_the_toml(names: list[str
     text.encode("utf-8")  # what is written: no lone surrogate of an undecodable path
     parsed = parse_colour_profile(tomllib.loads(text), Path("x.toml"))
     assert [c.name for c in parsed.colours] == names
+
+
+# ------------------------------------------------------------------ issue 20: no real device
+ROBOT = Path(__file__).parent.parent / "profiles/robots/braccio.toml"
+OBJECTS = Path(__file__).parent.parent / "profiles/objects/aruco_cubes.toml"
+
+
+@pytest.mark.parametrize(("old", "new", "key"), [
+    ("a_mm = 125", "a_mm = 1e6", "joints[1].a_mm"),  # a link of a kilometre
+    ("a_mm = 125", "a_mm = -2500", "joints[1].a_mm"),
+    ("d_mm = 71", "d_mm = 5e300", "joints[0].d_mm"),
+    ("alpha_deg = 90", "alpha_deg = 1e7", "joints[0].alpha_deg"),  # millions of degrees
+    ("theta_offset_deg = 0", "theta_offset_deg = -4000", "theta_offset_deg"),
+    ("limits_deg = [-75, 75]", "limits_deg = [10, 10]", "joints[1].limits_deg"),  # one point
+    ("limits_deg = [-75, 75]", "limits_deg = [10, 10.5]", "joints[1].limits_deg"),
+    ("limits_deg = [-75, 75]", "limits_deg = [-1e6, 1e6]", "joints[1].limits_deg"),
+    ("limits_deg = [-75, 75]", "limits_deg = [74.5, 80]", "joints[1].limits_deg"),  # servo: 75
+    ("servo_limits_deg = [15, 165]", "servo_limits_deg = [90, 90]", "servo_limits_deg"),
+    ("servo_zero_deg = 90", "servo_zero_deg = 1e300", "joints[0].servo_zero_deg"),
+    ("safety_radius_mm = 30", "safety_radius_mm = 1e7", "safety_radius_mm"),
+    ("max_keypoints = 170", "max_keypoints = 5000000", "motion.max_keypoints"),
+    ("max_keypoints = 170", f"max_keypoints = {2**62}", "motion.max_keypoints"),
+    ("servo_step_deg = 1 ", "servo_step_deg = 2e6 ", "motion.servo_step_deg"),  # joint step
+    ("servo_step_deg = 1 ", "servo_step_deg = 1e-12 ", "motion.servo_step_deg"),
+    ("max_joint_velocity_deg_s = 33", "max_joint_velocity_deg_s = 1e9",
+     "max_joint_velocity_deg_s"),
+    ("max = 30,", "max = 1e12,", "motion.step_delay_ms.max"),
+    ("z_min_mm = -5", "z_min_mm = -1e300", "z_min_mm"),
+    ("baud = 115200", "baud = 1000000000000", "firmware.baud"),
+    ("open_width_mm = 90", "open_width_mm = 9e8", "gripper.open_width_mm"),
+    ("servo_open_deg = 10", "servo_open_deg = 1e308", "gripper.servo_open_deg"),
+])
+def test_a_robot_profile_no_real_arm_has_is_one_line(tmp_path: Path, capsys, old: str,
+                                                     new: str, key: str) -> None:
+    text = ROBOT.read_text()
+    assert old in text
+    path = tmp_path / "robot.toml"
+    path.write_text(text.replace(old, new, 1))
+    status, out, err = run(capsys, "fk", "--profile", str(path), "--joints-deg", "0", "0", "0",
+                           "0", "0")
+    assert status == 2 and one_line(err, str(path), f"{key}': expected"), err
+    assert out == ""
+
+
+def test_a_robot_profile_of_too_many_joints_is_refused(tmp_path: Path) -> None:
+    text = ROBOT.read_text()
+    first = text.index("[[joints]]")
+    base = text[first:text.index("[[joints]]", first + 1)]
+    path = tmp_path / "robot.toml"
+    path.write_text(text + "".join(base.replace('"base"', f'"extra{i}"') for i in range(8)))
+    with pytest.raises(ProfileError, match=r"key 'joints': expected at most 12"):
+        load_robot_profile(path)
+
+
+@pytest.mark.parametrize(("old", "new", "key"), [
+    ("marker_id = 1", "marker_id = 100000", "marker_id"),  # beyond every dictionary
+    ("marker_length_mm = 24", "marker_length_mm = 1e9", "marker_length_mm"),
+    ("offset_z_mm = -15", "offset_z_mm = -1e300", "offset_z_mm"),
+    ("offset_r_mm = 0", "offset_r_mm = 5e6", "offset_r_mm"),
+    ("offset_ef_mm = 10", "offset_ef_mm = 1e12", "offset_ef_mm"),
+    ("grasp_width_mm = 30", "grasp_width_mm = 7e5", "grasp_width_mm"),
+])
+def test_an_object_profile_no_real_object_has_is_refused(tmp_path: Path, old: str, new: str,
+                                                         key: str) -> None:
+    path = tmp_path / "objects.toml"
+    path.write_text(OBJECTS.read_text().replace(old, new, 1))
+    with pytest.raises(ProfileError, match=rf"{path}: key 'objects\[0\]\.{key}': expected"):
+        load_object_profiles(path)
