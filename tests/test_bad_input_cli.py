@@ -19,7 +19,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from roboeye.calibration.camera_file import load_camera, save_camera_ros
+from roboeye.calibration.camera_file import load_camera, save_camera_opencv, save_camera_ros
+from roboeye.camera_model import CameraModel
 from roboeye.cli import main
 from roboeye.errors import CalibrationFileError, ProfileError
 from roboeye.profiles import load_object_profiles, load_robot_profile
@@ -520,3 +521,34 @@ def test_an_object_profile_no_real_object_has_is_refused(tmp_path: Path, old: st
     path.write_text(OBJECTS.read_text().replace(old, new, 1))
     with pytest.raises(ProfileError, match=rf"{path}: key 'objects\[0\]\.{key}': expected"):
         load_object_profiles(path)
+
+
+CAMERA_K = """image_width: 640
+image_height: 480
+camera_matrix: {{rows: 3, cols: 3, data: [{fx}, {skew}, 320, 0, {fy}, 240, 0, 0, 1]}}
+distortion_model: plumb_bob
+distortion_coefficients: {{rows: 1, cols: 5, data: [0, 0, 0, 0, 0]}}
+"""
+
+
+@pytest.mark.parametrize(("fx", "fy", "skew", "what"), [
+    (1, 1, 0, "fx 1 px"),  # a focal length of a pixel
+    (500, 1, 0, "fy 1 px"),
+    (0.001, 500, 0, "fx 0.001 px"),
+    (60, 500, 0, "fx 60 px"),  # 0.1 x 640 = 64
+    (500, 70000, 0, "fy 70000 px"),  # 100 x 640 = 64000
+    (999999, 999999, 0, "fx 999999 px"),
+    (500, 500, 900, "skew 900 px"),
+])
+@pytest.mark.parametrize("form", ["ros", "opencv"])
+def test_a_camera_no_real_lens_has_is_one_line(tmp_path: Path, capsys, fx: float, fy: float,
+                                               skew: float, what: str, form: str) -> None:
+    path = tmp_path / "cam.yaml"
+    path.write_text(CAMERA_K.format(fx=fx, fy=fy, skew=skew))
+    if form == "opencv":
+        save_camera_opencv(path, CameraModel(640, 480, [[fx, skew, 320], [0, fy, 240],
+                                                        [0, 0, 1]]))
+    status, _, err = run(capsys, "render-scenes", str(tmp_path / "out"), "--camera", str(path),
+                           "--count", "1", "--markers", "1")
+    assert status == 2 and one_line(err, str(path), "camera_matrix", what), err
+    assert not (tmp_path / "out").exists()

@@ -26,6 +26,9 @@ OPENCV_HEADER_PREFIX = "%YAML"
 #: Bounds that make sense for a camera image: beyond them a value is a typo or corruption.
 MAX_IMAGE_SIDE_PX = 16384
 MAX_FOCAL_PX = 1e6
+#: The focal lengths fx, fy lie within these multiples of the image's larger side: 0.1 is
+#: wider than a 180-degree fisheye, 100 narrower than a 0.6-degree telephoto field of view.
+FOCAL_SIDE_RANGE = (0.1, 100.0)
 MAX_DISTORTION = 1e3
 MAX_CAMERA_FILE_BYTES = 1024 * 1024
 
@@ -87,6 +90,7 @@ def _camera(
                 -MAX_FOCAL_PX, MAX_FOCAL_PX, error=CalibrationFileError)
     if K[0, 0] <= 0 or K[1, 1] <= 0 or K[1, 0] != 0 or K[2].tolist() != [0.0, 0.0, 1.0]:
         raise CalibrationFileError(f"{file}: camera_matrix {K.tolist()} is not a camera matrix")
+    _check_focal_lengths(file, width, height, K)
     if not (0 <= K[0, 2] < width and 0 <= K[1, 2] < height):
         raise CalibrationFileError(
             f"{file}: principal point ({K[0, 2]}, {K[1, 2]}) lies outside the "
@@ -100,6 +104,22 @@ def _camera(
             f"{file}: {dist.size} distortion coefficients for model {model}, expected {allowed}"
         )
     return CameraModel(width, height, K, dist, model, name)
+
+
+def _check_focal_lengths(file: Path, width: int, height: int, K: np.ndarray) -> None:
+    """fx and fy within FOCAL_SIDE_RANGE times the larger image side, skew at most fx."""
+    side = max(width, height)
+    lo, hi = (side * factor for factor in FOCAL_SIDE_RANGE)
+    for name, value in (("fx", K[0, 0]), ("fy", K[1, 1])):
+        if not lo <= value <= hi:
+            raise CalibrationFileError(
+                f"{file}: field 'camera_matrix' focal length {name} {value:g} px, expected "
+                f"{lo:g}..{hi:g} px ({FOCAL_SIDE_RANGE[0]:g}..{FOCAL_SIDE_RANGE[1]:g} x the "
+                f"{width}x{height} image's larger side): does the image size match the camera?")
+    if abs(K[0, 1]) > K[0, 0]:
+        raise CalibrationFileError(
+            f"{file}: field 'camera_matrix' skew {K[0, 1]:g} px, expected at most fx "
+            f"({K[0, 0]:g} px) in size")
 
 
 def _load_opencv(file: Path, text: str) -> CameraModel:
