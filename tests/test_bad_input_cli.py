@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -20,6 +21,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from roboeye.calibration.camera_file import load_camera, save_camera_opencv, save_camera_ros
+from roboeye.calibration.extrinsics import load_marker_layout
 from roboeye.camera_model import CameraModel
 from roboeye.cli import main
 from roboeye.errors import CalibrationFileError, ProfileError
@@ -552,3 +554,119 @@ def test_a_camera_no_real_lens_has_is_one_line(tmp_path: Path, capsys, fx: float
                            "--count", "1", "--markers", "1")
     assert status == 2 and one_line(err, str(path), "camera_matrix", what), err
     assert not (tmp_path / "out").exists()
+
+
+def _layout(*markers: str, dictionary: str = "DICT_4X4_50") -> str:
+    return f'dictionary = "{dictionary}"\n' + "".join(f"[[markers]]\n{m}\n" for m in markers)
+
+
+GOOD_MARKER = "id = 0\nlength_mm = 60\nposition_mm = [0, 0, 0]"
+
+
+@pytest.mark.parametrize(("marker", "message"), [
+    ("id = 3\nlength_mm = 60\nposition_mm = [0, 0, 0]", "markers 0 and 3: centres 0 mm apart"),
+    ("id = 3\nlength_mm = 60\nposition_mm = [40, 30, 0]", "markers 0 and 3: centres 50 mm"),
+    ("id = 3\nlength_mm = 40\nposition_mm = [0, 39, 0]", "less than a marker length (40 mm)"),
+    ("id = 3\nlength_mm = 60\nposition_mm = [1e300, 0, 0]", "markers[1]: position_mm"),
+    ("id = 3\nlength_mm = 60\nposition_mm = [0, -10001, 0]", "markers[1]: position_mm"),
+    ("id = 50\nlength_mm = 60\nposition_mm = [300, 0, 0]", "markers[1]: id: expected an "
+                                                           "integer in 0..49"),
+    ("id = 9223372036854775807\nlength_mm = 60\nposition_mm = [300, 0, 0]", "markers[1]: id"),
+    ("id = -1\nlength_mm = 60\nposition_mm = [300, 0, 0]", "markers[1]: id"),
+    ("id = 3\nlength_mm = 60\nposition_mm = [300, 0, 0]\nrpy_deg = [0, 0, 4e6]",
+     "markers[1]: rpy_deg"),  # orientations of millions of degrees
+    ("id = 3\nlength_mm = 60\nposition_mm = [300, 0, 0]\nrpy_deg = [-361, 0, 0]",
+     "markers[1]: rpy_deg"),
+    ("id = 3\nlength_mm = 1e9\nposition_mm = [300, 0, 0]", "markers[1]: length_mm"),
+    ("id = 3\nlength_mm = 0\nposition_mm = [300, 0, 0]", "markers[1]: length_mm"),
+    ("id = true\nlength_mm = 60\nposition_mm = [300, 0, 0]", "markers[1]: id"),
+    ("id = 3\nlength_mm = 60\nposition_mm = ['a', 0, 0]", "markers[1]: position_mm"),
+])
+def test_a_layout_no_real_table_has_is_refused(tmp_path: Path, marker: str,
+                                               message: str) -> None:
+    path = tmp_path / "layout.toml"
+    path.write_text(_layout(GOOD_MARKER, marker))
+    with pytest.raises(CalibrationFileError, match=rf"^{path}: .*{re.escape(message)}"):
+        load_marker_layout(path)
+
+
+@pytest.mark.parametrize(("dictionary", "message"), [
+    ("DICT_9X9_50", "unknown dictionary"), ("missing.json", "dictionary file not found")])
+def test_a_layout_of_an_unknown_dictionary_is_refused(tmp_path: Path, dictionary: str,
+                                                      message: str) -> None:
+    path = tmp_path / "layout.toml"
+    path.write_text(_layout(GOOD_MARKER, dictionary=dictionary))
+    with pytest.raises(CalibrationFileError, match=rf"^{path}: field 'dictionary': .*{message}"):
+        load_marker_layout(path)
+
+
+def test_a_bad_layout_is_one_line_in_calibrate_extrinsics(tmp_path: Path, capsys) -> None:
+    camera = tmp_path / "cam.yaml"
+    camera.write_text(ROS_CAMERA.format(fx="500", k1="0"))
+    image = tmp_path / "view.png"
+    cv2.imwrite(str(image), np.full((480, 640, 3), 128, np.uint8))
+    layout = tmp_path / "layout.toml"
+    layout.write_text(_layout(GOOD_MARKER, "id = 3\nlength_mm = 60\nposition_mm = [0, 0, 1]"))
+    status, _, err = run(capsys, "calibrate", "extrinsics", "--camera", str(camera), "--markers",
+                         str(layout), "-o", str(tmp_path / "ext.yaml"), str(image))
+    assert status == 2 and one_line(err, str(layout), "markers 0 and 3"), err
+    assert not (tmp_path / "ext.yaml").exists()
+
+
+def _calibration_dir(folder: Path, T_cam_world: np.ndarray,
+                     T_robot_cam: np.ndarray | None = None,
+                     T_robot_world: np.ndarray | None = None) -> Path:
+    folder.mkdir()
+    (folder / "camera.yaml").write_text(ROS_CAMERA.format(fx="500", k1="0"))
+    (folder / "extrinsics.yaml").write_text(json.dumps({
+        "T_cam_world": T_cam_world.tolist(), "reprojection_error_px": 0.1,
+        "image_width": 640, "image_height": 480}))
+    if T_robot_cam is not None:
+        (folder / "robot.yaml").write_text(json.dumps({
+            "mount": "fixed", "T_robot_cam": T_robot_cam.tolist(),
+            "T_robot_world": None if T_robot_world is None else T_robot_world.tolist(),
+            "reprojection_error_px": 0.2, "n_poses": 8}))
+    return folder
+
+
+def _pose(z_m: float, flip: bool = False, x_m: float = 0.0) -> np.ndarray:
+    T = np.eye(4)
+    if flip:  # the camera turned around: its optical axis points away from the table
+        T[:3, :3] = np.diag([1.0, -1.0, -1.0])
+    T[:3, 3] = [x_m, 0.0, z_m]
+    return T
+
+
+@pytest.mark.parametrize(("T_cam_world", "message"), [
+    (_pose(-0.6), "behind the camera"),  # the table 0.6 m behind
+    (_pose(0.0), "behind the camera"),
+    (_pose(-0.6, flip=True), "behind the camera"),
+    (np.linalg.inv(_pose(0.6)), "behind the camera"),  # saved as T_world_cam
+    (_pose(0.6, x_m=1e300), "expected at most 10 m"),  # positions of 1e300
+    (_pose(1e9), "expected at most 10 m"),
+])
+@pytest.mark.parametrize("command", ["blocks", "track"])
+def test_a_calibration_with_the_table_behind_the_camera_is_refused(
+        tmp_path: Path, capsys, T_cam_world: np.ndarray, message: str, command: str) -> None:
+    T_robot_cam = np.linalg.inv(T_cam_world) if np.all(np.abs(T_cam_world) < 1e6) else None
+    folder = _calibration_dir(tmp_path / "calib", T_cam_world, T_robot_cam)
+    image = tmp_path / "view.png"
+    cv2.imwrite(str(image), np.full((480, 640, 3), 128, np.uint8))
+    argv = (["blocks", "detect", str(image), "--calibration", str(folder)] if command == "blocks"
+            else ["track", str(tmp_path / "none.jsonl"), "--calibration", str(folder)])
+    status, out, err = run(capsys, *argv)
+    assert status == 2 and one_line(err, "extrinsics.yaml", "T_cam_world", message), err
+    assert out == ""
+
+
+def test_a_robot_calibration_that_puts_the_table_behind_the_camera_is_refused(
+        tmp_path: Path, capsys) -> None:
+    T_cam_world = _pose(0.6)
+    # robot.yaml alone (T_robot_world = T_robot_cam @ T_cam_world) puts the table behind.
+    T_robot_cam = np.eye(4)
+    folder = _calibration_dir(tmp_path / "calib", T_cam_world, T_robot_cam,
+                              T_robot_cam @ _pose(-0.6))
+    (folder / "extrinsics.yaml").unlink()
+    status, _, err = run(capsys, "track", str(tmp_path / "none.jsonl"), "--calibration",
+                         str(folder))
+    assert status == 2 and one_line(err, "robot.yaml", "behind the camera"), err

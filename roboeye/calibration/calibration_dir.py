@@ -19,6 +19,7 @@ from roboeye.calibration.camera_file import load_camera
 from roboeye.calibration.extrinsics import (
     Extrinsics,
     extrinsics_from_dict,
+    check_in_front,
     extrinsics_to_dict,
     rigid_transform_field,
 )
@@ -108,11 +109,15 @@ def load_robot_calibration(path: str | os.PathLike[str]) -> RobotCalibration:
         n_poses = int(doc.get("n_poses", 0))
     except (TypeError, ValueError):
         raise CalibrationFileError(f"{file}: reprojection_error_px/n_poses not numbers") from None
-    return RobotCalibration(
+    robot = RobotCalibration(
         mount, transform("T_robot_cam"), transform("T_gripper_cam"),
         transform("T_gripper_marker"), transform("T_robot_world"), error, n_poses,
         str(doc.get("method", "")),
     )
+    if robot.T_robot_cam is not None and robot.T_robot_world is not None:
+        check_in_front(file, np.linalg.inv(robot.T_robot_cam) @ robot.T_robot_world,
+                       "T_robot_cam' with 'T_robot_world")
+    return robot
 
 
 @dataclass(frozen=True)

@@ -27,6 +27,7 @@ from roboeye.geometry import (
     transform_to_rvec_tvec,
 )
 from roboeye.validation.documents import load_document, parse_toml
+from roboeye.validation.numbers import check_array, check_integer, check_number
 
 Array = NDArray[np.float64]
 
@@ -81,46 +82,91 @@ class MarkerLayout:
     markers: dict[int, LayoutMarker]
 
 
+#: Bounds of a layout a real table carries (README, LAYOUT.toml): beyond them a value is a
+#: typo or corruption, refused with the file and the marker rather than deep inside PnP.
+MAX_LAYOUT_POSITION_MM = 10_000.0  # |x|, |y|, |z|: 10 m from the world origin
+MAX_LAYOUT_LENGTH_MM = 1_000.0
+MAX_LAYOUT_ANGLE_DEG = 360.0
+#: Largest translation of a calibration transform: a camera, a robot and a table in one cell.
+MAX_TRANSFORM_M = 10.0
+
+
 def load_marker_layout(path: str | os.PathLike[str]) -> MarkerLayout:
     """Read LAYOUT.toml: `dictionary`, then one `[[markers]]` table per marker with `id`,
     `length_mm`, `position_mm` = [x, y, z] of its centre in the world frame and optionally
-    `rpy_deg` = [roll, pitch, yaw] (default [0, 0, 0]: lying on the table, face up)."""
+    `rpy_deg` = [roll, pitch, yaw] (default [0, 0, 0]: lying on the table, face up).
+
+    Ids are the dictionary's (0..size - 1) and unique; lengths at most 1 m, positions within
+    10 m, angles within 360 degrees; two markers' centres are at least the smaller one's
+    length apart (closer, printed markers would overlap)."""
     file = Path(path)
     doc = load_document(file, "marker layout", parse_toml, error=CalibrationFileError)
     dictionary = doc.get("dictionary")
     if not isinstance(dictionary, str):
         raise CalibrationFileError(f"{file}: missing string field 'dictionary'")
+    size = _dictionary_size(file, dictionary)
     entries = doc.get("markers")
     if not isinstance(entries, list) or not entries:
         raise CalibrationFileError(f"{file}: expected at least one [[markers]] table")
     markers: dict[int, LayoutMarker] = {}
     for index, entry in enumerate(entries):
-        marker = _layout_marker(file, index, entry)
+        marker = _layout_marker(file, index, entry, size)
         if marker.marker_id in markers:
             raise CalibrationFileError(f"{file}: marker id {marker.marker_id} listed twice")
         markers[marker.marker_id] = marker
+    _check_apart(file, list(markers.values()))
     return MarkerLayout(dictionary, markers)
 
 
-def _layout_marker(file: Path, index: int, entry: Mapping[str, object]) -> LayoutMarker:
-    where = f"{file}: markers[{index}]"
+def _dictionary_size(file: Path, dictionary: str) -> int:
+    from roboeye.vision.dictionary import load_dictionary
+
     try:
-        marker_id = entry["id"]
-        length_mm = float(entry["length_mm"])  # type: ignore[arg-type]
-        position_mm = np.asarray(entry["position_mm"], dtype=float)
-        rpy_deg = np.asarray(entry.get("rpy_deg", [0.0, 0.0, 0.0]), dtype=float)
-    except KeyError as missing:
-        raise CalibrationFileError(f"{where}: missing field {missing}") from None
-    except (TypeError, ValueError):
-        raise CalibrationFileError(f"{where}: fields must be numbers / number lists") from None
-    if not isinstance(marker_id, int) or marker_id < 0:
-        raise CalibrationFileError(f"{where}: id {marker_id!r}, expected an integer >= 0")
-    if not length_mm > 0:
-        raise CalibrationFileError(f"{where}: length_mm {length_mm}, expected > 0")
-    if position_mm.shape != (3,) or rpy_deg.shape != (3,):
-        raise CalibrationFileError(f"{where}: position_mm and rpy_deg need 3 numbers each")
+        return len(load_dictionary(dictionary))
+    except UserError as error:
+        raise CalibrationFileError(f"{file}: field 'dictionary': {error}") from None
+
+
+def _layout_marker(
+    file: Path, index: int, entry: object, dictionary_size: int
+) -> LayoutMarker:
+    where = f"{file}: markers[{index}]"
+    if not isinstance(entry, Mapping):
+        raise CalibrationFileError(f"{where}: expected a [[markers]] table")
+    for key in ("id", "length_mm", "position_mm"):
+        if key not in entry:
+            raise CalibrationFileError(f"{where}: missing field '{key}'")
+    marker_id = check_integer(entry["id"], f"{where}: id", 0, dictionary_size - 1,
+                              error=CalibrationFileError)
+    length_mm = check_number(entry["length_mm"], f"{where}: length_mm", 0.0,
+                             MAX_LAYOUT_LENGTH_MM, positive=True, error=CalibrationFileError)
+    position_mm = _triple(f"{where}: position_mm", entry["position_mm"], MAX_LAYOUT_POSITION_MM)
+    rpy_deg = _triple(f"{where}: rpy_deg", entry.get("rpy_deg", [0.0, 0.0, 0.0]),
+                      MAX_LAYOUT_ANGLE_DEG)
     R = rpy_to_matrix(*np.radians(rpy_deg))
     return LayoutMarker(marker_id, length_mm / 1e3, make_transform(R, position_mm / 1e3))
+
+
+def _triple(where: str, value: object, bound: float) -> Array:
+    array = check_array(value, where, -bound, bound, error=CalibrationFileError)
+    if array.shape != (3,):
+        raise CalibrationFileError(f"{where}: expected 3 numbers, got {array.size}")
+    return array
+
+
+def _check_apart(file: Path, markers: list[LayoutMarker]) -> None:
+    """Two markers whose centres are closer than the smaller one's length overlap."""
+    centres = np.array([m.T_world_marker[:3, 3] for m in markers])
+    lengths = np.array([m.length_m for m in markers])
+    for i in range(len(markers) - 1):
+        distance = np.linalg.norm(centres[i + 1:] - centres[i], axis=1)
+        close = np.flatnonzero(distance < np.minimum(lengths[i + 1:], lengths[i]) - 1e-9)
+        if close.size:
+            j = i + 1 + int(close[0])
+            raise CalibrationFileError(
+                f"{file}: markers {markers[i].marker_id} and {markers[j].marker_id}: centres "
+                f"{distance[close[0]] * 1e3:g} mm apart, less than a marker length "
+                f"({min(lengths[i], lengths[j]) * 1e3:g} mm): they would overlap")
 
 
 def extrinsics_from_markers(
@@ -170,6 +216,7 @@ def extrinsics_from_dict(file: Path, doc: object) -> Extrinsics:
         if key not in doc:
             raise CalibrationFileError(f"{file}: missing field '{key}'")
     T = rigid_transform_field(file, doc["T_cam_world"], "T_cam_world")
+    check_in_front(file, T, "T_cam_world")
     width, height = doc["image_width"], doc["image_height"]
     if not (isinstance(width, int) and isinstance(height, int) and width > 0 and height > 0):
         raise CalibrationFileError(f"{file}: image size {width}x{height}, expected positive ints")
@@ -193,4 +240,20 @@ def rigid_transform_field(file: Path, value: object, key: str) -> Array:
     if (not np.allclose(T[3], [0, 0, 0, 1]) or not np.allclose(R.T @ R, np.eye(3), atol=1e-6)
             or np.linalg.det(R) < 0):
         raise CalibrationFileError(f"{file}: field '{key}' is not a rigid transform")
+    farthest = float(np.max(np.abs(T[:3, 3])))
+    if farthest > MAX_TRANSFORM_M:
+        raise CalibrationFileError(f"{file}: field '{key}' moves {farthest:g} m along an axis, "
+                                   f"expected at most {MAX_TRANSFORM_M:g} m (a table-top cell)")
     return T
+
+
+def check_in_front(file: Path, T_cam_world: Array, key: str) -> None:
+    """Refuse a camera pose that puts the world origin (on the table) behind the camera: the
+    camera sees the table, so a transform saved inverted (T_world_cam) or with its sign
+    flipped would put every detection on the wrong side."""
+    depth = float(T_cam_world[2, 3])
+    if not depth > 0:
+        raise CalibrationFileError(
+            f"{file}: field '{key}' puts the world origin (the table) {depth:g} m along the "
+            "optical axis, behind the camera: expected in front (> 0); was the inverse "
+            "(T_world_cam) saved?")
