@@ -670,3 +670,42 @@ def test_a_robot_calibration_that_puts_the_table_behind_the_camera_is_refused(
     status, _, err = run(capsys, "track", str(tmp_path / "none.jsonl"), "--calibration",
                          str(folder))
     assert status == 2 and one_line(err, "robot.yaml", "behind the camera"), err
+
+
+@pytest.mark.parametrize(("value", "what"), [
+    (np.nan, "are NaN"), (np.inf, "are infinite"), (-np.inf, "are infinite"),
+    (-0.5, "are negative"), (-1e-9, "are negative"), (1e300, "are beyond 65.535 m"),
+    (70.0, "are beyond 65.535 m"),
+])
+@pytest.mark.parametrize("count", [1, 480 * 640])
+def test_a_depth_map_of_depths_no_camera_gives_is_refused(tmp_path: Path, capsys, value: float,
+                                                         what: str, count: int) -> None:
+    folder = _calibration_dir(tmp_path / "calib", _pose(0.6))
+    image = tmp_path / "view.png"
+    cv2.imwrite(str(image), np.full((480, 640, 3), 128, np.uint8))
+    depth = np.full((480, 640), 0.6)
+    depth[0, :5] = 0.0  # no reading: accepted
+    depth.reshape(-1)[-count:] = value
+    path = tmp_path / "depth.npy"
+    np.save(path, depth)
+    status, out, err = run(capsys, "blocks", "detect", str(image), "--calibration", str(folder),
+                           "--depth", str(path))
+    assert status == 2 and one_line(err, str(path), f"{count} depths {what}"), err
+    assert out == ""
+    np.save(path, np.where(np.isfinite(depth) & (depth >= 0) & (depth < 60), depth, 0.0))
+    assert run(capsys, "blocks", "detect", str(image), "--calibration", str(folder),
+               "--depth", str(path))[0] == 0
+
+
+@pytest.mark.parametrize("array", [np.full((480, 640), 0.6 + 0.1j), np.full((480, 640, 2), 0.6),
+                                   np.full(640, 0.6), np.full((480, 640), True)])
+def test_a_depth_map_that_is_no_image_of_depths_is_refused(tmp_path: Path, capsys,
+                                                           array: np.ndarray) -> None:
+    folder = _calibration_dir(tmp_path / "calib", _pose(0.6))
+    image = tmp_path / "view.png"
+    cv2.imwrite(str(image), np.full((480, 640, 3), 128, np.uint8))
+    path = tmp_path / "depth.npy"
+    np.save(path, array)
+    status, _, err = run(capsys, "blocks", "detect", str(image), "--calibration", str(folder),
+                         "--depth", str(path))
+    assert status == 2 and one_line(err, str(path), "expected a 2-D array of real depths"), err

@@ -18,8 +18,8 @@ from numpy.typing import NDArray
 from roboeye.calibration.camera_file import load_camera
 from roboeye.calibration.extrinsics import (
     Extrinsics,
-    extrinsics_from_dict,
     check_in_front,
+    extrinsics_from_dict,
     extrinsics_to_dict,
     rigid_transform_field,
 )

@@ -7,9 +7,9 @@ took them) and a ground-truth file:
   yaw_world; marker-free distractor scenes have an empty marker list.
 - checkerboard, charuco: view_NNNN.png of a calibration board (`calibrate intrinsics`);
   gt.json with T_cam_board and the inner corners' pixels per view.
-- blocks: scene_NNNN.png and depth_NNNN.npy (metres) of colour blocks on the table, all from
-  one camera pose, whose extrinsics.yaml is written too (OUT_DIR is then a calibration
-  directory for `blocks detect --calibration`); gt.json with the blocks per image.
+- blocks: scene_NNNN.png and depth_NNNN.npy (metres, 0 where no surface) of colour blocks on
+  the table, all from one camera pose, whose extrinsics.yaml is written too (OUT_DIR is then
+  a calibration directory for `blocks detect --calibration`); gt.json with the blocks per image.
 - robot-poses: one robot cell (`calibrate extrinsics / robot / joint-offsets`): table.png and
   layout.toml (markers on the table), pose_NN.png and poses.json (the gripper marker at
   --count arm poses), truth.json (T_cam_world, T_robot_world, T_gripper_marker, the joint
@@ -219,7 +219,9 @@ def _blocks(args: argparse.Namespace, camera: Any, rng: Any, outputs: Any
         _add_image(outputs, args.out_dir / name, rendered.image)
         depth = f"depth_{index:04d}.npy"
         buffer = io.BytesIO()  # np.save to memory, then one atomic write
-        np.save(buffer, rendered.depth_m.astype(np.float32))
+        # 0 where no surface was hit: what `blocks detect --depth` reads as no reading.
+        depth_m = np.where(np.isfinite(rendered.depth_m), rendered.depth_m, 0.0)
+        np.save(buffer, depth_m.astype(np.float32))
         outputs.add(args.out_dir / depth, buffer.getvalue())
         images.append({"file": name, "depth": depth, "blocks": truth})
     extrinsics = Extrinsics(T_cam_world, 0.0, 0, camera.width, camera.height,

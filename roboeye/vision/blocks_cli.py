@@ -15,6 +15,9 @@ from roboeye.validation.arguments import int_in
 #: More hue clusters than this cannot be told apart in OpenCV's 180 hue steps.
 MAX_CLUSTERS = 24
 MAX_DEPTH_BYTES = 512 * 1024 * 1024
+#: Largest depth a depth image may hold: a 16-bit PNG of millimetres reaches 65.535 m, far
+#: beyond what a table-top depth camera measures.
+MAX_DEPTH_M = 65.535
 
 
 def register(subparsers: Any) -> None:
@@ -55,7 +58,7 @@ def register(subparsers: Any) -> None:
         "--depth",
         nargs="*",
         default=None,
-        help="depth images, one per IMAGE (.npy metres or 16-bit .png mm)",
+        help="depth images, one per IMAGE (.npy metres or 16-bit .png mm; 0 = no reading)",
     )
     detect.add_argument("--json", action="store_true", help="one JSON line per image")
     detect.set_defaults(handler=run_detect)
@@ -119,6 +122,9 @@ def run_tune(args: argparse.Namespace) -> int:
 
 
 def _read_depth(path: str) -> Any:
+    """A depth image in metres with NaN where it has no reading (0 in the file). A .npy of
+    metres holds 0 for no reading, like the PNG of millimetres; NaN, infinite, negative or
+    larger than MAX_DEPTH_M depths are no depths a camera gives, and refused."""
     import cv2
     import numpy as np
 
@@ -129,15 +135,34 @@ def _read_depth(path: str) -> Any:
         data = read_bytes(path, ".npy depth image", max_bytes=MAX_DEPTH_BYTES)
         try:
             depth = np.load(io.BytesIO(data), allow_pickle=False)
-            return np.asarray(depth, dtype=float)
         except (OSError, ValueError, TypeError, EOFError) as error:
             raise UserError(f"{path}: not a readable .npy depth image ({error})") from None
-    depth = read_image(path, cv2.IMREAD_UNCHANGED)
-    if depth.dtype != np.uint16 or depth.ndim != 2:
-        raise UserError(f"{path}: expected a 16-bit single-channel PNG of millimetres")
-    metres = depth.astype(float) / 1000.0
-    metres[depth == 0] = np.nan
+        if not isinstance(depth, np.ndarray) or depth.dtype.kind not in "iuf" or depth.ndim != 2:
+            raise UserError(f"{path}: expected a 2-D array of real depths in metres, got "
+                            f"{getattr(depth, 'dtype', type(depth).__name__)} of shape "
+                            f"{getattr(depth, 'shape', '?')}")
+        metres = depth.astype(float)
+        _check_depths(path, metres)
+    else:
+        depth = read_image(path, cv2.IMREAD_UNCHANGED)
+        if depth.dtype != np.uint16 or depth.ndim != 2:
+            raise UserError(f"{path}: expected a 16-bit single-channel PNG of millimetres")
+        metres = depth.astype(float) / 1000.0
+    metres[metres == 0] = np.nan
     return metres
+
+
+def _check_depths(path: str, metres: Any) -> None:
+    import numpy as np
+
+    for bad, what in ((np.isnan(metres), "NaN"), (np.isinf(metres), "infinite"),
+                      (metres < 0, "negative"), (metres > MAX_DEPTH_M, f"beyond {MAX_DEPTH_M} m")):
+        if bad.any():
+            row, column = (int(i) for i in np.argwhere(bad)[0])
+            raise UserError(
+                f"{path}: {int(bad.sum())} depths are {what} (the first at row {row}, column "
+                f"{column}, {metres[row, column]:g}): expected metres in 0..{MAX_DEPTH_M}, "
+                "0 where there is no reading")
 
 
 def _block_json(block: Any) -> dict[str, Any]:
