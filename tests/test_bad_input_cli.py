@@ -709,3 +709,46 @@ def test_a_depth_map_that_is_no_image_of_depths_is_refused(tmp_path: Path, capsy
     status, _, err = run(capsys, "blocks", "detect", str(image), "--calibration", str(folder),
                          "--depth", str(path))
     assert status == 2 and one_line(err, str(path), "expected a 2-D array of real depths"), err
+
+
+TRACK_MARKER = {"id": 4, "corners": [[100, 100], [140, 100], [140, 140], [100, 140]],
+                "rvec": [0.1, 0, 0], "tvec": [0, 0, 0.5], "reprojection_error_px": 0.3}
+
+
+@pytest.mark.parametrize(("change", "message"), [
+    ({"t": -1.0}, '"t" (the capture time in seconds): expected a number in 0..1e+10'),
+    ({"t": 1e300}, '"t" (the capture time in seconds)'),
+    ({"t": 2**62}, '"t" (the capture time in seconds)'),
+    ({"id": -1}, '"id" must be a non-negative integer of a dictionary (0..4095), got -1'),
+    ({"id": 2**62}, '"id" must be a non-negative integer of a dictionary'),
+    ({"id": 4096}, '"id" must be a non-negative integer of a dictionary'),
+    ({"corners": [[-100, 100], [140, 100], [140, 140], [100, 140]]}, "corners: expected finite"),
+    ({"corners": [[100, 100], [1e300, 100], [140, 140], [100, 140]]}, "corners: expected finite"),
+    ({"corners": [[100, 100]] * 4}, "the four corners enclose 0 px^2"),  # a marker of no size
+    ({"corners": [[100, 100], [140, 100], [180, 100], [120, 100]]}, "enclose 0 px^2"),
+    ({"tvec": [0, 0, -0.5]}, "tvec: z = -0.5 m puts the marker behind the camera"),
+    ({"tvec": [0, 0, 0]}, "behind the camera"),
+    ({"tvec": [0, 0, 1e300]}, "tvec: expected finite numbers in -100..100"),
+    ({"tvec": [5e5, 0, 0.5]}, "tvec: expected finite numbers in -100..100"),
+    ({"rvec": [1e300, 0, 0]}, "rvec: expected finite numbers in"),
+    ({"rvec": [0, -40, 0]}, "rvec: expected finite numbers in"),
+    ({"reprojection_error_px": -0.3}, "reprojection_error_px: expected a number in 0..1e+06"),
+    ({"reprojection_error_px": 1e300}, "reprojection_error_px"),
+    ({"alternative": {"rvec": [0, 0, 0], "tvec": [0, 0, -2]}}, "alternative tvec: z = -2 m"),
+    ({"alternative": {"rvec": [0, 0, 0], "tvec": [0, 0, 2],
+                      "reprojection_error_px": -1}}, "alternative reprojection_error_px"),
+])
+def test_a_track_line_of_negative_or_overflowing_values_is_named(tmp_path: Path, capsys,
+                                                                 change: dict,
+                                                                 message: str) -> None:
+    line = {"t": 0.5, "markers": [{**TRACK_MARKER, **change}]}
+    if "t" in change:
+        line = {**line, **change, "markers": [TRACK_MARKER]}
+    path = tmp_path / "lines.jsonl"
+    path.write_text(json.dumps({"t": 0.0, "markers": [TRACK_MARKER]}) + "\n" + json.dumps(line)
+                    + "\n")
+    status, out, err = run(capsys, "track", str(path))
+    assert status == 2 and one_line(err, "roboeye track: line 2: ", message), err
+    first, second = (json.loads(text) for text in out.splitlines())
+    assert "error" not in first and second["error"].startswith("line 2: ")
+    assert second["tracks"] == first["tracks"]  # the bad line changed nothing
