@@ -26,11 +26,13 @@ from roboeye.camera_model import CameraModel
 from roboeye.cli import main
 from roboeye.errors import CalibrationFileError, ProfileError
 from roboeye.profiles import load_object_profiles, load_robot_profile
+from roboeye.sim import textures
 from roboeye.vision.blocks_profile import (
     format_colour_profile,
     load_colour_profile,
     parse_colour_profile,
 )
+from roboeye.vision.dictionary import PREDEFINED_NAMES
 
 from .calibration.rendered import CHECKERBOARD, rendered_views
 
@@ -752,3 +754,22 @@ def test_a_track_line_of_negative_or_overflowing_values_is_named(tmp_path: Path,
     first, second = (json.loads(text) for text in out.splitlines())
     assert "error" not in first and second["error"].startswith("line 2: ")
     assert second["tracks"] == first["tracks"]  # the bad line changed nothing
+
+
+@pytest.mark.parametrize("dictionary", PREDEFINED_NAMES)
+def test_render_scenes_draws_distractors_of_every_dictionary_or_refuses_it(
+        tmp_path: Path, capsys, dictionary: str) -> None:
+    """A dictionary that fills its code space leaves no pattern for a distractor the detector
+    can tell from a marker: refused at once; any other renders its distractors."""
+    aruco = textures.aruco_dictionary(dictionary)
+    if textures.distractor_room(aruco) >= textures.MIN_DISTRACTOR_ROOM:
+        rng = np.random.default_rng(1)
+        for _ in range(20):  # what the tables of marker scenes draw
+            textures.distractor_patch(rng, "bits", aruco, 60)
+        return
+    start = time.monotonic()
+    status, out, err = run(capsys, "render-scenes", str(tmp_path / "out"), "--count", "2",
+                           "--markers", "1", "--dictionary", dictionary)
+    assert status == 2 and one_line(err, f"--dictionary {dictionary}", "distractors"), err
+    assert time.monotonic() - start < 30.0
+    assert out == "" and not (tmp_path / "out").exists()

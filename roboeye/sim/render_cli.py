@@ -96,8 +96,10 @@ def _run(args: argparse.Namespace) -> int:
     from roboeye.vision.dictionary import load_dictionary
 
     dictionary = load_dictionary(args.dictionary)  # checked even if no scene uses it
-    if args.kind == "markers" and args.markers > len(dictionary):
-        raise UserError(f"--markers {args.markers}: {dictionary.name} has {len(dictionary)}")
+    if args.kind == "markers":
+        if args.markers > len(dictionary):
+            raise UserError(f"--markers {args.markers}: {dictionary.name} has {len(dictionary)}")
+        _check_distractor_room(args.dictionary)
     camera = load_camera(args.camera) if args.camera else scenes.default_camera()
     if min(camera.width, camera.height) < MIN_IMAGE_SIDE_PX:
         raise UserError(f"{args.camera}: image {camera.width}x{camera.height} is too small to "
@@ -114,6 +116,24 @@ def _run(args: argparse.Namespace) -> int:
     outputs.commit()
     print(f"{args.out_dir}: {args.count} {args.kind} image(s), camera.yaml, {truth_file}")
     return 0
+
+
+def _check_distractor_room(name: str) -> None:
+    """Marker scenes carry marker-like distractors that no code of the dictionary is near;
+    a dictionary that fills its code space (DICT_4X4_250, DICT_5X5_1000...) leaves none."""
+    from roboeye.sim import textures
+
+    dictionary = textures.aruco_dictionary(name)
+    room = textures.distractor_room(dictionary)
+    if room < textures.MIN_DISTRACTOR_ROOM:
+        n = dictionary.markerSize
+        raise UserError(
+            f"--dictionary {name}: its {len(dictionary.bytesList)} codes (and their rotations) "
+            f"leave {room:.2%} of the {n}x{n} patterns at least "
+            f"{textures.distractor_distance(n)} bits from every code, less than the "
+            f"{textures.MIN_DISTRACTOR_ROOM:.1%} the renderer needs to draw distractors the "
+            "detector can tell from markers: use a dictionary with fewer or larger codes "
+            "(e.g. DICT_4X4_50, DICT_6X6_250)")
 
 
 def _add_json(outputs: Any, path: Path, doc: Any) -> None:

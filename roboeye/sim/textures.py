@@ -148,6 +148,42 @@ def wood_texture(rng: np.random.Generator, height_px: int, width_px: int) -> np.
     return cv2.merge([cv2.convertScaleAbs(shade, alpha=255.0 * t) for t in tint])
 
 
+def distractor_distance(bits: int) -> int:
+    """Fewest bits a bits x bits distractor pattern differs from every code of its size by:
+    a quarter of its cells, at least 4, so no detector's error correction takes it for one."""
+    return max(4, int(np.ceil(0.25 * bits * bits)))
+
+
+def _rotated_codes(dictionary: cv2.aruco.Dictionary) -> np.ndarray:
+    """(N * 4, n * n) bits of every code under the four rotations."""
+    n = dictionary.markerSize
+    return np.array([
+        np.rot90(cv2.aruco.Dictionary.getBitsFromByteList(b[None], n), k).ravel()
+        for b in dictionary.bytesList
+        for k in range(4)
+    ], dtype=np.uint8)
+
+
+#: Patterns `distractor_room` samples, and the fraction of them that must be far enough from
+#: every code: `not_in_dictionary` then finds one in its 10000 tries but with a chance below
+#: (1 - 0.002) ** 10000 = 2e-9.
+ROOM_SAMPLES = 4000
+MIN_DISTRACTOR_ROOM = 0.002
+
+
+def distractor_room(dictionary: cv2.aruco.Dictionary) -> float:
+    """The fraction of random patterns of the dictionary's size (a fixed sample) that lie at
+    least `distractor_distance` bits from every code under every rotation: a dictionary that
+    fills its code space leaves no room for distractors the detector could tell apart."""
+    n = dictionary.markerSize
+    weights = np.uint64(1) << np.arange(n * n, dtype=np.uint64)
+    codes = (_rotated_codes(dictionary).astype(np.uint64) * weights).sum(axis=1)
+    samples = np.random.default_rng(0).integers(0, 2, (ROOM_SAMPLES, n * n), dtype=np.uint8)
+    patterns = (samples.astype(np.uint64) * weights).sum(axis=1)
+    nearest = np.bitwise_count(patterns[:, None] ^ codes[None, :]).min(axis=1)
+    return float(np.mean(nearest >= distractor_distance(n)))
+
+
 def not_in_dictionary(
     rng: np.random.Generator, dictionary: cv2.aruco.Dictionary, bits: int, min_distance: int
 ) -> np.ndarray:
@@ -156,16 +192,7 @@ def not_in_dictionary(
     Codes of another grid size than the dictionary's cannot match at all, so any pattern
     will do; for the same size, every rotation of every code is checked.
     """
-    n = dictionary.markerSize
-    codes = None
-    if bits == n:
-        codes = np.array(
-            [
-                np.rot90(cv2.aruco.Dictionary.getBitsFromByteList(b[None], n), k).ravel()
-                for b in dictionary.bytesList
-                for k in range(4)
-            ]
-        )
+    codes = _rotated_codes(dictionary) if bits == dictionary.markerSize else None
     for _ in range(10_000):
         pattern = rng.integers(0, 2, (bits, bits), dtype=np.uint8)
         if codes is None or (codes != pattern.ravel()).sum(axis=1).min() >= min_distance:
@@ -181,8 +208,7 @@ def distractor_patch(
     if kind in ("bits", "bits_other_size"):
         bits = n if kind == "bits" else n + int(rng.choice([-1, 1, 2]))
         bits = max(bits, 3)
-        min_distance = max(4, int(np.ceil(0.25 * bits * bits)))
-        pattern = not_in_dictionary(rng, dictionary, bits, min_distance)
+        pattern = not_in_dictionary(rng, dictionary, bits, distractor_distance(bits))
         cells = cv2.copyMakeBorder(pattern * 255, 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=0)
         cells = cv2.copyMakeBorder(cells, 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=255)
         return cv2.resize(cells, (size_px, size_px), interpolation=cv2.INTER_NEAREST)
