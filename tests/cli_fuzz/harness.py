@@ -52,7 +52,7 @@ class In:
 
     @property
     def is_bad(self) -> bool:
-        return self.kind in BAD_KINDS
+        return self.kind in BAD_KINDS or self.kind == "implausible"
 
 
 @dataclass(frozen=True)
@@ -226,6 +226,69 @@ SEEDS = {
 _SEED_CACHE: dict[str, bytes] = {}
 IMAGE_SEEDS = ("scene", "scene-small", "png-small", "png-1x1", "depth-png")
 
+def _replaced(seed: str, old: str, new: str) -> bytes:
+    data = seed_bytes(seed)
+    assert old.encode() in data, (seed, old)
+    return data.replace(old.encode(), new.encode(), 1)
+
+
+def _camera_with(seed: str, row: int, column: int, value: float) -> bytes:
+    from roboeye.calibration.camera_file import camera_ros_bytes
+    from roboeye.camera_model import CameraModel
+
+    path = Path(tempfile.mkdtemp()) / SEEDS[seed][0]
+    path.write_bytes(seed_bytes(seed))
+    camera = load_camera(path)
+    shutil.rmtree(path.parent)
+    K = camera.K.copy()
+    K[row, column] = value
+    model = CameraModel(camera.width, camera.height, K, camera.dist, camera.distortion_model)
+    return (camera_opencv_bytes if seed == "camera-opencv" else camera_ros_bytes)(model)
+
+
+def _extrinsics_with(row: int, value: float) -> bytes:
+    import yaml
+
+    doc = yaml.safe_load(seed_bytes("extrinsics"))
+    doc["T_cam_world"][row][3] = value
+    return yaml.safe_dump(doc, sort_keys=False).encode()
+
+
+def _depth_with(value: float) -> bytes:
+    depth = np.full((1080, 1920), 0.8)
+    depth[500:600, 900:1000] = value
+    buffer = io.BytesIO()
+    np.save(buffer, depth)
+    return buffer.getvalue()
+
+
+_EXTRA_MARKER = "\n[[markers]]\nid = 9\nlength_mm = 60\nposition_mm = [{}]\n"
+#: Seed -> files whose values no real device has (issue 20): each must give exit 2.
+IMPLAUSIBLE = {
+    "robot": [lambda: _replaced("robot", "a_mm = 125", "a_mm = 1e6"),  # a link of a km
+              lambda: _replaced("robot", "limits_deg = [-75, 75]", "limits_deg = [10, 10]"),
+              lambda: _replaced("robot", "max_keypoints = 170", "max_keypoints = 5000000"),
+              lambda: _replaced("robot", "servo_step_deg = 1 ", "servo_step_deg = 2e6 "),
+              lambda: _replaced("robot", "alpha_deg = 90", "alpha_deg = 1e7")],
+    "objects": [lambda: _replaced("objects", "grasp_width_mm = 38", "grasp_width_mm = 4e6")],
+    **{seed: [lambda seed=seed: _camera_with(seed, 0, 0, 1.0),  # a focal length of a pixel
+              lambda seed=seed: _camera_with(seed, 1, 1, 1e5),
+              lambda seed=seed: _camera_with(seed, 0, 1, 1e4)]
+       for seed in ("camera", "camera-opencv", "camera-small")},
+    "layout": [lambda: seed_bytes("layout") + _EXTRA_MARKER.format("0, 0, 0").encode(),
+               lambda: seed_bytes("layout") + _EXTRA_MARKER.format("1e300, 0, 0").encode(),
+               lambda: _replaced("layout", "id = 3", "id = 50"),
+               lambda: _replaced("layout", "rpy_deg = [0, 0, 90]", "rpy_deg = [0, 0, 4e6]")],
+    "extrinsics": [lambda: _extrinsics_with(2, -0.8),  # the table behind the camera
+                   lambda: _extrinsics_with(0, 1e300)],
+    "lines": [lambda: _replaced("lines", '"t": 0.0', '"t": -5.0'),
+              lambda: _replaced("lines", '"id": 3', '"id": 99999'),
+              lambda: _replaced("lines", "0.5]", "-0.5]"),
+              lambda: _replaced("lines", "[100, 100], [140, 100]", "[100, 100], [1e300, 100]")],
+    "depth-npy": [lambda: _depth_with(float("nan")), lambda: _depth_with(-0.5),
+                  lambda: _depth_with(float("inf"))],
+}
+
 #: Broken kinds of an input (each must give exit 2), and the others.
 BAD_KINDS = ("missing", "empty", "truncated", "dir", "fifo", "socket", "not-utf8",
              "huge-line", "deep", "huge-int", "mislabelled", "under-file")
@@ -300,6 +363,9 @@ def _content(kind: str, data: bytes, detail: str, seed: str) -> bytes:
         return seed_bytes(other)
     if kind == "number":
         return _mutate_number(data, detail)
+    if kind == "implausible":
+        choices = IMPLAUSIBLE[seed]
+        return choices[int(detail or 0) % len(choices)]()
     return data
 
 

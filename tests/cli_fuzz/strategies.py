@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from hypothesis import strategies as st
 
-from .harness import BAD_KINDS, NUMBER_TOKENS, CalibrationDir, Case, In, Out
+from .harness import BAD_KINDS, IMPLAUSIBLE, NUMBER_TOKENS, CalibrationDir, Case, In, Out
 
 #: Numbers no numeric option takes.
 NEVER_NUMBERS = ("nan", "NaN", "inf", "-inf", "Infinity", "1e999", "9" * 5000, "abc", "",
@@ -51,10 +51,14 @@ class Draw:
         """A seed file, valid or broken; `fine` lists broken kinds the command accepts."""
         if self.maybe(valid_weight):
             return In(seed)
-        kind = self.draw(st.sampled_from((*BAD_KINDS, "number", "number", "symlink")))
-        if kind in BAD_KINDS and kind not in fine:
+        implausible = ("implausible",) * 3 if seed in IMPLAUSIBLE else ()
+        kind = self.draw(st.sampled_from((*BAD_KINDS, *implausible, "number", "number",
+                                          "symlink")))
+        if (kind in BAD_KINDS or kind == "implausible") and kind not in fine:
             self.bad = True
         detail = ""
+        if kind == "implausible":
+            detail = str(self.draw(st.integers(0, 9)))
         if kind == "number":
             token = self.draw(st.sampled_from(NUMBER_TOKENS))
             detail = f"{token}@{self.draw(st.integers(0, 40))}"
@@ -365,7 +369,7 @@ def detect(draw: st.DrawFn) -> Case:
         d.add("--objects", d.input("objects"))
     d.option("--method", st.sampled_from(("roboeye", "opencv")), ("x",), 0.3)
     if d.maybe(0.3):
-        d.add("--draw", d.output("drawn"))
+        d.add("--draw", d.output("drawn", dir_ok=True))
     if d.maybe(0.5):
         d.add("--json")
     return d.case()
@@ -489,6 +493,7 @@ COMMANDS = {
     "tasks run": daemon_config(("tasks", "run")),
     "status": daemon_client(("status",)),
     "estop": daemon_client(("estop",)),
+    "resume": daemon_client(("resume",)),
     "watch": daemon_client(("watch",)),
     "tasks add": daemon_client(("tasks", "add")),
     "tasks list": daemon_client(("tasks", "list")),
