@@ -294,7 +294,7 @@ def test_an_arm_that_cannot_connect_says_so_on_stderr(capsys) -> None:
 
 def test_extreme_but_valid_cameras_print_no_warnings(tmp_path: Path, capsys) -> None:
     camera = tmp_path / "cam.yaml"
-    camera.write_text(ROS_CAMERA.format(fx="999999", k1="999"))
+    camera.write_text(ROS_CAMERA.format(fx="64000", k1="999"))  # 100 x 640: the bound
     save_camera_ros(tmp_path / "copy.yaml", load_camera(camera))
     status, _, err = run(capsys, "render-scenes", str(tmp_path / "out"), "--count", "1",
                          "--camera", str(camera), "--markers", "1")
@@ -773,3 +773,34 @@ def test_render_scenes_draws_distractors_of_every_dictionary_or_refuses_it(
     assert status == 2 and one_line(err, f"--dictionary {dictionary}", "distractors"), err
     assert time.monotonic() - start < 30.0
     assert out == "" and not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("command", ["extrinsics", "extrinsics-image", "robot",
+                                     "robot-observations", "joint-offsets", "blocks-tune"])
+def test_a_result_is_never_written_over_an_input(tmp_path: Path, capsys, command: str) -> None:
+    camera = tmp_path / "camera.yaml"
+    camera.write_text(ROS_CAMERA.format(fx="500", k1="0"))
+    image = tmp_path / "view.png"
+    cv2.imwrite(str(image), np.full((480, 640, 3), 128, np.uint8))
+    observations = tmp_path / "obs.json"
+    observations.write_text("{}")
+    (tmp_path / "link.yaml").symlink_to(camera)
+    argv = {
+        "extrinsics": ["calibrate", "extrinsics", "--camera", str(camera), "--pattern",
+                       "checkerboard", "--inner-corners", "9x6", "--square-mm", "30", "-o",
+                       str(tmp_path / "link.yaml"), str(image)],
+        "extrinsics-image": ["calibrate", "extrinsics", "--camera", str(camera), "--pattern",
+                             "checkerboard", "--inner-corners", "9x6", "--square-mm", "30",
+                             "-o", str(image), str(image)],
+        "robot": ["calibrate", "robot", "--camera", str(camera), "--observations",
+                  str(observations), "-o", str(camera)],
+        "robot-observations": ["calibrate", "robot", "--camera", str(camera), "--observations",
+                               str(observations), "-o", str(observations)],
+        "joint-offsets": ["calibrate", "joint-offsets", "--camera", str(camera),
+                          "--observations", str(observations), "-o", str(camera)],
+        "blocks-tune": ["blocks", "tune", str(image), "--out", str(image)],
+    }[command]
+    before = {p: p.read_bytes() for p in tmp_path.iterdir() if p.is_file()}
+    status, out, err = run(capsys, *argv)
+    assert status == 2 and one_line(err, "would be written over the input"), err
+    assert out == "" and {p: p.read_bytes() for p in tmp_path.iterdir() if p.is_file()} == before

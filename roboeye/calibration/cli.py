@@ -273,6 +273,16 @@ def _print_intrinsics(result, output: Path, report: Path) -> None:
     print(f"wrote {output} and {report}")
 
 
+def _refuse_output_over_inputs(args: argparse.Namespace, output: Path) -> None:
+    """-o is never one of the files the command reads (a camera file written over by the
+    result it was needed for); refused before any work."""
+    from roboeye.fileio import check_distinct
+
+    inputs = [getattr(args, name, None) for name in ("camera", "extrinsics", "observations",
+                                                     "markers", "image")]
+    check_distinct({"the result (-o)": output}, inputs=[p for p in inputs if p is not None])
+
+
 # ----------------------------------------------------------------------------- extrinsics
 def _extrinsics(args: argparse.Namespace) -> int:
     from roboeye.calibration.calibration_dir import save_extrinsics
@@ -288,6 +298,7 @@ def _extrinsics(args: argparse.Namespace) -> int:
 
     if (args.pattern is None) == (args.markers is None):
         raise UserError("give exactly one of --pattern ... or --markers LAYOUT.toml")
+    _refuse_output_over_inputs(args, args.output)
     camera = load_camera(args.camera)
     image = _read_image(args.image)
     if (image.shape[1], image.shape[0]) != (camera.width, camera.height):
@@ -361,6 +372,7 @@ def _robot(args: argparse.Namespace) -> int:
     from roboeye.calibration.robot_camera import calibrate_robot_camera
     from roboeye.kinematics.dh import fk
 
+    _refuse_output_over_inputs(args, args.output)
     camera, profile, chain, extrinsics = _load_robot_inputs(args)
     if args.manual_origin_mm is not None:
         if extrinsics is None:
@@ -405,6 +417,7 @@ def _joint_offsets(args: argparse.Namespace) -> int:
 
     source = resolve_robot_profile_path(args.robot)
     output = args.output or args.camera.parent / f"{source.stem}.toml"
+    _refuse_output_over_inputs(args, output)
     camera, profile, chain, extrinsics = _load_robot_inputs(args)
     loaded = _observations(args, camera, profile)
     A, B = closed_form(camera, loaded.observations, lambda Q: fk(chain, Q), loaded.mount)

@@ -89,6 +89,7 @@ def _parse_roi(text: str) -> tuple[int, int, int, int]:
 
 
 def run_tune(args: argparse.Namespace) -> int:
+    from roboeye.fileio import check_distinct
     from roboeye.profiles import refuse_shipped_target
     from roboeye.vision.blocks_profile import (
         load_colour_profile,
@@ -97,6 +98,8 @@ def run_tune(args: argparse.Namespace) -> int:
     )
     from roboeye.vision.blocks_tune import tune_by_clustering, tune_from_roi
 
+    out = Path(args.out) if args.out else resolve_colour_profile_path(args.profile)
+    check_distinct({"the profile (--out)": out}, inputs=[args.image])
     profile = load_colour_profile(args.profile)
     image = _read_image(args.image)
     if args.roi:
@@ -109,7 +112,6 @@ def run_tune(args: argparse.Namespace) -> int:
             raise UserError("--name only goes with --roi")
         tuned = tune_by_clustering(image, profile, args.clusters)
         how = f"{args.clusters} hue clusters of {args.image}"
-    out = Path(args.out) if args.out else resolve_colour_profile_path(args.profile)
     refuse_shipped_target(out, "name your own file with --out FILE.toml")
     save_colour_profile(out, tuned, comment=f"Proposed by roboeye blocks tune from {how}.")
     for colour in tuned.colours:
