@@ -393,7 +393,7 @@ def test_detect_never_draws_two_images_into_one_file(tmp_path: Path, capsys) -> 
     status, out, err = run(capsys, "detect", str(tmp_path / "a/view.jpg"),
                            str(tmp_path / "b/view.jpg"), "--dictionary", "DICT_4X4_50",
                            "--draw", str(drawn))
-    assert status == 2 and one_line(err, "drawn/view.png", "image 2", "image 1"), err
+    assert status == 2 and one_line(err, "drawn/view.png", "b/view.jpg", "a/view.jpg"), err
     assert out == "" and not drawn.exists()
     # A drawing over its own image (--draw into the image's folder, a .png image).
     png = tmp_path / "a" / "view.png"

@@ -163,8 +163,14 @@ def run_detect(args: argparse.Namespace) -> int:
     )
     out_dir = Path(args.draw) if args.draw else None
     if out_dir is not None:
-        check_distinct({f"the drawing of image {i + 1} ({path})": _drawing(out_dir, path)
-                        for i, path in enumerate(args.images)}, inputs=args.images)
+        # One drawing per image file (an image given twice is drawn once); two files whose
+        # drawings would be one file, or a drawing over an image, are refused before any work.
+        unique: dict[str, str] = {}
+        for path in args.images:
+            unique.setdefault(os.path.realpath(path), path)
+        check_distinct({f"the drawing of {path}": _drawing(out_dir, path)
+                        for path in unique.values()}, inputs=args.images)
+    drawn_files: set[Path] = set()
     status = 0
     drawings = OutputSet()  # kept only if every image was read: all or nothing
     for index, path in enumerate(args.images):
@@ -203,7 +209,10 @@ def run_detect(args: argparse.Namespace) -> int:
         if out_dir is not None:
             drawn = draw_detections(image, result.markers, camera, detector.length_of)
             _, encoded = cv2.imencode(".png", drawn)
-            drawings.add(_drawing(out_dir, path), encoded.tobytes())
+            target = _drawing(out_dir, path)
+            if target not in drawn_files:
+                drawings.add(target, encoded.tobytes())
+                drawn_files.add(target)
     if status == 0:
         drawings.commit()
     else:
