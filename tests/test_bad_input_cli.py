@@ -804,3 +804,12 @@ def test_a_result_is_never_written_over_an_input(tmp_path: Path, capsys, command
     status, out, err = run(capsys, *argv)
     assert status == 2 and one_line(err, "would be written over the input"), err
     assert out == "" and {p: p.read_bytes() for p in tmp_path.iterdir() if p.is_file()} == before
+
+
+def test_track_with_stdin_closed_is_one_line(tmp_path: Path) -> None:
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).parent.parent)}
+    done = subprocess.run([sys.executable, "-m", "roboeye.cli", "track"], cwd=tmp_path, env=env,
+                          stdin=subprocess.DEVNULL, capture_output=True, text=True,
+                          timeout=300, preexec_fn=lambda: os.close(0))
+    assert done.returncode == 2 and done.stdout == ""
+    assert one_line(done.stderr, "roboeye track: stdin is closed"), done.stderr

@@ -155,6 +155,8 @@ def run_track(args: argparse.Namespace) -> int:
         marker_length_m=args.marker_length,
     )
     if args.file is None:
+        if sys.stdin is None:  # started with `<&-`
+            raise UserError("stdin is closed: give the detection lines as FILE or on stdin")
         sys.stdin.reconfigure(errors="replace")  # type: ignore[union-attr]
         bad = track_stream(sys.stdin, sys.stdout, sys.stderr, tracker)
     else:
