@@ -218,7 +218,7 @@ class _Table:
         if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(
             value
         ):
-            raise self.fail(name, "a finite number", _shown(value))
+            raise self.fail(name, "a finite number", value)
         if positive and value <= 0:
             raise self.fail(name, "a number > 0", value)
         lo = max(lo, 0.0) if positive else lo
@@ -236,7 +236,7 @@ class _Table:
         if minimum is not None and value < minimum:
             raise self.fail(name, f"an integer >= {minimum}", value)
         if maximum is not None and value > maximum:
-            raise self.fail(name, f"an integer in {minimum}..{maximum}", value)
+            raise self.fail(name, f"an integer <= {maximum}", value)
         return value
 
     def string(self, name: str, default: Any = None) -> str:
@@ -297,13 +297,6 @@ class _Table:
 
 
 _REQUIRED = object()
-
-
-def _shown(value: Any) -> Any:
-    """A value as an error message shows it: a huge integer by its size, not its digits."""
-    if isinstance(value, int) and not isinstance(value, bool) and abs(value) >= 10**30:
-        return f"an integer of {len(str(abs(value)))} digits"
-    return value
 
 
 def _read_toml(path: Path) -> dict[str, Any]:
