@@ -571,10 +571,10 @@ GOOD_MARKER = "id = 0\nlength_mm = 60\nposition_mm = [0, 0, 0]"
     ("id = 3\nlength_mm = 40\nposition_mm = [0, 39, 0]", "less than a marker length (40 mm)"),
     ("id = 3\nlength_mm = 60\nposition_mm = [1e300, 0, 0]", "markers[1]: position_mm"),
     ("id = 3\nlength_mm = 60\nposition_mm = [0, -10001, 0]", "markers[1]: position_mm"),
-    ("id = 50\nlength_mm = 60\nposition_mm = [300, 0, 0]", "markers[1]: id: expected an "
-                                                           "integer in 0..49"),
-    ("id = 9223372036854775807\nlength_mm = 60\nposition_mm = [300, 0, 0]", "markers[1]: id"),
-    ("id = -1\nlength_mm = 60\nposition_mm = [300, 0, 0]", "markers[1]: id"),
+    ("id = 50\nlength_mm = 60\nposition_mm = [300, 0, 0]",
+     "marker id = 50 (markers[1]): expected an id of its dictionary (0..49)"),
+    ("id = 9223372036854775807\nlength_mm = 60\nposition_mm = [300, 0, 0]", "(markers[1])"),
+    ("id = -1\nlength_mm = 60\nposition_mm = [300, 0, 0]", "marker id = -1 (markers[1])"),
     ("id = 3\nlength_mm = 60\nposition_mm = [300, 0, 0]\nrpy_deg = [0, 0, 4e6]",
      "markers[1]: rpy_deg"),  # orientations of millions of degrees
     ("id = 3\nlength_mm = 60\nposition_mm = [300, 0, 0]\nrpy_deg = [-361, 0, 0]",
@@ -598,7 +598,8 @@ def test_a_layout_of_an_unknown_dictionary_is_refused(tmp_path: Path, dictionary
                                                       message: str) -> None:
     path = tmp_path / "layout.toml"
     path.write_text(_layout(GOOD_MARKER, dictionary=dictionary))
-    with pytest.raises(CalibrationFileError, match=rf"^{path}: field 'dictionary': .*{message}"):
+    with pytest.raises(CalibrationFileError, match=rf"^{path}: its dictionary '{dictionary}': "
+                       rf".*{message}"):
         load_marker_layout(path)
 
 

@@ -124,7 +124,7 @@ def _dictionary_size(file: Path, dictionary: str) -> int:
     try:
         return len(load_dictionary(dictionary))
     except UserError as error:
-        raise CalibrationFileError(f"{file}: field 'dictionary': {error}") from None
+        raise CalibrationFileError(f"{file}: its dictionary {dictionary!r}: {error}") from None
 
 
 def _layout_marker(
@@ -136,8 +136,12 @@ def _layout_marker(
     for key in ("id", "length_mm", "position_mm"):
         if key not in entry:
             raise CalibrationFileError(f"{where}: missing field '{key}'")
-    marker_id = check_integer(entry["id"], f"{where}: id", 0, dictionary_size - 1,
-                              error=CalibrationFileError)
+    marker_id = entry["id"]
+    if isinstance(marker_id, int) and not isinstance(marker_id, bool) and (
+            not 0 <= marker_id < dictionary_size):
+        raise CalibrationFileError(f"{file}: marker id = {marker_id} (markers[{index}]): "
+                                   f"expected an id of its dictionary (0..{dictionary_size - 1})")
+    check_integer(marker_id, f"{where}: id", 0, dictionary_size - 1, error=CalibrationFileError)
     length_mm = check_number(entry["length_mm"], f"{where}: length_mm", 0.0,
                              MAX_LAYOUT_LENGTH_MM, positive=True, error=CalibrationFileError)
     position_mm = _triple(f"{where}: position_mm", entry["position_mm"], MAX_LAYOUT_POSITION_MM)

@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from roboeye.errors import UserError
+from roboeye.errors import CalibrationFileError, UserError
 
 if TYPE_CHECKING:
     from roboeye.calibration.calibration_dir import CalibrationDir
@@ -491,8 +491,12 @@ def check_config(config: DaemonConfig, *, sim_camera: bool = False) -> Checked:
     _check_camera(config, calibration.camera, sim_camera)
     dictionary = _load_dictionary(config, config.vision.dictionary,
                                   f"key 'vision.dictionary' = {_shown(config.vision.dictionary)}")
-    layout = (load_marker_layout(config.vision.board_layout)
-              if config.vision.board_layout else None)
+    layout = None
+    if config.vision.board_layout:
+        try:
+            layout = load_marker_layout(config.vision.board_layout)
+        except CalibrationFileError as error:  # a config error: the config names the layout
+            raise ConfigError(f"{config.path}: key 'vision.board_layout': {error}") from None
     _check_marker_ids(config, dictionary, objects, layout)
     lines = [f"robot profile {profile.name} ({profile.n_joints} joints)",
              f"{len(objects)} object profiles",
