@@ -366,7 +366,8 @@ def detect(draw: st.DrawFn) -> Case:
         d.add("--camera", d.input("camera"))
     d.option("--marker-length", floats(0.01, 0.1), ("0", "-1", "1e-300", *HUGE_NUMBERS))
     if d.maybe(0.2):
-        d.add("--objects", d.input("objects"))
+        # Half of blocks.toml ends in "yaw_symmetry_deg = 9": a valid profile.
+        d.add("--objects", d.input("objects", fine=("truncated",)))
     d.option("--method", st.sampled_from(("roboeye", "opencv")), ("x",), 0.3)
     if d.maybe(0.3):
         d.add("--draw", d.output("drawn", dir_ok=True))
