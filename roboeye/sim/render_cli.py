@@ -7,9 +7,9 @@ took them) and a ground-truth file:
   yaw_world; marker-free distractor scenes have an empty marker list.
 - checkerboard, charuco: view_NNNN.png of a calibration board (`calibrate intrinsics`);
   gt.json with T_cam_board and the inner corners' pixels per view.
-- blocks: scene_NNNN.png and depth_NNNN.npy (metres) of colour blocks on the table, all from
-  one camera pose, whose extrinsics.yaml is written too (OUT_DIR is then a calibration
-  directory for `blocks detect --calibration`); gt.json with the blocks per image.
+- blocks: scene_NNNN.png and depth_NNNN.npy (metres, 0 where no surface) of colour blocks on
+  the table, all from one camera pose, whose extrinsics.yaml is written too (OUT_DIR is then
+  a calibration directory for `blocks detect --calibration`); gt.json with the blocks per image.
 - robot-poses: one robot cell (`calibrate extrinsics / robot / joint-offsets`): table.png and
   layout.toml (markers on the table), pose_NN.png and poses.json (the gripper marker at
   --count arm poses), truth.json (T_cam_world, T_robot_world, T_gripper_marker, the joint
@@ -96,8 +96,10 @@ def _run(args: argparse.Namespace) -> int:
     from roboeye.vision.dictionary import load_dictionary
 
     dictionary = load_dictionary(args.dictionary)  # checked even if no scene uses it
-    if args.kind == "markers" and args.markers > len(dictionary):
-        raise UserError(f"--markers {args.markers}: {dictionary.name} has {len(dictionary)}")
+    if args.kind == "markers":
+        if args.markers > len(dictionary):
+            raise UserError(f"--markers {args.markers}: {dictionary.name} has {len(dictionary)}")
+        _check_distractor_room(args.dictionary)
     camera = load_camera(args.camera) if args.camera else scenes.default_camera()
     if min(camera.width, camera.height) < MIN_IMAGE_SIDE_PX:
         raise UserError(f"{args.camera}: image {camera.width}x{camera.height} is too small to "
@@ -114,6 +116,24 @@ def _run(args: argparse.Namespace) -> int:
     outputs.commit()
     print(f"{args.out_dir}: {args.count} {args.kind} image(s), camera.yaml, {truth_file}")
     return 0
+
+
+def _check_distractor_room(name: str) -> None:
+    """Marker scenes carry marker-like distractors that no code of the dictionary is near;
+    a dictionary that fills its code space (DICT_4X4_250, DICT_5X5_1000...) leaves none."""
+    from roboeye.sim import textures
+
+    dictionary = textures.aruco_dictionary(name)
+    room = textures.distractor_room(dictionary)
+    if room < textures.MIN_DISTRACTOR_ROOM:
+        n = dictionary.markerSize
+        raise UserError(
+            f"--dictionary {name}: its {len(dictionary.bytesList)} codes (and their rotations) "
+            f"leave {room:.2%} of the {n}x{n} patterns at least "
+            f"{textures.distractor_distance(n)} bits from every code, less than the "
+            f"{textures.MIN_DISTRACTOR_ROOM:.1%} the renderer needs to draw distractors the "
+            "detector can tell from markers: use a dictionary with fewer or larger codes "
+            "(e.g. DICT_4X4_50, DICT_6X6_250)")
 
 
 def _add_json(outputs: Any, path: Path, doc: Any) -> None:
@@ -219,7 +239,9 @@ def _blocks(args: argparse.Namespace, camera: Any, rng: Any, outputs: Any
         _add_image(outputs, args.out_dir / name, rendered.image)
         depth = f"depth_{index:04d}.npy"
         buffer = io.BytesIO()  # np.save to memory, then one atomic write
-        np.save(buffer, rendered.depth_m.astype(np.float32))
+        # 0 where no surface was hit: what `blocks detect --depth` reads as no reading.
+        depth_m = np.where(np.isfinite(rendered.depth_m), rendered.depth_m, 0.0)
+        np.save(buffer, depth_m.astype(np.float32))
         outputs.add(args.out_dir / depth, buffer.getvalue())
         images.append({"file": name, "depth": depth, "blocks": truth})
     extrinsics = Extrinsics(T_cam_world, 0.0, 0, camera.width, camera.height,

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from hypothesis import strategies as st
 
-from .harness import BAD_KINDS, NUMBER_TOKENS, CalibrationDir, Case, In, Out
+from .harness import BAD_KINDS, IMPLAUSIBLE, NUMBER_TOKENS, CalibrationDir, Case, In, Out
 
 #: Numbers no numeric option takes.
 NEVER_NUMBERS = ("nan", "NaN", "inf", "-inf", "Infinity", "1e999", "9" * 5000, "abc", "",
@@ -51,10 +51,14 @@ class Draw:
         """A seed file, valid or broken; `fine` lists broken kinds the command accepts."""
         if self.maybe(valid_weight):
             return In(seed)
-        kind = self.draw(st.sampled_from((*BAD_KINDS, "number", "number", "symlink")))
-        if kind in BAD_KINDS and kind not in fine:
+        implausible = ("implausible",) * 3 if seed in IMPLAUSIBLE else ()
+        kind = self.draw(st.sampled_from((*BAD_KINDS, *implausible, "number", "number",
+                                          "symlink")))
+        if (kind in BAD_KINDS or kind == "implausible") and kind not in fine:
             self.bad = True
         detail = ""
+        if kind == "implausible":
+            detail = str(self.draw(st.integers(0, 9)))
         if kind == "number":
             token = self.draw(st.sampled_from(NUMBER_TOKENS))
             detail = f"{token}@{self.draw(st.integers(0, 40))}"
@@ -362,10 +366,11 @@ def detect(draw: st.DrawFn) -> Case:
         d.add("--camera", d.input("camera"))
     d.option("--marker-length", floats(0.01, 0.1), ("0", "-1", "1e-300", *HUGE_NUMBERS))
     if d.maybe(0.2):
-        d.add("--objects", d.input("objects"))
+        # Half of blocks.toml ends in "yaw_symmetry_deg = 9": a valid profile.
+        d.add("--objects", d.input("objects", fine=("truncated",)))
     d.option("--method", st.sampled_from(("roboeye", "opencv")), ("x",), 0.3)
     if d.maybe(0.3):
-        d.add("--draw", d.output("drawn"))
+        d.add("--draw", d.output("drawn", dir_ok=True))
     if d.maybe(0.5):
         d.add("--json")
     return d.case()
