@@ -97,11 +97,12 @@ def test_any_bytes_parse_to_a_request_or_an_api_error(data: bytes) -> None:
         assert isinstance(request, dict) and isinstance(request["op"], str)
 
 
-@given(st.recursive(st.none() | st.integers() | st.text(max_size=5),
+@given(st.recursive(st.none() | st.integers(-(2**63), 2**63 - 1) | st.text(max_size=5),
                     lambda inner: st.lists(inner, max_size=3) | st.dictionaries(
                         st.text(max_size=3), inner, max_size=3), max_leaves=60),
        st.integers(0, 60))
 def test_nesting_beyond_the_limit_is_refused_before_parsing(value, depth: int) -> None:
+    """(Integers within 64 bits: a bigger one is refused for itself, test_api_limits.)"""
     nested = {"op": "status", "x": value}
     for _ in range(depth):
         nested = {"op": "status", "x": [nested]}

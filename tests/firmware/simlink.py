@@ -118,6 +118,28 @@ def read_pulse_frames(path: Path) -> list[PulseFrame]:
     return frames
 
 
+#: The bridge prints its pty at once; on a loaded machine one start once printed nothing for
+#: the whole test timeout (never seen twice in a row): a start gets this long, then another.
+BRIDGE_START_S = 60.0
+
+
+def _start_bridge(args: list[str], attempts: int = 2) -> tuple[subprocess.Popen, str]:
+    """The bridge process and the pty it printed on its first line; a start that prints
+    nothing in BRIDGE_START_S is killed (never left behind) and tried once more."""
+    line = ""
+    for _ in range(attempts):
+        proc = subprocess.Popen(args, stdout=subprocess.PIPE, text=True)
+        assert proc.stdout is not None
+        ready, _, _ = select.select([proc.stdout], [], [], BRIDGE_START_S)
+        line = proc.stdout.readline().strip() if ready else ""
+        if line.startswith("/dev/"):
+            return proc, line
+        proc.kill()
+        proc.wait(10)
+    raise AssertionError(f"bridge printed {line!r} instead of a pty ({attempts} starts of "
+                         f"{BRIDGE_START_S:g} s)")
+
+
 class SimFirmware:
     """One firmware in simavr and the host end of its serial line."""
 
@@ -133,10 +155,7 @@ class SimFirmware:
         args += ["--pca9685", str(pca9685)] if pca9685 else []
         args += ["--soft-start", str(soft_start)] if soft_start else []
         self.pulses_path = pulses
-        self._proc = subprocess.Popen(args, stdout=subprocess.PIPE, text=True)
-        assert self._proc.stdout is not None
-        self.pty = self._proc.stdout.readline().strip()
-        assert self.pty.startswith("/dev/"), f"bridge printed {self.pty!r} instead of a pty"
+        self._proc, self.pty = _start_bridge(args)
         self._fd = os.open(self.pty, os.O_RDWR | os.O_NOCTTY)
         tty.setraw(self._fd, termios.TCSANOW)  # TCSAFLUSH would drop the queued banner
         self._decoder = FrameDecoder()
