@@ -272,7 +272,7 @@ IMPLAUSIBLE = {
               lambda: _replaced("robot", "alpha_deg = 90", "alpha_deg = 1e7")],
     "objects": [lambda: _replaced("objects", "grasp_width_mm = 38", "grasp_width_mm = 4e6")],
     **{seed: [lambda seed=seed: _camera_with(seed, 0, 0, 1.0),  # a focal length of a pixel
-              lambda seed=seed: _camera_with(seed, 1, 1, 1e5),
+              lambda seed=seed: _camera_with(seed, 1, 1, 1e7),  # 10^7 px: > 100 x any side
               lambda seed=seed: _camera_with(seed, 0, 1, 1e4)]
        for seed in ("camera", "camera-opencv", "camera-small")},
     "layout": [lambda: seed_bytes("layout") + _EXTRA_MARKER.format("0, 0, 0").encode(),
