@@ -163,6 +163,7 @@ def test_retransmitted_or_repeated_trajectory_never_runs_twice(arm: ReadyArm) ->
     first = sim.reply(seq)
     assert sim.request(MsgType.TRAJ_EXEC, payload, seq=seq) == first  # stored reply
     sim.wait_traj_done(103)
+    sim.wait_state(State.READY)  # the run's own end, which may come just after TRAJ_DONE
     sim.clear_events()
     repeated = sim.ack(MsgType.TRAJ_EXEC, payload)  # new seq, same traj_id
     assert repeated.flags & ACK_DUPLICATE and repeated.state == State.READY
