@@ -62,35 +62,38 @@ class ArmOwnership:
 
     def __init__(self) -> None:
         self.owner: str | None = None
-        self._free = asyncio.Condition()
+        self._free = asyncio.Event()
+        self._free.set()
+
+    def _take(self, who: str) -> None:
+        self.owner = who
+        self._free.clear()
+
+    def _let_go(self) -> None:
+        self.owner = None
+        self._free.set()
 
     @contextlib.contextmanager
     def claim_now(self, who: str) -> Iterator[None]:
         """Own the arm for the block, or ArmBusy at once (an operator's request)."""
         if self.owner is not None:
             raise ArmBusy(f"{who}: the arm is busy with {self.owner} (cancel it first)")
-        self.owner = who
+        self._take(who)
         try:
             yield
         finally:
-            self.owner = None
-            asyncio.get_running_loop().create_task(self._notify())
+            self._let_go()
 
     @contextlib.asynccontextmanager
     async def claim(self, who: str) -> AsyncIterator[None]:
         """Own the arm for the block, once its current owner lets go (the task runner)."""
-        async with self._free:
-            await self._free.wait_for(lambda: self.owner is None)
-            self.owner = who
+        while self.owner is not None:
+            await self._free.wait()
+        self._take(who)
         try:
             yield
         finally:
-            self.owner = None
-            await self._notify()
-
-    async def _notify(self) -> None:
-        async with self._free:
-            self._free.notify_all()
+            self._let_go()
 
 
 class ArmLink:

@@ -120,9 +120,7 @@ async def test_q_queues_a_stopped_task_again_with_its_fields(recorded_daemon) ->
     recorded_daemon.replies["tasks_add"] = {"ids": [9]}
     app = ConsoleApp(recorded_daemon.socket_path, poll=False)
     async with app.run_test(size=(120, 36)) as pilot:
-        await app.refresh_snapshot()
-        app.action_show_pane("tasks")
-        await pilot.pause()
+        await _show(app, pilot, "tasks")
         for row in ("8", "7"):  # a done task is not queued again; the stopped one is
             table = app.query_one("#tasks-table")
             table.move_cursor(row=table.get_row_index(row))
@@ -199,9 +197,7 @@ async def test_the_chosen_object_stays_the_operators_while_the_list_changes(
     recorded_daemon.replies["tasks_add"] = {"ids": [9]}
     app = ConsoleApp(recorded_daemon.socket_path, poll=False)
     async with app.run_test(size=(120, 36)) as pilot:
-        await app.refresh_snapshot()
-        app.action_show_pane("objects")
-        await pilot.pause()
+        await _show(app, pilot, "objects")
         await pilot.press("down", "down")
         tasks = app.query_one("TasksPane")
         for _ in range(50):  # the highlight's message reaches Tasks through the app
@@ -272,9 +268,7 @@ async def test_last_seen_is_the_last_detection_and_a_down_daemon_is_marked_stale
         {**first, "age_s": 702.0, "seen_t_s": 998.5}]}
     app = ConsoleApp(recorded_daemon.socket_path, poll=False)
     async with app.run_test(size=(120, 36)) as pilot:
-        await app.refresh_snapshot()
-        app.action_show_pane("objects")
-        await pilot.pause()
+        await _show(app, pilot, "objects")
         detail = _text(app, "#objects-detail")
         assert "last seen 1.5 s ago" in detail and "tracked for 702 s" in detail
         row = app.query_one("#objects-table").get_row(first["key"])
@@ -389,3 +383,10 @@ async def test_every_table_fits_80x24_and_the_dashboard_scrolls(recorded_daemon,
         health = app.query_one("#dash-health")
         rows = len(app.snapshot.section("health")) + 1 + 2  # and the header, the border
         assert health.region.height == rows and health.region.bottom <= dashboard.region.bottom
+
+
+async def _show(app, pilot, pane: str) -> None:
+    """One poll of the recorded daemon, then `pane` on screen."""
+    await app.refresh_snapshot()
+    app.action_show_pane(pane)
+    await pilot.pause()
