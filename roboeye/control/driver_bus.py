@@ -42,6 +42,10 @@ from roboeye.profiles import BusServo, RobotProfile
 
 T = TypeVar("T")
 ESTOP_MODES = ("torque-off", "hold")
+#: The share of a move's planned duration spent accelerating (and as long braking).
+RAMP_SHARE = 0.25
+#: A servo reading at most this speed has stopped (a few of either bus's velocity units).
+SETTLED_DEG_S = 3.0
 
 
 @dataclass(frozen=True)
@@ -55,6 +59,9 @@ class BusOptions:
     slack_s: float = 0.5
     #: No progress this long while short of the goal, after the planned arrival: a stall.
     stall_s: float = 0.5
+    #: At a motion's end, read on at most this long, within the tolerance, for the servos
+    #: to stop (the reported position is then where the arm rests).
+    settle_s: float = 0.5
     #: The daemon's event loop silent this long while the arm moves: the watchdog stops it.
     loop_stall_s: float = 0.5
 
@@ -297,8 +304,13 @@ class BusDriver(ArmDriver):
 
     def _goals(self, target: Sequence[float], duration_s: float) -> dict[int, dict[str, int]]:
         """Goal block per servo that moves by more than the deadband; each servo's profile
-        velocity makes them arrive together, accelerating over a quarter of the move."""
+        velocity makes them arrive together, accelerating over a quarter of the move.
+
+        Both buses run a trapezoid whose move takes distance / velocity + velocity /
+        acceleration (the e-Manual's velocity-based profile: t3 = t2 + t1), so the cruise
+        velocity covers the distance in the three quarters left after the ramp."""
         table = self.table
+        ramp_s = max(duration_s, 1e-3) * RAMP_SHARE
         goals: dict[int, dict[str, int]] = {}
         for i, servo in enumerate(self.servos):
             tick = self.to_tick(i, target[i])
@@ -308,13 +320,13 @@ class BusDriver(ArmDriver):
                 continue
             distance_deg = abs(tick - (previous if previous is not None else tick)) \
                 / self.ticks_per_deg
-            speed = distance_deg / max(duration_s, 1e-3)
+            speed = distance_deg / (max(duration_s, 1e-3) - ramp_s)
             goals[servo.id] = {
                 "position": tick,
                 # 0 means "as fast as it can" on both buses: at least one unit.
                 "velocity": max(1, round(speed / table.velocity_unit_deg_s)),
                 "acceleration": max(1, min(254, round(
-                    4 * speed / max(duration_s, 1e-3) / table.acceleration_unit_deg_s2))),
+                    speed / ramp_s / table.acceleration_unit_deg_s2))),
             }
         return goals
 
@@ -352,9 +364,13 @@ class BusDriver(ArmDriver):
         return f"voltage error ({feedback.voltage_v:.1f} V)"
 
     def _move_sync(self, target: Sequence[float], duration_s: float,
-                   reach: bool, t0: float) -> None:
+                   reach: bool, t0: float, settle: bool = False) -> None:
         """Send one point, then (if `reach`) read back until every servo is within the
-        tolerance of it, failing on a fault, a stall, a servo gone silent or the deadline."""
+        tolerance of it, failing on a fault, a stall, a servo gone silent or the deadline.
+
+        With `settle` (a motion's last point) it reads on until the servos stop too, for at
+        most `settle_s`: a servo enters the tolerance still moving, and the position the
+        motion reports is where the arm rests, not where it was passing."""
         goals = self._goals(target, duration_s)
         if goals:
             self.bus.write_goals(goals)
@@ -364,6 +380,7 @@ class BusDriver(ArmDriver):
         deadline = start + duration_s * self.options.time_factor + self.options.slack_s
         best = [float("inf")] * len(self.servos)
         progress_t = start
+        reached_t: float | None = None
         while True:
             if self._stop.is_set():
                 raise MotionFailed(f"{self.name}: motion stopped (e-stop)")
@@ -374,8 +391,13 @@ class BusDriver(ArmDriver):
             self.trace.append(Sample(now - t0, self._deg, now - asked))
             self._check_faults(feedback)
             errors = [abs(d - t) for d, t in zip(self._deg, target, strict=True)]
-            if not reach or max(errors) <= self.options.tolerance_deg:
+            if not reach:
                 return
+            if max(errors) <= self.options.tolerance_deg:
+                reached_t = now if reached_t is None else reached_t
+                still = all(abs(f.velocity_deg_s) <= SETTLED_DEG_S for f in feedback.values())
+                if not settle or still or now - reached_t >= self.options.settle_s:
+                    return
             if any(e < b - 0.5 for e, b in zip(errors, best, strict=True)):
                 progress_t = now
             best = [min(e, b) for e, b in zip(errors, best, strict=True)]
@@ -422,7 +444,7 @@ class BusDriver(ArmDriver):
                 duration = self._duration_s(current, point, delta_t_ms) if each_reached \
                     else delta_t_ms / 1000.0
                 cycle_start = time.monotonic()
-                self._move_sync(point, duration, each_reached or last, t0)
+                self._move_sync(point, duration, each_reached or last, t0, settle=last)
                 if not (each_reached or last):  # streamed: the next point after delta_t
                     time.sleep(max(0.0, duration - (time.monotonic() - cycle_start)))
                 current = point

@@ -260,3 +260,42 @@ async def test_the_adapter_unplugged_is_one_line_and_a_new_connection_works(vend
             await again.close()
     assert "\n" not in str(caught.value) and bus.path in str(caught.value)
     assert state.servo_deg == pytest.approx(KEYPOINTS[0], abs=TOLERANCE_DEG)
+
+
+#: One unit of each bus's profile velocity (deg/s) and acceleration (deg/s^2), from the
+#: vendors' documents: Dynamixel 0.229 rev/min and 214.577 rev/min^2 (e-Manual, items 112
+#: and 108); Feetech STS one step/s and 100 steps/s^2 of 4096 a turn (memory table 46, 41).
+PROFILE_UNITS = {"dynamixel": (0.229 * 6.0, 214.577 / 10.0),
+                 "feetech": (360 / 4096, 100 * 360 / 4096)}
+PROFILE_ITEMS = {"dynamixel": ("profile_velocity", "profile_acceleration"),
+                 "feetech": ("goal_speed", "acceleration")}
+
+
+@pytest.mark.parametrize("vendor", VENDORS)
+async def test_a_move_lasts_its_planned_time_and_reports_where_the_arm_rests(vendor) -> None:
+    """The trapezoid the servos were given (distance / velocity + velocity / acceleration)
+    lasts the planned 25 ms a degree, not a quarter more; the motion returns once the arm
+    stopped, reporting where the shafts are (it used to return while they were still
+    moving, 2 degrees short)."""
+    target = [30, 10, -10, 20, 0, 20]
+    delta_t_ms = 25
+    with emulator(vendor) as bus:
+        arm = await _ready(vendor, bus.path, tolerance_deg=TOLERANCE_DEG)
+        try:
+            state = await arm.execute_keypoints([target], delta_t_ms)
+            true_deg = [_true_deg(bus, vendor, joint) for joint in range(6)]
+            items = [(bus.chain.servo(s.id).table.get(PROFILE_ITEMS[vendor][0]),
+                      bus.chain.servo(s.id).table.get(PROFILE_ITEMS[vendor][1]))
+                     for s in profile(vendor).bus.servos]
+        finally:
+            await arm.close()
+    assert state.servo_deg == pytest.approx(true_deg, abs=0.3)
+    assert true_deg == pytest.approx(target, abs=0.3)
+    velocity_unit, acceleration_unit = PROFILE_UNITS[vendor]
+    planned_s = 30 * delta_t_ms / 1000
+    for distance, (velocity, acceleration) in zip(target, items, strict=True):
+        if distance == 0:
+            continue
+        v = abs(velocity) * velocity_unit
+        lasts_s = abs(distance) / v + v / (acceleration * acceleration_unit)
+        assert lasts_s == pytest.approx(planned_s, rel=0.1), (distance, velocity, acceleration)
