@@ -299,11 +299,13 @@ class TaskRunner:
         self._objects.append(result)
         lo, span = progress
         grasp_failures = 0
+        released: Released | None = None
         while True:
             self._checkpoint(f"{result.key}: look", lo)
             try:
-                return await self._attempt(select, target, result, (lo, span))
+                return await self._attempt(select, target, result, (lo, span), released)
             except _Retry as retry:
+                released = retry.released
                 grasp_failures += 1
                 if grasp_failures > runner.grasp_retries:
                     result.reason = f"grasp failed {grasp_failures} times: {retry}"
@@ -368,12 +370,19 @@ class TaskRunner:
         return [base + lift for base in bases], area
 
     async def _attempt(self, select: dict[str, Any], target: dict[str, Any],
-                       result: ObjectResult, progress: tuple[float, float]) -> ObjectResult:
+                       result: ObjectResult, progress: tuple[float, float],
+                       released: Released | None = None) -> ObjectResult:
+        """One look, grasp, carry and check. `released`: the last attempt let the object go
+        there without seeing it land; found on its target now, it is placed (not picked up
+        again, nor taken for another object in the way)."""
         lo, span = progress
         arm = self.d.arm
         await arm.ensure_ready()
         obj = await self._find(select)
         result.key = obj.key
+        if released is not None and await self._landed_unseen(select, target, result,
+                                                               released):
+            return result
         targets_m, area = self._targets_m(target, obj, self.d.perception.world)
         result.place = target.get("place")
         for _ in range(3):  # re-plan while the object moves between the looks
@@ -447,21 +456,50 @@ class TaskRunner:
         landed.sort(key=lambda xyz: float(np.linalg.norm(xyz[:2] - place_m[:2])))
         if not landed:  # hidden? it is most likely where it was let go: keep its slot taken
             self.placed.remember(obj.key, Footprint(place_m, footprint_of(obj).radius_m))
-            raise _Retry(f"{obj.key} not seen after the release")
-        error_m = float(np.linalg.norm(landed[0][:2] - place_m[:2]))
-        result.placed_mm = _mm(landed[0])
-        result.placement_error_mm = round(1000 * error_m, 2)
-        self.placed.remember(obj.key, Footprint(landed[0], footprint_of(obj).radius_m))
-        if area is not None:
-            result.place_error_mm = round(1000 * area.error_m(landed[0]), 2)
-            result.inside_place = area.contains(landed[0])
-        if error_m > self.d.config.runner.place_tolerance_mm / 1000.0:
-            raise _Retry(f"{obj.key} landed {1000 * error_m:.0f} mm from its target")
-        if result.inside_place is False:
-            raise _Retry(f"{obj.key} landed off the place {result.place!r} "
-                         f"({result.place_error_mm:.0f} mm from its centre)")
-        result.ok = True
+            raise _Retry(f"{obj.key} not seen after the release", Released(obj.key, place_m))
+        problem = self._judge_landing(result, obj, landed[0], place_m, area)
+        if problem is not None:
+            raise _Retry(problem)
         return result
+
+    async def _landed_unseen(self, select: dict[str, Any], target: dict[str, Any],
+                             result: ObjectResult, released: Released) -> bool:
+        """The selected object nearest to where the last attempt let it go is on its target
+        (looked at since): it is placed."""
+        self.placed.forget(released.key)
+        seen = self.d.perception.find(select.get("marker_id"), select.get("colour"),
+                                      select.get("block_class"))
+        landed = sorted(((self._at_height(o, released.place_m[2]), o) for o in seen),
+                        key=lambda pair: float(np.linalg.norm(pair[0][:2]
+                                                              - released.place_m[:2])))
+        if not landed:
+            return False
+        area = self.place_area(target["place"]) if "place" in target else None
+        landed_m, obj = landed[0]
+        if self._judge_landing(result, obj, landed_m, released.place_m, area) is not None:
+            return False
+        result.key = obj.key
+        log.info("the object let go unseen is on its target", object=obj.key)
+        return True
+
+    def _judge_landing(self, result: ObjectResult, obj: SeenObject, landed_m: np.ndarray,
+                       place_m: np.ndarray, area: PlaceArea | None) -> str | None:
+        """Record where the object landed (seen at `landed_m`, let go at `place_m`) in the
+        result and the placement memory; why it is not placed, or None (then `ok`)."""
+        error_m = float(np.linalg.norm(landed_m[:2] - place_m[:2]))
+        result.placed_mm = _mm(landed_m)
+        result.placement_error_mm = round(1000 * error_m, 2)
+        self.placed.remember(obj.key, Footprint(landed_m, footprint_of(obj).radius_m))
+        if area is not None:
+            result.place_error_mm = round(1000 * area.error_m(landed_m), 2)
+            result.inside_place = area.contains(landed_m)
+        if error_m > self.d.config.runner.place_tolerance_mm / 1000.0:
+            return f"{obj.key} landed {1000 * error_m:.0f} mm from its target"
+        if result.inside_place is False:
+            return (f"{obj.key} landed off the place {result.place!r} "
+                    f"({result.place_error_mm:.0f} mm from its centre)")
+        result.ok = True
+        return None
 
     def _at_height(self, seen: SeenObject, top_z_m: float) -> np.ndarray:
         """Where the object is, its top face at `top_z_m`: a marker's pose is measured in 3D;
@@ -692,8 +730,20 @@ class _Stopping(Exception):
     """The daemon is stopping: the task goes back to the queue after the current motion."""
 
 
+@dataclass(frozen=True)
+class Released:
+    """An object let go at `place_m` (its top, robot frame) and not seen to land."""
+
+    key: str
+    place_m: np.ndarray
+
+
 class _Retry(Exception):
     """This grasp attempt failed; the object is looked for again and re-planned."""
+
+    def __init__(self, message: str, released: Released | None = None) -> None:
+        super().__init__(message)
+        self.released = released
 
 
 class _FailedWith(TaskFailed):

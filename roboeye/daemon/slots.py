@@ -34,6 +34,9 @@ Array = NDArray[np.float64]
 MAX_RINGS = 4
 #: Room for rounding when a footprint touches a place's edge exactly (metres).
 EDGE_EPS_M = 1e-9
+#: A block put this close to the height it is seen at stands where it was put: two blocks
+#: cannot share a spot at one height, so the one seen is the one put there (by a new key).
+SAME_HEIGHT_M = 0.005
 
 
 @dataclass(frozen=True)
@@ -197,10 +200,14 @@ class PlacedMemory:
         placed = {k: p for k, p in self._placed.items() if k != exclude}
         out: dict[str, Footprint] = {}
         for obj in world:
-            if obj.key == exclude:
-                continue
             key = self._put_there(obj, placed, camera_m)
-            out[obj.key] = placed.pop(key) if key is not None else footprint_of(obj)
+            footprint = footprint_of(obj)
+            if key is not None:
+                spot = placed.pop(key)
+                if spot.top_robot_m[2] >= obj.xyz_m[2] + SAME_HEIGHT_M:  # on another block
+                    footprint = spot
+            if obj.key != exclude:  # the excluded one takes its placed twin out too
+                out[obj.key] = footprint
         seen = {o.key for o in world}
         out.update({key: p for key, p in placed.items() if key not in seen})
         return out
@@ -208,14 +215,15 @@ class PlacedMemory:
     @staticmethod
     def _put_there(obj: SeenObject, placed: dict[str, Footprint], camera_m: Array | None
                    ) -> str | None:
-        """The key of a block of `obj`'s colour that this daemon put higher than `obj` is
-        located and that the camera would see where it sees `obj` (at the same place when
-        `camera_m` is not known)."""
+        """The key of a block of `obj`'s colour that this daemon put where the camera would
+        see it where it sees `obj` (at the same place when `camera_m` is not known): as high
+        as `obj` is located (on the table: a new track of the same block) or higher (on
+        another block)."""
         if obj.kind != "block":
             return None
         colour = obj.key.split("#")[0]  # "block:<colour>#<track>" (perception.py)
         for key, spot in placed.items():
-            if key.split("#")[0] != colour or spot.top_robot_m[2] <= obj.xyz_m[2]:
+            if key.split("#")[0] != colour or spot.top_robot_m[2] < obj.xyz_m[2] - SAME_HEIGHT_M:
                 continue
             where = (spot.top_robot_m if camera_m is None
                      else seen_on_plane(camera_m, spot.top_robot_m, float(obj.xyz_m[2])))

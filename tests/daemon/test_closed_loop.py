@@ -93,14 +93,15 @@ def _bump_camera(world, T_new_old) -> None:
 
 
 def _pick_cube_1_into_the_box(tmp_path: Path, meddle: Meddle) -> dict:
-    """Cube 1 into the box with `meddle` beside it: done, and by the truth within 8 mm of its
+    """Cube 1 into the box with `meddle` beside it: done, and by the truth within the
+    daemon's place tolerance (10 mm, what it takes for placed as the camera sees it) of its
     target. Returns its result."""
     records, world = run_tasks(tmp_path, [{"kind": "pick_and_place", "marker_id": 1,
                                            "place": "box"}], meddle)
     assert records[0].state == "done", records[0].result
     result = records[0].result["objects"][0]
     truth = next(o for o in world.truth()["objects"] if o["marker_id"] == 1)
-    assert np.linalg.norm(np.subtract(truth["top_mm"][:2], result["target_world_mm"][:2])) < 8
+    assert np.linalg.norm(np.subtract(truth["top_mm"][:2], result["target_world_mm"][:2])) < 10
     return result
 
 
@@ -220,6 +221,26 @@ def test_a_placement_seen_off_by_more_than_the_tolerance_is_done_again(tmp_path)
 
     result = _pick_cube_1_into_the_box(tmp_path, nudge_after_release)
     assert result["attempts"] == 2 and result["placement_error_mm"] < 10.0
+
+
+def test_a_placement_hidden_at_its_check_and_seen_on_target_later_is_placed(tmp_path) -> None:
+    """Cube 1, let go on the box, is out of the camera's sight while the placement is checked
+    (taken off the table, back on the spot it landed on once the runner looks again): the
+    runner finds it on its target and reports it placed, without picking it up again. It
+    used to re-pick it, and a block seen again under a new track key took its own slot."""
+    async def hide_during_the_check(daemon, world) -> None:
+        await _wait_step(daemon, "check the placement")
+        cube = next(o for o in world.layout.objects if o.marker_id == 1)
+        landed = cube.T_world_obj.copy()
+        hidden = landed.copy()
+        hidden[:3, 3] = [5.0, 5.0, 0.0]  # far off the table: out of sight
+        cube.move_to(hidden)
+        await _wait_step(daemon, ": look")
+        cube.move_to(landed)
+
+    result = _pick_cube_1_into_the_box(tmp_path, hide_during_the_check)
+    assert result["ok"] and result["attempts"] == 1, result
+    assert result["inside_place"] and result["placement_error_mm"] < 10.0
 
 
 def test_stack_puts_the_blocks_on_top_of_each_other(tmp_path) -> None:

@@ -245,3 +245,24 @@ def test_a_block_put_on_a_stack_is_known_by_where_the_camera_sees_it(
                   _seen_block("block:blue#7", seen_at)):
         standing = memory.standing_by_key([other], None, camera)
         assert np.allclose(standing[other.key].top_robot_m, other.xyz_m)
+
+
+@settings(max_examples=200, deadline=None)
+@given(noise=st.tuples(st.floats(-0.01, 0.01), st.floats(-0.01, 0.01)),
+       dz=st.floats(-0.004, 0.004), track=st.integers(2, 99))
+def test_a_block_seen_again_on_the_table_by_a_new_key_is_one_block(noise, dz, track) -> None:
+    """A block put on a 50 mm bin and seen there again under a new track key (within its
+    footprint radius, about its height) is one block: placing it again (by its new key) finds
+    the bin free, and for anything else the bin holds one block where it is seen. The placed
+    twin used to stay as a second, unseen block: the bin had no free slot for its own block,
+    and `sort` failed on it."""
+    bin_area = PlaceArea(CENTRE_M, 0.05)
+    put = Footprint(np.add(CENTRE_M, [0.0, 0.0, 0.025]), 0.0177)
+    memory = PlacedMemory()
+    memory.remember("block:purple#1", put)
+    seen = _seen_block(f"block:purple#{track}", np.add(put.top_robot_m, [*noise, dz]))
+    placing = Placing(seen.key, 0.0177, 0.025, 0.0125)
+    assert memory.free_slots_m(bin_area, SPACING_M, [seen], placing, None)
+    standing = memory.standing_by_key([seen], None)
+    assert list(standing) == [seen.key]
+    assert np.allclose(standing[seen.key].top_robot_m, seen.xyz_m)

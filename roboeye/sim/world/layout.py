@@ -36,10 +36,14 @@ BOARD_MARKER_LENGTH_M = 0.05
 BOARD_MARKERS_ROBOT_M = {20: (0.37, 0.22), 21: (0.37, -0.22), 22: (0.03, 0.37), 23: (0.03, -0.37)}
 #: Object band and place band (radius from the base, m) and the base azimuths used.
 OBJECT_RADII_M = (0.145, 0.25)
-PLACE_RADIUS_M = 0.30
+PLACE_RADIUS_M = 0.31
 AZIMUTH_LIMIT_RAD = math.radians(80)
 BOX_SIDE_M = 0.22  # six cubes on the daemon's 70 mm slots, the corner ones too (RoboEye VII-B)
 BIN_SIDE_M = 0.05  # a bin takes one object (the box and ten bins share the place arc)
+#: Room on the arc between the footprint circles of neighbouring bins' objects: the daemon
+#: takes a bin's slot as free only when no other object's circle (the object turned any way)
+#: comes within its own, and an object lands a few millimetres off its bin's centre.
+BIN_CLEARANCE_M = 0.004
 #: Centre-to-centre room beyond the larger half diagonal (the open jaws reach 36 mm out).
 OBJECT_CLEARANCE_M = 0.03
 #: Marker cubes are neutral (the colour detector must not take them for blocks).
@@ -204,6 +208,21 @@ def _footprint(obj: WorldObject) -> Array:
     return transform_points(obj.T_world_obj, ring)
 
 
+@dataclass(frozen=True)
+class PlaceSpec:
+    """A mat to lay on the place arc, and the footprint circle of what it is for."""
+
+    name: str
+    side_m: float
+    accent_bgr: tuple[int, int, int] | None
+    holds_radius_m: float
+
+
+def _circle_m(obj: ObjectProfile) -> float:
+    """The radius of a square object's footprint, turned any way on the table."""
+    return obj.grasp_width_m / 2 * math.sqrt(2)
+
+
 def make_layout(
     rng: np.random.Generator, profile: RobotProfile, cubes: list[ObjectProfile],
     blocks: list[tuple[str, ObjectProfile]], camera: CameraModel | None,
@@ -213,11 +232,13 @@ def make_layout(
     OBJECT_RADII_M (apart from each other and off the box), each reachable and in view."""
     board = {i: make_transform(np.eye(3), _world_of_robot_xy(np.array(xy)))
              for i, xy in BOARD_MARKERS_ROBOT_M.items()}
-    place_specs: list[tuple[str, float, tuple[int, int, int] | None]] = [
-        ("box", BOX_SIDE_M, None)]
-    place_specs += [(f"bin-{c.marker_id}", BIN_SIDE_M, None) for c in cubes]
-    place_specs += [(f"bin-{colour}", BIN_SIDE_M, BLOCK_COLOURS_BGR[colour])
-                    for colour in dict.fromkeys(colour for colour, _ in blocks)]
+    place_specs: list[PlaceSpec] = [PlaceSpec("box", BOX_SIDE_M, None, 0.0)]
+    place_specs += [PlaceSpec(f"bin-{c.marker_id}", BIN_SIDE_M, None, _circle_m(c))
+                    for c in cubes]
+    for colour in dict.fromkeys(colour for colour, _ in blocks):
+        widest = max(_circle_m(obj) for c, obj in blocks if c == colour)
+        place_specs.append(PlaceSpec(f"bin-{colour}", BIN_SIDE_M, BLOCK_COLOURS_BGR[colour],
+                                     widest))
     for _ in range(500):  # an order and random gaps where no mat covers a board marker
         order = [place_specs[i] for i in rng.permutation(len(place_specs))]
         places = _places_on_arc(rng, order)
@@ -270,10 +291,15 @@ def make_layout(
     return Layout(board, ordered, places, int(rng.integers(8)))
 
 
-def _places_on_arc(rng: np.random.Generator,
-                   specs: list[tuple[str, float, tuple[int, int, int] | None]]) -> dict[str, Place]:
+def _arc_width_m(spec: PlaceSpec) -> float:
+    """A mat's room on the arc: the mat and a tenth, and at least its object's circle with
+    the clearance, so objects in neighbouring bins never claim each other's room."""
+    return max(spec.side_m * 1.1, 2 * spec.holds_radius_m + BIN_CLEARANCE_M)
+
+
+def _places_on_arc(rng: np.random.Generator, specs: list[PlaceSpec]) -> dict[str, Place]:
     """Mats side by side on the place arc, in the given order, with random gaps."""
-    widths = np.array([side * 1.1 / PLACE_RADIUS_M for _, side, _ in specs])  # radians
+    widths = np.array([_arc_width_m(spec) / PLACE_RADIUS_M for spec in specs])  # radians
     slack = 2 * AZIMUTH_LIMIT_RAD - widths.sum()
     if slack < 0:
         raise UserError(f"{len(specs)} bins and the box do not fit the arm's place arc")
@@ -281,11 +307,11 @@ def _places_on_arc(rng: np.random.Generator,
     before = np.concatenate([[0.0], np.cumsum(widths)[:-1]])
     starts = -AZIMUTH_LIMIT_RAD + np.cumsum(gaps[:-1]) + before
     places = {}
-    for (name, side, accent), start, width in zip(specs, starts, widths, strict=True):
+    for spec, start, width in zip(specs, starts, widths, strict=True):
         az = start + width / 2
         xy = PLACE_RADIUS_M * np.array([math.cos(az), math.sin(az)])
         # Square to the arc (a square's yaw is modulo 90 degrees, as the robot-world turn),
         # so neighbours on the arc stay apart.
-        places[name] = Place(name, _world_of_robot_xy(xy), side,
-                             float(az + rng.uniform(-0.05, 0.05)), accent)
+        places[spec.name] = Place(spec.name, _world_of_robot_xy(xy), spec.side_m,
+                                  float(az + rng.uniform(-0.05, 0.05)), spec.accent_bgr)
     return places
