@@ -38,7 +38,7 @@ from roboeye.geometry import make_transform, rot_x, rot_z
 from roboeye.sim.render.realsense_recording import RecordedPair, record
 from roboeye.sim.render.renderer import Effects, Scene, render
 from roboeye.sim.render.targets import marker_plane
-from roboeye.sim.world.block_scenes import BLOCK_SIZES_M, block_prism, overhead_camera
+from roboeye.sim.world.block_scenes import THREE_STACKS, overhead_camera, stack_prisms
 from roboeye.vision.blocks import BlockDetector
 from roboeye.vision.blocks_profile import load_colour_profile
 from roboeye.vision.detector import MarkerDetector
@@ -48,9 +48,6 @@ WIDTH, HEIGHT = 640, 360
 CAMERA, T_CAM_WORLD = overhead_camera(width=WIDTH, height=HEIGHT, focal_px=450.0)
 DEPTH_CAMERA = CameraModel(WIDTH, HEIGHT, [[430.0, 0, 324.0], [0, 430.0, 177.0], [0, 0, 1]])
 T_COLOUR_DEPTH = make_transform(np.eye(3), [-0.015, 0.0, 0.0])
-STACKS = {(0.09, 0.05): [("green", "large")],
-          (-0.09, 0.05): [("red", "large"), ("blue", "small")],
-          (0.0, -0.06): [("yellow", "large"), ("purple", "large"), ("orange", "small")]}
 
 
 def angle_deg(Ra: np.ndarray, Rb: np.ndarray) -> float:
@@ -125,13 +122,7 @@ def read_all(config: CameraConfig) -> tuple[list, float]:
 
 
 def stack_recording(folder: Path, n_frames: int, rng: np.random.Generator) -> tuple[Path, dict]:
-    prisms, truth = [], {}
-    for xy, stack in STACKS.items():
-        base = 0.0
-        for level, (colour, size) in enumerate(stack):
-            prisms.append(block_prism(colour, "cube", size, xy, 0.0, base_z_m=base))
-            base += BLOCK_SIZES_M[size]
-            truth[colour] = (level, base)
+    prisms, truth = stack_prisms(THREE_STACKS)
     scene = Scene(prisms=prisms)
     image = render(scene, CAMERA, T_CAM_WORLD, Effects(noise_std=1.0), supersample=2).image
     T_depth_world = np.linalg.inv(T_COLOUR_DEPTH) @ T_CAM_WORLD

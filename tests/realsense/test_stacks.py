@@ -10,31 +10,18 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from roboeye.sim.render.renderer import Scene
-from roboeye.sim.world.block_scenes import BLOCK_SIZES_M, block_prism
+from roboeye.sim.world.block_scenes import BLOCK_SIZES_M, THREE_STACKS, stack_prisms
 from roboeye.vision.blocks import BlockDetector
 from roboeye.vision.blocks_depth import STACK_TOLERANCE_M, hidden_blocks
 from roboeye.vision.blocks_profile import load_colour_profile
 
 from .conftest import colour_camera, config_for, read_frames, recording, rendered
 
-#: Three stacks, bottom first: one block, two, three (each a colour, a size), squared up as
-#: Armlab stacks them: the top face of the bottom large block is hidden whole.
-STACKS = {
-    (0.09, 0.05): [("green", "large")],
-    (-0.09, 0.05): [("red", "large"), ("blue", "small")],
-    (0.0, -0.06): [("yellow", "large"), ("purple", "large"), ("orange", "small")],
-}
 SIZES = sorted(BLOCK_SIZES_M.values())
 
 
 def test_stacks_of_one_two_and_three_blocks_are_measured_by_depth(tmp_path) -> None:
-    prisms, truth = [], {}
-    for xy, stack in STACKS.items():
-        base = 0.0
-        for level, (colour, size) in enumerate(stack):
-            prisms.append(block_prism(colour, "cube", size, xy, 0.0, base_z_m=base))
-            base += BLOCK_SIZES_M[size]
-            truth[colour] = (level, base)
+    prisms, truth = stack_prisms(THREE_STACKS)
     # 0.5 mm of depth noise (a D435 at 0.7 m, 848x480); at 1 mm a lone block's top face is
     # sometimes too rough to judge (blocks_depth's limit, in the realsense notes)
     _, _, pairs = rendered(Scene(prisms=prisms), noise_m=0.0005, n=4)

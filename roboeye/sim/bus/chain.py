@@ -18,6 +18,7 @@ import threading
 import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
+from typing import Any
 
 from roboeye.errors import UserError
 from roboeye.sim.bus.models import MODELS, ServoModel
@@ -93,7 +94,13 @@ def parse_bus_faults(spec: str) -> BusFaults:
 
 
 class BusChain:
+    """A chain of one protocol's servos on one bus: the subclass names the protocol, its
+    servo class and its packet reader (a stream reader with `feed` and `clear`)."""
+
     PROTOCOL = ""
+    BROADCAST_ID = -1
+    SERVO_CLASS: type[Servo] = Servo
+    READER_CLASS: Callable[[], Any] = object
     #: a partial packet older than this is dropped when new bytes come (the servos'
     #: receive timeout), so a lost byte cannot swallow the next packet
     STALE_S = 0.02
@@ -106,6 +113,7 @@ class BusChain:
         self.faults = faults or BusFaults()
         self._send = send
         self._last_rx = 0.0
+        self.reader = self.READER_CLASS()
         specs = list(specs)
         models = [self._model(spec) for spec in specs]
         if len({spec.servo_id for spec in specs}) != len(specs):
@@ -113,8 +121,8 @@ class BusChain:
         self.env = Environment(supply_v or (models[0].nominal_voltage_v if models else 12.0))
         now = clock()
         self.servos: list[Servo] = [
-            self.servo_class()(model, spec.servo_id, spec.position, now, self.env,
-                               boot_s=spec.boot_s, overload_s=spec.overload_s)
+            self.SERVO_CLASS(model, spec.servo_id, spec.position, now, self.env,
+                             boot_s=spec.boot_s, overload_s=spec.overload_s)
             for spec, model in zip(specs, models, strict=True)
         ]
         for spec, servo in zip(specs, self.servos, strict=True):
@@ -140,20 +148,16 @@ class BusChain:
                             f"(expected 0..{STEPS_PER_TURN - 1} steps)")
         return model
 
-    @staticmethod
-    def servo_class() -> type[Servo]:
-        raise NotImplementedError
-
     # -- the emulator interface of roboeye.sim.firmware.pty_link ------------------------
     def receive(self, data: bytes) -> None:
         with self.lock:
             now = self.clock()
             wall = time.monotonic()  # the receive timeout is the wire's, not the sim clock's
             if wall - self._last_rx > self.STALE_S:
-                self._reader().clear()
+                self.reader.clear()
             self._last_rx = wall
             host_baud = self.host_baud() if self.host_baud is not None else None
-            for packet in self._reader().feed(data):
+            for packet in self.reader.feed(data):
                 self.packets += 1
                 if self.faults.hit("lost", self.faults.lost_rate):
                     continue
@@ -175,15 +179,32 @@ class BusChain:
     def reset(self) -> None:
         """The link was replugged: a USB adapter's replug leaves the servos powered."""
         with self.lock:
-            self._reader().clear()
+            self.reader.clear()
 
     def close(self) -> None:
         pass
 
-    def _reader(self):
+    def handle(self, packet, now: float) -> list[bytes]:
+        """The replies to one packet: none to a damaged one; a broadcast's, or the addressed
+        servo's when it answers."""
+        if not self._intact(packet):
+            return []
+        self._heard(now)
+        if packet.servo_id == self.BROADCAST_ID:
+            return self._broadcast(packet.instruction, packet.params, now)
+        servo = self.answering(packet.servo_id, now)
+        return [] if servo is None else self._addressed(servo, packet, now)
+
+    def _intact(self, packet) -> bool:
         raise NotImplementedError
 
-    def handle(self, packet, now: float) -> list[bytes]:
+    def _heard(self, now: float) -> None:
+        """Every listening servo heard a packet (before it is handled)."""
+
+    def _broadcast(self, inst: int, params: bytes, now: float) -> list[bytes]:
+        raise NotImplementedError
+
+    def _addressed(self, servo: Servo, packet, now: float) -> list[bytes]:
         raise NotImplementedError
 
     # -- lookups ------------------------------------------------------------------------

@@ -16,6 +16,7 @@ from __future__ import annotations
 from roboeye.sim.bus.chain import BusChain
 from roboeye.sim.bus.dynamixel_packet import BROADCAST_ID, Packet, PacketReader, encode_status
 from roboeye.sim.bus.dynamixel_servo import DynamixelServo
+from roboeye.sim.bus.servo import Servo
 from roboeye.sim.bus.table import WriteRefusal
 
 PING, READ, WRITE, REG_WRITE, ACTION, FACTORY_RESET, REBOOT = 0x01, 0x02, 0x03, 0x04, 0x05, \
@@ -43,16 +44,9 @@ def _u16(data: bytes, at: int) -> int:
 class DynamixelChain(BusChain):
     PROTOCOL = "dynamixel"
 
-    def __init__(self, *args, **kwargs) -> None:
-        self._packet_reader = PacketReader()
-        super().__init__(*args, **kwargs)
-
-    @staticmethod
-    def servo_class() -> type[DynamixelServo]:
-        return DynamixelServo
-
-    def _reader(self) -> PacketReader:
-        return self._packet_reader
+    SERVO_CLASS = DynamixelServo
+    READER_CLASS = PacketReader
+    BROADCAST_ID = BROADCAST_ID
 
     def _status(self, servo: DynamixelServo, error: int = 0, params: bytes = b"",
                 reply_id: int | None = None) -> bytes:
@@ -60,18 +54,16 @@ class DynamixelChain(BusChain):
         return encode_status(servo.servo_id if reply_id is None else reply_id, error | alert,
                              params)
 
-    def handle(self, packet: Packet, now: float) -> list[bytes]:
-        if not packet.crc_ok:
-            return []
+    def _intact(self, packet: Packet) -> bool:
+        return packet.crc_ok
+
+    def _heard(self, now: float) -> None:
         for servo in self.listeners(now):
             servo.heard(now)  # type: ignore[attr-defined]
-        inst, params = packet.instruction, packet.params
-        if packet.servo_id == BROADCAST_ID:
-            return self._broadcast(inst, params, now)
-        servo = self.answering(packet.servo_id, now)
-        if servo is None:
-            return []
+
+    def _addressed(self, servo: Servo, packet: Packet, now: float) -> list[bytes]:
         assert isinstance(servo, DynamixelServo)
+        inst, params = packet.instruction, packet.params
         level = servo.table.get("status_return_level")
         error, data = self._unicast(servo, inst, params, now)
         if inst == PING or (inst == READ and level >= 1) or level >= 2:

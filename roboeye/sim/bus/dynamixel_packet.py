@@ -11,8 +11,9 @@ A status packet has INST 0x55 and the error byte first among its parameters.
 
 from __future__ import annotations
 
-from collections.abc import Iterator
 from dataclasses import dataclass
+
+from roboeye.sim.bus.stream import StreamReader
 
 HEADER = b"\xff\xff\xfd\x00"
 BROADCAST_ID = 0xFE
@@ -82,38 +83,21 @@ class Packet:
     crc_ok: bool
 
 
-class PacketReader:
+class PacketReader(StreamReader[Packet]):
     """Splits a byte stream into packets. A packet whose CRC fails is returned with
     `crc_ok=False` (the servo answers a CRC error when it is addressed); bytes before a
     header, and a header whose length is implausible, are skipped."""
 
+    HEADER = HEADER[:3]  # FF FF FD; the reserved byte after it is checked with the length
     MAX_LENGTH = 1024
 
-    def __init__(self) -> None:
-        self._buf = bytearray()
+    def _length(self, buf: bytearray) -> int | None:
+        if len(buf) < 7:
+            return None
+        length = buf[5] | buf[6] << 8
+        return 7 + length if buf[3] == 0 and 3 <= length <= self.MAX_LENGTH else 0
 
-    def clear(self) -> None:
-        self._buf.clear()
-
-    def feed(self, data: bytes) -> Iterator[Packet]:
-        self._buf += data
-        while True:
-            start = self._buf.find(HEADER[:3])
-            if start < 0:
-                del self._buf[: max(0, len(self._buf) - 2)]  # keep a split header
-                return
-            del self._buf[:start]
-            if len(self._buf) < 7:
-                return
-            length = self._buf[5] | self._buf[6] << 8
-            if self._buf[3] != 0 or not 3 <= length <= self.MAX_LENGTH:
-                del self._buf[0]
-                continue
-            total = 7 + length
-            if len(self._buf) < total:
-                return
-            frame = bytes(self._buf[:total])
-            del self._buf[:total]
-            crc_ok = crc16(frame[:-2]) == (frame[-2] | frame[-1] << 8)
-            body = unstuff(frame[7:-2])
-            yield Packet(frame[4], body[0], body[1:], crc_ok)
+    def _packet(self, frame: bytes) -> Packet:
+        crc_ok = crc16(frame[:-2]) == (frame[-2] | frame[-1] << 8)
+        body = unstuff(frame[7:-2])
+        return Packet(frame[4], body[0], body[1:], crc_ok)

@@ -14,6 +14,7 @@ from __future__ import annotations
 from roboeye.sim.bus.chain import BusChain
 from roboeye.sim.bus.feetech_packet import BROADCAST_ID, Packet, PacketReader, encode
 from roboeye.sim.bus.feetech_servo import FeetechServo
+from roboeye.sim.bus.servo import Servo
 
 PING, READ, WRITE, REG_WRITE, ACTION, SYNC_READ, SYNC_WRITE = 0x01, 0x02, 0x03, 0x04, 0x05, \
     0x82, 0x83
@@ -22,32 +23,21 @@ PING, READ, WRITE, REG_WRITE, ACTION, SYNC_READ, SYNC_WRITE = 0x01, 0x02, 0x03, 
 class FeetechChain(BusChain):
     PROTOCOL = "feetech"
 
-    def __init__(self, *args, **kwargs) -> None:
-        self._packet_reader = PacketReader()
-        super().__init__(*args, **kwargs)
-
-    @staticmethod
-    def servo_class() -> type[FeetechServo]:
-        return FeetechServo
-
-    def _reader(self) -> PacketReader:
-        return self._packet_reader
+    SERVO_CLASS = FeetechServo
+    READER_CLASS = PacketReader
+    BROADCAST_ID = BROADCAST_ID
 
     @staticmethod
     def _status(servo: FeetechServo, params: bytes = b"", reply_id: int | None = None) -> bytes:
         return encode(servo.servo_id if reply_id is None else reply_id, servo.status_byte,
                       params)
 
-    def handle(self, packet: Packet, now: float) -> list[bytes]:
-        if not packet.checksum_ok:
-            return []
-        inst, params = packet.instruction, packet.params
-        if packet.servo_id == BROADCAST_ID:
-            return self._broadcast(inst, params, now)
-        servo = self.answering(packet.servo_id, now)
-        if servo is None:
-            return []
+    def _intact(self, packet: Packet) -> bool:
+        return packet.checksum_ok
+
+    def _addressed(self, servo: Servo, packet: Packet, now: float) -> list[bytes]:
         assert isinstance(servo, FeetechServo)
+        inst, params = packet.instruction, packet.params
         data = self._unicast(servo, inst, params, now)
         if data is None:
             return []

@@ -9,8 +9,9 @@ packet carries the servo's status byte where an instruction packet has INST.
 
 from __future__ import annotations
 
-from collections.abc import Iterator
 from dataclasses import dataclass
+
+from roboeye.sim.bus.stream import StreamReader
 
 HEADER = b"\xff\xff"
 BROADCAST_ID = 0xFE
@@ -34,32 +35,18 @@ class Packet:
     checksum_ok: bool
 
 
-class PacketReader:
+class PacketReader(StreamReader[Packet]):
     """Splits a byte stream into packets; a packet with a wrong checksum is returned
     with `checksum_ok=False` (servos ignore it)."""
 
-    def __init__(self) -> None:
-        self._buf = bytearray()
+    HEADER = HEADER
 
-    def clear(self) -> None:
-        self._buf.clear()
+    def _length(self, buf: bytearray) -> int | None:
+        if len(buf) < 4:
+            return None
+        if buf[2] == 0xFF or buf[3] < 2:  # FF FF FF: the header starts later
+            return 0
+        return 4 + buf[3]
 
-    def feed(self, data: bytes) -> Iterator[Packet]:
-        self._buf += data
-        while True:
-            start = self._buf.find(HEADER)
-            if start < 0:
-                del self._buf[: max(0, len(self._buf) - 1)]
-                return
-            del self._buf[:start]
-            if len(self._buf) < 4:
-                return
-            if self._buf[2] == 0xFF or self._buf[3] < 2:  # FF FF FF: the header starts later
-                del self._buf[0]
-                continue
-            total = 4 + self._buf[3]
-            if len(self._buf) < total:
-                return
-            frame = bytes(self._buf[:total])
-            del self._buf[:total]
-            yield Packet(frame[2], frame[4], frame[5:-1], checksum(frame[2:-1]) == frame[-1])
+    def _packet(self, frame: bytes) -> Packet:
+        return Packet(frame[2], frame[4], frame[5:-1], checksum(frame[2:-1]) == frame[-1])

@@ -109,6 +109,29 @@ def block_prism(
     )
 
 
+#: Three stacks (world xy -> blocks bottom first, each a colour and a size): one block, two,
+#: three, squared up as Armlab stacks them (the bottom large block's top face hidden whole).
+THREE_STACKS: dict[tuple[float, float], list[tuple[str, str]]] = {
+    (0.09, 0.05): [("green", "large")],
+    (-0.09, 0.05): [("red", "large"), ("blue", "small")],
+    (0.0, -0.06): [("yellow", "large"), ("purple", "large"), ("orange", "small")],
+}
+
+
+def stack_prisms(stacks: dict[tuple[float, float], list[tuple[str, str]]]
+                 ) -> tuple[list[Prism], dict[str, tuple[int, float]]]:
+    """The stacks' cubes, and by colour each block's level (0 at the bottom) and the height
+    of its top face."""
+    prisms, truth = [], {}
+    for xy, stack in stacks.items():
+        base = 0.0
+        for level, (colour, size) in enumerate(stack):
+            prisms.append(block_prism(colour, "cube", size, xy, 0.0, base_z_m=base))
+            base += BLOCK_SIZES_M[size]
+            truth[colour] = (level, base)
+    return prisms, truth
+
+
 def truth_of(prism: Prism, colour: str, shape: str, size: str, index: int) -> BlockTruth:
     T = prism.T_world_prism
     top = T @ np.array([0.0, 0.0, prism.height_m, 1.0])
