@@ -11,14 +11,16 @@ from functools import lru_cache
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.special import chdtri
 
 
 @lru_cache(maxsize=32)
 def chi2_gate(dof: int, probability: float) -> float:
-    """The NIS below which a correct measurement falls with `probability`."""
-    from scipy.stats import chi2  # slow to import; only needed once per (dof, probability)
-
-    return float(chi2.ppf(probability, dof))
+    """The NIS below which a correct measurement falls with `probability` (the chi-square
+    quantile; scipy.special's, not scipy.stats': importing that took a second, and a first
+    track that imported it stalled the daemon's loop long enough for the firmware's
+    watchdog to stop a moving arm)."""
+    return float(chdtri(dof, 1.0 - probability))
 
 
 def normalised_innovation_squared(y: NDArray[np.float64], S: NDArray[np.float64]) -> float:

@@ -34,8 +34,10 @@ from functools import lru_cache
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.special import chdtr
 
 from roboeye.geometry import matrix_to_rvec
+from roboeye.tracking.gating import chi2_gate
 from roboeye.tracking.rodrigues import rotation_matrix
 
 Array = NDArray[np.float64]
@@ -79,10 +81,8 @@ class NoiseAdaptation:
 def _trim_constants(dof: int, probability: float) -> tuple[float, float]:
     """(gate, consistency factor) of a covariance from the samples inside a chi-square gate:
     a Gaussian's samples with d^2 <= gate have E[x x^T] = factor * C."""
-    from scipy.stats import chi2  # slow to import; only needed once
-
-    gate = float(chi2.ppf(probability, dof))
-    return gate, float(chi2.cdf(gate, dof + 2) / probability)
+    gate = chi2_gate(dof, probability)
+    return gate, float(chdtr(dof + 2, gate) / probability)
 
 
 def chord_residual(
