@@ -75,6 +75,12 @@ class ArmDriver(abc.ABC):
     @abc.abstractmethod
     async def estop(self) -> ArmState: ...
 
+    async def recover(self) -> ArmState:
+        """Out of ERROR_STATE (an e-stop, a fault) into a state `initialize` starts from.
+        The firmwares leave it by RELEASE; a driver whose arm holds itself up (smart servos)
+        overrides this so that recovering does not drop the arm."""
+        return await self.release()
+
     async def __aenter__(self) -> ArmDriver:
         await self.connect()
         return self

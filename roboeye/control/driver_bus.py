@@ -239,19 +239,19 @@ class BusDriver(ArmDriver):
 
     async def initialize(self, joints: Sequence[int] | None = None) -> ArmState:
         """Torque on (the chosen joints', default all), each holding where it is."""
-        def on() -> None:
-            feedback = self.bus.read_feedback()
-            ids = self._ids(joints)
-            self.bus.write_goals({i: {"position": feedback[i].position_tick} for i in ids})
-            self._goal_tick.update({i: feedback[i].position_tick for i in ids})
-            self.bus.set_torque(ids, True)
-            self._deg = self._degrees(feedback)
-
         if self._state == "ERROR_STATE":
             return self._arm_state()
-        await self._guard(on)
+        await self._guard(lambda: self._hold_where_they_are(self._ids(joints)))
         self._state = "READY"
         return self._arm_state()
+
+    def _hold_where_they_are(self, ids: list[int]) -> None:
+        """Torque on for these servos, each with its goal where it is (nothing moves)."""
+        feedback = self.bus.read_feedback()
+        self.bus.write_goals({i: {"position": feedback[i].position_tick} for i in ids})
+        self._goal_tick.update({i: feedback[i].position_tick for i in ids})
+        self.bus.set_torque(ids, True)
+        self._deg = self._degrees(feedback)
 
     async def release(self, joints: Sequence[int] | None = None) -> ArmState:
         """Torque off (the chosen joints', default all: teach by hand); servos reporting a
@@ -267,6 +267,22 @@ class BusDriver(ArmDriver):
         await self._guard(off)
         every = joints is None or set(joints) >= set(range(len(self.servos)))
         self._state, self._error = ("RELEASE" if every else "READY"), None
+        return self._arm_state()
+
+    async def recover(self) -> ArmState:
+        """Out of ERROR_STATE without letting the arm fall: the servos reporting a hardware
+        error are rebooted (which turns their torque off: they cannot hold anyway), then
+        every servo holds where it is, torque on. After a `hold` e-stop nothing moves and
+        nothing goes limp; after a torque-off one the arm is held where it came to rest."""
+        def reboot_and_hold() -> None:
+            feedback = self.bus.read_feedback()
+            for servo in self.servos:
+                if feedback[servo.id].error_bits:
+                    self.bus.reboot(servo.id)
+            self._hold_where_they_are(self._ids(None))
+
+        await self._guard(reboot_and_hold)
+        self._state, self._error = "READY", None
         return self._arm_state()
 
     async def estop(self) -> ArmState:

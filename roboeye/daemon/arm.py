@@ -170,7 +170,7 @@ class ArmLink:
         """Bring the arm to READY from whatever state it is in (a known state to plan from)."""
         state = await self.status()
         if state.state == "ERROR_STATE":
-            state = await self._run("release", self.driver.release)
+            state = await self._run("recover", self.driver.recover)
         if state.state in ("NOP", "START", "UNKNOWN", "RELEASE"):
             state = await self._run("initialize", self.driver.initialize)
         if state.state != "READY":

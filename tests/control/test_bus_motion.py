@@ -204,6 +204,46 @@ async def test_estop_stops_the_motion_torque_off_or_holding(vendor: str, mode: s
 
 
 @pytest.mark.parametrize("vendor", VENDORS)
+async def test_recovering_from_a_hold_estop_never_lets_the_arm_go_limp(vendor: str) -> None:
+    """After a `hold` e-stop, the daemon's way out of ERROR_STATE (`recover`) keeps every
+    servo's torque on and the arm where it stopped, then the arm moves again; a servo in a
+    hardware error is rebooted. It used to be RELEASE then INITIALIZE: torque off for every
+    servo, and an RX200 or SO-101 arm drops under its own weight."""
+    with emulator(vendor) as bus:
+        arm = await _ready(vendor, bus.path, estop="hold")
+        torque_offs: list[list[int]] = []
+        set_torque = arm.bus.set_torque
+        arm.bus.set_torque = lambda ids, on: (torque_offs.append(list(ids)) if not on
+                                              else None, set_torque(ids, on))[1]
+        try:
+            motion = asyncio.ensure_future(arm.execute_keypoints([[40, 0, 0, 0, 0, 0]], 20))
+            await asyncio.sleep(0.25)
+            await arm.estop()
+            with pytest.raises(MotionFailed):
+                await motion
+            bus.chain.set_load(servo_id(vendor, 1), 1.5)  # the shoulder overloads meanwhile
+            await asyncio.sleep(profile_overload_s := 1.2)
+            stopped_at = _true_deg(bus, vendor, 0)
+            recovered = await arm.recover()
+            torque = [bus.chain.servo(s.id).torque_enabled for s in profile(vendor).bus.servos]
+            held_at = _true_deg(bus, vendor, 0)
+            overloaded = bus.chain.state(servo_id(vendor, 1))
+            bus.chain.set_load(servo_id(vendor, 1), 0.0)
+            moved = await arm.execute_keypoints([[10, 0, 0, 0, 0, 0]], DELTA_T_MS)
+        finally:
+            await arm.close()
+    assert profile_overload_s > 1.0  # past the emulated servos' overload time
+    assert torque_offs == []
+    assert recovered.state == "READY" and recovered.error is None
+    assert held_at == pytest.approx(stopped_at, abs=0.5)
+    assert torque == [True] * 6
+    # A Dynamixel latches its overload until rebooted; an STS3215's status is live (its
+    # unloading condition took the torque off, which recover turned back on).
+    assert overloaded.reboots == (vendor == "dynamixel") and overloaded.error_bits == 0
+    assert moved.servo_deg[0] == pytest.approx(10, abs=TOLERANCE_DEG)
+
+
+@pytest.mark.parametrize("vendor", VENDORS)
 async def test_the_watchdog_stops_the_arm_when_the_event_loop_stalls(vendor: str) -> None:
     """The buses have no watchdog of ours: a thread stops the arm when the loop that
     commands it has not run for loop_stall_s while the arm moves."""
