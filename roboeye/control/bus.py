@@ -94,9 +94,11 @@ class ServoBus:
         self._reader = reader
 
     def close(self) -> None:
-        if self._port is not None:
-            self._port.closePort()
-            self._port = None
+        """Close the port; it counts as closed even when closing fails (an adapter pulled
+        out fails its close too), so it can be opened again."""
+        port, self._port = self._port, None
+        if port is not None:
+            port.closePort()
 
     def _ok(self, result: int) -> bool:
         return result == self._sdk.COMM_SUCCESS

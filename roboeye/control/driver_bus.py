@@ -125,6 +125,7 @@ class BusDriver(ArmDriver):
         self._goal_tick: dict[int, int] = {}
         self._voltage_limits: dict[int, tuple[float, float]] = {}
         self._stop = threading.Event()
+        self._port_failed = False  # the port raised: the next operation opens it again
         self._moving = False
         self._heartbeat = time.monotonic()
         self._watchdog: threading.Thread | None = None
@@ -161,6 +162,7 @@ class BusDriver(ArmDriver):
         try:
             return fn(*args)
         except (OSError, termios.error) as error:  # serial.SerialException is an OSError
+            self._port_failed = True
             reason = str(error) or type(error).__name__
             raise BusError(f"{self.name} bus on {self.bus.port_name}: the port failed "
                            f"(unplugged?): {reason}") from None
@@ -219,12 +221,29 @@ class BusDriver(ArmDriver):
         self.lifecycle = Lifecycle.FINALIZED
 
     async def _guard(self, fn: Callable[[], T]) -> T:
-        """Run a bus operation; a servo that stops answering puts the driver in ERROR."""
+        """Run a bus operation; a servo that stops answering puts the driver in ERROR. After
+        the port failed, the port is opened again first (the daemon polls the status of a
+        driver without events every second: a replugged adapter is back within a second)."""
         try:
+            if self._port_failed:
+                await self._call(self._reconnect_sync)
             return await self._call(fn)
         except BusError as error:
-            self._state, self._error = "ERROR_STATE", str(error)
+            if self._error != "ESTOP":  # an e-stop stays what the arm is in
+                self._state, self._error = "ERROR_STATE", str(error)
             raise
+
+    def _reconnect_sync(self) -> None:
+        """Open the failed port again (a replugged adapter comes back under the same path)
+        and take the servos as they are: the servos stayed powered, so torque on is READY,
+        off is RELEASE; nothing is moved, and an e-stop stays."""
+        with contextlib.suppress(OSError, termios.error):
+            self.bus.close()
+        estopped, self._error = self._error == "ESTOP", None
+        self._connect_sync()  # READY or RELEASE, or ERROR_STATE for a servo's fault
+        self._port_failed = False
+        if estopped:
+            self._state, self._error = "ERROR_STATE", "ESTOP"
 
     async def status(self) -> ArmState:
         feedback = await self._guard(self.bus.read_feedback)

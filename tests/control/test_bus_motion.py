@@ -339,3 +339,36 @@ async def test_a_move_lasts_its_planned_time_and_reports_where_the_arm_rests(ven
         v = abs(velocity) * velocity_unit
         lasts_s = abs(distance) / v + v / (acceleration * acceleration_unit)
         assert lasts_s == pytest.approx(planned_s, rel=0.1), (distance, velocity, acceleration)
+
+
+@pytest.mark.parametrize("vendor", VENDORS)
+async def test_the_same_driver_is_back_after_the_adapter_is_replugged(vendor) -> None:
+    """Unplugged: the status is one line naming the port; replugged: the next status opens
+    the port again by itself, the arm READY where it was (the servos stayed powered and kept
+    their torque) and a move runs, with no new driver; after an e-stop, the replugged arm
+    stays e-stopped."""
+    with emulator(vendor) as bus:
+        arm = await _ready(vendor, bus.path, estop="hold")
+        try:
+            await arm.execute_keypoints(KEYPOINTS[:1], DELTA_T_MS)
+            bus.unplug()
+            with pytest.raises(BusError) as caught:
+                await arm.status()
+            bus.replug()
+            back = await arm.status()
+            torque = [bus.chain.servo(s.id).torque_enabled for s in profile(vendor).bus.servos]
+            moved = await arm.execute_keypoints(KEYPOINTS[1:2], DELTA_T_MS)
+            await arm.estop()
+            bus.unplug()
+            with pytest.raises(BusError):
+                await arm.status()
+            bus.replug()
+            still = await arm.status()
+        finally:
+            await arm.close()
+    assert "\n" not in str(caught.value) and bus.path in str(caught.value)
+    assert back.state == "READY" and back.error is None
+    assert back.servo_deg == pytest.approx(KEYPOINTS[0], abs=TOLERANCE_DEG)
+    assert torque == [True] * 6
+    assert moved.servo_deg == pytest.approx(KEYPOINTS[1], abs=TOLERANCE_DEG)
+    assert (still.state, still.error) == ("ERROR_STATE", "ESTOP")
