@@ -15,6 +15,7 @@ import contextlib
 import json
 import secrets
 import threading
+import time
 from collections.abc import AsyncIterator, Callable
 from typing import Any
 
@@ -33,6 +34,9 @@ from roboeye.errors import UserError
 #: not let this user make the request never answers (Zenoh's access control drops it).
 REQUEST_TIMEOUT_S = 10.0
 MOTION_TIMEOUT_S = 120.0
+#: How long after its lease began a motion request refused for want of a heartbeat is asked
+#: again (the first heartbeat may reach the cell after the request, on a loaded machine).
+FIRST_BEAT_S = 2.0
 
 
 def client_session(endpoints: list[str], auth: ZenohConfig | None = None) -> Any:
@@ -44,6 +48,11 @@ def client_session(endpoints: list[str], auth: ZenohConfig | None = None) -> Any
         ZenohConfig()
     return open_session(session_settings(zc, mode="client", listen=(),
                                          connect=tuple(endpoints)))
+
+
+def _error_code(reply: dict[str, Any]) -> str | None:
+    error = reply.get("error")
+    return error.get("code") if isinstance(error, dict) else None
 
 
 def _decode(payload: Any) -> Any:
@@ -63,6 +72,7 @@ class ZenohApiClient:
         self.session: Any = None
         self.lease_id = secrets.token_hex(8)
         self._beating: threading.Thread | None = None
+        self._lease_started = 0.0
         self._stop = threading.Event()
 
     @property
@@ -96,6 +106,12 @@ class ZenohApiClient:
         timeout = MOTION_TIMEOUT_S if op in MOTION_OPS else self.timeout_s
         payload = json.dumps({"op": op, **fields}).encode()
         reply = await self._get(op, payload, timeout)
+        while op in MOTION_OPS and _error_code(reply) == "lease_required" and \
+                time.monotonic() - self._lease_started < FIRST_BEAT_S:
+            # The lease's first heartbeat and the request travel apart: the cell may see the
+            # request first. Refused, it ran nothing, so asking again is safe.
+            await asyncio.sleep(0.05)
+            reply = await self._get(op, payload, timeout)
         if not reply.get("ok"):
             error = reply.get("error") if isinstance(reply.get("error"), dict) else {}
             raise ApiRequestError(error.get("code", "internal"), error.get("message", ""))
@@ -143,7 +159,8 @@ class ZenohApiClient:
             return
         key = cell_key(self.cell, "lease", self.lease_id)
         publisher = self.session.declare_publisher(key)
-        publisher.put(b"")  # live before the request arrives
+        publisher.put(b"")  # live before the request arrives, as a rule (see request)
+        self._lease_started = time.monotonic()
 
         def beat() -> None:
             while not self._stop.wait(0.1):

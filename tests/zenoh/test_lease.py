@@ -98,7 +98,7 @@ async def test_a_silent_jogging_client_stops_the_arm_within_half_a_second(tmp_pa
         # Without a lease a jog is refused at once (the request's own JSON error).
         reply = await asyncio.to_thread(_get, endpoint, "jog", b'{"joint": 0, "step_deg": 5}')
         assert reply["error"]["code"] == "lease_required", reply
-        await asyncio.wait_for(daemon.arm.started.wait(), 60)
+        await _until_jogging(daemon.arm, client)
         await asyncio.sleep(1.0)  # the lease is kept alive while the client runs
         assert daemon.arm.stopped_at is None
         os.kill(client.pid, signal.SIGSTOP)
@@ -112,6 +112,54 @@ async def test_a_silent_jogging_client_stops_the_arm_within_half_a_second(tmp_pa
     finally:
         client.kill()
         client.wait()
+        await cell.close()
+
+
+async def _until_jogging(arm: EndlessJogArm, client: subprocess.Popen, timeout_s: float = 60
+                         ) -> None:
+    """The client's jog reached the arm; a client that ended first fails with its output."""
+    deadline = time.monotonic() + timeout_s
+    while not arm.started.is_set():
+        if client.poll() is not None:
+            pytest.fail(f"the client ended (exit {client.returncode}) before its jog ran: "
+                        f"{client.stdout.read() if client.stdout else ''}")
+        assert time.monotonic() < deadline, "the jog did not reach the arm"
+        await asyncio.sleep(0.05)
+
+
+async def test_a_jog_sent_before_its_lease_s_first_heartbeat_arrives_still_runs(tmp_path):
+    """The lease's first heartbeat and the jog travel apart, and the cell may see the jog
+    first (on a loaded machine): the client asks again while its lease is new, and the jog
+    runs (it was refused, "lease_required", and the client gave up)."""
+    from roboeye.daemon.zenoh_cell import ZenohCell
+    from roboeye.daemon.zenoh_client import ZenohApiClient
+
+    endpoint = free_endpoint()
+    bus = EventBus()
+    daemon = SimpleNamespace(bus=bus, arm=EndlessJogArm(),
+                             latch=EStopLatch.load(Path(tmp_path), bus),
+                             config=SimpleNamespace(zenoh=ZenohConfig(
+                                 enabled=True, cell="bench", listen=(endpoint,))))
+    daemon.server = StatusServer(daemon, tmp_path / "unused.sock")
+    cell = ZenohCell(daemon)
+    await cell.start()
+    client = await ZenohApiClient([endpoint], "bench").connect()
+    declare = client.session.declare_publisher
+
+    def late_first_beat(key: str) -> Any:  # the first heartbeat lost on its way
+        publisher = declare(key)
+        return SimpleNamespace(put=lambda payload, _sent=[]: (
+            publisher.put(payload) if _sent else _sent.append(None)))
+
+    client.session = SimpleNamespace(declare_publisher=late_first_beat,
+                                     get=client.session.get, close=client.session.close)
+    jog = asyncio.ensure_future(client.request("jog", joint=0, step_deg=40))
+    try:
+        await asyncio.wait_for(daemon.arm.started.wait(), 20)
+    finally:
+        await daemon.arm.stop_if_moving()
+        await asyncio.wait_for(jog, 20)
+        await client.close()
         await cell.close()
 
 
