@@ -11,6 +11,7 @@ import asyncio
 import contextlib
 import time
 from collections.abc import AsyncIterator
+from dataclasses import dataclass
 from typing import Any
 
 from roboeye.daemon.zenoh_client import REQUEST_TIMEOUT_S, _decode, subscribe
@@ -51,16 +52,20 @@ def fleet_rows(session: Any, timeout_s: float = 3.0) -> list[dict[str, Any]]:
     up = cells_up(session, timeout_s)
     status = statuses(session, timeout_s)
     now = time.time()
-    rows = []
-    for cell in sorted(up | set(status)):
-        seen, s = status.get(cell, (None, None))
-        rows.append({"cell": cell, "up": cell in up,
-                     "robot": None if s is None else s["robot"]["profile"],
-                     "fsm": None if s is None else s["fsm"]["state"],
-                     "task": None if s is None else s["task"],
-                     "health": None if s is None else health_of(s),
-                     "last_seen_s": None if seen is None else round(now - seen, 3)})
-    return rows
+    return [fleet_row(cell, cell in up, *status.get(cell, (None, None)), now=now)
+            for cell in sorted(up | set(status))]
+
+
+def fleet_row(cell: str, up: bool, seen: float | None, status: dict[str, Any] | None,
+              now: float) -> dict[str, Any]:
+    """A cell's row: up or not, and what its `status` (received at `seen`) says."""
+    known = status is not None
+    return {"cell": cell, "up": up,
+            "robot": status["robot"]["profile"] if known else None,
+            "fsm": status["fsm"]["state"] if known else None,
+            "task": status["task"] if known else None,
+            "health": health_of(status) if known else None,
+            "last_seen_s": None if seen is None else round(now - seen, 3)}
 
 
 def health_of(status: dict[str, Any]) -> str:
@@ -72,12 +77,18 @@ def health_of(status: dict[str, Any]) -> str:
     return "ok" if not wrong else ",".join(wrong)
 
 
-def format_row(row: dict[str, Any]) -> str:
+def row_fields(row: dict[str, Any]) -> tuple[str, ...]:
+    """A row's columns as text (HEADER's): cell, up, robot, fsm, task, health, last seen."""
     task = row["task"]
-    what = "idle" if task is None else f"{task['id']} {task['kind']} {task['step']}"
+    what = "idle" if task is None else f"{task['id']} {task['kind']} {task['step'] or '-'}"
     seen = "-" if row["last_seen_s"] is None else f"{row['last_seen_s']:.1f}s"
-    return (f"{row['cell']:16s} {'up' if row['up'] else 'down':4s} {row['robot'] or '-':10s} "
-            f"{row['fsm'] or '-':10s} {what:28s} {row['health'] or '-':12s} {seen}")
+    return (row["cell"], "up" if row["up"] else "down", row["robot"] or "-", row["fsm"] or "-",
+            what, row["health"] or "-", seen)
+
+
+def format_row(row: dict[str, Any]) -> str:
+    cell, up, robot, fsm, what, health, seen = row_fields(row)
+    return f"{cell:16s} {up:4s} {robot:10s} {fsm:10s} {what:28s} {health:12s} {seen}"
 
 
 HEADER = f"{'cell':16s} {'':4s} {'robot':10s} {'fsm':10s} {'task':28s} {'health':12s} last seen"
@@ -86,39 +97,56 @@ HEADER = f"{'cell':16s} {'':4s} {'robot':10s} {'fsm':10s} {'task':28s} {'health'
 async def watch(session: Any, kinds: list[str] | None = None
                 ) -> AsyncIterator[dict[str, Any]]:
     """Every cell's events, with its name, and `cell` events when one comes or goes."""
+    keys = [f"roboeye/*/events/{k}" for k in kinds] if kinds else ["roboeye/*/events/*"]
+    async for cell, event in follow(session, keys):
+        if isinstance(event, Coming):
+            yield {"event": "cell", "cell": cell, "data": {"up": event.up}}
+        elif isinstance(event, dict):
+            yield {"cell": cell, **event}
+
+
+@dataclass(frozen=True)
+class Coming:
+    """A cell's liveliness token came (up) or went."""
+
+    up: bool
+
+
+async def follow(session: Any, keys: list[str]) -> AsyncIterator[tuple[str, Any]]:
+    """(cell, Coming) when a cell comes or goes (first: every cell up now), merged with
+    (cell, decoded payload) of every sample on `keys` (roboeye/*/...)."""
     loop = asyncio.get_running_loop()
-    changes: asyncio.Queue[dict[str, Any]] = asyncio.Queue()
+    changes: asyncio.Queue[tuple[str, Coming]] = asyncio.Queue()
 
     def on_alive(sample: Any) -> None:
         import zenoh
 
-        event = {"event": "cell", "cell": _cell_of(str(sample.key_expr)),
-                 "data": {"up": sample.kind == zenoh.SampleKind.PUT}}
+        change = (_cell_of(str(sample.key_expr)), Coming(sample.kind == zenoh.SampleKind.PUT))
         with contextlib.suppress(RuntimeError):
-            loop.call_soon_threadsafe(changes.put_nowait, event)
+            loop.call_soon_threadsafe(changes.put_nowait, change)
 
     alive = session.liveliness().declare_subscriber(ALIVE, on_alive, history=True)
-    keys = [f"roboeye/*/events/{k}" for k in kinds] if kinds else ["roboeye/*/events/*"]
-    events = subscribe(session, keys, _decode)
+    samples = subscribe(session, keys, _decode)
     pending: set[asyncio.Future[Any]] = set()
     try:
-        next_event = asyncio.ensure_future(anext(events))
+        next_sample = asyncio.ensure_future(anext(samples))
         next_change = asyncio.ensure_future(changes.get())
-        pending = {next_event, next_change}
+        pending = {next_sample, next_change}
         while True:
             done, _ = await asyncio.wait(pending, return_when=asyncio.FIRST_COMPLETED)
             if next_change in done:
                 yield next_change.result()
                 next_change = asyncio.ensure_future(changes.get())
-            if next_event in done:
-                key, event = next_event.result()
-                if isinstance(event, dict):
-                    yield {"cell": _cell_of(key), **event}
-                next_event = asyncio.ensure_future(anext(events))
-            pending = {next_event, next_change}
+            if next_sample in done:
+                key, value = next_sample.result()
+                yield _cell_of(key), value
+                next_sample = asyncio.ensure_future(anext(samples))
+            pending = {next_sample, next_change}
     finally:
         for job in pending:
             job.cancel()
-        await events.aclose()
+        # The generator runs in its task until that takes the cancellation: then it can close.
+        await asyncio.gather(*pending, return_exceptions=True)
+        await samples.aclose()
         with contextlib.suppress(Exception):
             alive.undeclare()

@@ -1,6 +1,9 @@
 """The console app: panes in tabs, an e-stop bar on every screen, a poll of the daemon, a
 banner (with automatic reconnection) while the daemon cannot be reached, and one on every pane
-while the e-stop is latched (ctrl+r twice resets it)."""
+while the e-stop is latched (ctrl+r twice resets it).
+
+The daemon is reached through a ConsoleLink (its Unix socket, or a cell over Zenoh). With a
+fleet (ZenohFleet), a Cells pane lists every cell seen; choosing one gives the panes to it."""
 
 from __future__ import annotations
 
@@ -19,9 +22,11 @@ from textual.css.query import NoMatches
 from textual.widgets import Button, DataTable, Footer, Header, Static, TabbedContent, TabPane
 
 from roboeye.tui.camera_pane import CameraPane
+from roboeye.tui.cells_pane import CellChosen, CellsPane
 from roboeye.tui.client import ConsoleLink, DaemonUnreachable, RequestFailed
 from roboeye.tui.confirm import TwoPress
 from roboeye.tui.dashboard import Dashboard
+from roboeye.tui.fleet_feed import FleetTable, ZenohFleet
 from roboeye.tui.graphics import HALF_BLOCKS, Graphics
 from roboeye.tui.manual_pane import JogRequest, ManualPane, TeachRequest
 from roboeye.tui.objects import ObjectSelected, ObjectsPane
@@ -40,6 +45,8 @@ PANES = (("dashboard", "Dashboard", "f1"), ("objects", "Objects", "f2"),
          ("camera", "Camera", "f6"))
 
 PANE_WIDGETS = (Dashboard, ObjectsPane, ProfilesPane, TasksPane, ManualPane, CameraPane)
+#: The fleet's pane, after the cell's (only with a fleet).
+CELLS = ("cells", "Cells", "f7")
 
 
 class ConsoleApp(App[None]):
@@ -48,15 +55,21 @@ class ConsoleApp(App[None]):
     BINDINGS: ClassVar[list[BindingType]] = [
         Binding("ctrl+e", "estop", "E-STOP", priority=True),
         Binding("ctrl+r", "resume", "resume e-stop", priority=True),
-        *(Binding(key, f"show_pane('{pane}')", title, show=False) for pane, title, key in PANES),
+        *(Binding(key, f"show_pane('{pane}')", title, show=False)
+          for pane, title, key in (*PANES, CELLS)),
     ]
 
-    def __init__(self, socket_path: Path, poll: bool = True,
-                 graphics: Graphics = HALF_BLOCKS) -> None:
+    def __init__(self, link: Path | ConsoleLink | None, poll: bool = True,
+                 graphics: Graphics = HALF_BLOCKS, fleet: ZenohFleet | None = None) -> None:
+        """`link`: the daemon's socket, or a link (None: no cell open yet, with `fleet`)."""
         super().__init__()
+        if link is None and fleet is None:
+            raise ValueError("a console needs a daemon's link or a fleet")
         #: How the Camera pane draws the frame (roboeye.tui.graphics.detect, before the run).
         self.graphics = graphics
-        self.client = ConsoleLink(socket_path)
+        self.client = ConsoleLink.socket(link) if isinstance(link, Path) else link
+        self.fleet = fleet
+        self.fleet_table = FleetTable()
         self.snapshot = DaemonSnapshot()
         self.online = False
         self._poll = poll
@@ -69,21 +82,39 @@ class ConsoleApp(App[None]):
             yield Button("E-STOP  ctrl+e", id="estop", variant="error", compact=True)
         yield Static(id="banner")
         yield Static(id="estop-banner")
-        with TabbedContent(initial="dashboard", id="panes"):
+        with TabbedContent(initial="dashboard" if self.client else CELLS[0], id="panes"):
             for (pane, title, key), widget in zip(PANES, PANE_WIDGETS, strict=True):
                 with TabPane(f"{title} {key.upper()}", id=pane):
                     yield widget()
+            if self.fleet is not None:
+                pane, title, key = CELLS
+                with TabPane(f"{title} {key.upper()}", id=pane):
+                    yield CellsPane(self.fleet.where)
         yield Footer()
 
     def on_mount(self) -> None:
-        self.sub_title = str(self.client.socket_path)
-        self._set_offline("connecting")
-        if self._poll:
-            self.poll_daemon()
+        if self.client is not None:
+            self.sub_title = self.client.where
+            self._set_offline("connecting")
+            if self._poll:
+                self.poll_daemon()
+        else:
+            self.sub_title = f"{self.fleet.where if self.fleet else ''}: no cell open"
+            self.show_snapshot()
+        if self.fleet is not None:
+            self.show_cells()
+            if self._poll:
+                self.follow_fleet()
+                self.set_interval(1.0, self.show_cells)  # the "last seen" ages
 
     async def on_unmount(self) -> None:
         self.workers.cancel_group(self, "poll")  # before the link closes under its request
-        await self.client.close()
+        if self.client is not None:
+            await self.client.close()
+
+    def check_action(self, action: str, parameters: tuple[object, ...]) -> bool | None:
+        """F7 (the cell list) only with a fleet."""
+        return self.fleet is not None or (action, parameters) != ("show_pane", (CELLS[0],))
 
     # -- the daemon's state, down to the panes ---------------------------------------------
     @work(exclusive=True, group="poll")
@@ -100,6 +131,7 @@ class ConsoleApp(App[None]):
 
     async def refresh_snapshot(self, with_frame: bool = False) -> None:
         """One poll: status, objects, tasks (profiles on first contact), then every pane."""
+        assert self.client is not None
         status = await self.client.request("status")
         objects = (await self.client.request("objects")).get("objects", [])
         tasks = (await self.client.request("tasks_list")).get("tasks", [])
@@ -125,8 +157,14 @@ class ConsoleApp(App[None]):
         doing = f"task #{task.get('id')} {task.get('kind')}" if isinstance(task, dict) else "idle"
         estop = self.snapshot.section("estop")
         latched = estop.get("latched") is True
-        self.query_one("#state-line", Static).update(Text.assemble(
-            ("FSM ", "bold"), (str(fsm.get("state", "?")), "bold"), f"   {doing}",
+        line = self.query_one("#state-line", Static)
+        if self.client is None:
+            line.update(Text(f"no cell open: Enter on a row of Cells ({CELLS[2].upper()}) "
+                             "opens one", style="bold"))
+            return
+        cell = [(f"cell {self.client.cell}   ", "bold")] if self.client.cell else []
+        line.update(Text.assemble(
+            *cell, ("FSM ", "bold"), (str(fsm.get("state", "?")), "bold"), f"   {doing}",
             ("   E-STOPPED" if latched else "", "bold reverse"),
             (f"   {self.snapshot.stale_note()}" if self.snapshot.stale_note() else "",
              "bold yellow")))
@@ -141,26 +179,73 @@ class ConsoleApp(App[None]):
                                "nothing); q in Tasks re-queues a stopped task.", style="bold"))
 
     def _set_offline(self, reason: str) -> None:
+        assert self.client is not None
         self.online = False
         if self.snapshot.status and self.snapshot.stale_since is None:
             self.snapshot.stale_since = time.time()
             self.show_snapshot()  # the last known state, marked stale on every pane
         banner = self.query_one("#banner", Static)
-        banner.update(Text(f"Daemon unreachable at {self.client.socket_path} ({reason}); "
-                           f"retrying every {RETRY_S:g} s. Start it with `roboeye run --sim`.",
-                           style="bold"))
+        banner.update(Text(f"Daemon unreachable at {self.client.where} ({reason}); "
+                           f"retrying every {RETRY_S:g} s. {self.client.hint}", style="bold"))
         banner.display = True
 
     def _set_online(self) -> None:
         self.online = True
         self.query_one("#banner", Static).display = False
 
+    # -- the fleet: its cells, and the one the panes show ----------------------------------
+    @work(exclusive=True, group="fleet")
+    async def follow_fleet(self) -> None:
+        assert self.fleet is not None
+        with contextlib.suppress(NoMatches):  # a change that came as the app closed
+            async for table in self.fleet.tables():
+                self.fleet_table = table
+                self.show_cells()
+
+    def show_cells(self) -> None:
+        if self.fleet is not None:
+            self.query_one(CellsPane).show(self.fleet_table.rows(time.time()),
+                                           self.client.cell if self.client else None,
+                                           self.fleet_table.error)
+
+    async def on_cell_chosen(self, message: CellChosen) -> None:
+        await self.open_cell(message.cell)
+
+    async def open_cell(self, cell: str) -> None:
+        """The panes, fresh (no other cell's state, choice or edit in them), on `cell`."""
+        assert self.fleet is not None
+        if self.client is None or self.client.cell != cell:
+            self.workers.cancel_group(self, "poll")
+            old, self.client = self.client, self.fleet.link(cell)
+            if old is not None:
+                await old.close()
+            self.snapshot = DaemonSnapshot()
+            for (pane, _, _), widget in zip(PANES, PANE_WIDGETS, strict=True):
+                tab = self.query_one(f"TabPane#{pane}", TabPane)
+                await tab.remove_children()
+                await tab.mount(widget())
+            self.sub_title = self.client.where
+            self.show_snapshot()
+            self._set_offline("connecting")
+            self.show_cells()
+            if self._poll:
+                self.poll_daemon()
+        self.action_show_pane(PANES[0][0])
+
     # -- operator actions, up to the daemon ------------------------------------------------
     async def _send(self, op: str, what: str, **fields: Any) -> Any:
+        if self.client is None:
+            self.notify(f"{what}: no cell open (Enter on a row of Cells opens one)",
+                        severity="error")
+            return None
+        return await self._send_on(self.client, op, what, **fields)
+
+    async def _send_on(self, link: ConsoleLink, op: str, what: str, **fields: Any) -> Any:
         try:
-            result = await self.client.request(op, **fields)
+            result = await link.request(op, **fields)
         except DaemonUnreachable as error:
-            self._set_offline(str(error))
+            if link is self.client:
+                self._set_offline(str(error))
             self.notify(f"{what}: the daemon is unreachable", severity="error")
             return None
         except RequestFailed as error:
@@ -169,7 +254,21 @@ class ConsoleApp(App[None]):
         return result
 
     async def action_estop(self) -> None:
-        result = await self._send("estop", "E-STOP", source="console")
+        """The open cell's (the socket's daemon's) e-stop; on the cell list before any cell
+        is open, the highlighted cell's."""
+        if self.client is None and self.fleet is not None:
+            cell = self.query_one(CellsPane).highlighted()
+            if cell is None:
+                self.notify("E-STOP: no cell seen yet", severity="error")
+                return
+            link = self.fleet.link(cell)
+            try:
+                result = await self._send_on(link, "estop", f"E-STOP of {cell}",
+                                             source="console")
+            finally:
+                await link.close()
+        else:
+            result = await self._send("estop", "E-STOP", source="console")
         if result is not None:
             self.notify(f"E-STOP latched: {result.get('state', '?')}", severity="warning")
 

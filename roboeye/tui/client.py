@@ -1,13 +1,15 @@
-"""The console's link to the daemon: the daemon's own `ApiClient`, with what a console that
-stays open all day needs on top: a timeout on every request, and a fresh connection after any
-failure. A lost or refused connection raises `DaemonUnreachable`; the app shows its banner and
-calls `request` again later, which reconnects."""
+"""The console's link to a daemon: a client made by a factory (the daemon's own `ApiClient`
+on its Unix socket, or `ZenohApiClient` to a cell), with what a console that stays open all
+day needs on top: a timeout on every request, and a fresh client after any failure. A lost or
+refused connection raises `DaemonUnreachable`; the app shows its banner and calls `request`
+again later, which makes a new client and connects it."""
 
 from __future__ import annotations
 
 import asyncio
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 from roboeye.daemon.client import ApiClient, ApiRequestError
 from roboeye.errors import UserError
@@ -25,11 +27,31 @@ class RequestFailed(Exception):
         self.code = code
 
 
+class Client(Protocol):
+    """What the console needs of a client: ApiClient's interface (ZenohApiClient has it)."""
+
+    async def connect(self, timeout_s: float = 0.0) -> Any: ...
+
+    async def request(self, op: str, **fields: Any) -> Any: ...
+
+    async def close(self) -> None: ...
+
+
 class ConsoleLink:
-    def __init__(self, socket_path: Path, timeout_s: float = 5.0) -> None:
-        self.socket_path = Path(socket_path)
+    """`make_client()` makes an unconnected client; `where` names it on the screen, `hint`
+    says what to do while it is unreachable, `cell` is the cell's name (None: a socket)."""
+
+    def __init__(self, make_client: Callable[[], Client], where: str,
+                 hint: str = "Start it with `roboeye run --sim`.", cell: str | None = None,
+                 timeout_s: float = 5.0) -> None:
+        self.make_client, self.where, self.hint, self.cell = make_client, where, hint, cell
         self.timeout_s = timeout_s
-        self._client: ApiClient | None = None
+        self._client: Client | None = None
+
+    @classmethod
+    def socket(cls, socket_path: Path) -> ConsoleLink:
+        """The link of a daemon's Unix socket."""
+        return cls(lambda: ApiClient(socket_path), str(socket_path))
 
     async def close(self) -> None:
         client, self._client = self._client, None
@@ -40,12 +62,17 @@ class ConsoleLink:
         """One request's result; RequestFailed on an error reply, DaemonUnreachable otherwise."""
         try:
             if self._client is None:
-                self._client = await asyncio.wait_for(
-                    ApiClient(self.socket_path).connect(), self.timeout_s)
+                client = self.make_client()
+                try:
+                    await asyncio.wait_for(client.connect(), self.timeout_s)
+                except BaseException:
+                    await client.close()  # a half-opened client's resources go with it
+                    raise
+                self._client = client
             return await asyncio.wait_for(self._client.request(op, **fields), self.timeout_s)
         except ApiRequestError as error:
             raise RequestFailed(error.code, str(error)) from error
         except (UserError, OSError, TimeoutError, ValueError) as error:
             await self.close()
-            raise DaemonUnreachable(f"{self.socket_path}: {error or type(error).__name__}"
+            raise DaemonUnreachable(f"{self.where}: {error or type(error).__name__}"
                                     ) from error
