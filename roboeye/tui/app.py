@@ -101,6 +101,7 @@ class ConsoleApp(App[None]):
         else:
             self.sub_title = f"{self.fleet.where if self.fleet else ''}: no cell open"
             self.show_snapshot()
+            self.action_show_pane(CELLS[0])  # its table focused: arrows and Enter work there
         if self.fleet is not None:
             self.show_cells()
             if self._poll:

@@ -154,10 +154,13 @@ def test_a_motion_holds_its_lease_and_lapses_once_when_it_goes_silent() -> None:
     assert leases.lapsed() == []
 
 
-def test_zenoh_without_the_extra_is_one_line_and_exit_2() -> None:
+@pytest.mark.parametrize("argv", [["status", "--cell", "a"], ["tui"]],
+                         ids=" ".join)
+def test_zenoh_without_the_extra_is_one_line_and_exit_2(argv: list[str]) -> None:
+    argv = [argv[0], "--zenoh", "tcp/127.0.0.1:7447", *argv[1:]]
     code = ("import sys; sys.modules['zenoh'] = None; from roboeye.cli import main; "
-            "sys.exit(main(['status', '--zenoh', 'tcp/127.0.0.1:7447', '--cell', 'a']))")
+            f"sys.exit(main({argv!r}))")
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                           cwd=PROJECT_DIR, env=daemon_env(), timeout=60)
     assert done.returncode == 2, done
-    assert done.stderr.strip().splitlines() == [f"roboeye status: --zenoh {INSTALL_HINT}"]
+    assert done.stderr.strip().splitlines() == [f"roboeye {argv[0]}: --zenoh {INSTALL_HINT}"]
