@@ -72,7 +72,11 @@ class ConsoleLink:
             return await asyncio.wait_for(self._client.request(op, **fields), self.timeout_s)
         except ApiRequestError as error:
             raise RequestFailed(error.code, str(error)) from error
-        except (UserError, OSError, TimeoutError, ValueError) as error:
+        except TimeoutError as error:
+            await self.close()
+            raise DaemonUnreachable(f"{self.where}: no reply within {self.timeout_s:g} s"
+                                    ) from error
+        except (UserError, OSError, ValueError) as error:
             await self.close()
             raise DaemonUnreachable(f"{self.where}: {error or type(error).__name__}"
                                     ) from error
