@@ -1,9 +1,10 @@
 """The console over Zenoh (`roboeye tui --zenoh`), a real Textual app driven by Pilot against
 two real cells (daemon processes, `run --sim` with a Zenoh config; b dials a, the console dials
-a and reaches b through it): with --cell it shows that cell's status and its e-stop latches
-the cell; without --cell it starts on the cell list, live, and choosing a cell opens that
-cell's panes (F7 back to the list, ctrl+e stopping the shown cell from there); a cell killed
--9 is shown gone (banner, list row down) and the console is back on it once it restarts.
+a and reaches b through it): with --cell it shows that cell's status and camera frame, and its
+e-stop latches the cell; without --cell it starts on the cell list, live, and choosing a cell
+opens that cell's panes (F7 back to the list, ctrl+e stopping the shown cell from there); a
+cell killed -9 is shown gone (banner, list row down) and the console is back on it once it
+restarts.
 
 The cells run on the wall clock with a small camera at 2 fps: a `--fast` daemon renders
 without pause (virtual time), a core each, which two cores shared by the suite cannot spare.
@@ -24,6 +25,7 @@ from textual.widgets import DataTable, Static, TabbedContent
 from roboeye.cli import build_parser
 from roboeye.daemon.client import ApiClient
 from roboeye.tui.app import ConsoleApp
+from roboeye.tui.camera_pane import CameraPane
 from roboeye.tui.cli import _zenoh_console
 from tests.tui.test_console_live import choose_row, until
 
@@ -110,6 +112,10 @@ async def test_the_console_over_zenoh_shows_the_cell_and_its_estop_latches_it(ce
         assert app.snapshot.section("fsm")["state"] in str(
             app.query_one("#dash-fsm", Static).render())
         assert not status["estop"]["latched"]
+        await pilot.press("f6")  # the camera's frame comes over Zenoh too
+        camera = app.query_one(CameraPane)
+        await until(pilot, lambda: camera.aspect is not None, "a camera frame", timeout_s=30)
+        assert camera.aspect == pytest.approx(640 / 360, rel=0.02)
 
         await pilot.press("f4", "ctrl+e")  # from a pane with a table focused, as an operator
         await until(pilot, lambda: _latched(cells.a), "cell a e-stopped", timeout_s=30)
