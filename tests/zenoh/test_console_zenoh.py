@@ -152,7 +152,8 @@ async def test_the_cell_list_shows_both_cells_and_opens_the_chosen_ones_panes(ce
         assert state_line(app).startswith("cell b   FSM ")
         status = await ask(cells.b, "status")
         assert app.snapshot.section("fsm")["state"] == status["fsm"]["state"]
-        assert app.snapshot.status["link"]["port"] == status["link"]["port"]  # b's, not a's
+        files = [Path(p["file"]) for p in app.snapshot.profiles.values() if p.get("file")]
+        assert files and all(f.is_relative_to(cells.b.state_dir) for f in files)  # b's, not a's
 
         await pilot.press("f7")  # back to the list: the open cell marked, its e-stop one key
         assert tabs().active == "cells"
