@@ -6,8 +6,9 @@ opens that cell's panes (F7 back to the list, ctrl+e stopping the shown cell fro
 cell killed -9 is shown gone (banner, list row down) and the console is back on it once it
 restarts.
 
-The cells run on the wall clock with a small camera at 2 fps: a `--fast` daemon renders
-without pause (virtual time), a core each, which two cores shared by the suite cannot spare.
+The cells run on the wall clock with a small camera at 2 fps (0.2 cores each measured): a
+`--fast` daemon renders without pause on virtual time (0.86 cores measured, idle), which two
+cores shared by the suite cannot spare for two cells.
 The console is built from the command line's own arguments (roboeye.tui.cli)."""
 
 from __future__ import annotations
