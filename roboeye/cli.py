@@ -33,6 +33,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "roboeye.control.cli",
     "roboeye.daemon.cli",
     "roboeye.daemon.realsense_cli",
+    "roboeye.daemon.camera_cli",
     "roboeye.tui.cli",
 )
 

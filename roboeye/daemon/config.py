@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from roboeye.daemon.zenoh_camera import DEFAULT_NAME, ZENOH_CAMERA_KEYS, parse_camera_zenoh
 from roboeye.daemon.zenoh_config import ZenohConfig, parse_zenoh
 from roboeye.errors import CalibrationFileError, UserError
 
@@ -30,7 +31,7 @@ if TYPE_CHECKING:
 
 DRIVERS = ("roboeye", "visarm", "roboeye-legacy", "dynamixel", "feetech")
 ESTOP_MODES = ("torque-off", "hold")  # smart-servo buses: what an e-stop does
-SOURCES = ("v4l2", "replay", "sim", "realsense")
+SOURCES = ("v4l2", "replay", "sim", "realsense", "zenoh")
 #: RealSense hole filling (roboeye.daemon.source_realsense): off, or where a hole's value
 #: comes from.
 HOLE_FILLING = ("off", "farthest", "nearest", "left")
@@ -83,6 +84,10 @@ class CameraConfig:
     temporal_delta: int = 20
     hole_filling: str = "off"  # it invents depth where there is none: off unless asked for
     intrinsics_file: Path | None = None  # the device's colour intrinsics are written here
+    # zenoh (docs/ZENOH.md "A remote camera"): the camera server and its camera's name.
+    endpoint: str | None = None  # required for source = "zenoh"
+    name: str = DEFAULT_NAME
+    lost_after_s: float = 2.0  # no frame for this long: the camera is lost
 
 
 @dataclass(frozen=True)
@@ -191,6 +196,7 @@ RANGES: dict[str, Range] = {
     "camera.spatial_magnitude": Range(1, 5, integer=True),
     "camera.temporal_alpha": Range(0, 1),
     "camera.temporal_delta": Range(1, 100, integer=True),
+    "camera.lost_after_s": Range(0.1, 600),
     "vision.full_search_every": Range(1, 1000, integer=True),
     "places.NAME": Range(-2000, 2000),
     "runner.grasp_retries": Range(0, 20, integer=True),
@@ -482,7 +488,7 @@ def parse_config(doc: dict[str, Any], file: Path) -> DaemonConfig:
 
     c = _Section(doc["camera"], file, "camera")
     c.unknown({"source", "device", "width", "height", "fps", "fourcc", "exposure", "path",
-               "loop", *REALSENSE_KEYS})
+               "loop", *REALSENSE_KEYS, *ZENOH_CAMERA_KEYS})
     source = c.choice("source", SOURCES)
     camera = CameraConfig(
         source=source,
@@ -497,10 +503,14 @@ def parse_config(doc: dict[str, Any], file: Path) -> DaemonConfig:
         path=c.path("path", None),
         loop=c.get("loop", bool, "true or false", False),
         **_realsense(c),
+        **parse_camera_zenoh(c),
     )
     if source == "replay" and camera.path is None:
         raise ConfigError(f"{file}: key 'camera.path' is missing (source = \"replay\" needs a "
                           "folder of images or a video)")
+    if source == "zenoh" and camera.endpoint is None:
+        raise ConfigError(f"{file}: key 'camera.endpoint' is missing (source = \"zenoh\" needs "
+                          "the camera server's endpoint, e.g. \"tcp/192.168.1.20:7448\")")
 
     cal = _Section(doc["calibration"], file, "calibration")
     cal.unknown({"dir"})
@@ -648,8 +658,16 @@ def _check_camera(config: DaemonConfig, camera: CameraModel, sim_camera: bool) -
         except ConfigError as error:
             raise ConfigError(f"{config.path}: key 'camera.source' = 'realsense': {error}"
                               ) from None
-    if source.source in ("v4l2", "realsense") and (source.width, source.height) != (camera.width,
-                                                                     camera.height):
+    if source.source == "zenoh":
+        from roboeye.daemon.zenoh_config import INSTALL_HINT
+
+        try:
+            import zenoh  # noqa: F401
+        except ImportError:
+            raise ConfigError(f"{config.path}: key 'camera.source' = 'zenoh': {INSTALL_HINT}"
+                              ) from None
+    if source.source in ("v4l2", "realsense", "zenoh") and \
+            (source.width, source.height) != (camera.width, camera.height):
         raise ConfigError(
             f"{config.path}: key 'camera.width'/'camera.height' = {source.width}x"
             f"{source.height}: expected the calibrated {camera.width}x{camera.height} of "

@@ -13,7 +13,7 @@ import json
 import threading
 from collections.abc import Callable
 from pathlib import Path
-from typing import TypeVar
+from typing import TYPE_CHECKING, TypeVar
 
 import numpy as np
 
@@ -21,6 +21,9 @@ from roboeye.camera_model import CameraModel
 from roboeye.daemon.config import CameraConfig, ConfigError
 from roboeye.errors import SourceLost
 from roboeye.vision.sources import CameraSource, Frame
+
+if TYPE_CHECKING:
+    from roboeye.daemon.zenoh_config import ZenohConfig
 
 T = TypeVar("T")
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp")
@@ -232,8 +235,10 @@ class ReplaySource:
 
 
 def open_source(config: CameraConfig, camera: CameraModel,
-                injected: CameraSource | None = None) -> CameraSource:
-    """The configured source (not opened yet); `injected` is the simulator's camera."""
+                injected: CameraSource | None = None,
+                zenoh: ZenohConfig | None = None) -> CameraSource:
+    """The configured source (not opened yet); `injected` is the simulator's camera, `zenoh`
+    the [zenoh] table whose credentials a Zenoh camera's session uses."""
     if config.source == "sim":
         if injected is None:
             raise ConfigError("camera.source = \"sim\" only works under `roboeye run --sim`")
@@ -244,4 +249,7 @@ def open_source(config: CameraConfig, camera: CameraModel,
     if config.source == "replay":
         assert config.path is not None
         return ReplaySource(config.path, camera, config.fps, config.loop)
+    if config.source == "zenoh":
+        from roboeye.daemon.source_zenoh import ZenohSource
+        return ZenohSource(config, camera, zenoh)
     return V4L2Source(config, camera)

@@ -112,7 +112,8 @@ class Daemon:
         self.calibration = checked.calibration
         self.perception = Perception(config, self.profile, self.calibration, self.objects,
                                      checked.layout)
-        self.source = open_source(config.camera, self.calibration.camera, camera_source)
+        self.source = open_source(config.camera, self.calibration.camera, camera_source,
+                                  zenoh=config.zenoh)
         self.sim_truth = sim_truth
         self.bus = EventBus()
         self.health = Health()
