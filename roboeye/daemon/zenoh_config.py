@@ -77,6 +77,9 @@ def parse_zenoh(section: _Section) -> ZenohConfig:
     if enabled and cell is None:
         raise ConfigError(f"{section.where('cell')} is missing (a cell name, needed when "
                           "zenoh.enabled = true)")
+    if cell == "camera":
+        raise section.fail("cell", "another name (roboeye/camera/ holds the remote cameras: "
+                                   "docs/ZENOH.md)")
     tls = tuple(section.path(k, None) for k in ("tls_root_ca", "tls_cert", "tls_key"))
     if any(tls) and not all(tls):
         missing = next(k for k, v in zip(("tls_root_ca", "tls_cert", "tls_key"), tls,

@@ -569,6 +569,37 @@ def teleop(draw: st.DrawFn) -> Case:
     return d.case()
 
 
+@st.composite
+def camera_serve(draw: st.DrawFn) -> Case:
+    """A server that never starts serving: a bad endpoint or option, or a device that is none
+    (missing, a FIFO, a folder without images, a file that is no video, no V4L2 device
+    there), which it must find before it listens; without the zenoh extra, one line too."""
+    d = Draw(draw)
+    d.add("camera", "serve")
+    if d.maybe(0.3):
+        d.add("--zenoh", d.draw(st.sampled_from(BAD_ENDPOINTS)))
+    else:
+        d.add("--zenoh", NOBODY_ENDPOINT)
+    if d.maybe(0.5):
+        d.add("--device", d.draw(st.sampled_from(("/nonexistent/video9", "99", "", "1234",
+                                                  "/dev/null"))))
+    else:
+        kind = d.draw(st.sampled_from(("missing", "empty", "truncated", "dir", "fifo",
+                                       "socket", "not-utf8", "under-file")))
+        d.add("--device", In("tasks", kind))
+    d.option("--name", st.sampled_from(("pi", "cam-1")), ("a/b", "*", "x" * 65), 0.3)
+    d.option("--width", ints(16, 1920), ("0", "15", "7681", *HUGE_NUMBERS), 0.3)
+    d.option("--fps", floats(1, 60), ("0", "241", *HUGE_NUMBERS), 0.3)
+    d.option("--jpeg-quality", ints(1, 100), ("0", "101"), 0.3)
+    d.option("--delay-ms", floats(0, 500), ("-1", "1e5", *HUGE_NUMBERS), 0.3)
+    if d.maybe(0.2):
+        d.add("--zenoh-auth", d.input("tasks", valid_weight=0.0))
+    if d.maybe(0.3):
+        d.add("--loop")
+    d.bad = True
+    return d.case()
+
+
 #: Every subcommand (as `roboeye --help` lists them) and its strategy.
 COMMANDS = {
     "calibrate intrinsics": calibrate_intrinsics(),
@@ -590,6 +621,7 @@ COMMANDS = {
     "arm": arm(),
     "teleop": teleop(),
     "realsense intrinsics": realsense_intrinsics(),
+    "camera serve": camera_serve(),
     "config check": daemon_config(("config", "check")),
     "run": daemon_config(("run",)),
     "tasks run": daemon_config(("tasks", "run")),

@@ -82,6 +82,7 @@ def test_readers_and_commanders_become_default_deny_acl_rules_of_this_cell(tmp_p
 @pytest.mark.parametrize(("body", "key", "why"), [
     ("enabled = true\n", "zenoh.cell", "is missing"),
     (CELL.replace("lab-3", "lab/3"), "zenoh.cell", "'lab/3'"),
+    (CELL.replace("lab-3", "camera"), "zenoh.cell", "remote cameras"),
     (CELL.replace("tcp/127.0.0.1:7447", "http://x"), "zenoh.listen", "endpoints"),
     (CELL + 'connect = "tcp/1.2.3.4:7447"\n', "zenoh.connect", "a list of"),
     (CELL + 'readers = ["ro"]\n', "zenoh.users_file", "is missing"),
