@@ -5,10 +5,11 @@ roboeye.daemon.zenoh_camera).
 The camera is opened as the daemon opens its own: a V4L2 device through the daemon's
 V4L2Source (a reader thread stamps each frame at capture and keeps only the newest), or, for
 users and tests without a camera, a folder of images or a video replayed at its recorded pace
-(the daemon's ReplaySource). Each frame is encoded to JPEG off the loop and put with Zenoh's
-drop congestion control, express: a slow network loses frames (the newest wins) and never
-holds up the capture. The session is a peer that listens on the endpoints given; a daemon
-dials it (`camera.endpoint`). A liveliness token says the server is up.
+(the daemon's ReplaySource). While someone subscribes, each frame is encoded to JPEG off the
+loop and put with Zenoh's drop congestion control, express: a slow network loses frames (the
+newest wins) and never holds up the capture. The session is a peer that listens on the
+endpoints given; a daemon dials it (`camera.endpoint`). A liveliness token says the server is
+up.
 """
 
 from __future__ import annotations
@@ -143,6 +144,8 @@ class CameraServer:
                 backoff = await self._reopen(source, error, backoff)
                 continue
             backoff = BACKOFF_S[0]
+            if not self._publisher.matching_status:
+                continue  # nobody subscribes: no JPEG to make (the capture goes on)
             jpeg = await asyncio.to_thread(encode_jpeg, frame.image_bgr,
                                            self.options.jpeg_quality)
             height, width = frame.image_bgr.shape[:2]
