@@ -64,12 +64,13 @@ class FrameMeta:
     @classmethod
     def parse(cls, data: bytes) -> FrameMeta | None:
         """The attachment's fields, or None when it is not one (another publisher's junk on
-        the key must not stop the camera)."""
+        the key must not stop the camera); keys it does not know are left for later
+        versions."""
         try:
             fields = json.loads(data)
         except (ValueError, UnicodeDecodeError):
             return None
-        if not isinstance(fields, dict) or set(fields) != set(cls.__dataclass_fields__):
+        if not isinstance(fields, dict) or not set(cls.__dataclass_fields__) <= set(fields):
             return None
         ints = [fields[k] for k in ("index", "width", "height")]
         times = [fields[k] for k in ("t_capture_wall_s", "t_sent_wall_s")]

@@ -120,7 +120,7 @@ GOOD = {"index": 3, "width": 640, "height": 480, "t_capture_wall_s": 1.7e9,
 
 
 @pytest.mark.parametrize("junk", [
-    b"", b"\xff\xfe", b"[]", b"null", b'{"index": 3}', json.dumps({**GOOD, "x": 1}).encode(),
+    b"", b"\xff\xfe", b"[]", b"null", b'{"index": 3}',
     json.dumps({**GOOD, "index": -1}).encode(), json.dumps({**GOOD, "index": True}).encode(),
     json.dumps({**GOOD, "width": 1.5}).encode(),
     json.dumps({**GOOD, "t_capture_wall_s": "now"}).encode(),
@@ -130,6 +130,11 @@ GOOD = {"index": 3, "width": 640, "height": 480, "t_capture_wall_s": 1.7e9,
 ])
 def test_an_attachment_that_is_not_a_frames_is_none(junk: bytes) -> None:
     assert FrameMeta.parse(junk) is None
+
+
+def test_an_attachment_with_more_keys_than_known_is_read() -> None:
+    assert FrameMeta.parse(json.dumps({**GOOD, "exposure_us": 8000}).encode()) == \
+        FrameMeta(**GOOD)
 
 
 @given(st.floats(1e9, 2e9), st.floats(-10, 10), st.floats(0, 1e6))
