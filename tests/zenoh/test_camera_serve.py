@@ -174,8 +174,9 @@ def test_a_daemon_on_a_served_camera_sees_its_markers_at_their_capture_times(tmp
         server.wait(30)
         stopped = time.monotonic()
         first = wait_until(lambda: lost()[before:], 10, "the camera reported lost")[0]
-        assert time.monotonic() - stopped < 3.0  # the token went: not lost_after_s later
-        assert "camera 'pi'" in first["error"], first
+        assert time.monotonic() - stopped < 3.0
+        # its liveliness token went: lost at once, not lost_after_s after the last frame
+        assert "camera 'pi'" in first["error"] and "server is gone" in first["error"], first
         servers.append(start_serve(*serve_args))
         restarted = time.monotonic()
         wait_until(lambda: daemon.request("frame", max_width=64)["result"]["t_s"] > restarted,
