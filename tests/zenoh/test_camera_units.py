@@ -3,7 +3,7 @@ refusal one line naming its key), the frame message, the mapping of a capture ti
 daemon's clock, the devices `camera serve` takes, its session settings, and the daemon's
 ZenohSource against a real Zenoh publisher of this process on a loopback endpoint (the newest
 frame wins, capture times mapped, junk, stale and future frames, a wrong size, the server
-gone, silence)."""
+gone, silence, a users file that lets in only the daemon's credentials)."""
 
 from __future__ import annotations
 
@@ -197,10 +197,10 @@ def endpoint() -> str:
 class Publisher:
     """A camera server's session stand-in: puts what a test asks for, token included."""
 
-    def __init__(self, endpoint: str, name: str = "cam") -> None:
-        from roboeye.daemon.zenoh_config import open_session, session_settings
+    def __init__(self, endpoint: str, name: str = "cam", auth: ZenohConfig | None = None) -> None:
+        from roboeye.daemon.zenoh_config import open_session
 
-        self.session = open_session(session_settings(ZenohConfig(), listen=(endpoint,)))
+        self.session = open_session(server_settings(ServeOptions((endpoint,), "0", auth=auth)))
         self.name = name
         self.token = self.session.liveliness().declare_token(alive_key(name))
 
@@ -218,13 +218,13 @@ class Publisher:
         self.session.close()
 
 
-def _source(endpoint: str, lost_after_s: float = 2.0):
+def _source(endpoint: str, lost_after_s: float = 2.0, credentials: ZenohConfig | None = None):
     from roboeye.camera_model import CameraModel
     from roboeye.daemon.source_zenoh import ZenohSource
 
     config = CameraConfig("zenoh", width=64, height=48, endpoint=endpoint, name="cam",
                           lost_after_s=lost_after_s)
-    return ZenohSource(config, CameraModel(64, 48, np.eye(3)))
+    return ZenohSource(config, CameraModel(64, 48, np.eye(3)), credentials)
 
 
 IMAGE = np.full((48, 64, 3), 120, np.uint8)
@@ -296,3 +296,32 @@ def test_the_zenoh_source_is_lost_when_the_server_goes_is_silent_or_is_not_there
             publisher.close()
 
     asyncio.run(scenario())
+
+
+def test_a_camera_behind_a_users_file_serves_only_a_daemon_with_its_credentials(
+        endpoint, tmp_path) -> None:
+    (tmp_path / "users.txt").write_text("laptop:pw-1\n")
+    (tmp_path / "laptop.pw").write_text("pw-1\n")
+    (tmp_path / "wrong.pw").write_text("pw-2\n")
+    publisher = Publisher(endpoint, auth=ZenohConfig(users_file=tmp_path / "users.txt"))
+
+    async def scenario() -> None:
+        for credentials in (None, ZenohConfig(user="laptop",
+                                              password_file=tmp_path / "wrong.pw")):
+            with pytest.raises(SourceLost, match="camera 'cam'"):
+                await _source(endpoint, credentials=credentials).open()
+        source = _source(endpoint, credentials=ZenohConfig(
+            user="laptop", password_file=tmp_path / "laptop.pw"))
+        await source.open()
+        try:
+            await asyncio.sleep(0.3)
+            publisher.put(IMAGE, time.time())
+            frame = await asyncio.wait_for(source.read(), 5)
+            assert frame.image_bgr.shape == (48, 64, 3)
+        finally:
+            await source.close()
+
+    try:
+        asyncio.run(scenario())
+    finally:
+        publisher.close()
