@@ -30,6 +30,7 @@ class CellsPane(Vertical):
     def __init__(self, where: str, **kwargs: Any) -> None:
         super().__init__(**kwargs)
         self.where = where
+        self._shown: tuple[list[dict[str, Any]], str | None, str | None] | None = None
 
     def compose(self) -> ComposeResult:
         yield Static(id="cells-caption")
@@ -39,7 +40,11 @@ class CellsPane(Vertical):
 
     def show(self, rows: list[dict[str, Any]], open_cell: str | None,
              error: str | None = None) -> None:
-        """The rows, the open cell marked; `error`: why the fleet is not reachable now."""
+        """The rows, the open cell marked; `error`: why the fleet is not reachable now. Rows
+        that come before the pane is composed are shown once it is (on_mount)."""
+        self._shown = (rows, open_cell, error)
+        if not self.is_mounted or not self.query("#cells-table"):
+            return
         table = self.query_one("#cells-table", DataTable)
         keep = cursor_key(table)
         table.clear()
@@ -60,6 +65,10 @@ class CellsPane(Vertical):
             caption.append("\nno cell seen yet (a cell is seen once its liveliness token "
                            "reaches this endpoint)", style="dim")
         self.query_one("#cells-caption", Static).update(caption)
+
+    def on_mount(self) -> None:
+        if self._shown is not None:
+            self.show(*self._shown)
 
     def highlighted(self) -> str | None:
         return cursor_key(self.query_one("#cells-table", DataTable))
