@@ -79,16 +79,24 @@ asyncio.run(main())
 """
 
 
-async def test_a_silent_jogging_client_stops_the_arm_within_half_a_second(tmp_path) -> None:
-    from roboeye.daemon.zenoh_cell import ZenohCell
-
-    endpoint = free_endpoint()
+def _stand_in_daemon(tmp_path: Path, endpoint: str) -> SimpleNamespace:
+    """What a cell needs of its daemon: the event bus, the endless-jog arm, the latch, the
+    zenoh config listening on `endpoint` and the real request handling."""
     bus = EventBus()
     daemon = SimpleNamespace(bus=bus, arm=EndlessJogArm(),
                              latch=EStopLatch.load(Path(tmp_path), bus),
                              config=SimpleNamespace(zenoh=ZenohConfig(
                                  enabled=True, cell="bench", listen=(endpoint,))))
     daemon.server = StatusServer(daemon, tmp_path / "unused.sock")
+    return daemon
+
+
+async def test_a_silent_jogging_client_stops_the_arm_within_half_a_second(tmp_path) -> None:
+    from roboeye.daemon.zenoh_cell import ZenohCell
+
+    endpoint = free_endpoint()
+    daemon = _stand_in_daemon(tmp_path, endpoint)
+    bus = daemon.bus
     faults = bus.subscribe(["fault"])
     cell = ZenohCell(daemon)
     await cell.start()
@@ -135,12 +143,7 @@ async def test_a_jog_sent_before_its_lease_s_first_heartbeat_arrives_still_runs(
     from roboeye.daemon.zenoh_client import ZenohApiClient
 
     endpoint = free_endpoint()
-    bus = EventBus()
-    daemon = SimpleNamespace(bus=bus, arm=EndlessJogArm(),
-                             latch=EStopLatch.load(Path(tmp_path), bus),
-                             config=SimpleNamespace(zenoh=ZenohConfig(
-                                 enabled=True, cell="bench", listen=(endpoint,))))
-    daemon.server = StatusServer(daemon, tmp_path / "unused.sock")
+    daemon = _stand_in_daemon(tmp_path, endpoint)
     cell = ZenohCell(daemon)
     await cell.start()
     client = await ZenohApiClient([endpoint], "bench").connect()
